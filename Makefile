@@ -1,0 +1,38 @@
+# gpc_ros developer commands. `make demo` runs the main job, `make test` everything CI checks.
+SHELL := /bin/bash
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+export AMENT_PREFIX_PATH ?= $(abspath $(VENV))
+
+.PHONY: venv lint types unit test bench clean
+
+$(STAMP): setup.py
+	test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[ros,test]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+types: $(STAMP)
+	$(VENV)/bin/mypy
+
+# The suite runs in a private network namespace where one can be made (root), so DDS traffic
+# cannot leave the machine whatever a test does; elsewhere DDS is held to loopback by
+# ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST.
+unit: $(STAMP)
+	bash test/run_isolated.sh $(PY) -m pytest -q -n 2 test
+
+test: lint types unit
+
+bench: $(STAMP)
+	$(PY) benchmarks/run.py
+
+clean:
+	rm -rf build install log .pytest_cache .mypy_cache .ruff_cache
