@@ -38,12 +38,10 @@ def as_poly(coefficients: Iterable[float] | npt.ArrayLike, *, name: str = 'polyn
         names ``name`` and the value.
     """
     try:
-        array = np.array(coefficients, dtype=float).ravel() if np.ndim(coefficients) else None
+        array = np.atleast_1d(np.asarray(coefficients, dtype=float)).ravel()
     except (TypeError, ValueError) as exc:
         msg = f'{name}: cannot read {coefficients!r} as polynomial coefficients ({exc})'
         raise ValueError(msg) from None
-    if array is None:
-        array = np.array([float(coefficients)])  # type: ignore[arg-type]
     if array.size == 0:
         msg = f'{name}: a polynomial needs at least one coefficient, got {coefficients!r}'
         raise ValueError(msg)
@@ -237,9 +235,7 @@ def zoh_discretize(
     return trim(A, atol=atol), shift(B, d_whole)
 
 
-def _zoh_raw(
-    num_s: Sequence[float], den_s: Sequence[float], dt: float
-) -> tuple[Poly, Poly]:
+def _zoh_raw(num_s: Sequence[float], den_s: Sequence[float], dt: float) -> tuple[Poly, Poly]:
     num_d, den_d, _ = signal.cont2discrete((list(num_s), list(den_s)), dt, method='zoh')
     num = np.atleast_1d(np.squeeze(np.asarray(num_d, dtype=float)))
     den = np.asarray(den_d, dtype=float).ravel()
@@ -291,7 +287,7 @@ def parse_poly(text: str | float | Sequence[float], *, name: str = 'polynomial')
 
 
 class _Parser:
-    """Recursive-descent parser: expr := term (('+'|'-') term)*; term := factor (['*'|'/'] factor)*."""
+    """Recursive descent: expr := term (+|- term)*; term := power ([*|/] power)*."""
 
     def __init__(self, text: str, name: str) -> None:
         self.text = text
@@ -300,7 +296,9 @@ class _Parser:
         self.pos = 0
 
     def _error(self, why: str) -> ValueError:
-        return ValueError(f'{self.name}: cannot parse {self.text!r} as a polynomial in q^-1: {why}')
+        return ValueError(
+            f'{self.name}: cannot parse {self.text!r} as a polynomial in q^-1: {why}'
+        )
 
     def _tokenize(self, text: str) -> list[tuple[str, str]]:
         tokens: list[tuple[str, str]] = []

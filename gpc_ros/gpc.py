@@ -1,0 +1,648 @@
+"""Generalized Predictive Control (Clarke et al. 1987; thesis chapters 2 and 4).
+
+The design maps a CARIMA model ``A y(t) = B u(t-1) + D v(t-1) + C ξ(t)/Δ`` and the tuning
+(N1, N2, NU, λ, P = P_n/P_d, C_c, F_sp) to the linear law ``T Δu = R w - S y - V Δv``
+(2.3.14) run by :class:`gpc_ros.control_law.IncrementalController`.
+
+One Diophantine recursion gives everything. With ``N = C P_n`` and ``Ā' = A Δ P_d``:
+
+- ``C P_n = E_j A Δ P_d + q^-j F_j`` (2.2.16, with P = P_n/P_d as in 2.2.4);
+  ``F_0 = N``, ``e_j = f_{j,0}``, ``F_{j+1} = q (F_j - e_j Ā')`` (2.1.6, 2.2.27);
+- ``G_j = E_j B = G̃_j C + q^-j Ḡ_j`` (2.2.20): ``g̃_j = ḡ_{j,0} + e_j b_0`` and
+  ``Ḡ_{j+1} = q (Ḡ_j + e_j B - g̃_j C)``; the g̃ are the first coefficients of
+  ``P B/(A Δ)``, independent of C (2.2.28-2.2.32);
+- ``h`` = first row of ``(G_rᵀ G_r + λ I)^-1 G_rᵀ`` (2.1.21);
+- ``T = P_d (C + q^-1 Σ h_j Ḡ_j)``, ``R = P_d C Σ h_j``, ``S = Σ h_j F_j`` (2.3.14).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from gpc_ros.control_law import (
+    ActuatorLimits,
+    DesignError,
+    IncrementalController,
+    Mode,
+    RSTLaw,
+)
+from gpc_ros.poly import (
+    DELTA,
+    Poly,
+    as_poly,
+    at_one,
+    format_poly,
+    is_stable,
+    max_abs_root,
+    mul,
+    require_monic_stable,
+    trim,
+)
+
+Configuration = Literal['oh', 'lw', 'dmf']
+
+_COND_LIMIT = 1e12
+
+
+def _one() -> Poly:
+    return np.array([1.0])
+
+
+@dataclass(frozen=True)
+class GPCConfig:
+    """Tuning of GPC; validated on construction, retuned with :func:`dataclasses.replace`.
+
+    Attributes
+    ----------
+    n1, n2
+        Minimum and maximum output horizons, ``1 <= N1 <= N2`` (2.1.11).
+    nu
+        Control horizon, ``1 <= NU <= N2`` (2.1.19).
+    lam
+        Constant control weighting λ >= 0, used when ``lam_rel`` is None.
+    lam_rel
+        If set, λ = λ_rel B̂(1)^2 (4.3.9): gain-invariant Lambda Weighting.
+    P, P_d
+        Output weighting ``P = P_n/P_d`` (2.2.1-2.2.6). P_n must be monic or already
+        normalised to P(1) = 1; it is scaled so that P(1) = 1 (4.4.4). P_d is monic.
+    C_c
+        Controller design polynomial (monic, stable), usually ``(1 - c1 q^-1)^na`` (4.5).
+    fsp_num, fsp_den
+        Setpoint prefilter ``F_sp = fsp_num/fsp_den`` with F_sp(1) = 1 (2.1.10, 4.6).
+    D
+        Measured-disturbance model ``D v(t-1)`` for feedforward (2.2.11-2.2.13), or None.
+    limits
+        Actuator limits (saturation, rate).
+    sample_time_s
+        Sample time, used only for PID equivalents and reference models.
+    """
+
+    n1: int = 1
+    n2: int = 10
+    nu: int = 1
+    lam: float = 0.0
+    lam_rel: float | None = None
+    P: Poly = field(default_factory=_one)
+    P_d: Poly = field(default_factory=_one)
+    C_c: Poly = field(default_factory=_one)
+    fsp_num: Poly = field(default_factory=_one)
+    fsp_den: Poly = field(default_factory=_one)
+    D: Poly | None = None
+    limits: ActuatorLimits = field(default_factory=ActuatorLimits)
+    sample_time_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ('n1', 'n2', 'nu'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | np.integer):
+                msg = f'{name}: must be an integer, got {value!r}'
+                raise ValueError(msg)
+        if self.n1 < 1:
+            msg = f'n1: the minimum output horizon N1 must be >= 1, got {self.n1}'
+            raise ValueError(msg)
+        if self.n2 < self.n1:
+            msg = f'n2: N2 must be >= N1 = {self.n1}, got {self.n2}'
+            raise ValueError(msg)
+        if not 1 <= self.nu <= self.n2:
+            msg = f'nu: the control horizon NU must be in [1, N2 = {self.n2}], got {self.nu}'
+            raise ValueError(msg)
+        if self.n2 > 500:
+            msg = f'n2: at most 500, got {self.n2}'
+            raise ValueError(msg)
+        if not (math.isfinite(self.lam) and self.lam >= 0):
+            msg = f'lam: λ must be a finite number >= 0, got {self.lam!r}'
+            raise ValueError(msg)
+        if self.lam_rel is not None and not (math.isfinite(self.lam_rel) and self.lam_rel >= 0):
+            msg = f'lam_rel: λ_rel must be a finite number >= 0, got {self.lam_rel!r}'
+            raise ValueError(msg)
+        if not (math.isfinite(self.sample_time_s) and self.sample_time_s > 0):
+            msg = f'sample_time_s: must be a positive finite number, got {self.sample_time_s!r}'
+            raise ValueError(msg)
+        for name in ('P', 'P_d', 'C_c', 'fsp_num', 'fsp_den'):
+            object.__setattr__(self, name, as_poly(getattr(self, name), name=name))
+        if self.D is not None:
+            object.__setattr__(self, 'D', as_poly(self.D, name='D'))
+        require_monic_stable(self.C_c, name='C_c')
+        require_monic_stable(self.P_d, name='P_d')
+        p_at_one = at_one(self.P)
+        if not (abs(self.P[0] - 1.0) <= 1e-12 or abs(p_at_one - 1.0) <= 1e-9):
+            msg = (
+                f'P: must be monic (it is then normalised to P(1) = 1) or have P(1) = 1, '
+                f'got {format_poly(self.P)}'
+            )
+            raise ValueError(msg)
+        if self.P.size > 1 and not is_stable(self.P):
+            msg = (
+                f'P: roots must lie inside the unit circle, got {format_poly(self.P)} '
+                f'with max |root| = {max_abs_root(self.P):.4g}'
+            )
+            raise ValueError(msg)
+        if abs(p_at_one) < 1e-12:
+            msg = f'P: P(1) must not be 0, got {format_poly(self.P)}'
+            raise ValueError(msg)
+        den1 = at_one(self.fsp_den)
+        if (
+            self.fsp_den[0] == 0.0
+            or den1 == 0.0
+            or not math.isclose(at_one(self.fsp_num) / den1, 1.0, rel_tol=1e-6)
+        ):
+            msg = (
+                f'fsp_num/fsp_den: the prefilter must have F_sp(1) = 1 and a non-zero leading '
+                f'denominator, got ({format_poly(self.fsp_num)})/({format_poly(self.fsp_den)})'
+            )
+            raise ValueError(msg)
+        if self.fsp_den.size > 1 and not is_stable(self.fsp_den):
+            msg = f'fsp_den: the prefilter must be stable, got {format_poly(self.fsp_den)}'
+            raise ValueError(msg)
+
+    @property
+    def P_normalised(self) -> Poly:
+        """``P_n`` scaled so that ``P(1) = P_n(1)/P_d(1) = 1``."""
+        return self.P * (at_one(self.P_d) / at_one(self.P))
+
+
+@dataclass(frozen=True)
+class GPCDesign:
+    """The result of one design: the law plus what the user is told about it.
+
+    Attributes
+    ----------
+    law
+        ``T, R, S, V`` of (2.3.14).
+    h
+        First row of ``(G_rᵀG_r + λI)^-1 G_rᵀ`` for j = N1..N2 (2.3.3).
+    g
+        ``g̃_0 .. g̃_{N2-1}``: first coefficients of ``P B/(AΔ)`` (step response when P = 1).
+    lam
+        The λ used (constant or λ_rel B̂(1)^2).
+    lam_start
+        The starting-value guide ``trace(G_rᵀG_r)/NU`` (4.3.10, reconstruction m = 1).
+    condition
+        Condition number of ``G_rᵀG_r + λI``.
+    """
+
+    law: RSTLaw
+    h: npt.NDArray[np.float64]
+    g: npt.NDArray[np.float64]
+    lam: float
+    lam_start: float
+    condition: float
+
+
+def _diophantine(
+    A: Poly, B: Poly, C: Poly, P_n: Poly, P_d: Poly, *, n2: int
+) -> tuple[list[float], list[list[float]], list[list[float]]]:
+    """Run the recursion of the module docstring for j = 0..N2.
+
+    Returns ``g̃_0..g̃_{N2-1}``, ``F_1..F_N2`` and ``Ḡ_1..Ḡ_N2`` as Python lists (the sizes are
+    small, so scalar arithmetic beats numpy call overhead here).
+    """
+    a_bar = mul(A, DELTA, P_d).tolist()  # Ā' = A Δ P_d
+    n_poly = mul(C, P_n).tolist()  # N = C P_n
+    lf = max(len(a_bar), len(n_poly))
+    a_bar += [0.0] * (lf - len(a_bar))
+    f = n_poly + [0.0] * (lf - len(n_poly))  # F_0 = N
+    b = B.tolist()
+    c = C.tolist()
+    lg = max(len(b), len(c))
+    b += [0.0] * (lg - len(b))
+    c += [0.0] * (lg - len(c))
+    gbar = [0.0] * lg  # Ḡ_0 = 0, padded with one trailing slot
+    g_tilde: list[float] = []
+    F_list: list[list[float]] = []
+    Gbar_list: list[list[float]] = []
+    for _ in range(n2):
+        e = f[0]  # e_{j} = f_{j,0}                                             (2.1.6a)
+        f = [f[i + 1] - e * a_bar[i + 1] for i in range(lf - 1)] + [0.0]  # (2.1.6b)
+        g = gbar[0] + e * b[0]  # g̃_j = ḡ_{j,0} + e_j b_0 (C monic)               (2.2.20)
+        gbar = [gbar[i + 1] + e * b[i + 1] - g * c[i + 1] for i in range(lg - 1)] + [0.0]
+        g_tilde.append(g)
+        F_list.append(f[: lf - 1])
+        Gbar_list.append(gbar[: lg - 1])
+    return g_tilde, F_list, Gbar_list
+
+
+def _solve_h(g: list[float], n1: int, n2: int, nu: int, lam: float) -> tuple[list[float], float]:
+    """First row of ``(G_rᵀG_r + λI)^-1 G_rᵀ`` (2.1.21) and the condition number."""
+    if nu == 1:
+        # G_r is the column g̃_{j-1}, j = N1..N2: a scalar division (thesis after 2.1.21).
+        col = g[n1 - 1 : n2]
+        m = sum(x * x for x in col) + lam
+        if not m > 0:
+            msg = (
+                f'G_rᵀG_r + λI is singular (the predicted outputs do not depend on Δu(t)): '
+                f'choose N1 beyond the dead time or λ > 0 (N1={n1}, N2={n2}, λ={lam})'
+            )
+            raise DesignError(msg)
+        return [x / m for x in col], 1.0
+    rows = n2 - n1 + 1
+    g_arr = np.asarray(g)
+    G_r = np.zeros((rows, nu))
+    for k in range(nu):  # row j holds g̃_{j-1-k}, zero for negative index (2.1.20)
+        start = n1 - 1 - k
+        if start >= 0:
+            G_r[:, k] = g_arr[start : start + rows]
+        elif start + rows > 0:
+            G_r[-start:, k] = g_arr[: rows + start]
+    M = G_r.T @ G_r + lam * np.eye(nu)
+    cond = float(np.linalg.cond(M))
+    if not cond < _COND_LIMIT:
+        msg = (
+            f'G_rᵀG_r + λI is singular (cond = {cond:.3g}): with dead time, choose N1 beyond '
+            f'it, NU <= N2 - d, or λ > 0 (N1={n1}, N2={n2}, NU={nu}, λ={lam})'
+        )
+        raise DesignError(msg)
+    first_row_inv = np.linalg.solve(M, np.eye(nu)[0])  # M symmetric: row 0 of M^-1
+    return (first_row_inv @ G_r.T).tolist(), cond
+
+
+def minimum_horizon(A: Poly, B: Poly, *, n_max: int = 200) -> int | None:
+    """N_min of (4.2.6): the smallest N2 with ``sign(Σ_{j=1..N2} g_{j-1}) = sign(K_p)``.
+
+    Uses the step response of ``B/A``; None when the model has no finite non-zero gain or the
+    condition is not met up to ``n_max``.
+    """
+    a1, b1 = at_one(A), at_one(B)
+    if abs(a1) < 1e-12 or abs(b1) < 1e-15:
+        return None
+    sign_kp = math.copysign(1.0, b1 / a1)
+    g, _, _ = _diophantine(A, B, _one(), _one(), _one(), n2=n_max)
+    total = 0.0
+    for n, gj in enumerate(g, start=1):
+        total += gj
+        if total * sign_kp > 0:
+            return n
+    return None
+
+
+def design_gpc(A: Poly, B: Poly, config: GPCConfig) -> GPCDesign:
+    """Design the GPC law for the model ``A y(t) = B u(t-1) (+ D v(t-1)) + C_c ξ/Δ``.
+
+    Raises
+    ------
+    DesignError
+        When the law is undefined for this model: non-finite or non-monic A,
+        ``B = 0``, or ``G_rᵀG_r + λI`` singular.
+    """
+    A = as_poly(A, name='A')
+    B = as_poly(B, name='B')
+    if abs(A[0] - 1.0) > 1e-12:
+        msg = f'A: the model denominator must be monic, got {format_poly(A)}'
+        raise DesignError(msg)
+    if not np.any(B != 0.0):
+        msg = 'B: the model has no input effect (B = 0); the control law is undefined'
+        raise DesignError(msg)
+    cfg = config
+    P_n = cfg.P_normalised
+    lam = cfg.lam if cfg.lam_rel is None else cfg.lam_rel * at_one(B) ** 2  # (4.3.9)
+    g, F_list, Gbar_list = _diophantine(A, B, cfg.C_c, P_n, cfg.P_d, n2=cfg.n2)
+    h, cond = _solve_h(g, cfg.n1, cfg.n2, cfg.nu, lam)
+    # Σ h_j F_j, Σ h_j Ḡ_j over j = N1..N2 (2.3.14)
+    lf = len(F_list[0])
+    S = [0.0] * lf
+    lg = len(Gbar_list[0])
+    Gsum = [0.0] * lg
+    for hj, Fj, Gj in zip(h, F_list[cfg.n1 - 1 :], Gbar_list[cfg.n1 - 1 :], strict=True):
+        for i in range(lf):
+            S[i] += hj * Fj[i]
+        for i in range(lg):
+            Gsum[i] += hj * Gj[i]
+    h_sum = sum(h)
+    C_pd = mul(cfg.C_c, cfg.P_d)
+    T = mul(cfg.P_d, _add_shifted(cfg.C_c, np.asarray(Gsum)))  # P_d (C + q^-1 Σ h_j Ḡ_j)
+    R = h_sum * C_pd  # P_d C Σ h_j
+    V = np.zeros(1)
+    if cfg.D is not None:
+        # Feedforward (2.2.12-2.2.13): the same split with D for B; future Δv are zero.
+        d_tilde, _, Dbar_list = _diophantine(A, cfg.D, cfg.C_c, P_n, cfg.P_d, n2=cfg.n2)
+        dsum = sum(hj * d_tilde[j - 1] for hj, j in zip(h, range(cfg.n1, cfg.n2 + 1), strict=True))
+        ld = len(Dbar_list[0])
+        Dsum = [0.0] * ld
+        for hj, Dj in zip(h, Dbar_list[cfg.n1 - 1 :], strict=True):
+            for i in range(ld):
+                Dsum[i] += hj * Dj[i]
+        V = mul(cfg.P_d, _add_shifted(dsum * cfg.C_c, np.asarray(Dsum)))
+    law = RSTLaw(T=trim(T), R=trim(R), S=trim(np.asarray(S)), V=trim(V))
+    lam_start = _trace_gr(g, cfg.n1, cfg.n2, cfg.nu) / cfg.nu
+    return GPCDesign(
+        law=law,
+        h=np.asarray(h),
+        g=np.asarray(g),
+        lam=lam,
+        lam_start=lam_start,
+        condition=cond,
+    )
+
+
+def _add_shifted(head: Poly, tail: Poly) -> Poly:
+    """``head + q^-1 tail``."""
+    n = max(head.size, tail.size + 1)
+    out = np.zeros(n)
+    out[: head.size] += head
+    out[1 : 1 + tail.size] += tail
+    return out
+
+
+def _trace_gr(g: list[float], n1: int, n2: int, nu: int) -> float:
+    """``trace(G_rᵀG_r)``: column k sums g̃_{j-1-k}^2 over j = N1..N2."""
+    total = 0.0
+    for k in range(nu):
+        for j in range(n1, n2 + 1):
+            idx = j - 1 - k
+            if idx >= 0:
+                total += g[idx] * g[idx]
+    return total
+
+
+# ------------------------------------------------------------------------------------------
+# Configurations (table in 4.8) and reference models (4.4.1).
+
+
+def preset(
+    configuration: Configuration,
+    *,
+    na: int,
+    nb: int,
+    dead_time: int = 0,
+    n2: int | None = None,
+    lam_rel: float | None = None,
+    P: Poly | None = None,
+    **overrides: object,
+) -> GPCConfig:
+    """The three tuning configurations of the thesis (4.2.1a, 4.3.1a, 4.4.1a; table 4.8).
+
+    Parameters
+    ----------
+    configuration
+        ``'oh'`` Output Horizon: N1 = 1, NU = 1, λ = 0, P = 1, N2 active.
+        ``'lw'`` Lambda Weighting: N1 = nb + 1, NU = na + 1, N2 >= NU + N1 - 1, P = 1,
+        λ = λ_rel B̂(1)^2 active.
+        ``'dmf'`` Detuned Model-Following: N1 = 1, NU = na + 1, N2 > d + NU, λ = 0, P active.
+    na, nb
+        Model orders (nb counts B's coefficients beyond b0, dead time included, as in the
+        thesis: "nb includes the delay").
+    dead_time
+        Physical dead time d in samples (DMF needs N2 > d + NU).
+    n2
+        Maximum horizon; defaults to 10 (Clarke's default) or the smallest valid value.
+    overrides
+        Any further :class:`GPCConfig` field (C_c, limits, ...).
+    """
+    for name, value in (('na', na), ('nb', nb), ('dead_time', dead_time)):
+        if value < 0:
+            msg = f'{name}: must be >= 0, got {value}'
+            raise ValueError(msg)
+    kwargs: dict[str, object] = dict(overrides)
+    if configuration == 'oh':
+        kwargs.update(n1=1, nu=1, lam=0.0, lam_rel=None, P=np.array([1.0]), n2=n2 or 10)
+    elif configuration == 'lw':
+        nu, n1 = na + 1, nb + 1
+        kwargs.update(n1=n1, nu=nu, P=np.array([1.0]), n2=max(n2 or 10, nu + n1 - 1))
+        kwargs['lam_rel'] = 1.0 if lam_rel is None else lam_rel
+    elif configuration == 'dmf':
+        nu = na + 1
+        kwargs.update(n1=1, nu=nu, lam=0.0, lam_rel=None, n2=max(n2 or 10, dead_time + nu + 1))
+        kwargs['P'] = np.array([1.0]) if P is None else P
+    else:
+        msg = f"configuration: must be 'oh', 'lw' or 'dmf', got {configuration!r}"
+        raise ValueError(msg)
+    if configuration != 'dmf' and P is not None:
+        msg = f'P: only the DMF configuration has P active, got P for {configuration!r}'
+        raise ValueError(msg)
+    return GPCConfig(**kwargs)  # type: ignore[arg-type]
+
+
+def first_order_reference(tau_cl_s: float, sample_time_s: float) -> Poly:
+    """``P = 1 - p1 q^-1`` with ``p1 = exp(-T_s/τ_CL)`` (4.4.2-4.4.4; GPC scales to P(1) = 1)."""
+    if not (math.isfinite(tau_cl_s) and tau_cl_s > 0):
+        msg = f'tau_cl_s: must be a positive finite number, got {tau_cl_s!r}'
+        raise ValueError(msg)
+    return np.array([1.0, -math.exp(-sample_time_s / tau_cl_s)])
+
+
+def second_order_reference(tau_s: float, zeta: float, sample_time_s: float) -> Poly:
+    """All-pole ``P = 1 + p1 q^-1 + p2 q^-2`` of ``1/(τ²s² + 2ζτs + 1)`` (4.4.5-4.4.7).
+
+    ``p1 = -2 e^{-ζT/τ} cos(T/τ sqrt(1-ζ²))``, ``p2 = e^{-2ζT/τ}`` (4.4.6); for ζ > 1 the
+    cosine becomes a hyperbolic cosine.
+    """
+    if not (math.isfinite(tau_s) and tau_s > 0):
+        msg = f'tau_s: must be a positive finite number, got {tau_s!r}'
+        raise ValueError(msg)
+    if not (math.isfinite(zeta) and zeta > 0):
+        msg = f'zeta: the damping ratio must be a positive finite number, got {zeta!r}'
+        raise ValueError(msg)
+    x = sample_time_s / tau_s
+    decay = math.exp(-zeta * x)
+    if zeta < 1:
+        osc = math.cos(x * math.sqrt(1 - zeta * zeta))
+    else:
+        osc = math.cosh(x * math.sqrt(zeta * zeta - 1))
+    return np.array([1.0, -2.0 * decay * osc, decay * decay])
+
+
+def zeta_from_overshoot(overshoot: float) -> float:
+    """Damping ratio for a fractional overshoot (4.4.9 with the square root restored)."""
+    if not (math.isfinite(overshoot) and 0 < overshoot < 1):
+        msg = f'overshoot: must be a fraction in (0, 1), got {overshoot!r}'
+        raise ValueError(msg)
+    log_ov = math.log(overshoot)
+    return math.sqrt(log_ov * log_ov / (math.pi * math.pi + log_ov * log_ov))
+
+
+def overshoot_from_zeta(zeta: float) -> float:
+    """``o_v = exp(-πζ/sqrt(1 - ζ²))`` (4.4.8); 0 for ζ >= 1."""
+    if zeta >= 1:
+        return 0.0
+    return math.exp(-math.pi * zeta / math.sqrt(1 - zeta * zeta))
+
+
+# ------------------------------------------------------------------------------------------
+# PID equivalents (2.4.10, 2.4.12).
+
+
+@dataclass(frozen=True, slots=True)
+class PIDGains:
+    """Velocity-form PID constants: gain, integral time and derivative time (seconds)."""
+
+    K_c: float
+    tau_i_s: float
+    tau_d_s: float
+
+
+def pid_equivalent(law: RSTLaw, sample_time_s: float) -> PIDGains | None:
+    """The PID/PI constants of a law with ``T = 1`` and ``deg S <= 2`` (2.4.10, 2.4.12).
+
+    GPC has this "I on SP" structure when na <= 2, nb = 0 and C = 1. Returns None when the
+    law has another structure.
+    """
+    T, S = trim(law.T, atol=1e-14), trim(law.S, atol=1e-14)
+    if T.size != 1 or S.size > 3 or abs(T[0] - 1.0) > 1e-12:
+        return None
+    s = np.concatenate([S, np.zeros(3 - S.size)])
+    s0, s1, s2 = (float(x) for x in s)
+    k_c = -(s1 + 2 * s2)  # (2.4.10)
+    total = s0 + s1 + s2
+    if k_c == 0 or total == 0:
+        return None
+    return PIDGains(
+        K_c=k_c,
+        tau_i_s=-sample_time_s * (s1 + 2 * s2) / total,
+        tau_d_s=-s2 * sample_time_s / (s1 + 2 * s2),
+    )
+
+
+# ------------------------------------------------------------------------------------------
+# The controller object of the stepping contract.
+
+
+@dataclass(frozen=True, slots=True)
+class GPCDiagnostics:
+    """What the controller reports about its current design."""
+
+    lam: float
+    lam_start: float
+    n_min: int | None
+    condition: float
+    design_error: str
+    T: tuple[float, ...]
+    R: tuple[float, ...]
+    S: tuple[float, ...]
+
+
+class GPCController:
+    """Self-tuning GPC: ``set_model`` redesigns, ``step`` runs the law (contract in contracts)."""
+
+    def __init__(self, config: GPCConfig, *, u0: float = 0.0) -> None:
+        self._config = config
+        self._runtime = IncrementalController(
+            None,
+            limits=config.limits,
+            prefilter=(config.fsp_num, config.fsp_den),
+            u0=u0,
+        )
+        self._model: tuple[Poly, Poly] | None = None
+        self._design: GPCDesign | None = None
+        self._design_error = ''
+        self._n_min: int | None = None
+
+    # -- contract -------------------------------------------------------------------------
+    @property
+    def config(self) -> GPCConfig:
+        return self._config
+
+    @property
+    def design(self) -> GPCDesign | None:
+        return self._design
+
+    @property
+    def runtime(self) -> IncrementalController:
+        return self._runtime
+
+    def reset(self, u: float | None = None, y: float = 0.0) -> None:
+        self._runtime.reset(u, y)
+
+    def set_model(self, A: Poly, B: Poly) -> bool:
+        """Redesign for the model; on a :class:`DesignError` keep the last law and report it."""
+        try:
+            design = design_gpc(A, B, self._config)
+        except (DesignError, ValueError) as exc:
+            self._design_error = str(exc)
+            return False
+        self._model = (np.asarray(A, dtype=float), np.asarray(B, dtype=float))
+        self._design = design
+        self._design_error = ''
+        self._n_min = None
+        self._runtime.set_law(design.law)
+        return True
+
+    def retune(self, config: GPCConfig) -> None:
+        """Apply a new tuning from the next sample on, keeping the signal history."""
+        if self._model is not None:
+            design = design_gpc(self._model[0], self._model[1], config)
+            self._design = design
+            self._runtime.set_law(design.law)
+        self._config = config
+        self._runtime.set_limits(config.limits)
+        self._runtime.set_prefilter((config.fsp_num, config.fsp_den))
+
+    def step(
+        self,
+        w: float,
+        y: float,
+        *,
+        u_applied: float | None = None,
+        v: float | None = None,
+        w_future: npt.ArrayLike | None = None,
+    ) -> float:
+        """``u(t)``; ``w_future`` = known setpoints ``w(t+1) .. w(t+N2)`` (2.1.11)."""
+        w_eff = None
+        if w_future is not None and self._design is not None:
+            w_eff = self._effective_setpoint(w, np.asarray(w_future, dtype=float))
+        return self._runtime.step(w, y, u_applied=u_applied, v=v, w_eff=w_eff)
+
+    def _effective_setpoint(self, w: float, w_future: npt.NDArray[np.float64]) -> float | None:
+        """``Σ h_j w(t+j)/Σ h_j`` so that ``R w_eff = P_d C Σ_j h_j w(t+j)`` (2.3.3 relaxed)."""
+        design = self._design
+        if design is None or not np.all(np.isfinite(w_future)):
+            return None
+        cfg = self._config
+        future = np.full(cfg.n2, w_future[-1] if w_future.size else w)
+        future[: min(cfg.n2, w_future.size)] = w_future[: cfg.n2]
+        h_sum = float(np.sum(design.h))
+        if h_sum == 0.0:
+            return None
+        return float(design.h @ future[cfg.n1 - 1 : cfg.n2]) / h_sum
+
+    # -- operator interface ---------------------------------------------------------------
+    def set_mode(self, mode: Mode, manual_output: float | None = None) -> None:
+        if mode not in ('auto', 'manual'):
+            msg = f"mode: must be 'auto' or 'manual', got {mode!r}"
+            raise ValueError(msg)
+        if manual_output is not None:
+            if not math.isfinite(manual_output):
+                msg = f'manual_output: must be finite, got {manual_output!r}'
+                raise ValueError(msg)
+            self._runtime.manual_output = manual_output
+        elif mode == 'manual':
+            self._runtime.manual_output = self._runtime.u
+        self._runtime.mode = mode
+
+    @property
+    def diagnostics(self) -> GPCDiagnostics:
+        d = self._design
+        if d is not None and self._model is not None and self._n_min is None:
+            self._n_min = minimum_horizon(*self._model)
+        return GPCDiagnostics(
+            lam=d.lam if d else math.nan,
+            lam_start=d.lam_start if d else math.nan,
+            n_min=self._n_min,
+            condition=d.condition if d else math.nan,
+            design_error=self._design_error,
+            T=tuple(d.law.T.tolist()) if d else (),
+            R=tuple(d.law.R.tolist()) if d else (),
+            S=tuple(d.law.S.tolist()) if d else (),
+        )
+
+
+__all__ = [
+    'Configuration',
+    'GPCConfig',
+    'GPCController',
+    'GPCDesign',
+    'GPCDiagnostics',
+    'PIDGains',
+    'design_gpc',
+    'first_order_reference',
+    'minimum_horizon',
+    'overshoot_from_zeta',
+    'pid_equivalent',
+    'preset',
+    'second_order_reference',
+    'zeta_from_overshoot',
+]
