@@ -1,0 +1,180 @@
+"""Helpers for ROS tests: node processes with a clean environment, an in-process observer node.
+
+Every process gets ``ROS_DOMAIN_ID`` (from the ``ros_domain_id`` fixture),
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a temporary ``ROS_LOG_DIR``; processes are
+stopped by pid (SIGINT, then SIGTERM, then SIGKILL), always in ``finally``, and
+``fastdds shm clean`` runs when one had to be killed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+rclpy = pytest.importorskip('rclpy', reason='rclpy (ROS 2 Jazzy wheels) is not installed')
+
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+
+VENV_BIN = Path(sys.executable).parent
+
+
+def ros_env(domain_id: int, log_dir: Path | None = None) -> dict[str, str]:
+    """The environment of a node process: inherited, plus domain, loopback and a log folder."""
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['ROS_LOG_DIR'] = str(log_dir or tempfile.mkdtemp(prefix='gpc_ros_roslog_'))
+    env['PYTHONUNBUFFERED'] = '1'
+    env.pop('ROS_STATIC_PEERS', None)
+    return env
+
+
+class NodeProcess:
+    """One started node process; output goes to files in ``workdir``."""
+
+    def __init__(self, name: str, args: Sequence[str], env: dict[str, str], workdir: Path) -> None:
+        self.name = name
+        self.args = list(args)
+        self.stdout_path = workdir / f'{name}.stdout'
+        self.stderr_path = workdir / f'{name}.stderr'
+        with self.stdout_path.open('wb') as out, self.stderr_path.open('wb') as err:
+            self.popen = subprocess.Popen(self.args, env=env, stdout=out, stderr=err)
+        self.killed = False
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    def output(self) -> str:
+        """stdout and stderr so far, for assertion messages."""
+        return (
+            f'--- {self.name} stdout ---\n{self.stdout_path.read_text(errors="replace")}'
+            f'--- {self.name} stderr ---\n{self.stderr_path.read_text(errors="replace")}'
+        )
+
+    def stop(self, timeout_s: float = 5.0) -> int:
+        """SIGINT, then SIGTERM, then SIGKILL (each after ``timeout_s``); return the exit code."""
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            if self.popen.poll() is not None:
+                break
+            if sig == signal.SIGKILL:
+                self.killed = True
+            os.kill(self.popen.pid, sig)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.popen.wait(timeout=timeout_s)
+        return self.popen.wait()
+
+
+def shm_clean() -> None:
+    """Remove Fast DDS shared-memory segments left by killed processes."""
+    fastdds = VENV_BIN / 'fastdds'
+    if fastdds.exists():
+        subprocess.run([str(fastdds), 'shm', 'clean'], capture_output=True, check=False)
+
+
+class ProcessGroup:
+    """Node processes of one test, stopped together in ``finally``."""
+
+    def __init__(self, domain_id: int, workdir: Path) -> None:
+        self.domain_id = domain_id
+        self.workdir = workdir
+        self.log_dir = workdir / 'roslog'
+        self.log_dir.mkdir(exist_ok=True)
+        self.processes: list[NodeProcess] = []
+
+    def env(self) -> dict[str, str]:
+        return ros_env(self.domain_id, self.log_dir)
+
+    def start(self, name: str, args: Sequence[str]) -> NodeProcess:
+        process = NodeProcess(name, args, self.env(), self.workdir)
+        self.processes.append(process)
+        return process
+
+    def start_module(self, name: str, module: str, *args: str) -> NodeProcess:
+        """``python -m module args...`` with this interpreter."""
+        return self.start(name, [sys.executable, '-m', module, *args])
+
+    def stop_all(self) -> None:
+        killed = False
+        for process in reversed(self.processes):
+            process.stop()
+            killed = killed or process.killed
+        if killed:
+            shm_clean()
+
+    def outputs(self) -> str:
+        return '\n'.join(p.output() for p in self.processes)
+
+
+@contextlib.contextmanager
+def process_group(domain_id: int, workdir: Path) -> Iterator[ProcessGroup]:
+    """Yield a :class:`ProcessGroup`; every process it started is stopped on exit."""
+    group = ProcessGroup(domain_id, workdir)
+    try:
+        yield group
+    finally:
+        group.stop_all()
+
+
+class Observer:
+    """An rclpy node in the test process, in its own context, spun in a thread."""
+
+    def __init__(self, domain_id: int, name: str = 'test_observer') -> None:
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = Node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        with contextlib.suppress(Exception):
+            self.executor.spin()
+
+    def node_names(self) -> set[str]:
+        return {
+            (ns.rstrip('/') + '/' + name) for name, ns in self.node.get_node_names_and_namespaces()
+        }
+
+    def wait_for_nodes(self, names: Sequence[str], timeout_s: float = 15.0) -> None:
+        """Block until every ``/name`` is in the graph."""
+        wanted = {n if n.startswith('/') else '/' + n for n in names}
+        wait_until(lambda: wanted <= self.node_names(), timeout_s, f'nodes {sorted(wanted)}')
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown(context=self.context)
+        self._thread.join(timeout=5.0)
+        self.node.destroy_node()
+
+
+@contextlib.contextmanager
+def observer(domain_id: int, name: str = 'test_observer') -> Iterator[Observer]:
+    obs = Observer(domain_id, name)
+    try:
+        yield obs
+    finally:
+        obs.close()
+
+
+def wait_until(predicate: Callable[[], Any], timeout_s: float, what: str) -> None:
+    """Poll ``predicate`` every 20 ms; fail the test after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            pytest.fail(f'timed out after {timeout_s} s waiting for {what}')
+        time.sleep(0.02)

@@ -1,0 +1,159 @@
+"""Lock-step protocol over real DDS: a two-process echo loop equals the in-process loop."""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+from typing import Any
+
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from ros_helpers import Observer, observer, process_group, wait_until
+from std_msgs.msg import Float64
+
+from gpc_ros.nodes.echo_demo import EchoControllerConfig, EchoPlantConfig, simulate
+from gpc_ros.nodes.lockstep import lockstep_qos
+
+ECHO = 'gpc_ros.nodes.echo_demo'
+
+
+class Recording:
+    """Float64 values per topic and diagnostics, collected by the observer node."""
+
+    def __init__(self, obs: Observer, topics: tuple[str, ...]) -> None:
+        self.lock = threading.Lock()
+        self.values: dict[str, list[float]] = {topic: [] for topic in topics}
+        self.diagnostics: list[DiagnosticStatus] = []
+        for topic in topics:
+            obs.node.create_subscription(Float64, topic, self._receiver(topic), lockstep_qos())
+        obs.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 100)
+
+    def _receiver(self, topic: str) -> Any:
+        def receive(msg: Float64) -> None:
+            with self.lock:
+                self.values[topic].append(msg.data)
+
+        return receive
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        with self.lock:
+            self.diagnostics.extend(msg.status)
+
+    def finished(self) -> dict[str, str] | None:
+        with self.lock:
+            for status in self.diagnostics:
+                if status.level == DiagnosticStatus.OK and status.message.startswith('finished'):
+                    return {kv.key: kv.value for kv in status.values}
+        return None
+
+    def warnings(self) -> list[DiagnosticStatus]:
+        with self.lock:
+            return [s for s in self.diagnostics if s.level == DiagnosticStatus.WARN]
+
+
+def _plant_args(samples: int, *extra: str) -> list[str]:
+    return [
+        'plant',
+        '--ros-args',
+        '-p',
+        f'lockstep.max_samples:={samples}',
+        '-p',
+        'lockstep.timeout_s:=2.0',
+        *extra,
+    ]
+
+
+def test_two_process_echo_loop_equals_in_process_loop(ros_domain_id: int, tmp_path: Path) -> None:
+    samples = 2000
+    with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
+        rec = Recording(obs, ('y', 'u'))
+        group.start_module('controller', ECHO, 'controller', '--ros-args', '-p', 'setpoint:=2.0')
+        group.start_module(
+            'plant',
+            ECHO,
+            *_plant_args(
+                samples,
+                '-p',
+                'lockstep.wait_for_nodes:=[echo_controller, test_observer]',
+                '-p',
+                "lockstep.wait_for_subscribers:=['y:2', 'u:2']",
+            ),
+        )
+        wait_until(lambda: rec.finished() is not None, 40.0, 'the plant to finish')
+        wait_until(lambda: len(rec.values['u']) >= samples + 1, 5.0, 'the last u')
+        stats = rec.finished()
+        assert stats is not None
+        print(f'\nlock-step echo loop: {float(stats["samples_per_s"]):.0f} samples/s')
+        assert stats['timeouts'] == '0', group.outputs()
+    ys, us = simulate(samples, EchoPlantConfig(), EchoControllerConfig(setpoint=2.0))
+    assert len(rec.values['y']) == samples + 1
+    assert rec.values['y'] == pytest.approx(ys, abs=1e-12, rel=0)
+    assert rec.values['u'][:samples] == pytest.approx(us, abs=1e-12, rel=0)
+
+
+def test_timeout_holds_last_u_and_reports(ros_domain_id: int, tmp_path: Path) -> None:
+    answered, samples = 5, 8
+    with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
+        rec = Recording(obs, ('y',))
+        u_pub = obs.node.create_publisher(Float64, 'u', lockstep_qos())
+        count = [0]
+
+        def answer(msg: Float64) -> None:  # a controller that stops after `answered` samples
+            if count[0] < answered:
+                u_pub.publish(Float64(data=1.0 - msg.data))
+            count[0] += 1
+
+        obs.node.create_subscription(Float64, 'y', answer, lockstep_qos())
+        group.start_module(
+            'plant',
+            ECHO,
+            'plant',
+            '--ros-args',
+            '-p',
+            f'lockstep.max_samples:={samples}',
+            '-p',
+            'lockstep.timeout_s:=0.1',
+            '-p',
+            "lockstep.wait_for_subscribers:=['y:1']",
+        )
+        wait_until(lambda: rec.finished() is not None, 20.0, 'the plant to finish')
+        stats = rec.finished()
+        assert stats is not None
+        assert stats['timeouts'] == str(samples - answered)
+        assert len(rec.warnings()) == samples - answered
+    ys, us = simulate(answered, EchoPlantConfig(), EchoControllerConfig())
+    y = ys[-1]
+    for _ in range(samples - answered):  # u(answered - 1) is held
+        y = 0.9 * y + 0.1 * us[-1]
+        ys.append(y)
+    assert rec.values['y'] == pytest.approx(ys, abs=1e-12, rel=0)
+
+
+def test_realtime_mode_runs_on_the_wall_clock(ros_domain_id: int, tmp_path: Path) -> None:
+    samples = 25
+    with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
+        rec = Recording(obs, ('y', 'u'))
+        group.start_module('controller', ECHO, 'controller')
+        group.start_module(
+            'plant',
+            ECHO,
+            *_plant_args(
+                samples,
+                '-p',
+                'lockstep.mode:=realtime',
+                '-p',
+                'lockstep.sample_time_s:=0.04',
+                '-p',
+                "lockstep.wait_for_subscribers:=['y:2']",
+            ),
+        )
+        wait_until(lambda: rec.finished() is not None, 20.0, 'the plant to finish')
+        stats = rec.finished()
+        assert stats is not None
+        rate = float(stats['samples_per_s'])
+        assert 10.0 < rate < 40.0  # 25 samples/s nominal; the tolerance is for a loaded machine
+        late = int(stats['held_inputs']) + int(stats['dropped_inputs'])
+    assert len(rec.values['y']) == samples + 1
+    if late == 0:  # every u arrived within its 40 ms: the run equals the lock-step loop
+        ys, _ = simulate(samples, EchoPlantConfig(), EchoControllerConfig())
+        assert rec.values['y'] == pytest.approx(ys, abs=1e-12, rel=0)
