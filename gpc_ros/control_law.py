@@ -101,6 +101,7 @@ class IncrementalController:
     ) -> None:
         self._limits = limits or ActuatorLimits()
         self._law: RSTLaw | None = None
+        self._raw: tuple[tuple[float, ...], ...] | None = None
         self._coeffs: tuple[list[float], list[float], list[float], list[float], float] | None
         self._coeffs = None
         self._prefilter: tuple[list[float], list[float]] | None = None
@@ -116,6 +117,10 @@ class IncrementalController:
     # -- configuration --------------------------------------------------------------------
     @property
     def law(self) -> RSTLaw | None:
+        """The law in use (built on demand when it was set from coefficients)."""
+        if self._law is None and self._raw is not None:
+            T, R, S, V = self._raw
+            self._law = RSTLaw(T=np.array(T), R=np.array(R), S=np.array(S), V=np.array(V))
         return self._law
 
     @property
@@ -124,13 +129,28 @@ class IncrementalController:
 
     def set_law(self, law: RSTLaw) -> None:
         """Use ``law`` from the next sample on; the signal history is kept (bumpless retune)."""
-        t0 = float(law.T[0])
+        self.set_coefficients(law.T.tolist(), law.R.tolist(), law.S.tolist(), law.V.tolist())
         self._law = law
+
+    def set_coefficients(
+        self,
+        T: list[float] | tuple[float, ...],
+        R: list[float] | tuple[float, ...],
+        S: list[float] | tuple[float, ...],
+        V: list[float] | tuple[float, ...] = (0.0,),
+    ) -> None:
+        """:meth:`set_law` for coefficients a design already checked (the per-sample path)."""
+        t0 = float(T[0])
+        if t0 == 0.0 or max(len(T), len(R), len(S), len(V)) > HISTORY:
+            msg = f'T: leading coefficient must be non-zero and lengths <= {HISTORY}, got {T!r}'
+            raise DesignError(msg)
+        self._law = None
+        self._raw = (tuple(T), tuple(R), tuple(S), tuple(V))
         self._coeffs = (
-            [c / t0 for c in law.R.tolist()],
-            [c / t0 for c in law.S.tolist()],
-            [c / t0 for c in law.V.tolist()],
-            [c / t0 for c in law.T.tolist()[1:]],
+            [c / t0 for c in R],
+            [c / t0 for c in S],
+            [c / t0 for c in V],
+            [c / t0 for c in T[1:]],
             t0,
         )
 

@@ -172,8 +172,8 @@ class GPCDesign:
 
     Attributes
     ----------
-    law
-        ``T, R, S, V`` of (2.3.14).
+    T, R, S, V
+        Coefficients of the law ``T Δu = R w - S y - V Δv`` (2.3.14); :attr:`law` wraps them.
     h
         First row of ``(G_rᵀG_r + λI)^-1 G_rᵀ`` for j = N1..N2 (2.3.3).
     g
@@ -183,82 +183,151 @@ class GPCDesign:
     lam_start
         The starting-value guide ``trace(G_rᵀG_r)/NU`` (4.3.10, reconstruction m = 1).
     condition
-        Condition number of ``G_rᵀG_r + λI``.
+        Estimate of the condition number of ``G_rᵀG_r + λI``: the squared ratio of the
+        largest to the smallest Cholesky pivot (a lower bound of the 2-norm condition number,
+        exact for diagonal matrices; 1 for NU = 1). :func:`exact_condition` gives the SVD value.
     """
 
-    law: RSTLaw
-    h: npt.NDArray[np.float64]
-    g: npt.NDArray[np.float64]
+    T: tuple[float, ...]
+    R: tuple[float, ...]
+    S: tuple[float, ...]
+    V: tuple[float, ...]
+    h: tuple[float, ...]
+    g: tuple[float, ...]
     lam: float
     lam_start: float
     condition: float
 
+    @property
+    def law(self) -> RSTLaw:
+        return RSTLaw(
+            T=np.array(self.T), R=np.array(self.R), S=np.array(self.S), V=np.array(self.V)
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class _Plan:
+    """The parts of the design that depend on the tuning only, as Python lists."""
+
+    c: list[float]  # C_c
+    n_poly: list[float]  # N = C_c P_n
+    pd_delta: list[float]  # Δ P_d
+    pd: list[float]  # P_d
+    d: list[float] | None  # D
+
+
+def _plan(config: GPCConfig) -> _Plan:
+    return _Plan(
+        c=config.C_c.tolist(),
+        n_poly=mul(config.C_c, config.P_normalised).tolist(),
+        pd_delta=mul(DELTA, config.P_d).tolist(),
+        pd=config.P_d.tolist(),
+        d=None if config.D is None else config.D.tolist(),
+    )
+
+
+def _conv(a: list[float], b: list[float]) -> list[float]:
+    """Polynomial product on Python lists (faster than np.convolve for a few terms)."""
+    out = [0.0] * (len(a) + len(b) - 1)
+    for i, ai in enumerate(a):
+        if ai != 0.0:
+            for j, bj in enumerate(b):
+                out[i + j] += ai * bj
+    return out
+
 
 def _diophantine(
-    A: Poly, B: Poly, C: Poly, P_n: Poly, P_d: Poly, *, n2: int
+    a_bar: list[float], b: list[float], c: list[float], n_poly: list[float], *, n2: int
 ) -> tuple[list[float], list[list[float]], list[list[float]]]:
-    """Run the recursion of the module docstring for j = 0..N2.
+    """Run the recursion of the module docstring for j = 0..N2-1.
 
-    Returns ``g̃_0..g̃_{N2-1}``, ``F_1..F_N2`` and ``Ḡ_1..Ḡ_N2`` as Python lists (the sizes are
-    small, so scalar arithmetic beats numpy call overhead here).
+    ``a_bar`` is ``Ā' = A Δ P_d``, ``n_poly`` is ``N = C P_n``, ``b`` the numerator (B, or D
+    for feedforward). Returns ``g̃_0..g̃_{N2-1}``, ``F_1..F_N2`` and ``Ḡ_1..Ḡ_N2``.
     """
-    a_bar = mul(A, DELTA, P_d).tolist()  # Ā' = A Δ P_d
-    n_poly = mul(C, P_n).tolist()  # N = C P_n
     lf = max(len(a_bar), len(n_poly))
-    a_bar += [0.0] * (lf - len(a_bar))
-    f = n_poly + [0.0] * (lf - len(n_poly))  # F_0 = N
-    b = B.tolist()
-    c = C.tolist()
+    a_bar = a_bar + [0.0] * (lf - len(a_bar))
+    f = n_poly + [0.0] * (lf - len(n_poly))  # F_0 = N (E_0 = 0)
     lg = max(len(b), len(c))
-    b += [0.0] * (lg - len(b))
-    c += [0.0] * (lg - len(c))
-    gbar = [0.0] * lg  # Ḡ_0 = 0, padded with one trailing slot
+    b = b + [0.0] * (lg - len(b))
+    c = c + [0.0] * (lg - len(c))
+    gbar = [0.0] * lg  # Ḡ_0 = 0, with one trailing slot
     g_tilde: list[float] = []
     F_list: list[list[float]] = []
     Gbar_list: list[list[float]] = []
+    rf, rg = range(lf - 1), range(lg - 1)
+    b0 = b[0]
     for _ in range(n2):
-        e = f[0]  # e_{j} = f_{j,0}                                             (2.1.6a)
-        f = [f[i + 1] - e * a_bar[i + 1] for i in range(lf - 1)] + [0.0]  # (2.1.6b)
-        g = gbar[0] + e * b[0]  # g̃_j = ḡ_{j,0} + e_j b_0 (C monic)               (2.2.20)
-        gbar = [gbar[i + 1] + e * b[i + 1] - g * c[i + 1] for i in range(lg - 1)] + [0.0]
+        e = f[0]  # e_j = f_{j,0}                                               (2.1.6a)
+        f = [f[i + 1] - e * a_bar[i + 1] for i in rf]  # F_{j+1} = q(F_j - e_j Ā')  (2.1.6b)
+        f.append(0.0)
+        g = gbar[0] + e * b0  # g̃_j = ḡ_{j,0} + e_j b_0 (C monic)                  (2.2.20)
+        gbar = [gbar[i + 1] + e * b[i + 1] - g * c[i + 1] for i in rg]
+        gbar.append(0.0)  # Ḡ_{j+1} = q(Ḡ_j + e_j B - g̃_j C)                      (2.2.20)
         g_tilde.append(g)
-        F_list.append(f[: lf - 1])
-        Gbar_list.append(gbar[: lg - 1])
+        F_list.append(f)
+        Gbar_list.append(gbar)
     return g_tilde, F_list, Gbar_list
 
 
+def _singular(n1: int, n2: int, nu: int, lam: float, why: str) -> DesignError:
+    return DesignError(
+        f'G_rᵀG_r + λI is singular ({why}): the predicted outputs hardly depend on the moves; '
+        f'with dead time choose N1 beyond it, NU <= N2 - d, or λ > 0 '
+        f'(N1={n1}, N2={n2}, NU={nu}, λ={lam})'
+    )
+
+
 def _solve_h(g: list[float], n1: int, n2: int, nu: int, lam: float) -> tuple[list[float], float]:
-    """First row of ``(G_rᵀG_r + λI)^-1 G_rᵀ`` (2.1.21) and the condition number."""
+    """First row of ``(G_rᵀG_r + λI)^-1 G_rᵀ`` (2.1.21) and a condition estimate."""
     if nu == 1:
         # G_r is the column g̃_{j-1}, j = N1..N2: a scalar division (thesis after 2.1.21).
         col = g[n1 - 1 : n2]
         m = sum(x * x for x in col) + lam
-        if not m > 0:
-            msg = (
-                f'G_rᵀG_r + λI is singular (the predicted outputs do not depend on Δu(t)): '
-                f'choose N1 beyond the dead time or λ > 0 (N1={n1}, N2={n2}, λ={lam})'
-            )
-            raise DesignError(msg)
+        if not m > 1e-300:
+            raise _singular(n1, n2, nu, lam, 'zero')
         return [x / m for x in col], 1.0
-    rows = n2 - n1 + 1
-    g_arr = np.asarray(g)
-    G_r = np.zeros((rows, nu))
-    for k in range(nu):  # row j holds g̃_{j-1-k}, zero for negative index (2.1.20)
-        start = n1 - 1 - k
-        if start >= 0:
-            G_r[:, k] = g_arr[start : start + rows]
-        elif start + rows > 0:
-            G_r[-start:, k] = g_arr[: rows + start]
-    M = G_r.T @ G_r + lam * np.eye(nu)
-    cond = float(np.linalg.cond(M))
+    # Columns of G_r (2.1.20): column k holds g̃_{j-1-k} for j = N1..N2, zero below index 0.
+    cols = [
+        [g[j - 1 - k] if j - 1 - k >= 0 else 0.0 for j in range(n1, n2 + 1)] for k in range(nu)
+    ]
+    # M = G_rᵀG_r + λI (one small matrix product), then its Cholesky factor L.
+    Gr_t = np.array(cols)
+    M = (Gr_t @ Gr_t.T + lam * np.eye(nu)).tolist()
+    L = [[0.0] * nu for _ in range(nu)]
+    for r in range(nu):
+        for s in range(r + 1):
+            acc = M[r][s] - sum(L[r][k] * L[s][k] for k in range(s))
+            if r == s:
+                if not acc > 1e-300:
+                    raise _singular(n1, n2, nu, lam, 'not positive definite')
+                L[r][r] = math.sqrt(acc)
+            else:
+                L[r][s] = acc / L[s][s]
+    pivots = [L[r][r] for r in range(nu)]
+    cond = (max(pivots) / min(pivots)) ** 2
     if not cond < _COND_LIMIT:
-        msg = (
-            f'G_rᵀG_r + λI is singular (cond = {cond:.3g}): with dead time, choose N1 beyond '
-            f'it, NU <= N2 - d, or λ > 0 (N1={n1}, N2={n2}, NU={nu}, λ={lam})'
-        )
-        raise DesignError(msg)
-    first_row_inv = np.linalg.solve(M, np.eye(nu)[0])  # M symmetric: row 0 of M^-1
-    return (first_row_inv @ G_r.T).tolist(), cond
+        raise _singular(n1, n2, nu, lam, f'condition estimate {cond:.3g}')
+    # x = M^-1 e_0 (M symmetric, so x is the first row of M^-1): L z = e_0, Lᵀ x = z.
+    z = [0.0] * nu
+    for r in range(nu):
+        z[r] = ((1.0 if r == 0 else 0.0) - sum(L[r][k] * z[k] for k in range(r))) / L[r][r]
+    x = [0.0] * nu
+    for r in reversed(range(nu)):
+        x[r] = (z[r] - sum(L[k][r] * x[k] for k in range(r + 1, nu))) / L[r][r]
+    h: list[float] = (np.array(x) @ Gr_t).tolist()  # h = xᵀ G_rᵀ
+    return h, cond
+
+
+def exact_condition(design: GPCDesign, config: GPCConfig) -> float:
+    """The 2-norm condition number of ``G_rᵀG_r + λI`` by SVD (diagnostics, not the hot path)."""
+    g = np.asarray(design.g)
+    rows = config.n2 - config.n1 + 1
+    G_r = np.zeros((rows, config.nu))
+    for r, j in enumerate(range(config.n1, config.n2 + 1)):
+        for k in range(config.nu):
+            if j - 1 - k >= 0:
+                G_r[r, k] = g[j - 1 - k]
+    return float(np.linalg.cond(G_r.T @ G_r + design.lam * np.eye(config.nu)))
 
 
 def minimum_horizon(A: Poly, B: Poly, *, n_max: int = 200) -> int | None:
@@ -271,7 +340,7 @@ def minimum_horizon(A: Poly, B: Poly, *, n_max: int = 200) -> int | None:
     if abs(a1) < 1e-12 or abs(b1) < 1e-15:
         return None
     sign_kp = math.copysign(1.0, b1 / a1)
-    g, _, _ = _diophantine(A, B, _one(), _one(), _one(), n2=n_max)
+    g, _, _ = _diophantine(_conv(A.tolist(), [1.0, -1.0]), B.tolist(), [1.0], [1.0], n2=n_max)
     total = 0.0
     for n, gj in enumerate(g, start=1):
         total += gj
@@ -289,74 +358,80 @@ def design_gpc(A: Poly, B: Poly, config: GPCConfig) -> GPCDesign:
         When the law is undefined for this model: non-finite or non-monic A,
         ``B = 0``, or ``G_rᵀG_r + λI`` singular.
     """
-    A = as_poly(A, name='A')
-    B = as_poly(B, name='B')
-    if abs(A[0] - 1.0) > 1e-12:
-        msg = f'A: the model denominator must be monic, got {format_poly(A)}'
+    return _design(_as_list(A, 'A'), _as_list(B, 'B'), config, _plan(config))
+
+
+def _as_list(p: Poly | list[float], name: str) -> list[float]:
+    values = p.tolist() if isinstance(p, np.ndarray) else [float(x) for x in p]
+    if not values or not math.isfinite(math.fsum(abs(v) for v in values)):
+        msg = f'{name}: the model coefficients must be finite and non-empty, got {values!r}'
         raise DesignError(msg)
-    if not np.any(B != 0.0):
+    return values
+
+
+def _design(a: list[float], b: list[float], cfg: GPCConfig, plan: _Plan) -> GPCDesign:
+    if abs(a[0] - 1.0) > 1e-12:
+        msg = f'A: the model denominator must be monic, got {format_poly(np.array(a))}'
+        raise DesignError(msg)
+    b1 = sum(b)
+    if not any(b):
         msg = 'B: the model has no input effect (B = 0); the control law is undefined'
         raise DesignError(msg)
-    cfg = config
-    P_n = cfg.P_normalised
-    lam = cfg.lam if cfg.lam_rel is None else cfg.lam_rel * at_one(B) ** 2  # (4.3.9)
-    g, F_list, Gbar_list = _diophantine(A, B, cfg.C_c, P_n, cfg.P_d, n2=cfg.n2)
+    lam = cfg.lam if cfg.lam_rel is None else cfg.lam_rel * b1 * b1  # λ = λ_rel B̂(1)^2 (4.3.9)
+    a_bar = _conv(a, plan.pd_delta)  # Ā' = A Δ P_d
+    g, F_list, Gbar_list = _diophantine(a_bar, b, plan.c, plan.n_poly, n2=cfg.n2)
     h, cond = _solve_h(g, cfg.n1, cfg.n2, cfg.nu, lam)
-    # Σ h_j F_j, Σ h_j Ḡ_j over j = N1..N2 (2.3.14)
-    lf = len(F_list[0])
-    S = [0.0] * lf
-    lg = len(Gbar_list[0])
-    Gsum = [0.0] * lg
-    for hj, Fj, Gj in zip(h, F_list[cfg.n1 - 1 :], Gbar_list[cfg.n1 - 1 :], strict=True):
-        for i in range(lf):
-            S[i] += hj * Fj[i]
-        for i in range(lg):
-            Gsum[i] += hj * Gj[i]
+    n1 = cfg.n1
+    # S = Σ h_j F_j and Σ h_j Ḡ_j over j = N1..N2 (2.3.14)
+    S = [
+        sum(hj * F[i] for hj, F in zip(h, F_list[n1 - 1 :], strict=True))
+        for i in range(len(F_list[0]) - 1)
+    ]
+    Gsum = [
+        sum(hj * G[i] for hj, G in zip(h, Gbar_list[n1 - 1 :], strict=True))
+        for i in range(len(Gbar_list[0]) - 1)
+    ]
     h_sum = sum(h)
-    C_pd = mul(cfg.C_c, cfg.P_d)
-    T = mul(cfg.P_d, _add_shifted(cfg.C_c, np.asarray(Gsum)))  # P_d (C + q^-1 Σ h_j Ḡ_j)
-    R = h_sum * C_pd  # P_d C Σ h_j
-    V = np.zeros(1)
-    if cfg.D is not None:
-        # Feedforward (2.2.12-2.2.13): the same split with D for B; future Δv are zero.
-        d_tilde, _, Dbar_list = _diophantine(A, cfg.D, cfg.C_c, P_n, cfg.P_d, n2=cfg.n2)
-        dsum = sum(hj * d_tilde[j - 1] for hj, j in zip(h, range(cfg.n1, cfg.n2 + 1), strict=True))
-        ld = len(Dbar_list[0])
-        Dsum = [0.0] * ld
-        for hj, Dj in zip(h, Dbar_list[cfg.n1 - 1 :], strict=True):
-            for i in range(ld):
-                Dsum[i] += hj * Dj[i]
-        V = mul(cfg.P_d, _add_shifted(dsum * cfg.C_c, np.asarray(Dsum)))
-    law = RSTLaw(T=trim(T), R=trim(R), S=trim(np.asarray(S)), V=trim(V))
-    lam_start = _trace_gr(g, cfg.n1, cfg.n2, cfg.nu) / cfg.nu
+    T = _conv(plan.pd, _add_shifted_list(plan.c, Gsum))  # T = P_d (C + q^-1 Σ h_j Ḡ_j)
+    R = [h_sum * x for x in _conv(plan.c, plan.pd)]  # R = P_d C Σ h_j
+    V = [0.0]
+    if plan.d is not None:
+        # Feedforward (2.2.12-2.2.13): the same split with D in place of B; future Δv = 0,
+        # so f(t+j) gains d̃_{j-1} Δv(t) + D̄_j Δv^f(t-1).
+        d_tilde, _, Dbar_list = _diophantine(a_bar, plan.d, plan.c, plan.n_poly, n2=cfg.n2)
+        dsum = sum(hj * d_tilde[j - 1] for hj, j in zip(h, range(n1, cfg.n2 + 1), strict=True))
+        Dsum = [
+            sum(hj * D[i] for hj, D in zip(h, Dbar_list[n1 - 1 :], strict=True))
+            for i in range(len(Dbar_list[0]) - 1)
+        ]
+        V = _conv(plan.pd, _add_shifted_list([dsum * x for x in plan.c], Dsum))
     return GPCDesign(
-        law=law,
-        h=np.asarray(h),
-        g=np.asarray(g),
+        T=tuple(T),
+        R=tuple(R),
+        S=tuple(S),
+        V=tuple(V),
+        h=tuple(h),
+        g=tuple(g),
         lam=lam,
-        lam_start=lam_start,
+        lam_start=_trace_gr(g, n1, cfg.n2, cfg.nu) / cfg.nu,
         condition=cond,
     )
 
 
-def _add_shifted(head: Poly, tail: Poly) -> Poly:
-    """``head + q^-1 tail``."""
-    n = max(head.size, tail.size + 1)
-    out = np.zeros(n)
-    out[: head.size] += head
-    out[1 : 1 + tail.size] += tail
+def _add_shifted_list(head: list[float], tail: list[float]) -> list[float]:
+    """``head + q^-1 tail`` on lists."""
+    out = head + [0.0] * max(0, len(tail) + 1 - len(head))
+    for i, x in enumerate(tail):
+        out[i + 1] += x
     return out
 
 
 def _trace_gr(g: list[float], n1: int, n2: int, nu: int) -> float:
-    """``trace(G_rᵀG_r)``: column k sums g̃_{j-1-k}^2 over j = N1..N2."""
-    total = 0.0
-    for k in range(nu):
-        for j in range(n1, n2 + 1):
-            idx = j - 1 - k
-            if idx >= 0:
-                total += g[idx] * g[idx]
-    return total
+    """``trace(G_rᵀG_r)``: column k sums g̃_{j-1-k}^2 over j = N1..N2 (prefix sums)."""
+    prefix = [0.0]
+    for x in g[:n2]:
+        prefix.append(prefix[-1] + x * x)
+    return sum(prefix[n2 - k] - prefix[max(n1 - 1 - k, 0)] for k in range(nu))
 
 
 # ------------------------------------------------------------------------------------------
@@ -526,7 +601,8 @@ class GPCController:
             prefilter=(config.fsp_num, config.fsp_den),
             u0=u0,
         )
-        self._model: tuple[Poly, Poly] | None = None
+        self._model: tuple[list[float], list[float]] | None = None
+        self._plan = _plan(config)
         self._design: GPCDesign | None = None
         self._design_error = ''
         self._n_min: int | None = None
@@ -550,24 +626,28 @@ class GPCController:
     def set_model(self, A: Poly, B: Poly) -> bool:
         """Redesign for the model; on a :class:`DesignError` keep the last law and report it."""
         try:
-            design = design_gpc(A, B, self._config)
-        except (DesignError, ValueError) as exc:
+            a, b = _as_list(A, 'A'), _as_list(B, 'B')
+            design = _design(a, b, self._config, self._plan)
+        except DesignError as exc:
             self._design_error = str(exc)
             return False
-        self._model = (np.asarray(A, dtype=float), np.asarray(B, dtype=float))
+        self._model = (a, b)
+        self._install(design)
+        return True
+
+    def _install(self, design: GPCDesign) -> None:
         self._design = design
         self._design_error = ''
         self._n_min = None
-        self._runtime.set_law(design.law)
-        return True
+        self._runtime.set_coefficients(design.T, design.R, design.S, design.V)
 
     def retune(self, config: GPCConfig) -> None:
         """Apply a new tuning from the next sample on, keeping the signal history."""
+        plan = _plan(config)
         if self._model is not None:
-            design = design_gpc(self._model[0], self._model[1], config)
-            self._design = design
-            self._runtime.set_law(design.law)
+            self._install(_design(self._model[0], self._model[1], config, plan))
         self._config = config
+        self._plan = plan
         self._runtime.set_limits(config.limits)
         self._runtime.set_prefilter((config.fsp_num, config.fsp_den))
 
@@ -594,10 +674,10 @@ class GPCController:
         cfg = self._config
         future = np.full(cfg.n2, w_future[-1] if w_future.size else w)
         future[: min(cfg.n2, w_future.size)] = w_future[: cfg.n2]
-        h_sum = float(np.sum(design.h))
+        h_sum = sum(design.h)
         if h_sum == 0.0:
             return None
-        return float(design.h @ future[cfg.n1 - 1 : cfg.n2]) / h_sum
+        return float(np.asarray(design.h) @ future[cfg.n1 - 1 : cfg.n2]) / h_sum
 
     # -- operator interface ---------------------------------------------------------------
     def set_mode(self, mode: Mode, manual_output: float | None = None) -> None:
@@ -617,16 +697,16 @@ class GPCController:
     def diagnostics(self) -> GPCDiagnostics:
         d = self._design
         if d is not None and self._model is not None and self._n_min is None:
-            self._n_min = minimum_horizon(*self._model)
+            self._n_min = minimum_horizon(np.array(self._model[0]), np.array(self._model[1]))
         return GPCDiagnostics(
             lam=d.lam if d else math.nan,
             lam_start=d.lam_start if d else math.nan,
             n_min=self._n_min,
             condition=d.condition if d else math.nan,
             design_error=self._design_error,
-            T=tuple(d.law.T.tolist()) if d else (),
-            R=tuple(d.law.R.tolist()) if d else (),
-            S=tuple(d.law.S.tolist()) if d else (),
+            T=d.T if d else (),
+            R=d.R if d else (),
+            S=d.S if d else (),
         )
 
 
