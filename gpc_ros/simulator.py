@@ -126,7 +126,7 @@ def apply_changes(config: Any, changes: Mapping[str, object]) -> Any:
     This is the one place where a settings change (from a schedule, a supervisor or a ROS
     parameter) becomes a new validated config.
     """
-    if not is_dataclass(config):
+    if not is_dataclass(config) or isinstance(config, type):
         msg = f'config: expected a dataclass config, got {type(config).__name__}'
         raise TypeError(msg)
     names = {f.name for f in fields(config)}
@@ -159,7 +159,7 @@ class Record:
 
     @property
     def time_s(self) -> npt.NDArray[np.float64]:
-        return np.arange(self.y.size) * self.sample_time_s
+        return np.arange(self.y.size, dtype=float) * self.sample_time_s
 
 
 class ClosedLoop:
