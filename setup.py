@@ -23,8 +23,15 @@ setup(
     extras_require={
         # The ROS 2 Jazzy wheels from PyPI; a full ROS 2 install provides these itself.
         'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces', 'ros-jazzy-std-msgs'],
-        'test': ['pytest', 'pytest-xdist', 'hypothesis', 'ruff', 'mypy', 'types-PyYAML',
-                 'colcon-common-extensions'],
+        'test': [
+            'pytest',
+            'pytest-xdist',
+            'hypothesis',
+            'ruff',
+            'mypy',
+            'types-PyYAML',
+            'colcon-common-extensions',
+        ],
     },
     zip_safe=True,
     maintainer='gpc_ros developers',

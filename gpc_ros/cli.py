@@ -14,6 +14,7 @@ from collections.abc import Sequence
 
 # (subcommand module, help) in the order shown by --help.
 _SUBCOMMANDS: tuple[str, ...] = (
+    'gpc_ros.cli_analyze',
 )
 
 
