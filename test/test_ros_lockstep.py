@@ -26,7 +26,9 @@ class Recording:
         self.diagnostics: list[DiagnosticStatus] = []
         for topic in topics:
             obs.node.create_subscription(Float64, topic, self._receiver(topic), lockstep_qos())
-        obs.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 100)
+        obs.node.create_subscription(
+            DiagnosticArray, '/diagnostics', self._on_diag, lockstep_qos(100)
+        )
 
     def _receiver(self, topic: str) -> Any:
         def receive(msg: Float64) -> None:

@@ -308,7 +308,8 @@ class LockstepPlantDriver:
         self.collector = SampleCollector(node, inputs, None)
         qos = lockstep_qos()
         self._clock_pub = node.create_publisher(ClockMsg, '/clock', qos)
-        self._diag_pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        # Transient local: a late observer still sees the last reports (the final statistics).
+        self._diag_pub = node.create_publisher(DiagnosticArray, '/diagnostics', lockstep_qos(100))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._published_at = 0.0
         self._created_at = time.monotonic()

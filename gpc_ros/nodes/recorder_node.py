@@ -1,0 +1,238 @@
+# mypy: disable-error-code="no-untyped-call"
+# (rclpy ships py.typed but leaves many functions unannotated.)
+"""Recorder node: a rosbag2 (Jazzy, metadata version 9, MCAP storage) bag of the run.
+
+Parameters (all read-only, ``recorder`` node):
+
+``bag_path`` (string, required)
+    The bag directory to create; an existing path is an error (exit code 1), never overwritten.
+``topics`` (string array, default ``['/clock', 'y', 'u']``)
+    Topics to record, each ``name`` (type discovered from the graph) or
+    ``name:pkg/msg/Type``. ``/parameter_events`` is always recorded.
+``snapshot_nodes`` (string array, default ``[]``)
+    Nodes whose parameters are stored at the start; empty: every node visible
+    ``snapshot_delay_s`` after the start.
+``snapshot_delay_s`` (double, 0.5), ``qos_depth`` (integer, 1000), ``flush_period_s`` (double,
+    1.0: close the pending MCAP chunk and flush the file this often; 0: only at the end).
+
+Bag layout: ``<bag_path>/metadata.yaml`` (rosbag2 version 9, storage identifier ``mcap``) and
+``<bag_path>/<name>.mcap``; messages are the raw CDR bytes received (``raw=True``), stamped with
+the wall-clock receive time in ns. ``/gpc/param_snapshot`` (std_msgs/String) holds one message
+per snapshot node: the YAML of ``{'/node': {'ros__parameters': {...}}}``, loadable as a params
+file; later changes are on ``/parameter_events``. SIGINT and SIGTERM close the bag cleanly.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
+from rclpy.task import Future
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+from std_msgs.msg import String
+
+from gpc_ros.nodes.common import run_node
+from gpc_ros.nodes.param_tools import params_yaml, to_python
+from gpc_ros.nodes.params import ConfigParameters
+
+SNAPSHOT_TOPIC = '/gpc/param_snapshot'
+PARAMETER_EVENTS = '/parameter_events'
+
+
+@dataclass(frozen=True, slots=True)
+class RecorderConfig:
+    """What to record and where."""
+
+    bag_path: str = field(default='', metadata={'doc': 'bag directory', 'read_only': True})
+    topics: tuple[str, ...] = field(
+        default=('/clock', 'y', 'u'),
+        metadata={'doc': 'topics, name or name:pkg/msg/Type', 'read_only': True},
+    )
+    snapshot_nodes: tuple[str, ...] = field(
+        default=(), metadata={'doc': 'nodes to snapshot (empty: all)', 'read_only': True}
+    )
+    snapshot_delay_s: float = field(default=0.5, metadata={'read_only': True})
+    qos_depth: int = field(default=1000, metadata={'read_only': True, 'range': (1, 100000)})
+    flush_period_s: float = field(default=1.0, metadata={'read_only': True})
+
+    def __post_init__(self) -> None:
+        for name in ('snapshot_delay_s', 'flush_period_s'):
+            if not getattr(self, name) >= 0.0:
+                msg = f'{name}: must be >= 0, got {getattr(self, name)!r}'
+                raise ValueError(msg)
+
+
+def message_class(msgtype: str) -> Any:
+    """``'std_msgs/msg/Float64'`` -> the rclpy message class."""
+    package, kind, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{package}.{kind}'), name)
+
+
+class RecorderNode(Node):
+    """Record topics (raw CDR) and parameter snapshots into a new bag."""
+
+    def __init__(self) -> None:
+        super().__init__('recorder')
+        self.params = ConfigParameters(self, RecorderConfig())
+        config = self.params.config
+        self.config = config
+        if not config.bag_path:
+            msg = "bag_path: required (-p bag_path:=bags/run1), got ''"
+            raise ValueError(msg)
+        path = Path(config.bag_path)
+        if path.exists():
+            msg = f'bag path {path} exists already; not overwriting (choose a new bag_path)'
+            raise FileExistsError(msg)
+        self.typestore = get_typestore(Stores.ROS2_JAZZY)
+        self.writer: Writer | None = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self.writer.open()
+        self.connections: dict[str, Any] = {}
+        self.counts: dict[str, int] = {}
+        self.subscriptions_: list[Any] = []
+        self.pending: dict[str, str | None] = {}
+        for entry in config.topics:
+            name, _, msgtype = entry.partition(':')
+            self.pending[self.resolve_topic_name(name)] = msgtype or None
+        self.pending.pop(PARAMETER_EVENTS, None)
+        self._subscribe(
+            PARAMETER_EVENTS, 'rcl_interfaces/msg/ParameterEvent', QoSProfile(depth=1000)
+        )
+        self.snapshot_conn = self.writer.add_connection(
+            SNAPSHOT_TOPIC, 'std_msgs/msg/String', typestore=self.typestore
+        )
+        self.snapshots: dict[str, str] = {}
+        self._param_clients: dict[str, AsyncParameterClient] = {}
+        self._started = time.monotonic()
+        self._discovery = self.create_timer(0.05, self._discover)
+        self._snapshot_timer = self.create_timer(0.1, self._snapshot)
+        if config.flush_period_s > 0:
+            self.create_timer(config.flush_period_s, self.flush)
+        self.get_logger().info(f'recording into {path}')
+
+    # -- topics -----------------------------------------------------------------------------
+    def _qos_for(self, topic: str) -> QoSProfile:
+        """Match the publishers: transient local/reliable only if every publisher offers it."""
+        infos = self.get_publishers_info_by_topic(topic)
+        reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
+        durable = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+        return QoSProfile(
+            depth=self.config.qos_depth,
+            reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE,
+        )
+
+    def _subscribe(self, topic: str, msgtype: str, qos: QoSProfile) -> None:
+        if self.writer is None:
+            return
+        try:
+            connection = self.writer.add_connection(topic, msgtype, typestore=self.typestore)
+            cls = message_class(msgtype)
+        except Exception as exc:
+            self.get_logger().error(f'cannot record {topic} ({msgtype}): {exc}')
+            return
+        self.connections[topic] = connection
+        self.counts[topic] = 0
+
+        def write(data: bytes) -> None:
+            if self.writer is not None:
+                self.writer.write(connection, time.time_ns(), data)
+                self.counts[topic] += 1
+
+        self.subscriptions_.append(self.create_subscription(cls, topic, write, qos, raw=True))
+
+    def _discover(self) -> None:
+        if not self.pending:
+            self._discovery.cancel()
+            return
+        graph = dict(self.get_topic_names_and_types())
+        for topic, msgtype in list(self.pending.items()):
+            known = msgtype or next(iter(graph.get(topic, [])), None)
+            if known is None or (msgtype is None and not self.count_publishers(topic)):
+                continue
+            del self.pending[topic]
+            self._subscribe(topic, known, self._qos_for(topic))
+
+    # -- parameter snapshot -----------------------------------------------------------------
+    def _snapshot(self) -> None:
+        if time.monotonic() - self._started < self.config.snapshot_delay_s:
+            return
+        self._snapshot_timer.cancel()
+        me = self.get_fully_qualified_name()
+        names = list(self.config.snapshot_nodes) or [
+            (ns.rstrip('/') + '/' + n) for n, ns in self.get_node_names_and_namespaces()
+        ]
+        for name in names:
+            full = '/' + name.lstrip('/')
+            if full != me and full not in self._param_clients:
+                self._param_clients[full] = AsyncParameterClient(self, full)
+        self._snapshot_timer = self.create_timer(0.05, self._request_snapshots)
+
+    def _request_snapshots(self) -> None:
+        for name, client in list(self._param_clients.items()):
+            if client.services_are_ready():
+                del self._param_clients[name]
+                client.list_parameters(callback=self._listed(name, client))
+        if not self._param_clients:
+            self._snapshot_timer.cancel()
+
+    def _listed(self, name: str, client: AsyncParameterClient) -> Any:
+        def listed(future: Future) -> None:
+            names = list(future.result().result.names)
+            client.get_parameters(names, callback=self._got(name, names))
+
+        return listed
+
+    def _got(self, name: str, names: Sequence[str]) -> Any:
+        def got(future: Future) -> None:
+            values = {n: to_python(v) for n, v in zip(names, future.result().values, strict=True)}
+            text = params_yaml(name, values)
+            self.snapshots[name] = text
+            if self.writer is not None:
+                data = serialize_message(String(data=text))
+                self.writer.write(self.snapshot_conn, time.time_ns(), data)
+
+        return got
+
+    # -- file -------------------------------------------------------------------------------
+    def flush(self) -> None:
+        """Close the pending MCAP chunk and flush the file (bounds what SIGKILL can lose).
+
+        Relies on rosbags 0.11's ``McapWriter`` (``close_chunk``, ``bio``); a no-op otherwise.
+        """
+        storage = getattr(self.writer, 'storage', None)
+        chunk = getattr(storage, 'chunk', None)
+        if storage is None or chunk is None or not getattr(chunk, 'msgs', None):
+            return
+        storage.close_chunk()
+        storage.bio.flush()
+
+    def close(self) -> None:
+        """Write the summary and metadata.yaml; safe to call twice."""
+        if self.writer is not None:
+            writer, self.writer = self.writer, None
+            writer.close()
+            total = sum(self.counts.values())
+            self.get_logger().info(f'closed {writer.path} with {total} messages')
+
+    def destroy_node(self) -> None:
+        self.close()
+        super().destroy_node()
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Console script ``recorder``: ``recorder --ros-args -p bag_path:=bags/run1``."""
+    return run_node(RecorderNode, sys.argv if args is None else args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,141 @@
+"""Recorder node: a rosbag2 v9 MCAP bag, readable by rosbags and mcap after SIGINT/SIGTERM."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from ros_helpers import VENV_BIN, observer, process_group, ros_env, wait_until
+from test_ros_lockstep import ECHO, Recording
+
+from gpc_ros.nodes.echo_demo import EchoControllerConfig, EchoPlantConfig, simulate
+
+rosbags_highlevel = pytest.importorskip('rosbags.highlevel')
+mcap_reader = pytest.importorskip('mcap.reader')
+mcap_ros2_decoder = pytest.importorskip('mcap_ros2.decoder')
+
+
+def _read_bag(bag: Path) -> dict[str, list[object]]:
+    from rosbags.typesys import Stores, get_typestore
+
+    messages: dict[str, list[object]] = {}
+    with rosbags_highlevel.AnyReader(
+        [bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)
+    ) as reader:
+        for connection, _, raw in reader.messages():
+            msg = reader.deserialize(raw, connection.msgtype)
+            messages.setdefault(connection.topic, []).append(msg)
+    return messages
+
+
+def test_records_echo_loop_snapshot_and_parameter_events(
+    ros_domain_id: int, tmp_path: Path
+) -> None:
+    samples = 300
+    bag = tmp_path / 'run1'
+    with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
+        rec = Recording(obs, ())
+        recorder = group.start(
+            'recorder',
+            [
+                str(VENV_BIN / 'recorder'),
+                '--ros-args',
+                '-p',
+                f'bag_path:={bag}',
+                '-p',
+                "topics:=['/clock', 'y', 'u', '/diagnostics']",
+                '-p',
+                'snapshot_nodes:=[echo_plant, echo_controller]',
+            ],
+        )
+        group.start_module('controller', ECHO, 'controller')
+        group.start_module(
+            'plant',
+            ECHO,
+            'plant',
+            '--ros-args',
+            '-p',
+            f'lockstep.max_samples:={samples}',
+            '-p',
+            'lockstep.wait_for_nodes:=[echo_controller, recorder]',
+            '-p',
+            "lockstep.wait_for_subscribers:=['y:2', 'u:2', '/clock:1']",
+        )
+        try:
+            wait_until(lambda: rec.finished() is not None, 30.0, 'the plant to finish')
+        except BaseException:
+            print(group.outputs(), obs.node_names())
+            raise
+        client = AsyncParameterClient(obs.node, 'echo_controller')
+        assert client.wait_for_services(timeout_sec=10.0)
+        future = client.set_parameters([Parameter('setpoint', value=3.0)])
+        wait_until(future.done, 10.0, 'the parameter set')
+        time.sleep(0.5)  # the recorder's snapshot and last messages
+        assert recorder.stop() == 0, group.outputs()
+        assert not recorder.killed
+
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['version'] == 9
+    assert meta['storage_identifier'] == 'mcap'
+    messages = _read_bag(bag)
+    ys, us = simulate(samples, EchoPlantConfig(), EchoControllerConfig())
+    assert [m.data for m in messages['/y']] == pytest.approx(ys, abs=1e-12, rel=0)
+    assert [m.data for m in messages['/u']][:samples] == pytest.approx(us, abs=1e-12, rel=0)
+    clock = [m.clock.sec * 10**9 + m.clock.nanosec for m in messages['/clock']]
+    assert clock == [round(t * 0.1e9) for t in range(samples + 1)]
+    snapshots = {
+        node: doc[node]['ros__parameters']
+        for doc in (yaml.safe_load(m.data) for m in messages['/gpc/param_snapshot'])
+        for node in doc
+    }
+    assert snapshots['/echo_controller']['setpoint'] == 1.0
+    assert snapshots['/echo_plant']['lockstep']['max_samples'] == samples
+    changed = [
+        (e.node, p.name, p.value.double_value)
+        for e in messages['/parameter_events']
+        for p in e.changed_parameters
+    ]
+    assert ('/echo_controller', 'setpoint', 3.0) in changed
+
+    # the mcap library reads the same file
+    (mcap_file,) = bag.glob('*.mcap')
+    with mcap_file.open('rb') as f:
+        reader = mcap_reader.make_reader(f, decoder_factories=[mcap_ros2_decoder.DecoderFactory()])
+        assert reader.get_header().profile == 'ros2'
+        y_mcap = [m.data for _, ch, _, m in reader.iter_decoded_messages() if ch.topic == '/y']
+    assert y_mcap == [m.data for m in messages['/y']]
+
+
+def test_sigterm_closes_the_bag_and_existing_path_is_an_error(
+    ros_domain_id: int, tmp_path: Path
+) -> None:
+    bag = tmp_path / 'empty'
+    with process_group(ros_domain_id, tmp_path) as group:
+        recorder = group.start(
+            'recorder', [str(VENV_BIN / 'recorder'), '--ros-args', '-p', f'bag_path:={bag}']
+        )
+        wait_until((bag / 'empty.mcap').exists, 15.0, 'the bag file')
+        time.sleep(0.3)
+        recorder.popen.send_signal(signal.SIGTERM)
+        assert recorder.popen.wait(timeout=10) == 0, group.outputs()
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['version'] == 9
+    _read_bag(bag)
+
+    result = subprocess.run(
+        [str(VENV_BIN / 'recorder'), '--ros-args', '-p', f'bag_path:={bag}'],
+        env=ros_env(ros_domain_id, tmp_path),
+        capture_output=True,
+        text=True,
+        timeout=30,
+        check=False,
+    )
+    assert result.returncode == 1
+    assert str(bag) in result.stderr
+    assert 'exists' in result.stderr
