@@ -18,7 +18,7 @@ def _models(na: int, nb: int, count: int = 64) -> list[tuple[Poly, Poly]]:
     out = []
     for _ in range(count):
         poles = rng.uniform(0.3, 0.9, na)
-        A = np.poly(poles)
+        A = np.asarray(np.poly(poles), dtype=np.float64)
         B = rng.uniform(0.05, 0.2, nb + 1)
         out.append((A, B))
     return out
@@ -40,8 +40,14 @@ def _gpc_step(config: GPCConfig, na: int, nb: int) -> tuple[float, float]:
         i = state['i'] = (state['i'] + 1) % len(models)
         A, B = models[i]
         law = reference_design(
-            A, B, C=config.C_c, P=config.P_normalised, n1=config.n1, n2=config.n2,
-            nu=config.nu, lam=config.lam,
+            A,
+            B,
+            C=config.C_c,
+            P=config.P_normalised,
+            n1=config.n1,
+            n2=config.n2,
+            nu=config.nu,
+            lam=config.lam,
         )
         reference_move(law, hist + 1.0, hist + 0.5, hist)
 
@@ -52,21 +58,40 @@ def run() -> list[Row]:
     rows: list[Row] = []
     cases = [
         ('GPC OH step (na=1, nb=0, N2=10)', GPCConfig(n2=10), 1, 0),
-        ('GPC DMF step (na=2, nb=2, N2=10, NU=3)',
-         GPCConfig(n2=10, nu=3, P=np.array([1.0, -0.8]), C_c=np.array([1.0, -1.6, 0.64])), 2, 2),
+        (
+            'GPC DMF step (na=2, nb=2, N2=10, NU=3)',
+            GPCConfig(n2=10, nu=3, P=np.array([1.0, -0.8]), C_c=np.array([1.0, -1.6, 0.64])),
+            2,
+            2,
+        ),
     ]
     for name, cfg, na, nb in cases:
         ours, ref = _gpc_step(cfg, na, nb)
-        rows.append({'name': name, 'value': ours * 1e6, 'unit': 'us', 'baseline': ref * 1e6,
-                     'baseline_name': 'numpy, one Diophantine per horizon', 'goal': '< 50 us'})
+        rows.append(
+            {
+                'name': name,
+                'value': ours * 1e6,
+                'unit': 'us',
+                'baseline': ref * 1e6,
+                'baseline_name': 'numpy, one Diophantine per horizon',
+                'goal': '< 50 us',
+            }
+        )
     # Design cost against N2 (goal: linear).
     n2s = [10, 20, 40, 80, 160]
     times = [_gpc_step(GPCConfig(n2=n), 1, 0)[0] for n in n2s]
     slope = float(np.polyfit(np.log(n2s), np.log(times), 1)[0])
-    rows.append({'name': 'GPC OH step cost exponent in N2 (10..160)', 'value': slope,
-                 'unit': 'log-log slope', 'baseline': 1.0, 'baseline_name': 'linear',
-                 'goal': '<= 1.1 (linear)',
-                 'detail': {str(n): t * 1e6 for n, t in zip(n2s, times, strict=True)}})
+    rows.append(
+        {
+            'name': 'GPC OH step cost exponent in N2 (10..160)',
+            'value': slope,
+            'unit': 'log-log slope',
+            'baseline': 1.0,
+            'baseline_name': 'linear',
+            'goal': '<= 1.1 (linear)',
+            'detail': {str(n): t * 1e6 for n, t in zip(n2s, times, strict=True)},
+        }
+    )
     rows.extend(_pp_pid_rows())
     return rows
 
@@ -94,9 +119,14 @@ def _pp_pid_rows() -> list[Row]:
         reference_move(law, hist + 1.0, hist + 0.5, hist)
 
     rows: list[Row] = [
-        {'name': 'PP step (na=1, nb=6)', 'value': median_seconds(ours) * 1e6, 'unit': 'us',
-         'baseline': median_seconds(reference) * 1e6,
-         'baseline_name': 'numpy Sylvester + np.linalg.inv', 'goal': '< 50 us'}
+        {
+            'name': 'PP step (na=1, nb=6)',
+            'value': median_seconds(ours) * 1e6,
+            'unit': 'us',
+            'baseline': median_seconds(reference) * 1e6,
+            'baseline_name': 'numpy Sylvester + np.linalg.inv',
+            'goal': '< 50 us',
+        }
     ]
     pid = PIDController(PIDConfig(K_c=1.0, tau_i_s=10.0, tau_d_s=1.0, sample_time_s=1.0))
     law = pid.law
@@ -104,7 +134,14 @@ def _pp_pid_rows() -> list[Row]:
     def pid_ref() -> None:
         reference_move(law, hist + 1.0, hist + 0.5, hist)
 
-    rows.append({'name': 'PID step', 'value': median_seconds(lambda: pid.step(1.0, 0.5)) * 1e6,
-                 'unit': 'us', 'baseline': median_seconds(pid_ref) * 1e6,
-                 'baseline_name': 'numpy dot products', 'goal': '-'})
+    rows.append(
+        {
+            'name': 'PID step',
+            'value': median_seconds(lambda: pid.step(1.0, 0.5)) * 1e6,
+            'unit': 'us',
+            'baseline': median_seconds(pid_ref) * 1e6,
+            'baseline_name': 'numpy dot products',
+            'goal': '-',
+        }
+    )
     return rows

@@ -17,7 +17,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-SUITES = ('benchmarks.bench_control',)
+SUITES = ('benchmarks.bench_control', 'benchmarks.bench_sim', 'benchmarks.bench_stack')
 
 
 def main() -> int:
@@ -30,16 +30,26 @@ def main() -> int:
         if args.only and args.only not in suite:
             continue
         print(f'running {suite} ...', file=sys.stderr, flush=True)
-        rows.extend(importlib.import_module(suite).run())
+        try:
+            module = importlib.import_module(suite)
+        except ModuleNotFoundError as exc:
+            print(f'  skipped: {exc}', file=sys.stderr)
+            continue
+        rows.extend(module.run())
     print(f'\n{"benchmark":58} {"value":>12} {"baseline":>12} {"ratio":>7}  goal')
     for r in rows:
         value, base = float(r['value']), float(r['baseline'])  # type: ignore[arg-type]
         ratio = base / value if value else float('nan')
-        print(f'{r["name"]:58} {value:10.3g} {r["unit"]!s:>1} {base:10.3g}   {ratio:6.2f}x  '
-              f'{r["goal"]}  (baseline: {r["baseline_name"]})')
+        print(
+            f'{r["name"]:58} {value:10.3g} {r["unit"]!s:>1} {base:10.3g}   {ratio:6.2f}x  '
+            f'{r["goal"]}  (baseline: {r["baseline_name"]})'
+        )
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    meta = {'python': platform.python_version(), 'machine': platform.machine(),
-            'time': time.strftime('%Y-%m-%dT%H:%M:%S')}
+    meta = {
+        'python': platform.python_version(),
+        'machine': platform.machine(),
+        'time': time.strftime('%Y-%m-%dT%H:%M:%S'),
+    }
     args.out.write_text(json.dumps({'meta': meta, 'results': rows}, indent=2))
     print(f'\nwrote {args.out}', file=sys.stderr)
     return 0
