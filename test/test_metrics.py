@@ -1,0 +1,126 @@
+"""Performance measures against hand-computed step responses and closed forms."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gpc_ros.metrics import (
+    REGULATORY,
+    RISE_FRACTION,
+    STEP,
+    format_table,
+    segment_metrics,
+    segments,
+)
+
+
+def _first_order(n: int, k0: int, tau_samples: int, w0: float, w1: float) -> np.ndarray:
+    """y = w0 before k0, then w0 + Δ (1 - exp(-(k - k0) Ts / τ)), τ = tau_samples Ts."""
+    k = np.arange(n)
+    a = math.exp(-1.0 / tau_samples)
+    rel = np.where(k >= k0, 1.0 - a ** np.maximum(k - k0, 0), 0.0)
+    return w0 + (w1 - w0) * rel
+
+
+def test_segmentation_from_the_setpoint_sequence() -> None:
+    w = np.array([0.0] * 5 + [1.0] * 5 + [1.0] * 3 + [-2.0] * 4)
+    segs = segments(w, breaks=[12])
+    assert [(s.kind, s.start, s.stop, s.setpoint, s.step) for s in segs] == [
+        (REGULATORY, 0, 5, 0.0, 0.0),
+        (STEP, 5, 12, 1.0, 1.0),
+        (REGULATORY, 12, 13, 1.0, 0.0),
+        (STEP, 13, 17, -2.0, -3.0),
+    ]
+    assert segments([]) == []
+    with pytest.raises(ValueError, match='breaks'):
+        segments(w, breaks=[17])
+
+
+def test_first_order_rise_time_is_tau_without_overshoot() -> None:
+    ts, tau_samples, k0, n = 0.5, 20, 10, 400
+    w = np.where(np.arange(n) >= k0, 3.0, 1.0)
+    y = _first_order(n, k0, tau_samples, 1.0, 3.0)
+    regulatory, step = segment_metrics(y, w, np.zeros(n), ts)
+    assert regulatory.kind == REGULATORY and math.isnan(regulatory.overshoot)
+    assert regulatory.iae == 0.0
+    assert step.kind == STEP and step.step == 2.0
+    assert step.rise_time_s == tau_samples * ts  # exactly τ, on the right sample
+    assert step.overshoot == 0.0
+    # 2 % band: the first k with exp(-k/τ) <= 0.02, i.e. k = ceil(τ ln 50).
+    assert step.settling_time_s == math.ceil(tau_samples * math.log(50.0)) * ts
+    # Downward step: the same numbers by symmetry.
+    down = segment_metrics(-y, -w, np.zeros(n), ts)[1]
+    assert down.rise_time_s == step.rise_time_s
+    assert down.settling_time_s == step.settling_time_s
+
+
+def test_rise_level_is_one_minus_inverse_e() -> None:
+    assert pytest.approx(1.0 - 1.0 / math.e, rel=1e-15) == RISE_FRACTION
+
+
+def test_second_order_overshoot_matches_damping() -> None:
+    zeta, wn = 0.3, 2.0
+    wd = wn * math.sqrt(1.0 - zeta**2)
+    ts = (math.pi / wd) / 200.0  # the peak time π/ωd falls on a sample
+    n, k0 = 2000, 1
+    t = np.maximum(np.arange(n) - k0, 0) * ts
+    phi = math.acos(zeta)
+    y = 1.0 - np.exp(-zeta * wn * t) * np.sin(wd * t + phi) / math.sqrt(1.0 - zeta**2)
+    y[:k0] = 0.0
+    w = np.where(np.arange(n) >= k0, 1.0, 0.0)
+    step = segment_metrics(y, w, np.zeros(n), ts)[1]
+    expected = math.exp(-math.pi * zeta / math.sqrt(1.0 - zeta**2))
+    assert step.overshoot == pytest.approx(expected, rel=1e-9)
+    # Settling: the 2 % envelope bound exp(-ζωn t)/√(1-ζ²) <= 0.02 is an upper bound.
+    envelope = -math.log(0.02 * math.sqrt(1.0 - zeta**2)) / (zeta * wn)
+    assert 0.5 * envelope < step.settling_time_s <= envelope + ts
+
+
+def test_integral_errors_of_an_exponential_in_closed_form() -> None:
+    # e(k) = E a^k over N samples: IAE = Ts E (1 - a^N)/(1 - a), ISE = Ts E² (1 - a^2N)/(1 - a²),
+    # ITAE = Ts² E Σ_{k<N} k a^k = Ts² E a (1 - N a^(N-1) + (N-1) a^N) / (1 - a)².
+    ts, a, size, n = 0.2, 0.9, 2.0, 60
+    k = np.arange(n)
+    w = np.full(n, 5.0)
+    y = w - size * a**k
+    (reg,) = segment_metrics(y, w, np.zeros(n), ts)
+    assert reg.iae == pytest.approx(ts * size * (1 - a**n) / (1 - a), rel=1e-12)
+    assert reg.ise == pytest.approx(ts * size**2 * (1 - a ** (2 * n)) / (1 - a**2), rel=1e-12)
+    itae = ts**2 * size * a * (1 - n * a ** (n - 1) + (n - 1) * a**n) / (1 - a) ** 2
+    assert reg.itae == pytest.approx(itae, rel=1e-12)
+    assert reg.peak_error == size
+
+
+def test_control_variance_and_total_variation() -> None:
+    w = np.array([0.0, 0.0, 1.0, 1.0, 1.0])
+    u = np.array([0.0, 0.0, 4.0, 2.0, 3.0])
+    first, step = segment_metrics(np.zeros(5), w, u, 1.0)
+    assert first.u_variance == 0.0 and first.u_total_variation == 0.0
+    assert step.u_variance == pytest.approx(np.var([4.0, 2.0, 3.0]))
+    assert step.u_total_variation == 4.0 + 2.0 + 1.0  # the move into the segment counts
+
+
+def test_unsettled_and_never_risen_are_nan() -> None:
+    w = np.array([0.0, 1.0, 1.0, 1.0])
+    (_, step) = segment_metrics(np.array([0.0, 0.1, 0.2, 0.3]), w, np.zeros(4), 1.0)
+    assert math.isnan(step.rise_time_s) and math.isnan(step.settling_time_s)
+    table = format_table([step])
+    assert 'step' in table and table.splitlines()[2].split()[-4] == '-'
+
+
+@pytest.mark.parametrize(
+    ('kwargs', 'match'),
+    [
+        ({'y': [0.0, 1.0], 'w': [0.0], 'u': [0.0]}, 'equal lengths'),
+        ({'y': [0.0], 'w': [0.0], 'u': [math.nan]}, 'u: contains'),
+        ({'y': [0.0], 'w': [0.0], 'u': [0.0], 'sample_time_s': 0.0}, 'sample_time_s'),
+        ({'y': [0.0], 'w': [0.0], 'u': [0.0], 'settling_band': 1.5}, 'settling_band'),
+    ],
+)
+def test_validation(kwargs: dict[str, object], match: str) -> None:
+    args = {'sample_time_s': 1.0, **kwargs}
+    with pytest.raises(ValueError, match=match):
+        segment_metrics(**args)  # type: ignore[arg-type]
