@@ -1,0 +1,445 @@
+"""Bags of a run as numpy arrays, and the in-process record as a bag (ROS-free: rosbags only).
+
+Reading (:func:`read_bag`): a rosbag2 bag directory (any storage rosbags reads) or a single
+``.mcap`` file becomes one :class:`TopicSeries` per topic: ``std_msgs/Float64`` -> a 1-D array,
+``std_msgs/Float64MultiArray`` -> a 2-D array (one row per message, NaN-padded to the widest)
+with the column labels of the layout, ``std_msgs/String`` -> a list of str, anything else -> a
+list of the deserialised messages.
+
+Alignment on the sample clock: message ``i`` on ``/clock`` is sample ``i`` (its value is
+``i Ts``). The lock-step protocol sends one message per sample on every per-sample topic and the
+position in the stream is the sample (see :mod:`gpc_ros.nodes.lockstep`); the receive stamps of
+different publishers race each other, so they cannot be used for these. A numeric topic is taken
+as per-sample when its message count is within :data:`PER_SAMPLE_SLACK` of the ``/clock``
+count (a run stopped by SIGINT may miss the answers to the last samples); its message ``i`` is
+sample ``i``. Every other topic is aligned by receive stamp: a message belongs to the last
+``/clock`` sample recorded at or before it.
+
+Writing (:func:`write_record`): a :class:`gpc_ros.simulator.Record` becomes the bag the node
+stack records: rosbag2 metadata version 9, MCAP storage, the same topic names and types
+(:data:`RECORD_TOPICS`), ``/clock`` at ``t Ts``, log stamps ``start_ns + t Ts`` (the messages
+of sample ``t`` share its stamp, ``/clock`` first), and one ``/gpc/param_snapshot`` String per
+node, the YAML of ``{'/node': {'ros__parameters': {...}}}`` (loadable as a params file).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import time
+from collections.abc import Collection, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import yaml
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+from gpc_ros.simulator import Record
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+CLOCK = '/clock'
+SNAPSHOT_TOPIC = '/gpc/param_snapshot'
+FLOAT64 = 'std_msgs/msg/Float64'
+MULTI_ARRAY = 'std_msgs/msg/Float64MultiArray'
+STRING = 'std_msgs/msg/String'
+CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
+PER_SAMPLE_SLACK = 3
+"""A numeric topic with at least ``n_clock - PER_SAMPLE_SLACK`` and at most ``n_clock + 1``
+messages is aligned by position."""
+
+RECORD_TOPICS: dict[str, str] = {
+    CLOCK: CLOCK_TYPE,
+    '/setpoint': FLOAT64,
+    '/y': FLOAT64,
+    '/u': FLOAT64,
+    '/u_applied': FLOAT64,
+    '/model': MULTI_ARRAY,
+    '/prediction_error': FLOAT64,
+    '/plant/signals': MULTI_ARRAY,
+    '/supervisor/decision': STRING,
+    SNAPSHOT_TOPIC: STRING,
+}
+"""Topic -> type of what :func:`write_record` writes (the topics the node stack publishes)."""
+
+_CDR_LE = b'\x00\x01\x00\x00'  # CDR encapsulation header, little endian
+
+
+class BagError(ValueError):
+    """A bag that cannot be read or written (missing, not a bag, existing output)."""
+
+
+@dataclass(frozen=True)
+class TopicSeries:
+    """The messages of one topic, in bag order.
+
+    ``values`` is a 1-D float array (Float64), a 2-D float array (Float64MultiArray; columns
+    named by ``labels``), a list of str (String) or a list of messages (other types).
+    ``samples[i]`` is the sample of message ``i``.
+    """
+
+    topic: str
+    msgtype: str
+    stamps_ns: IntArray
+    samples: IntArray
+    values: Any
+    labels: tuple[str, ...] = ()
+
+    def __len__(self) -> int:
+        return int(self.stamps_ns.size)
+
+    def column(self, label: str) -> FloatArray:
+        """One column of a Float64MultiArray topic, by its layout label."""
+        if label not in self.labels:
+            msg = f'{self.topic}: no column {label!r} (labels: {list(self.labels)})'
+            raise KeyError(msg)
+        values: FloatArray = self.values[:, self.labels.index(label)]
+        return values
+
+
+@dataclass(frozen=True)
+class BagData:
+    """A bag read into arrays (see the module docstring for the alignment rule)."""
+
+    path: Path
+    topics: dict[str, TopicSeries]
+    clock_s: FloatArray
+    sample_time_s: float
+    params: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    @property
+    def n_samples(self) -> int:
+        """Samples on the clock (``/clock`` messages)."""
+        return int(self.clock_s.size)
+
+    def __contains__(self, topic: object) -> bool:
+        return isinstance(topic, str) and _absolute(topic) in self.topics
+
+    def series(self, topic: str) -> TopicSeries:
+        """The series of ``topic`` (relative names are taken as absolute: ``y`` is ``/y``)."""
+        name = _absolute(topic)
+        if name not in self.topics:
+            msg = f'{self.path}: no topic {name} (topics: {sorted(self.topics)})'
+            raise KeyError(msg)
+        return self.topics[name]
+
+    def signal(self, topic: str, n_samples: int | None = None) -> FloatArray:
+        """A Float64 topic per sample (``n_samples`` long, default all; NaN where missing)."""
+        series = self.series(topic)
+        values = np.asarray(series.values, dtype=float)
+        if values.ndim != 1:
+            msg = f'{series.topic}: {series.msgtype} is not a scalar signal'
+            raise ValueError(msg)
+        n = self.n_samples if n_samples is None else n_samples
+        out = np.full(n, np.nan)
+        keep = series.samples < n
+        out[series.samples[keep]] = values[keep]
+        return out
+
+
+def _absolute(topic: str) -> str:
+    return topic if topic.startswith('/') else '/' + topic
+
+
+# -- reading --------------------------------------------------------------------------------
+def _reader_paths(path: Path) -> list[Path]:
+    if not path.exists():
+        msg = f'bag {path} does not exist'
+        raise BagError(msg)
+    if path.is_file() and path.suffix != '.mcap':
+        msg = f'bag {path}: expected a bag directory or a .mcap file'
+        raise BagError(msg)
+    if path.is_dir() and not (path / 'metadata.yaml').exists():
+        mcaps = sorted(path.glob('*.mcap'))
+        if len(mcaps) != 1:
+            msg = f'bag {path}: no metadata.yaml and not exactly one .mcap file'
+            raise BagError(msg)
+        return mcaps
+    return [path]
+
+
+def _float64(raw: bytes | memoryview) -> float | None:
+    data = bytes(raw)
+    if len(data) == 12 and data[:4] == _CDR_LE:
+        value: float = struct.unpack_from('<d', data, 4)[0]
+        return value
+    return None
+
+
+def _layout_labels(layout: Any) -> tuple[str, ...]:
+    """Column labels: one dimension labelled ``'a,b,c'`` or one label per 1-D dimension."""
+    dims = list(layout.dim)
+    if len(dims) == 1 and ',' in dims[0].label:
+        return tuple(part.strip() for part in dims[0].label.split(','))
+    return tuple(d.label for d in dims)
+
+
+def _stack_rows(rows: Sequence[FloatArray]) -> FloatArray:
+    width = max((row.size for row in rows), default=0)
+    out = np.full((len(rows), width), np.nan)
+    for i, row in enumerate(rows):
+        out[i, : row.size] = row
+    return out
+
+
+def _flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, Mapping):
+            flat.update(_flatten(value, name + '.'))
+        else:
+            flat[name] = value
+    return flat
+
+
+def parse_snapshots(texts: Iterable[str]) -> dict[str, dict[str, Any]]:
+    """``/gpc/param_snapshot`` texts -> ``{node: {dotted name: value}}`` (later ones win)."""
+    params: dict[str, dict[str, Any]] = {}
+    for text in texts:
+        document = yaml.safe_load(text)
+        if not isinstance(document, Mapping):
+            continue
+        for node, body in document.items():
+            values = body.get('ros__parameters', {}) if isinstance(body, Mapping) else {}
+            params[str(node)] = _flatten(values)
+    return params
+
+
+def read_bag(
+    path: str | Path,
+    *,
+    topics: Collection[str] | None = None,
+    per_sample: Collection[str] | None = None,
+) -> BagData:
+    """Read a bag directory or ``.mcap`` file into per-topic arrays aligned on ``/clock``.
+
+    Parameters
+    ----------
+    path
+        A rosbag2 bag directory or a single ``.mcap`` file.
+    topics
+        Read only these topics (``/clock`` and the parameter snapshot are always read).
+    per_sample
+        Topics to align by position; None applies the message-count rule of the module
+        docstring.
+
+    Raises
+    ------
+    BagError
+        The path is missing or not a bag, or rosbags cannot open it.
+    """
+    bag_path = Path(path)
+    wanted = None if topics is None else {_absolute(t) for t in topics} | {CLOCK, SNAPSHOT_TOPIC}
+    stamps: dict[str, list[int]] = {}
+    raw_values: dict[str, list[Any]] = {}
+    types: dict[str, str] = {}
+    labels: dict[str, tuple[str, ...]] = {}
+    try:
+        with AnyReader(
+            _reader_paths(bag_path), default_typestore=get_typestore(Stores.ROS2_JAZZY)
+        ) as reader:
+            connections = [c for c in reader.connections if wanted is None or c.topic in wanted]
+            for c in connections:
+                types[c.topic] = c.msgtype
+                stamps.setdefault(c.topic, [])
+                raw_values.setdefault(c.topic, [])
+            for connection, stamp, raw in reader.messages(connections=connections):
+                topic, msgtype = connection.topic, connection.msgtype
+                value: Any = _float64(raw) if msgtype == FLOAT64 else None
+                if value is None:
+                    msg: Any = reader.deserialize(raw, msgtype)
+                    if msgtype == FLOAT64:
+                        value = float(msg.data)
+                    elif msgtype == MULTI_ARRAY:
+                        value = np.asarray(msg.data, dtype=float)
+                        labels.setdefault(topic, _layout_labels(msg.layout))
+                    elif msgtype == STRING:
+                        value = str(msg.data)
+                    elif msgtype == CLOCK_TYPE:
+                        value = msg.clock.sec + msg.clock.nanosec * 1e-9
+                    else:
+                        value = msg
+                stamps[topic].append(int(stamp))
+                raw_values[topic].append(value)
+    except BagError:
+        raise
+    except Exception as exc:  # rosbags raises its own error types for damaged or foreign files
+        msg = f'bag {bag_path}: cannot read ({type(exc).__name__}: {exc})'
+        raise BagError(msg) from exc
+
+    clock_s = np.asarray(raw_values.get(CLOCK, []), dtype=float)
+    clock_stamps = np.asarray(stamps.get(CLOCK, []), dtype=np.int64)
+    n_clock = clock_s.size
+    params = parse_snapshots(raw_values.get(SNAPSHOT_TOPIC, []))
+    series: dict[str, TopicSeries] = {}
+    for topic, msgtype in types.items():
+        topic_stamps = np.asarray(stamps[topic], dtype=np.int64)
+        values: Any = raw_values[topic]
+        if msgtype in {FLOAT64, CLOCK_TYPE}:
+            values = np.asarray(values, dtype=float)
+        elif msgtype == MULTI_ARRAY:
+            values = _stack_rows(values)
+        count = topic_stamps.size
+        numeric = msgtype in {FLOAT64, MULTI_ARRAY}
+        if topic == CLOCK:
+            aligned = True
+        elif per_sample is not None:
+            aligned = topic in {_absolute(t) for t in per_sample}
+        else:
+            aligned = numeric and n_clock - PER_SAMPLE_SLACK <= count <= n_clock + 1
+        if aligned:
+            samples = np.arange(count, dtype=np.int64)
+        else:
+            samples = np.searchsorted(clock_stamps, topic_stamps, side='right') - 1
+            samples = np.maximum(samples, 0).astype(np.int64)
+        series[topic] = TopicSeries(
+            topic, msgtype, topic_stamps, samples, values, labels.get(topic, ())
+        )
+    return BagData(bag_path, series, clock_s, _sample_time(clock_s, params), params)
+
+
+def _sample_time(clock_s: FloatArray, params: Mapping[str, Mapping[str, Any]]) -> float:
+    if clock_s.size >= 2:
+        return float(np.median(np.diff(clock_s)))
+    for values in params.values():
+        for name in ('lockstep.sample_time_s', 'sample_time_s'):
+            value = values.get(name)
+            if isinstance(value, int | float) and value > 0:
+                return float(value)
+    return math.nan
+
+
+# -- writing --------------------------------------------------------------------------------
+def params_document(node_name: str, values: Mapping[str, Any]) -> dict[str, Any]:
+    """``{'/node': {'ros__parameters': {...}}}`` with dotted names nested (a params file).
+
+    The same document the recorder node stores for a live node.
+    """
+    tree: dict[str, Any] = {}
+    for name in sorted(values):
+        branch = tree
+        *parents, leaf = name.split('.')
+        for part in parents:
+            branch = branch.setdefault(part, {})
+        branch[leaf] = _plain(values[name])
+    full = '/' + node_name.lstrip('/')
+    return {full: {'ros__parameters': tree}}
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return [_plain(v) for v in value.tolist()]
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _multi_array(typestore: Any, values: Sequence[float], labels: Sequence[str]) -> Any:
+    types = typestore.types
+    dim = types['std_msgs/msg/MultiArrayDimension'](
+        label=','.join(labels), size=len(values), stride=len(values)
+    )
+    layout = types['std_msgs/msg/MultiArrayLayout'](dim=[dim], data_offset=0)
+    return types[MULTI_ARRAY](layout=layout, data=np.asarray(values, dtype=float))
+
+
+def model_labels(na: int, nb: int) -> tuple[str, ...]:
+    """Column labels of the ``model`` topic: ``a1..a_na`` (A monic, a0 omitted), ``b0..b_nb``."""
+    return tuple(f'a{i}' for i in range(1, na + 1)) + tuple(f'b{i}' for i in range(nb + 1))
+
+
+def write_record(
+    record: Record,
+    path: str | Path,
+    *,
+    params: Mapping[str, Mapping[str, Any]] | None = None,
+    start_ns: int | None = None,
+) -> Path:
+    """Write an in-process record as a rosbag2 v9 MCAP bag in the node stack's layout.
+
+    Parameters
+    ----------
+    record
+        The run (:func:`gpc_ros.stack.run_in_process`).
+    path
+        The bag directory to create; an existing path is an error.
+    params
+        ``{node: {dotted param: value}}``: one ``/gpc/param_snapshot`` message per node.
+    start_ns
+        Log stamp of sample 0 (default: now).
+
+    Returns
+    -------
+    Path
+        The bag directory.
+    """
+    bag_path = Path(path)
+    if bag_path.exists():
+        msg = f'bag path {bag_path} exists already; not overwriting'
+        raise BagError(msg)
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    types = typestore.types
+    base = time.time_ns() if start_ns is None else int(start_ns)
+    ts = record.sample_time_s
+    n = int(record.y.size)
+    writer = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.open()
+    try:
+        conns: dict[str, Any] = {}
+
+        def conn(topic: str) -> Any:
+            if topic not in conns:
+                conns[topic] = writer.add_connection(
+                    topic, RECORD_TOPICS[topic], typestore=typestore
+                )
+            return conns[topic]
+
+        def put(topic: str, stamp: int, msg: Any) -> None:
+            writer.write(conn(topic), stamp, typestore.serialize_cdr(msg, RECORD_TOPICS[topic]))
+
+        def put_float(topic: str, stamp: int, value: float) -> None:
+            writer.write(conn(topic), stamp, _CDR_LE + struct.pack('<d', value))
+
+        snapshot_stamp = base
+        for node, values in (params or {}).items():
+            text = yaml.safe_dump(params_document(node, values), sort_keys=False)
+            put(SNAPSHOT_TOPIC, snapshot_stamp, types[STRING](data=text))
+        model_cols: tuple[str, ...] = ()
+        if record.theta:
+            A0, B0 = record.theta[0]
+            model_cols = model_labels(len(A0) - 1, len(B0) - 1)
+        signal_names = sorted(record.signals)
+        tuning = {int(str(entry['sample'])): entry for entry in record.tuning}
+        for t in range(n):
+            stamp = base + round(t * ts * 1e9)
+            sec, nanosec = divmod(round(t * ts * 1e9), 1_000_000_000)
+            clock = types[CLOCK_TYPE](clock=types['builtin_interfaces/msg/Time'](sec, nanosec))
+            put(CLOCK, stamp, clock)
+            put_float('/setpoint', stamp, float(record.w[t]))
+            put_float('/y', stamp, float(record.y[t]))
+            put_float('/u', stamp, float(record.u[t]))
+            put_float('/u_applied', stamp, float(record.u_applied[t]))
+            if t < len(record.theta):
+                A, B = record.theta[t]
+                put('/model', stamp, _multi_array(typestore, [*A[1:], *B], model_cols))
+            if t < len(record.prediction_error):
+                put_float('/prediction_error', stamp, float(record.prediction_error[t]))
+            if signal_names:
+                row = [float(record.signals[name][t]) for name in signal_names]
+                put('/plant/signals', stamp, _multi_array(typestore, row, signal_names))
+            if t in tuning:
+                changes = {k: _plain(v) for k, v in tuning[t].items()}
+                text = yaml.safe_dump(changes, sort_keys=True)
+                put('/supervisor/decision', stamp, types[STRING](data=text))
+    finally:
+        writer.close()
+    return bag_path
