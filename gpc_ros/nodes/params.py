@@ -38,13 +38,9 @@ One :class:`ConfigParameters` object owns the parameters of one config dataclass
 from __future__ import annotations
 
 import dataclasses
-import enum
-import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
-import numpy as np
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -54,52 +50,20 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from gpc_ros.poly import parse_poly
+from gpc_ros.settings import (
+    FieldSpec,
+    field_specs,
+    from_param,
+    poly_to_text,
+    replace_paths,
+    to_param,
+)
+
+__all__ = ['ConfigParameters', 'FieldSpec', 'poly_to_text', 'ros_type']
 
 ConfigT = TypeVar('ConfigT')
 
 _POLY_HINT = 'polynomial in q^-1: thesis notation such as (1-0.8q^-1)^2 or coefficients 1, -0.8'
-
-
-@dataclass(frozen=True, slots=True)
-class ParamSpec:
-    """How one config field maps to one ROS parameter."""
-
-    name: str
-    path: tuple[str, ...]
-    kind: str
-    ros_type: Parameter.Type
-    optional: bool
-    template: Any
-
-
-def poly_to_text(coefficients: Any) -> str:
-    """Render coefficients as the exact list text ``'1.0, -0.8'`` (round-trips bit for bit)."""
-    return ', '.join(repr(float(c)) for c in np.asarray(coefficients, dtype=float).ravel())
-
-
-def _annotation(f: dataclasses.Field[Any]) -> str:
-    return f.type if isinstance(f.type, str) else repr(f.type)
-
-
-def _array_kind(annotation: str, value: Sequence[Any]) -> str | None:
-    items = list(value)
-    for kind, typ in (('bools', bool), ('ints', int), ('floats', float), ('strs', str)):
-        if items and all(
-            isinstance(v, typ) and not (typ is int and isinstance(v, bool)) for v in items
-        ):
-            return 'floats' if kind == 'ints' and 'float' in annotation else kind
-    if not items:
-        for kind, word in (
-            ('floats', 'float'),
-            ('ints', 'int'),
-            ('strs', 'str'),
-            ('bools', 'bool'),
-        ):
-            if word in annotation:
-                return kind
-    return None
-
 
 _KIND_TYPES: Mapping[str, Parameter.Type] = {
     'bool': Parameter.Type.BOOL,
@@ -108,6 +72,7 @@ _KIND_TYPES: Mapping[str, Parameter.Type] = {
     'str': Parameter.Type.STRING,
     'enum': Parameter.Type.STRING,
     'poly': Parameter.Type.STRING,
+    'poly_tuple': Parameter.Type.STRING,
     'floats': Parameter.Type.DOUBLE_ARRAY,
     'ints': Parameter.Type.INTEGER_ARRAY,
     'strs': Parameter.Type.STRING_ARRAY,
@@ -115,72 +80,21 @@ _KIND_TYPES: Mapping[str, Parameter.Type] = {
 }
 
 
-def _kind_of(annotation: str, value: Any) -> str | None:
-    """Return the parameter kind of a field, or None when it cannot be a parameter."""
-    first = annotation.split('|', maxsplit=1)[0].strip()
-    if 'Poly' in annotation or 'NDArray' in annotation or isinstance(value, np.ndarray):
-        return 'poly'
-    if isinstance(value, bool) or first == 'bool':
-        return 'bool' if isinstance(value, bool) else None
-    if first == 'float' and (value is None or isinstance(value, int | float)):
-        return 'float'
-    if isinstance(value, int):
-        return 'int'
-    if isinstance(value, enum.Enum):
-        return 'enum'
-    if isinstance(value, str):
-        return 'str'
-    if isinstance(value, tuple | list):
-        return _array_kind(annotation, value)
-    return None
+def ros_type(spec: FieldSpec) -> Parameter.Type:
+    """The ROS parameter type of a field."""
+    return _KIND_TYPES[spec.kind]
 
 
-def _to_ros(spec: ParamSpec, value: Any) -> Any:
-    """Field value -> ROS parameter value."""
-    if spec.kind == 'poly':
-        return '' if value is None else poly_to_text(value)
-    if spec.kind == 'float':
-        return math.nan if value is None else float(value)
-    if spec.kind == 'enum':
-        return str(value.value)
-    if spec.kind in ('floats', 'ints', 'strs', 'bools'):
-        cast = {'floats': float, 'ints': int, 'strs': str, 'bools': bool}[spec.kind]
-        return [cast(v) for v in value]
-    return value
-
-
-def _from_ros(spec: ParamSpec, value: Any) -> Any:
-    """ROS parameter value -> field value; raises ValueError for text that does not parse."""
-    if spec.kind == 'poly':
-        if spec.optional and (value is None or not str(value).strip()):
-            return None
-        return parse_poly(str(value), name=spec.name)
-    if spec.kind == 'float':
-        return None if spec.optional and math.isnan(value) else float(value)
-    if spec.kind == 'enum':
-        try:
-            return type(spec.template)(value)
-        except ValueError:
-            allowed = ', '.join(str(m.value) for m in type(spec.template))
-            msg = f'{spec.name}: must be one of {allowed}, got {value!r}'
-            raise ValueError(msg) from None
-    if spec.kind in ('floats', 'ints', 'strs', 'bools'):
-        items = [] if value is None else list(value)
-        cast = {'floats': float, 'ints': int, 'strs': str, 'bools': bool}[spec.kind]
-        converted = [cast(v) for v in items]
-        return converted if isinstance(spec.template, list) else tuple(converted)
-    return value
-
-
-def _descriptor(spec: ParamSpec, metadata: Mapping[str, Any]) -> ParameterDescriptor:
+def _descriptor(spec: FieldSpec) -> ParameterDescriptor:
+    metadata = spec.metadata
     doc = str(metadata.get('doc', metadata.get('description', '')))
-    if spec.kind == 'poly':
+    if spec.kind in ('poly', 'poly_tuple'):
         doc = f'{doc} ({_POLY_HINT})' if doc else _POLY_HINT
     if spec.kind == 'float' and spec.optional:
         doc = f'{doc} (.nan: not set)'.strip()
     descriptor = ParameterDescriptor(
         name=spec.name,
-        type=spec.ros_type.value,
+        type=ros_type(spec).value,
         description=doc,
         read_only=bool(metadata.get('read_only', False)),
     )
@@ -195,20 +109,6 @@ def _descriptor(spec: ParamSpec, metadata: Mapping[str, Any]) -> ParameterDescri
                 FloatingPointRange(from_value=float(lo), to_value=float(hi), step=float(step))
             ]
     return descriptor
-
-
-def _apply(config: Any, changes: Mapping[tuple[str, ...], Any]) -> Any:
-    """``dataclasses.replace`` along dotted paths (nested configs are replaced bottom-up)."""
-    direct: dict[str, Any] = {}
-    nested: dict[str, dict[tuple[str, ...], Any]] = {}
-    for path, value in changes.items():
-        if len(path) == 1:
-            direct[path[0]] = value
-        else:
-            nested.setdefault(path[0], {})[path[1:]] = value
-    for head, sub in nested.items():
-        direct[head] = _apply(getattr(config, head), sub)
-    return dataclasses.replace(config, **direct) if direct else config
 
 
 class ConfigParameters(Generic[ConfigT]):
@@ -226,6 +126,9 @@ class ConfigParameters(Generic[ConfigT]):
         Called with the new, validated config after an accepted change.
     validate
         Optional extra check of a candidate config; raise ``ValueError`` to reject.
+    metadata
+        Per-parameter descriptor overrides (name without ``prefix`` -> ``doc``, ``range``,
+        ``read_only``), for configs whose fields carry no metadata.
 
     Raises
     ------
@@ -241,6 +144,7 @@ class ConfigParameters(Generic[ConfigT]):
         prefix: str = '',
         on_change: Callable[[ConfigT], None] | None = None,
         validate: Callable[[ConfigT], None] | None = None,
+        metadata: Mapping[str, Mapping[str, Any]] | None = None,
     ) -> None:
         if not dataclasses.is_dataclass(default) or isinstance(default, type):
             msg = f'ConfigParameters needs a dataclass instance, got {default!r}'
@@ -248,28 +152,31 @@ class ConfigParameters(Generic[ConfigT]):
         self._node = node
         self._on_change = on_change
         self._validate = validate
-        self.specs: dict[str, ParamSpec] = {}
-        self.skipped: list[str] = []
-        metadata: dict[str, Mapping[str, Any]] = {}
-        self._collect(default, prefix, (), metadata)
+        self.specs, self.skipped = field_specs(default, prefix=prefix, metadata=metadata)
         startup: dict[tuple[str, ...], Any] = {}
         for spec in self.specs.values():
-            startup[spec.path] = _from_ros(spec, self._declare(spec, default, metadata[spec.name]))
-        self._config: ConfigT = self._checked(_apply(default, startup))
+            startup[spec.path] = from_param(spec, self._declare(spec, default))
+        try:
+            candidate = replace_paths(default, startup)
+        except TypeError as exc:
+            msg = f'{type(default).__name__}: {exc}'
+            raise ValueError(msg) from None
+        self._config: ConfigT = self._checked(candidate)
         node.add_on_set_parameters_callback(self._on_set)
         node.add_post_set_parameters_callback(self._post_set)
 
-    def _declare(self, spec: ParamSpec, default: Any, descriptor: ParameterDescriptor) -> Any:
+    def _declare(self, spec: FieldSpec, default: Any) -> Any:
         """Declare one parameter; return its start-up value (default or override)."""
-        value = _to_ros(spec, _get(default, spec.path))
+        descriptor = _descriptor(spec)
+        value = to_param(spec, _get(default, spec.path))
         if value != []:
             return self._node.declare_parameter(spec.name, value, descriptor).value
         # An empty list would be typed BYTE_ARRAY: declare by type, then set the empty default
         # before the descriptor (possibly read-only) is applied.
         writable = ParameterDescriptor(name=spec.name, description=descriptor.description)
-        declared = self._node.declare_parameter(spec.name, spec.ros_type, writable)
+        declared = self._node.declare_parameter(spec.name, ros_type(spec), writable)
         if declared.type_ == Parameter.Type.NOT_SET:
-            self._node.set_parameters([Parameter(spec.name, spec.ros_type, [])])
+            self._node.set_parameters([Parameter(spec.name, ros_type(spec), [])])
         self._node.set_descriptor(spec.name, descriptor)
         return self._node.get_parameter(spec.name).value
 
@@ -277,31 +184,6 @@ class ConfigParameters(Generic[ConfigT]):
     def config(self) -> ConfigT:
         """The current, validated config."""
         return self._config
-
-    def _collect(
-        self,
-        config: Any,
-        prefix: str,
-        path: tuple[str, ...],
-        metadata: dict[str, Mapping[str, Any]],
-    ) -> None:
-        for f in dataclasses.fields(config):
-            value = getattr(config, f.name)
-            name = prefix + f.name
-            if f.metadata.get('ros', True) is False:
-                continue
-            if dataclasses.is_dataclass(value) and not isinstance(value, type):
-                self._collect(value, name + '.', (*path, f.name), metadata)
-                continue
-            annotation = _annotation(f)
-            kind = _kind_of(annotation, value)
-            optional = 'None' in annotation
-            if kind is None or (value is None and kind not in ('poly', 'float')):
-                self.skipped.append(name)
-                continue
-            spec = ParamSpec(name, (*path, f.name), kind, _KIND_TYPES[kind], optional, value)
-            self.specs[name] = spec
-            metadata[name] = _descriptor(spec, f.metadata)
 
     def _checked(self, candidate: ConfigT) -> ConfigT:
         if self._validate is not None:
@@ -313,14 +195,14 @@ class ConfigParameters(Generic[ConfigT]):
         for parameter in parameters:
             spec = self.specs.get(parameter.name)
             if spec is not None and parameter.type_ != Parameter.Type.NOT_SET:
-                changes[spec.path] = _from_ros(spec, parameter.value)
+                changes[spec.path] = from_param(spec, parameter.value)
         return changes
 
     def _on_set(self, parameters: list[Parameter]) -> SetParametersResult:
         try:
             changes = self._changes(parameters)
             if changes:
-                self._checked(_apply(self._config, changes))
+                self._checked(replace_paths(self._config, changes))
         except (ValueError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
@@ -329,7 +211,7 @@ class ConfigParameters(Generic[ConfigT]):
         changes = self._changes(parameters)
         if not changes:
             return
-        self._config = _apply(self._config, changes)
+        self._config = replace_paths(self._config, changes)
         if self._on_change is not None:
             self._on_change(self._config)
 

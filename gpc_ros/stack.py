@@ -1,0 +1,668 @@
+"""The node stack as plain objects: one parameter set builds the same cores in-process and in ROS.
+
+A run is described by ROS 2 parameter files (``params/*.yaml``): one section per node
+(``plant``, ``estimator``, ``controller``, ``supervisor``, ``scenario``) whose parameter names
+are the config field names of the core (:mod:`gpc_ros.settings`). :func:`build_stack` turns the
+sections into the core objects and :func:`run_in_process` runs them in
+:class:`gpc_ros.simulator.ClosedLoop`; the node files call the same ``build_*`` functions, so a
+distributed run can be compared with the in-process run sample by sample.
+
+Node-level parameters (besides the config fields):
+
+``plant``
+    ``plant`` (read-only): ``A`` .. ``F``, ``C_time_varying``, ``stirred_tank``, ``tanks``.
+    Settings with a setter on the plant (inlet flow, disturbances, ...) are dynamic, all other
+    plant settings are read-only.
+``controller``
+    ``controller_type`` (``gpc``, ``pp``, ``pid``), ``adaptive`` (take the estimator's model),
+    ``model_A``/``model_B`` (fixed model text when not adaptive), ``model_from_plant`` (the
+    plant's exact model of each sample, thesis 5.2.4; in ROS the plant publishes it on
+    ``plant/true_model``), ``startup.levels``/``startup.period``/``startup.n_samples`` (open-loop
+    start-up, 7.2.3). All read-only.
+``supervisor``
+    ``enabled`` plus the :class:`gpc_ros.supervisor.SupervisorConfig` fields.
+``scenario``
+    ``duration_s``, ``setpoint_times_s``, ``setpoint_values``, ``events`` (each
+    ``'TIME_S NODE PARAM VALUE'``, VALUE read as YAML) and ``sample_time_s``.
+
+``sample_time_s`` may be given in the ``/**`` section; it must equal the plant's sample time
+in every node that has it (checked by :func:`build_stack`).
+
+This module does not import rclpy.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from gpc_ros.contracts import PlantSample
+from gpc_ros.estimation import EstimatorConfig, RecursiveEstimator
+from gpc_ros.gpc import GPCConfig, GPCController
+from gpc_ros.pid import PIDConfig, PIDController
+from gpc_ros.pole_placement import PPConfig, PPController
+from gpc_ros.poly import Poly, parse_poly
+from gpc_ros.settings import apply_values, field_specs, parse_event
+from gpc_ros.simulator import ClosedLoop, Event, Record, Schedule, StartupSequence
+from gpc_ros.supervisor import Supervisor, SupervisorConfig
+
+__all__ = [
+    'CONTROLLER_TYPES',
+    'NODE_NAMES',
+    'PLANT_NAMES',
+    'ControllerSettings',
+    'LivePlant',
+    'ScenarioConfig',
+    'Stack',
+    'StackLoop',
+    'SupervisorSettings',
+    'build_controller',
+    'build_estimator',
+    'build_plant',
+    'build_schedule',
+    'build_stack',
+    'build_supervisor',
+    'controller_config',
+    'controller_settings',
+    'default_plant',
+    'load_params_file',
+    'node_metadata',
+    'run_in_process',
+    'split_values',
+]
+
+PLANT_NAMES = ('A', 'B', 'C', 'D', 'E', 'F', 'C_time_varying', 'stirred_tank', 'tanks')
+NODE_NAMES = ('plant', 'estimator', 'controller', 'supervisor', 'scenario')
+SHARED_NAMES = frozenset({'sample_time_s', 'use_sim_time'})
+"""Names a ``/**`` section may give to every node; nodes without them ignore them."""
+
+CONTROLLER_TYPES: Mapping[str, tuple[Any, type]] = {
+    'gpc': (GPCConfig(), GPCController),
+    'pp': (PPConfig(), PPController),
+    'pid': (PIDConfig(K_c=1.0, tau_i_s=10.0), PIDController),
+}
+"""``controller_type`` -> (default config, controller class)."""
+
+Params = Mapping[str, object]
+
+
+# ------------------------------------------------------------------------------------------
+# Params files
+
+
+def _flatten(tree: Mapping[str, Any], prefix: str, out: dict[str, object]) -> None:
+    for key, value in tree.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, Mapping):
+            _flatten(value, name + '.', out)
+        else:
+            out[name] = value
+
+
+def load_params_file(path: str | Path) -> dict[str, dict[str, object]]:
+    """A ROS 2 params file as ``{node_name: {dotted parameter name: value}}``.
+
+    Keys ``plant``, ``/plant`` and ``/ns/plant`` name a node (the last path element is used);
+    ``/**`` applies to every node: its values are merged under each named node's own values and
+    kept under ``'/**'`` for nodes the file does not name.
+
+    Raises
+    ------
+    ValueError
+        If the file is not a mapping of nodes to ``ros__parameters`` mappings.
+    """
+    text = Path(path).read_text(encoding='utf-8')
+    document = yaml.safe_load(text) or {}
+    if not isinstance(document, Mapping):
+        msg = f'{path}: a params file is a mapping of node names, got {type(document).__name__}'
+        raise ValueError(msg)
+    nodes: dict[str, dict[str, object]] = {}
+    shared: dict[str, object] = {}
+    for key, section in document.items():
+        if not isinstance(section, Mapping) or not isinstance(
+            section.get('ros__parameters', {}), Mapping
+        ):
+            msg = f'{path}: {key}: expected {{ros__parameters: {{...}}}}, got {section!r}'
+            raise ValueError(msg)
+        flat: dict[str, object] = {}
+        _flatten(section.get('ros__parameters') or {}, '', flat)
+        name = str(key)
+        if name in ('/**', '**'):
+            shared.update(flat)
+        else:
+            nodes.setdefault(name.rstrip('/').rsplit('/', 1)[-1], {}).update(flat)
+    result = {name: {**shared, **values} for name, values in nodes.items()}
+    if shared:
+        result['/**'] = dict(shared)
+    return result
+
+
+def _section(params: Mapping[str, Params], node: str) -> dict[str, object]:
+    return {**params.get('/**', {}), **params.get(node, {})}
+
+
+def split_values(
+    values: Params, names: frozenset[str] | set[str], *, node: str
+) -> tuple[dict[str, object], dict[str, object]]:
+    """``(known, rest)``: the values whose names are in ``names`` and the others."""
+    known = {k: v for k, v in values.items() if k in names}
+    rest = {k: v for k, v in values.items() if k not in names}
+    return known, rest
+
+
+def _check_unknown(values: Params, specs: Mapping[str, Any], node: str) -> None:
+    unknown = sorted(k for k in values if k not in specs and k not in SHARED_NAMES)
+    unknown = [k for k in unknown if not k.startswith('lockstep.')]
+    if unknown:
+        msg = f'{node}: unknown parameters {unknown} (parameters: {sorted(specs)})'
+        raise ValueError(msg)
+
+
+def _apply(config: Any, values: Params, node: str) -> Any:
+    """``apply_values`` with the rclpy type rules; unknown names are an error."""
+    specs, _ = field_specs(config)
+    _check_unknown(values, specs, node)
+    known = {k: v for k, v in values.items() if k in specs}
+    return apply_values(config, known, strict=True)
+
+
+# ------------------------------------------------------------------------------------------
+# Plant
+
+
+def default_plant(name: str) -> Any:
+    """The plant ``name`` with its default (thesis) settings."""
+    if name not in PLANT_NAMES:
+        msg = f'plant: unknown plant {name!r}; valid: {", ".join(PLANT_NAMES)}'
+        raise ValueError(msg)
+    if name == 'stirred_tank':
+        from plant_sim.stirred_tank import StirredTankHeater  # noqa: PLC0415
+
+        return StirredTankHeater()
+    if name == 'tanks':
+        from plant_sim.tanks import InteractingTanks  # noqa: PLC0415
+
+        return InteractingTanks()
+    from plant_sim.linear import make_linear_process  # noqa: PLC0415
+
+    return make_linear_process(name)
+
+
+def live_fields(plant: Any) -> frozenset[str]:
+    """Config fields the plant can change while running (a property with a setter)."""
+    names = {f.name for f in dataclasses.fields(plant.config)}
+    live = set()
+    for name in names:
+        attr = getattr(type(plant), name, None)
+        if isinstance(attr, property) and attr.fset is not None:
+            live.add(name)
+    # LinearPlant: the initial disturbances are settable as input/output_disturbance.
+    return frozenset(live)
+
+
+class LivePlant:
+    """A plant with ``config``/``retune`` so settings can change while it runs.
+
+    ``retune(config)`` applies the fields that differ from the current settings through the
+    plant's setters (inlet flow, deflector, disturbances, ...); any other change is a
+    ``ValueError`` naming the field (structure cannot change while running).
+    """
+
+    def __init__(self, plant: Any, name: str) -> None:
+        self.inner = plant
+        self.name = name
+        self._initial = plant.config
+        self._config = plant.config
+        self.live = live_fields(plant)
+
+    @property
+    def sample_time_s(self) -> float:
+        return float(self.inner.sample_time_s)
+
+    @property
+    def config(self) -> Any:
+        """The current settings (the live values included)."""
+        return self._config
+
+    def reset(self) -> PlantSample:
+        self._config = self._initial
+        sample: PlantSample = self.inner.reset()
+        return sample
+
+    def step(self, u: float) -> PlantSample:
+        sample: PlantSample = self.inner.step(u)
+        return sample
+
+    def retune(self, config: Any) -> None:
+        changed = [
+            f.name
+            for f in dataclasses.fields(config)
+            if not _same(getattr(config, f.name), getattr(self._config, f.name))
+        ]
+        fixed = [name for name in changed if name not in self.live]
+        if fixed:
+            msg = (
+                f'{", ".join(fixed)}: cannot change while the plant runs '
+                f'(changeable: {", ".join(sorted(self.live)) or "none"})'
+            )
+            raise ValueError(msg)
+        for name in changed:
+            setattr(self.inner, name, getattr(config, name))
+        self._config = config
+
+    @property
+    def has_true_model(self) -> bool:
+        return callable(getattr(self.inner, 'true_model', None))
+
+    def true_model(self, sample: int) -> tuple[Poly, Poly]:
+        """The exact model used for the step from ``sample`` (linear plants only)."""
+        if not self.has_true_model:
+            msg = f'model_from_plant: plant {self.name!r} has no true model'
+            raise ValueError(msg)
+        model: tuple[Poly, Poly] = self.inner.true_model(sample)
+        return model
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return bool(np.array_equal(np.asarray(a), np.asarray(b)))
+    return bool(a == b)
+
+
+def node_metadata(node: str, config: Any, *, live: frozenset[str] = frozenset()) -> dict[str, Any]:
+    """Descriptor overrides (read-only structure) for the parameters of a node's config."""
+    read_only: set[str] = set()
+    if node == 'plant':
+        read_only = {f.name for f in dataclasses.fields(config) if f.name not in live}
+    elif node == 'estimator':
+        read_only = {'na', 'nb', 'method', 'nc'}
+    elif node == 'controller':
+        read_only = {'sample_time_s'}
+    elif node == 'supervisor':
+        read_only = {'sample_time_s', 'servo_knob', 'na'}
+    return {name: {'read_only': True} for name in read_only}
+
+
+def build_plant(p: Params) -> LivePlant:
+    """The plant of the ``plant`` node's parameters (``plant`` names it, the rest are settings)."""
+    name = str(p.get('plant', 'stirred_tank'))
+    base = default_plant(name)
+    values = {k: v for k, v in p.items() if k != 'plant'}
+    config = _apply(base.config, values, 'plant')
+    plant = type(base)(config) if config is not base.config else base
+    return LivePlant(plant, name)
+
+
+# ------------------------------------------------------------------------------------------
+# Estimator, controller, supervisor
+
+
+def build_estimator(p: Params) -> RecursiveEstimator:
+    """The recursive estimator of the ``estimator`` node's parameters."""
+    return RecursiveEstimator(_apply(EstimatorConfig(), p, 'estimator'))
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerSettings:
+    """Node-level settings of the controller (all read-only)."""
+
+    controller_type: str = field(
+        default='gpc', metadata={'doc': 'gpc, pp or pid', 'read_only': True}
+    )
+    adaptive: bool = field(
+        default=False,
+        metadata={
+            'doc': "self-tuning: use the estimator's model (topic model)",
+            'read_only': True,
+        },
+    )
+    model_A: str = field(
+        default='', metadata={'doc': 'fixed model A when not adaptive', 'read_only': True}
+    )
+    model_B: str = field(
+        default='', metadata={'doc': 'fixed model B when not adaptive', 'read_only': True}
+    )
+    model_from_plant: bool = field(
+        default=False,
+        metadata={
+            'doc': "exact-model run: the plant's true model of each sample (plant/true_model)",
+            'read_only': True,
+        },
+    )
+    startup: StartupSequence = field(default_factory=StartupSequence)
+
+    def __post_init__(self) -> None:
+        if self.controller_type not in CONTROLLER_TYPES:
+            msg = (
+                f'controller_type: must be one of {", ".join(CONTROLLER_TYPES)}, '
+                f'got {self.controller_type!r}'
+            )
+            raise ValueError(msg)
+        modes = [self.adaptive, bool(self.model_A or self.model_B), self.model_from_plant]
+        if sum(modes) > 1:
+            msg = (
+                'adaptive, model_A/model_B, model_from_plant: choose one model source, got '
+                f'adaptive={self.adaptive}, model_A={self.model_A!r}, model_B={self.model_B!r}, '
+                f'model_from_plant={self.model_from_plant}'
+            )
+            raise ValueError(msg)
+        if bool(self.model_A) != bool(self.model_B):
+            msg = f'model_A, model_B: give both, got {self.model_A!r}, {self.model_B!r}'
+            raise ValueError(msg)
+        if self.model_A:
+            parse_poly(self.model_A, name='model_A')
+            parse_poly(self.model_B, name='model_B')
+
+    def fixed_model(self) -> tuple[Poly, Poly] | None:
+        """``(A, B)`` of ``model_A``/``model_B``, or None."""
+        if not self.model_A:
+            return None
+        return parse_poly(self.model_A, name='model_A'), parse_poly(self.model_B, name='model_B')
+
+
+_SETTINGS_SPECS, _ = field_specs(ControllerSettings())
+SETTINGS_NAMES = frozenset(_SETTINGS_SPECS)
+
+
+def controller_settings(p: Params) -> ControllerSettings:
+    """The node-level controller settings from the ``controller`` node's parameters."""
+    known = {k: v for k, v in p.items() if k in SETTINGS_NAMES}
+    settings: ControllerSettings = apply_values(ControllerSettings(), known, strict=True)
+    return settings
+
+
+def controller_config(p: Params) -> Any:
+    """The controller's core config (GPCConfig, PPConfig or PIDConfig) from its parameters."""
+    settings = controller_settings(p)
+    default, _ = CONTROLLER_TYPES[settings.controller_type]
+    rest = {k: v for k, v in p.items() if k not in SETTINGS_NAMES}
+    return _apply(default, rest, 'controller')
+
+
+def build_controller(p: Params) -> Any:
+    """The controller core of the ``controller`` node's parameters (``u0`` = 0: reset it with
+    the first ``u_applied``, ``y`` it sees)."""
+    settings = controller_settings(p)
+    _, cls = CONTROLLER_TYPES[settings.controller_type]
+    return cls(controller_config(p))
+
+
+@dataclass(frozen=True, slots=True)
+class SupervisorSettings:
+    """Node-level supervisor settings."""
+
+    enabled: bool = field(
+        default=False, metadata={'doc': 'run the performance supervisor', 'read_only': True}
+    )
+
+
+SUPERVISOR_DEFAULT = SupervisorConfig(servo_objective='none', regulatory_objective='none')
+"""The declared defaults (a valid config: the tuner objectives are off until set)."""
+
+
+def supervisor_config(p: Params) -> SupervisorConfig:
+    rest = {k: v for k, v in p.items() if k != 'enabled'}
+    config: SupervisorConfig = _apply(SUPERVISOR_DEFAULT, rest, 'supervisor')
+    return config
+
+
+def build_supervisor(p: Params, controller_config: Any) -> Supervisor | None:
+    """The supervisor of the ``supervisor`` node's parameters, None when not ``enabled``.
+
+    ``controller_config`` is the controller's config at the start (the knobs start from it).
+    """
+    enabled = p.get('enabled', False)
+    if not isinstance(enabled, bool):
+        msg = f'enabled: a bool parameter, got {enabled!r}'
+        raise ValueError(msg)
+    config = supervisor_config(p)
+    if not enabled:
+        return None
+    if config.backup:
+        msg = 'backup: the backup PI (SupervisedController) is not supported by the node stack'
+        raise ValueError(msg)
+    return Supervisor(config, controller_config)
+
+
+# ------------------------------------------------------------------------------------------
+# Scenario
+
+
+@dataclass(frozen=True, slots=True)
+class ScenarioConfig:
+    """Setpoints and timed parameter changes of a run."""
+
+    duration_s: float = field(
+        default=100.0, metadata={'doc': 'length of the run, s', 'read_only': True}
+    )
+    setpoint_times_s: tuple[float, ...] = field(
+        default=(0.0,), metadata={'doc': 'times of the setpoint steps, s', 'read_only': True}
+    )
+    setpoint_values: tuple[float, ...] = field(
+        default=(0.0,), metadata={'doc': 'setpoint from each time on', 'read_only': True}
+    )
+    events: tuple[str, ...] = field(
+        default=(),
+        metadata={'doc': "'TIME_S NODE PARAM VALUE' parameter changes", 'read_only': True},
+    )
+    sample_time_s: float = field(
+        default=1.0, metadata={'doc': "the plant's sample time Ts", 'read_only': True}
+    )
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.sample_time_s) and self.sample_time_s > 0):
+            msg = f'sample_time_s: must be positive and finite, got {self.sample_time_s!r}'
+            raise ValueError(msg)
+        if not (math.isfinite(self.duration_s) and self.duration_s >= self.sample_time_s):
+            msg = f'duration_s: must be at least one sample time, got {self.duration_s!r}'
+            raise ValueError(msg)
+        if len(self.setpoint_times_s) != len(self.setpoint_values):
+            msg = (
+                f'setpoint_times_s, setpoint_values: need equal lengths, got '
+                f'{len(self.setpoint_times_s)} and {len(self.setpoint_values)}'
+            )
+            raise ValueError(msg)
+        for t in self.setpoint_times_s:
+            if not (math.isfinite(t) and t >= 0.0):
+                msg = f'setpoint_times_s: must be finite and >= 0, got {t!r}'
+                raise ValueError(msg)
+        for text in self.events:
+            parse_event(text)
+
+    def sample_of(self, time_s: float) -> int:
+        """The sample index of a time (rounded to the nearest sample)."""
+        return round(time_s / self.sample_time_s)
+
+    @property
+    def n_samples(self) -> int:
+        return max(1, self.sample_of(self.duration_s))
+
+
+def scenario_config(p: Params) -> ScenarioConfig:
+    config: ScenarioConfig = _apply(ScenarioConfig(), p, 'scenario')
+    return config
+
+
+def build_schedule(p: Params) -> Schedule:
+    """The :class:`Schedule` of the ``scenario`` node's parameters."""
+    cfg = scenario_config(p)
+    setpoints = tuple(
+        (cfg.sample_of(t), float(v))
+        for t, v in zip(cfg.setpoint_times_s, cfg.setpoint_values, strict=True)
+    ) or ((0, 0.0),)
+    events = []
+    for text in cfg.events:
+        time_s, node, param, value = parse_event(text)
+        events.append(Event(cfg.sample_of(time_s), node, {param: value}))
+    return Schedule(n_samples=cfg.n_samples, setpoints=setpoints, events=tuple(events))
+
+
+# ------------------------------------------------------------------------------------------
+# The stack
+
+
+@dataclass
+class Stack:
+    """The cores of one run, built from the parameters of its nodes."""
+
+    plant: LivePlant
+    estimator: RecursiveEstimator | None
+    controller: Any
+    supervisor: Supervisor | None
+    startup: StartupSequence
+    schedule: Schedule
+    sample_time_s: float
+    model: tuple[Poly, Poly] | Callable[[int], tuple[Poly, Poly]] | None
+    topics: tuple[str, ...]
+    settings: ControllerSettings = field(default_factory=ControllerSettings)
+    params: dict[str, dict[str, object]] = field(default_factory=dict)
+
+
+def stack_topics(
+    settings: ControllerSettings, *, estimator: bool, supervisor: bool, plant: LivePlant
+) -> tuple[str, ...]:
+    """Every topic the node stack publishes (relative names; ``/clock`` is global)."""
+    topics = ['/clock', 'y', 'u_applied', 'u', 'setpoint', 'plant/signals', 'controller/done']
+    topics.append('controller/diagnostics')
+    if plant.has_true_model:
+        topics.append('plant/true_model')
+    if 'input_disturbance' in plant.live:
+        topics += ['plant/d_u', 'plant/d_y']
+    if estimator:
+        topics += ['model', 'prediction_error', 'estimator/health', 'estimator/done']
+    if supervisor:
+        topics += ['supervisor/performance', 'supervisor/decision', 'supervisor/done']
+    topics.append('scenario/done')
+    return tuple(topics)
+
+
+def build_stack(params: Mapping[str, Params]) -> Stack:
+    """Build every core of a run from ``{node: {parameter: value}}`` (:func:`load_params_file`).
+
+    Raises
+    ------
+    ValueError
+        For an unknown node or parameter, a value of the wrong type or an invalid config (the
+        message names the node, the parameter and the value), or inconsistent sample times.
+    """
+    unknown = sorted(set(params) - {*NODE_NAMES, '/**', 'recorder'})
+    if unknown:
+        msg = f'params: unknown nodes {unknown}; nodes: {", ".join(NODE_NAMES)}, recorder'
+        raise ValueError(msg)
+    plant = build_plant(_section(params, 'plant'))
+    ts = plant.sample_time_s
+    settings = controller_settings(_section(params, 'controller'))
+    controller = build_controller(_section(params, 'controller'))
+    estimator = build_estimator(_section(params, 'estimator')) if settings.adaptive else None
+    supervisor = build_supervisor(_section(params, 'supervisor'), controller.config)
+    schedule = build_schedule({'sample_time_s': ts, **_section(params, 'scenario')})
+    for node, config in (
+        ('controller', controller.config),
+        ('supervisor', supervisor.config if supervisor else None),
+        ('scenario', scenario_config({'sample_time_s': ts, **_section(params, 'scenario')})),
+    ):
+        value = getattr(config, 'sample_time_s', ts)
+        if not math.isclose(value, ts, rel_tol=0, abs_tol=1e-12):
+            msg = (
+                f'{node}: sample_time_s = {value!r} differs from the plant sample time {ts!r}; '
+                "set sample_time_s in the '/**' section"
+            )
+            raise ValueError(msg)
+    blocks = {'plant', 'controller'} | ({'estimator'} if estimator else set())
+    blocks |= {'supervisor'} if supervisor else set()
+    for event in schedule.events:
+        if event.target not in blocks:
+            msg = f'events: no node {event.target!r} in this run (nodes: {sorted(blocks)})'
+            raise ValueError(msg)
+    model: tuple[Poly, Poly] | Callable[[int], tuple[Poly, Poly]] | None = None
+    if settings.model_from_plant:
+        if not plant.has_true_model:
+            msg = f'model_from_plant: plant {plant.name!r} has no true model'
+            raise ValueError(msg)
+        model = plant.true_model
+    elif settings.model_A:
+        model = settings.fixed_model()
+    resolved = {node: _section(params, node) for node in NODE_NAMES if node in params}
+    return Stack(
+        plant=plant,
+        estimator=estimator,
+        controller=controller,
+        supervisor=supervisor,
+        startup=settings.startup,
+        schedule=schedule,
+        sample_time_s=ts,
+        model=model,
+        topics=stack_topics(
+            settings,
+            estimator=estimator is not None,
+            supervisor=supervisor is not None,
+            plant=plant,
+        ),
+        settings=settings,
+        params=resolved,
+    )
+
+
+class StackLoop(ClosedLoop):
+    """:class:`ClosedLoop` whose events take parameter values (dotted names, polynomial text),
+    converted exactly as the ROS nodes convert a parameter set (:mod:`gpc_ros.settings`)."""
+
+    def apply_event(self, event: Event) -> None:
+        block = self.blocks.get(event.target)
+        if block is None:
+            msg = f'target: no block {event.target!r} in this loop (blocks: {sorted(self.blocks)})'
+            raise ValueError(msg)
+        config = getattr(block, 'config', None)
+        retune = getattr(block, 'retune', None)
+        if config is None or retune is None:
+            msg = f'target: block {event.target!r} has no settings to change'
+            raise ValueError(msg)
+        retune(apply_values(config, coerce_event_values(config, event.changes)))
+
+
+def coerce_event_values(config: Any, changes: Mapping[str, object]) -> dict[str, object]:
+    """YAML event values to parameter values: an int for a double becomes a float, anything
+    for a string parameter becomes its text (what the scenario node sends)."""
+    specs, _ = field_specs(config)
+    out: dict[str, object] = {}
+    for name, value in changes.items():
+        spec = specs.get(name)
+        out[name] = coerce_value(spec.kind if spec else '', value)
+    return out
+
+
+def coerce_value(kind: str, value: object) -> object:
+    """Lossless coercion of a YAML value to a parameter of ``kind`` (see settings.FieldSpec)."""
+    if kind == 'float' and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if kind in ('str', 'enum', 'poly', 'poly_tuple') and not isinstance(value, str):
+        return str(value)
+    if kind == 'floats' and isinstance(value, list | tuple):
+        return [float(v) if isinstance(v, int) and not isinstance(v, bool) else v for v in value]
+    return value
+
+
+def run_in_process(stack: Stack) -> Record:
+    """Run the stack in one process (``ClosedLoop.run`` of the schedule).
+
+    The controller is reset at ``(u_applied(-1), y(0))`` first, as the controller node does at
+    the first sample it receives. Build a new stack for every run (events retune the cores).
+    """
+    first = stack.plant.reset()
+    stack.controller.reset(first.u_applied, first.y)
+    loop = StackLoop(
+        stack.plant,
+        stack.controller,
+        estimator=stack.estimator,
+        model=stack.model,
+        supervisor=stack.supervisor,
+        startup=stack.startup,
+    )
+    return loop.run(stack.schedule)
