@@ -1,0 +1,450 @@
+"""Unit, property and operations tests of the supervisor (thesis chapter 10).
+
+The chapter 10.3 simulations are in test_supervisor_sim.py.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from gpc_ros.contracts import PlantSample
+from gpc_ros.gpc import GPCController, preset, zeta_from_overshoot
+from gpc_ros.pid import PIDConfig, PIDController
+from gpc_ros.pole_placement import PPConfig
+from gpc_ros.poly import zoh_discretize
+from gpc_ros.simulator import ClosedLoop, Schedule, apply_changes
+from gpc_ros.supervisor import (
+    MeasurementScreen,
+    ScreenedPlant,
+    SupervisedController,
+    Supervisor,
+    SupervisorConfig,
+    decay_ratio,
+    fit_step_response,
+    knobs_from_config,
+    raw_step_measures,
+    second_order_step,
+)
+
+OH = preset('oh', na=1, nb=0, n2=10, C_c=np.array([1.0, -0.8]))
+
+
+class LinearPlant:
+    """``A y(t) = B u(t-1)`` plus output noise: the local stand-in plant of these tests."""
+
+    def __init__(self, A: np.ndarray, B: np.ndarray, *, ts: float = 1.0, sigma: float = 0.0):
+        self.A, self.B, self._ts, self.sigma = A, B, ts, sigma
+
+    @property
+    def sample_time_s(self) -> float:
+        return self._ts
+
+    def reset(self) -> PlantSample:
+        self.rng = np.random.default_rng(0)
+        n = max(self.A.size, self.B.size) + 1
+        self.x, self.u = [0.0] * n, [0.0] * n
+        return PlantSample(y=0.0, u_applied=0.0)
+
+    def step(self, u: float) -> PlantSample:
+        self.u.insert(0, u)
+        self.u.pop()
+        x = sum(b * self.u[i] for i, b in enumerate(self.B))
+        x -= sum(self.A[i] * self.x[i - 1] for i in range(1, self.A.size))
+        self.x.insert(0, x)
+        self.x.pop()
+        return PlantSample(y=x + self.sigma * self.rng.standard_normal(), u_applied=u)
+
+
+# -- configuration -------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ('changes', 'name'),
+    [
+        ({'gain': -1.0}, 'gain'),
+        ({'lambda_um': 0.95}, 'lambda_um'),
+        ({'c1_bounds': (0.9, 0.5)}, 'c1_bounds'),
+        ({'n2_bounds': (2.5, 10)}, 'n2_bounds'),
+        ({'servo_knob': 'p2'}, 'servo_knob'),
+        ({'rise_time_target_s': None}, 'rise_time_target_s'),
+        ({'servo_objective': 'min_rise_time'}, 'overshoot_limit'),
+        ({'variance_target': math.nan}, 'variance_target'),
+        ({'overshoot_limit': 1.5}, 'overshoot_limit'),
+        ({'servo_window': 2}, 'servo_window'),
+    ],
+)
+def test_config_rejects_bad_values_naming_the_field(changes: dict, name: str) -> None:
+    base = {'rise_time_target_s': 6.0, 'variance_target': 0.01}
+    with pytest.raises(ValueError, match=f'SupervisorConfig.{name}:'):
+        SupervisorConfig(**{**base, **changes})
+
+
+def test_knobs_read_from_gpc_and_pp_configs() -> None:
+    cfg = SupervisorConfig(rise_time_target_s=6.0, variance_target=0.01)
+    n2, tau_c = knobs_from_config(OH, cfg)
+    assert n2 == 10.0
+    assert tau_c == pytest.approx(-1.0 / math.log(0.8))
+    pp = PPConfig(P=np.array([1.0, -0.8]), C_c=np.array([1.0, -0.9]))
+    tau_p, tau_c = knobs_from_config(pp, replace(cfg, servo_knob='tau_p'))
+    assert tau_p == pytest.approx(-1.0 / math.log(0.8))
+    assert tau_c == pytest.approx(-1.0 / math.log(0.9))
+    with pytest.raises(ValueError, match='lam_rel'):
+        knobs_from_config(OH, replace(cfg, servo_knob='lam_rel'))
+
+
+# -- servo measurement ---------------------------------------------------------------------
+
+
+def test_fit_removes_the_noise_bias_of_the_first_peak() -> None:
+    """σ = 0.05 on a unit step with 20 % overshoot (ζ = 0.456, ω = 0.5/sample, 21 samples).
+
+    Over 100 noise realisations the fitted overshoot has |bias| < 0.01 and RMS error < 0.03,
+    while the first-peak value is biased upward by more than 0.015 (measured: fit bias -0.001,
+    RMS 0.024; peak bias +0.027, RMS 0.045). The bias bound 0.01 is 4 standard errors of the
+    mean of 100 fits; the peak bias is the expected maximum of the noise near the peak.
+    """
+    k = np.arange(21.0)
+    truth = second_order_step(k, 1.0, zeta_from_overshoot(0.2), 0.5, 0.0)
+    rng = np.random.default_rng(1)
+    fitted, peak = [], []
+    for _ in range(100):
+        r = truth + 0.05 * rng.standard_normal(k.size)
+        fit = fit_step_response(k, r)
+        assert fit.ok
+        grid = np.linspace(0, 20, 1001)
+        fitted.append(second_order_step(grid, fit.gain, fit.zeta, fit.omega, fit.delay).max() - 1)
+        peak.append(raw_step_measures(k, r)[1])
+    fitted_a, peak_a = np.array(fitted), np.array(peak)
+    assert abs(fitted_a.mean() - 0.2) < 0.01
+    assert math.sqrt(((fitted_a - 0.2) ** 2).mean()) < 0.03
+    assert peak_a.mean() - 0.2 > 0.015
+
+
+def test_raw_measures_and_decay_ratio_closed_forms() -> None:
+    k = np.arange(41.0)
+    r = 1 - np.exp(-k / 6.0)  # first order: τ63 = 6 exactly
+    rise, ov = raw_step_measures(k, r)
+    assert rise == pytest.approx(6.0, abs=0.05)
+    assert ov == 0.0
+    t = np.arange(80.0)
+    e = np.exp(-t * math.log(4) / 12) * np.sin(2 * math.pi * t / 12)  # decay 1/4 per period
+    assert decay_ratio(e) == pytest.approx(0.25, abs=0.03)
+    assert decay_ratio(np.exp(-t / 5)) == 0.0
+
+
+# -- adjustment directions and clamps ------------------------------------------------------
+
+
+def drive_step(sup: Supervisor, response: np.ndarray, *, start: int = 5) -> list[dict]:
+    """Hold w = 0, step to 1 at ``start`` with y = response(k); return the changes."""
+    out = []
+    for t in range(start + response.size + 2):
+        k = t - start
+        w = 1.0 if k >= 0 else 0.0
+        y = float(response[k]) if 0 <= k < response.size else (1.0 if k >= 0 else 0.0)
+        ch = sup.observe(w, y, 0.0)
+        if ch:
+            out.append(dict(ch))
+    return out
+
+
+def servo_cfg(**kw: object) -> SupervisorConfig:
+    base: dict[str, object] = {
+        'rise_time_target_s': 6.0,
+        'regulatory_objective': 'none',
+        'start_sample': 0,
+        'monitor': False,
+    }
+    return SupervisorConfig(**{**base, **kw})
+
+
+def first_order(tau: float) -> np.ndarray:
+    return 1 - np.exp(-np.arange(21.0) / tau)
+
+
+@pytest.mark.parametrize(('tau', 'up'), [(3.0, True), (12.0, False)])
+def test_rise_time_target_direction(tau: float, up: bool) -> None:
+    """τ63 below its target: the loop is too fast, N2 increases; above: N2 decreases."""
+    sup = Supervisor(servo_cfg(), OH)
+    (ch,) = drive_step(sup, first_order(tau))
+    assert (ch['n2'] > 10) if up else (ch['n2'] < 10)
+    # (10.2.2): 10 (1 - (3 - 6)/6) = 15; 10 (1 - (12 - 6)/6) = 0 -> bounded to halving: 5
+    assert ch['n2'] == (15 if up else 5)
+
+
+@pytest.mark.parametrize(('knob', 'key'), [('tau_p', 'P'), ('lam_rel', 'lam_rel')])
+def test_rise_time_direction_on_other_knobs(knob: str, key: str) -> None:
+    ctrl_cfg = (
+        PPConfig(P=np.array([1.0, -0.8]), C_c=np.array([1.0, -0.8]))
+        if knob == 'tau_p'
+        else preset('lw', na=1, nb=0, lam_rel=1.0)
+    )
+    sup = Supervisor(servo_cfg(servo_knob=knob), ctrl_cfg)
+    (ch,) = drive_step(sup, first_order(3.0))
+    if key == 'P':
+        assert -ch['P'][1] > 0.8  # slower pole: p1 up
+    else:
+        assert ch['lam_rel'] == pytest.approx(1.5, rel=0.01)  # 1 (1 - (3 - 6)/6)
+
+
+def test_overshoot_limit_and_fastest_response_directions() -> None:
+    k = np.arange(21.0)
+    big = second_order_step(k, 1.0, zeta_from_overshoot(0.4), 0.45, 0.0)  # 40 %, fast
+    small = second_order_step(k, 1.0, zeta_from_overshoot(0.05), 0.45, 0.0)  # 5 %
+    # rise-time target met or too slow, but overshoot 40 % > 20 %: increase
+    sup = Supervisor(servo_cfg(rise_time_target_s=2.0, overshoot_limit=0.2), OH)
+    (ch,) = drive_step(sup, big)
+    assert ch['n2'] > 10
+    # fastest response subject to 20 %: 5 % -> faster (decrease), 40 % -> slower (increase)
+    fastest = servo_cfg(servo_objective='min_rise_time', overshoot_limit=0.2)
+    (ch,) = drive_step(Supervisor(fastest, OH), small)
+    assert ch['n2'] < 10
+    (ch,) = drive_step(Supervisor(fastest, OH), big)
+    assert ch['n2'] > 10
+
+
+@pytest.mark.parametrize(('sigma_u', 'up'), [(1.0, True), (0.02, False)])
+def test_variance_target_direction(sigma_u: float, up: bool) -> None:
+    """S_u² above its target: τ_c (c1) increases; below: it decreases (10.3.2-10.3.3)."""
+    cfg = SupervisorConfig(
+        servo_objective='none', variance_target=0.01, start_sample=0, monitor=False
+    )
+    sup = Supervisor(cfg, OH)
+    rng = np.random.default_rng(0)
+    changes = [sup.observe(0.0, 0.0, sigma_u * rng.standard_normal()) for _ in range(31)]
+    (ch,) = [c for c in changes if c]
+    c1 = -ch['C_c'][1]
+    assert (c1 > 0.8) if up else (c1 < 0.8)
+    assert 0.5 <= c1 <= 0.95
+
+
+def test_clamps_hold_for_extreme_measurements() -> None:
+    sup = Supervisor(servo_cfg(n2_bounds=(3, 12)), OH)
+    changes = drive_step(sup, first_order(0.1))  # nearly instantaneous: huge increase asked
+    assert changes[-1]['n2'] == 12
+    sup = Supervisor(servo_cfg(n2_bounds=(8, 12)), OH)
+    assert drive_step(sup, np.zeros(21))[-1]['n2'] == 8  # never rises: decrease, clamped
+    cfg = SupervisorConfig(servo_objective='none', variance_target=0.01, start_sample=0)
+    sup = Supervisor(replace(cfg, monitor=False), OH)
+    for t in range(400):
+        ch = sup.observe(0.0, 0.0, 100.0 * (-1) ** t)
+        if ch:
+            assert -ch['C_c'][1] == pytest.approx(0.95)
+
+
+def test_no_adjustment_before_start_sample_and_decisions_logged() -> None:
+    sup = Supervisor(servo_cfg(start_sample=1000), OH)
+    assert drive_step(sup, first_order(3.0)) == []
+    assert len(sup.servo_measurements) == 1
+    sup = Supervisor(servo_cfg(), OH)
+    drive_step(sup, first_order(3.0))
+    (d,) = sup.decisions
+    assert d.kind == 'servo' and d.changes == {'n2': 15} and 'τ63' in d.reason
+    assert sup.state.servo_knob == 15
+    sup.reset()
+    assert sup.decisions == () and sup.state.servo_knob == 10
+
+
+# -- property: bounds whatever is measured -------------------------------------------------
+
+finite_or_not = st.one_of(
+    st.floats(min_value=-1e6, max_value=1e6),
+    st.sampled_from([math.nan, math.inf, -math.inf, 0.0, 1.0]),
+)
+
+
+@given(
+    data=st.lists(st.tuples(finite_or_not, finite_or_not, finite_or_not), max_size=300),
+    knob=st.sampled_from(['n2', 'tau_p', 'lam_rel']),
+    objective=st.sampled_from(['rise_time', 'min_rise_time']),
+    window=st.integers(3, 12),
+)
+def test_commands_stay_within_bounds(
+    data: list[tuple[float, float, float]], knob: str, objective: str, window: int
+) -> None:
+    cfg = SupervisorConfig(
+        servo_knob=knob,  # type: ignore[arg-type]
+        servo_objective=objective,  # type: ignore[arg-type]
+        rise_time_target_s=6.0,
+        overshoot_limit=0.2,
+        variance_target=0.01,
+        start_sample=0,
+        servo_window=window,
+        regulatory_period=5,
+        monitor_block=3,
+        n2_bounds=(3, 30),
+        lam_rel_bounds=(0.1, 100.0),
+        p1_bounds=(0.6, 0.95),
+        c1_bounds=(0.5, 0.95),
+        backup=True,
+        recovery_samples=5,
+        return_samples=3,
+    )
+    ctrl = {
+        'n2': OH,
+        'lam_rel': preset('lw', na=1, nb=0, lam_rel=1.0),
+        'tau_p': PPConfig(P=np.array([1.0, -0.8])),
+    }[knob]
+    sup = Supervisor(cfg, ctrl)
+    for w, y, u in data:
+        ch = sup.observe(w, y, u)
+        for key, value in (ch or {}).items():
+            if key == 'n2':
+                assert isinstance(value, int) and 3 <= value <= 30
+            elif key == 'lam_rel':
+                assert 0.1 - 1e-12 <= value <= 100.0 + 1e-9
+            elif key == 'P':
+                assert 0.6 - 1e-12 <= -value[1] <= 0.95 + 1e-12
+            elif key == 'C_c':
+                assert 0.5 - 1e-12 <= -value[1] <= 0.95 + 1e-12
+            else:
+                assert key == 'active' and value in ('adaptive', 'backup')
+
+
+# -- measurement screening -----------------------------------------------------------------
+
+
+def test_measurement_screen() -> None:
+    s = MeasurementScreen(max_rate=0.5, outlier_max_consecutive=3, frozen_samples=4)
+    assert s.check(0.0)[0] and s.check(0.1)[0]
+    assert s.check(math.nan) == (False, 'non-finite measurement nan')
+    ok, why = s.check(5.0)
+    assert not ok and 'outlier' in why
+    assert s.check(0.2)[0]  # the outlier is forgotten
+    assert not s.check(3.0)[0] and not s.check(3.1)[0]
+    assert s.check(3.05)[0]  # three in a row: a real jump, accepted
+    s2 = MeasurementScreen(frozen_samples=3)
+    assert [s2.check(1.0)[0] for _ in range(4)] == [True, True, False, False]
+
+
+class SpikyPlant(LinearPlant):
+    """Reports one wild value (50.0) as y(60)."""
+
+    def step(self, u: float) -> PlantSample:
+        self.n = getattr(self, 'n', 0) + 1
+        s = super().step(u)
+        return PlantSample(y=50.0 if self.n == 60 else s.y, u_applied=u)
+
+
+def test_screened_plant_holds_control_on_a_spike() -> None:
+    A, B = np.array([1.0, -0.9]), np.array([0.1])
+    cfg = SupervisorConfig(
+        servo_objective='none', regulatory_objective='none', max_rate=0.5, monitor=False
+    )
+    sup = Supervisor(cfg, OH)
+    rec = ClosedLoop(ScreenedPlant(SpikyPlant(A, B), sup), GPCController(OH), model=(A, B)).run(
+        Schedule(n_samples=100, setpoints=[(0, 0.0), (10, 1.0)])
+    )
+    assert rec.signals['y_rejected'][59] == 1.0
+    assert math.isnan(rec.y[60])
+    assert rec.u[60] == rec.u[59]  # control held, not acted on the spike
+    assert max(abs(rec.y[61:] - 1.0)) < 0.2
+    assert [d.kind for d in sup.decisions] == ['measurement', 'measurement']
+
+
+# -- supervised controller: bumpless switching ---------------------------------------------
+
+
+def test_supervised_controller_switches_bumplessly_through_config_changes() -> None:
+    pi = PIDController(PIDConfig(K_c=0.5, tau_i_s=5.0))
+    ctrl = SupervisedController(GPCController(OH), pi)
+    A, B = np.array([1.0, -0.9]), np.array([0.1])
+    ctrl.set_model(A, B)
+    cfg = ctrl.config
+    assert cfg.active == 'adaptive' and cfg.n2 == 10
+    plant = LinearPlant(A, B)
+    y = plant.reset().y
+    us = []
+    for t in range(120):
+        if t == 40:
+            ctrl.retune(apply_changes(ctrl.config, {'active': 'backup', 'n2': 20}))
+        if t == 80:
+            ctrl.retune(apply_changes(ctrl.config, {'active': 'adaptive'}))
+        u = ctrl.step(1.0, y, u_applied=us[-1] if us else None)
+        us.append(u)
+        y = plant.step(u).y
+    assert ctrl.switches == [(40, 'backup'), (80, 'adaptive')]
+    assert ctrl.adaptive.config.n2 == 20
+    du = np.abs(np.diff(us))
+    # at steady state the switch moves u by no more than the controllers' own increments
+    assert du[39] < 1e-4 and du[79] < 1e-4
+    with pytest.raises(ValueError, match='active'):
+        apply_changes(ctrl.config, {'active': 'manual'})
+
+
+# -- operations supervisor on Rohrs' process F (thesis 5.19) --------------------------------
+
+A_F, B_F = zoh_discretize([458.0], np.convolve([1.0, 1.0], [1.0, 30.0, 229.0]), 0.1)
+ROM_F = (np.array([1.0, -0.93]), np.array([0.145]))
+
+
+def rohrs_run(
+    n2_max: int, *, backup: bool
+) -> tuple[Supervisor, SupervisedController, np.ndarray, np.ndarray]:
+    cc = preset('oh', na=1, nb=0, n2=10, sample_time_s=0.1)  # C_c = 1: unstable (5.19)
+    cfg = SupervisorConfig(
+        sample_time_s=0.1,
+        servo_objective='none',
+        regulatory_objective='none',
+        n2_bounds=(2, n2_max),
+        detune_regulatory=False,
+        recovery_samples=30,
+        growth_blocks=2,  # blocks of 0.8 s: two growing blocks are two oscillation periods
+        backup=backup,
+        max_returns=1,
+    )
+    sup = Supervisor(cfg, cc)
+    pi = PIDController(PIDConfig(K_c=0.2, tau_i_s=1.0, sample_time_s=0.1, form='i_on_sp'))
+    ctrl = SupervisedController(GPCController(cc), pi, supervisor=sup, start_from='mean')
+    rec = ClosedLoop(LinearPlant(A_F, B_F, ts=0.1), ctrl, model=ROM_F, supervisor=sup).run(
+        Schedule(n_samples=1500, setpoints=[(0, 0.0), (20, 1.0), (700, 0.0), (1100, 1.0)])
+    )
+    return sup, ctrl, rec.y, rec.w
+
+
+def test_rohrs_unsupervised_loop_diverges() -> None:
+    cc = preset('oh', na=1, nb=0, n2=10, sample_time_s=0.1)
+    rec = ClosedLoop(LinearPlant(A_F, B_F, ts=0.1), GPCController(cc), model=ROM_F).run(
+        Schedule(n_samples=300, setpoints=[(0, 0.0), (20, 1.0)])
+    )
+    assert np.abs(rec.y).max() > 100.0
+
+
+def test_rohrs_instability_caught_and_backup_keeps_output_bounded() -> None:
+    """N2 may only reach 20 (< 34): detuning cannot stabilise, the backup PI must.
+
+    Band: the instability is detected (3.1 s after the step) before |w - y| has exceeded the
+    setpoint step of 1 (the unsupervised loop passes 100 within 28 s); from the switch on
+    |w - y| stays within 1.5 (measured 1.02) and the last 10 s are within 0.01 of the setpoint.
+    """
+    sup, ctrl, y, w = rohrs_run(20, backup=True)
+    kinds = [d.kind for d in sup.decisions]
+    first = next(d.sample for d in sup.decisions if d.kind == 'instability')
+    assert np.abs(w - y)[: first + 1].max() <= 1.0 + 1e-9
+    assert kinds[:3] == ['instability', 'detune', 'backup']
+    assert 'return' in kinds  # the model predicted well under the PI: adaptive tried again
+    assert ctrl.switches[-1][1] == 'backup' and sup.state.returns == 1
+    switch = ctrl.switches[0][0]
+    assert np.abs(w - y)[switch:].max() <= 1.5
+    assert np.abs(w - y)[-100:].max() < 0.01
+
+
+def test_rohrs_detuning_to_n2_50_bounds_the_oscillation() -> None:
+    """N2 may reach 50 (>= 34, stable per 5.19): the detune alone bounds the loop.
+
+    It stays lightly damped ("very oscillatory even as N2 -> inf", 5.19), so the recovery
+    test (block mean halved within 3 s) fails and an alarm is logged; |w - y| <= 0.5 from
+    20 s to the next setpoint step at 70 s (measured 0.37) and <= 0.05 over the last 10 s
+    (measured 0.017).
+    """
+    sup, _, y, w = rohrs_run(50, backup=False)
+    assert [d.kind for d in sup.decisions] == ['instability', 'detune', 'alarm']
+    assert sup.decisions[1].changes == {'n2': 50}
+    assert np.abs(w - y)[200:700].max() <= 0.5
+    assert np.abs(w - y)[-100:].max() <= 0.05
