@@ -1,0 +1,338 @@
+"""``gpc-ros run [SCENARIO]``: run a scenario on the node stack, record a bag, print the results.
+
+SCENARIO is a params file or the name of one in ``params/`` (the repository's, the current
+directory's, or ``share/gpc_ros/params`` of an installed package found through the ament index).
+
+Examples
+--------
+Every node in its own process, lock-step (as fast as the loop goes), a plot at the end::
+
+    gpc-ros run demo_stirred_tank --plot bags/demo.png
+
+All nodes in one process; on the wall clock; or without ROS, through the in-process loop::
+
+    gpc-ros run demo_stirred_tank --single-process
+    gpc-ros run demo_stirred_tank --realtime
+    gpc-ros run demo_stirred_tank --in-process --out bags/offline
+
+The bag (``--out``, default ``bags/<scenario>-<time>``; an existing path is an error) is a
+rosbag2 Jazzy bag (metadata version 9, MCAP storage). The results table is computed from the
+bag (:mod:`gpc_ros.metrics`). Exit codes: 0 done, 1 a node failed, 2 bad input, 130
+interrupted (Ctrl-C: every node is stopped and the bag is closed and readable).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import math
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gpc_ros.cli import UsageError
+
+_HELP = 'run a scenario on the node stack, record a bag and print the results'
+DEFAULT_SCENARIO = 'demo_stirred_tank'
+_BAR_FORMAT = '{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]'
+_PACKAGE_ROOT = Path(__file__).resolve().parents[1]
+
+
+def register(subparsers: Any) -> None:
+    """Add ``run`` to the ``gpc-ros`` parser."""
+    parser = subparsers.add_parser(
+        'run',
+        help=_HELP,
+        description=_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog='exit codes: 0 done, 1 a node failed, 2 bad input, 130 interrupted',
+    )
+    parser.add_argument(
+        'scenario',
+        nargs='?',
+        default=DEFAULT_SCENARIO,
+        help=f'params file or scenario name in params/ (default {DEFAULT_SCENARIO})',
+    )
+    parser.add_argument('--out', type=Path, help='bag directory (default bags/<scenario>-<time>)')
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument(
+        '--single-process', action='store_true', help='host every node in this one process'
+    )
+    mode.add_argument(
+        '--in-process',
+        action='store_true',
+        help='no ROS: the same scenario through the in-process loop, into the same bag format',
+    )
+    parser.add_argument(
+        '--realtime', action='store_true', help='run on the wall clock (lockstep.mode realtime)'
+    )
+    parser.add_argument(
+        '--domain-id',
+        default='free',
+        help="ROS_DOMAIN_ID, or 'free' (default): one no other gpc-ros run uses",
+    )
+    parser.add_argument(
+        '--duration', type=float, metavar='SECONDS', help='override the scenario duration_s'
+    )
+    parser.add_argument('--plot', metavar='FILE.png', help='output, setpoint and control plot')
+    parser.add_argument('--quiet', action='store_true', help='no progress display')
+    parser.set_defaults(func=run)
+
+
+# -- scenario -------------------------------------------------------------------------------
+def _share_params_dir() -> Path | None:
+    if not os.environ.get('AMENT_PREFIX_PATH'):
+        return None
+    try:
+        from ament_index_python.packages import (  # noqa: PLC0415
+            PackageNotFoundError,
+            get_package_share_directory,
+        )
+    except ImportError:
+        return None
+    try:
+        return Path(get_package_share_directory('gpc_ros')) / 'params'
+    except (PackageNotFoundError, ValueError, LookupError):
+        return None
+
+
+def scenario_dirs() -> list[Path]:
+    """Where scenario names are looked up, in order."""
+    dirs = [Path.cwd() / 'params', _PACKAGE_ROOT / 'params']
+    share = _share_params_dir()
+    if share is not None:
+        dirs.append(share)
+    unique: list[Path] = []
+    for d in dirs:
+        if d.is_dir() and d.resolve() not in {u.resolve() for u in unique}:
+            unique.append(d)
+    return unique
+
+
+def find_scenario(scenario: str) -> Path:
+    """The params file of ``scenario`` (a path, or a name in :func:`scenario_dirs`)."""
+    as_path = Path(scenario)
+    if as_path.is_file():
+        return as_path.resolve()
+    if (as_path.suffix in ('.yaml', '.yml') or os.sep in scenario) and not as_path.exists():
+        msg = f'scenario file {scenario} does not exist'
+        raise UsageError(msg)
+    name = as_path.name if as_path.suffix not in ('.yaml', '.yml') else as_path.stem
+    dirs = scenario_dirs()
+    for d in dirs:
+        for candidate in (d / f'{name}.yaml', d / f'{name}.yml'):
+            if candidate.is_file():
+                return candidate.resolve()
+    known = sorted({p.stem for d in dirs for p in d.glob('*.y*ml')})
+    where = ', '.join(str(d) for d in dirs) or 'no params/ folder found'
+    msg = f'unknown scenario {scenario!r} (looked in {where}; known: {", ".join(known) or "none"})'
+    raise UsageError(msg)
+
+
+def apply_duration(params: dict[str, dict[str, Any]], duration_s: float) -> None:
+    """Override the run length: ``scenario.duration_s`` (and the plant's ``max_samples``)."""
+    if not (math.isfinite(duration_s) and duration_s > 0):
+        msg = f'--duration: must be positive, got {duration_s!r}'
+        raise UsageError(msg)
+    params.setdefault('scenario', {})['duration_s'] = float(duration_s)
+
+
+def default_bag_path(scenario_file: Path) -> Path:
+    stamp = time.strftime('%Y%m%d-%H%M%S')
+    return Path('bags') / f'{scenario_file.stem}-{stamp}'
+
+
+# -- results --------------------------------------------------------------------------------
+def results(bag: Path, setpoint_fallback: np.ndarray | None = None) -> tuple[str, Any]:
+    """The results table of a bag and the aligned ``(t, w, y, u)`` arrays for the plot."""
+    from gpc_ros.bag_io import read_bag  # noqa: PLC0415
+    from gpc_ros.metrics import format_table, segment_metrics  # noqa: PLC0415
+
+    data = read_bag(bag, topics=('y', 'u', 'setpoint'))
+    if 'y' not in data or 'u' not in data:
+        return f'(no y/u in {bag}: nothing to measure)', None
+    y, u = data.series('y').values, data.series('u').values
+    if 'setpoint' in data:
+        w = data.series('setpoint').values
+    elif setpoint_fallback is not None:
+        w = setpoint_fallback
+    else:
+        return f'(no setpoint in {bag}: nothing to measure)', None
+    n = min(len(y), len(u), len(w))
+    if n == 0:
+        return '(the bag holds no complete sample)', None
+    y, u, w = (np.asarray(a[:n], dtype=float) for a in (y, u, w))
+    ts = data.sample_time_s if math.isfinite(data.sample_time_s) else 1.0
+    table = format_table(segment_metrics(y, w, u, ts))
+    return table, (np.arange(n) * ts, w, y, u)
+
+
+def plot(path: str, signals: Any, title: str) -> None:
+    """Output with setpoint (top) and control (bottom) on a shared time axis (thesis style)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: PLC0415
+    from matplotlib.figure import Figure  # noqa: PLC0415
+
+    t, w, y, u = signals
+    figure = Figure(figsize=(7.0, 5.0), dpi=100)
+    FigureCanvasAgg(figure)
+    top, bottom = figure.subplots(2, 1, sharex=True, gridspec_kw={'height_ratios': [3, 2]})
+    top.step(t, w, where='post', color='black', linestyle='--', linewidth=0.9, label='setpoint')
+    top.plot(t, y, color='black', linewidth=1.0, label='output')
+    top.set_ylabel('output y')
+    top.legend(loc='best', frameon=False, fontsize='small')
+    top.set_title(title, fontsize='medium')
+    bottom.step(t, u, where='post', color='black', linewidth=0.9)
+    bottom.set_ylabel('control u')
+    bottom.set_xlabel('time [s]')
+    for ax in (top, bottom):
+        ax.tick_params(direction='in', top=True, right=True)
+        ax.grid(False)
+    figure.tight_layout()
+    try:
+        figure.savefig(path)
+    except OSError as exc:
+        msg = f'--plot: cannot write {path!r} ({exc.strerror or exc})'
+        raise UsageError(msg) from None
+
+
+# -- progress -------------------------------------------------------------------------------
+@contextlib.contextmanager
+def progress_bar(total_s: float, *, quiet: bool) -> Iterator[Any]:
+    """A tqdm bar of simulated time on stderr (off with ``quiet`` or when not a TTY)."""
+    from tqdm import tqdm  # noqa: PLC0415
+
+    disable = quiet or not sys.stderr.isatty()
+    bar = tqdm(
+        total=round(total_s, 6),
+        unit='s',
+        desc='simulated',
+        file=sys.stderr,
+        disable=disable,
+        bar_format=_BAR_FORMAT,
+    )
+
+    def update(sim_time_s: float) -> None:
+        value = min(sim_time_s, total_s)
+        if value > bar.n:
+            bar.update(value - bar.n)
+
+    try:
+        yield update
+    finally:
+        bar.close()
+
+
+# -- the command ----------------------------------------------------------------------------
+def run(args: argparse.Namespace) -> int:
+    """``gpc-ros run``; returns the exit code."""
+    from gpc_ros.stack import build_stack, load_params_file  # noqa: PLC0415
+
+    scenario_file = find_scenario(args.scenario)
+    try:
+        params = load_params_file(scenario_file)
+    except (OSError, ValueError) as exc:
+        msg = f'scenario {scenario_file}: {exc}'
+        raise UsageError(msg) from None
+    overrides: dict[str, dict[str, Any]] = {}
+    if args.duration is not None:
+        apply_duration(params, args.duration)
+        overrides['scenario'] = {'duration_s': float(args.duration)}
+    stack = build_stack(params)
+    bag = Path(args.out) if args.out is not None else default_bag_path(scenario_file)
+    if bag.exists():
+        msg = f'--out: {bag} exists already; not overwriting (choose a new directory)'
+        raise UsageError(msg)
+    if args.plot and not str(args.plot).lower().endswith('.png'):
+        msg = f'--plot: expected a .png file name, got {args.plot!r}'
+        raise UsageError(msg)
+    n_samples = stack.schedule.n_samples
+    ts = stack.sample_time_s
+    if args.in_process:
+        code = _run_in_process(stack, params, bag)
+        first_sample = None
+    else:
+        code, first_sample = _run_stack(args, stack, scenario_file, bag, overrides, n_samples, ts)
+    if not bag.exists():
+        print('gpc-ros run: no bag was written', file=sys.stderr)
+        return code or 1
+    table, signals = results(bag, stack.schedule.setpoint_array())
+    print(table)
+    print(f'bag: {bag}')
+    if first_sample is not None:
+        print(f'first sample after {first_sample:.2f} s')
+    if args.plot and signals is not None:
+        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
+        plot(args.plot, signals, scenario_file.stem)
+        print(f'plot: {args.plot}')
+    return code
+
+
+def _run_in_process(stack: Any, params: Mapping[str, Mapping[str, Any]], bag: Path) -> int:
+    from gpc_ros.bag_io import write_record  # noqa: PLC0415
+    from gpc_ros.stack import run_in_process  # noqa: PLC0415
+
+    record = run_in_process(stack)
+    bag.parent.mkdir(parents=True, exist_ok=True)
+    write_record(record, bag, params=params)
+    return 0
+
+
+def _run_stack(  # noqa: PLR0917  (a private helper of run)
+    args: argparse.Namespace,
+    stack: Any,
+    scenario_file: Path,
+    bag: Path,
+    overrides: dict[str, dict[str, Any]],
+    n_samples: int,
+    ts: float,
+) -> tuple[int, float | None]:
+    from gpc_ros import launcher  # noqa: PLC0415
+
+    try:
+        import rclpy  # noqa: F401, PLC0415
+    except ImportError:
+        msg = 'rclpy is not installed (pip install .[ros]); use --in-process to run without ROS'
+        raise UsageError(msg) from None
+    nodes = tuple(
+        name
+        for name in launcher.NODE_NAMES
+        if not (name == 'estimator' and stack.estimator is None)
+        and not (name == 'supervisor' and stack.supervisor is None)
+    )
+    plan = launcher.RunPlan(
+        scenario_file=scenario_file,
+        nodes=nodes,
+        bag_path=bag.resolve(),
+        topics=tuple(stack.topics),
+        n_samples=n_samples,
+        sample_time_s=ts,
+        overrides=overrides,
+        realtime=args.realtime,
+    )
+    lease = launcher.lease_domain(args.domain_id)
+    work_dir = Path(tempfile.mkdtemp(prefix='gpc_ros_run_'))
+    try:
+        with progress_bar(n_samples * ts, quiet=args.quiet) as update:
+            result = launcher.run_stack(
+                plan,
+                domain_id=lease.domain_id,
+                work_dir=work_dir,
+                single_process=args.single_process,
+                on_progress=update,
+            )
+    finally:
+        lease.release()
+    if result.interrupted:
+        print('gpc-ros run: interrupted; every node stopped', file=sys.stderr)
+    for failure in result.failures:
+        print(f'gpc-ros run: {failure}', file=sys.stderr)
+    if result.failures:
+        print(f'gpc-ros run: node logs in {result.log_dir}', file=sys.stderr)
+        return 1, result.first_sample_s
+    return (130 if result.interrupted else 0), result.first_sample_s

@@ -1,0 +1,540 @@
+# mypy: disable-error-code="no-untyped-call"
+# (rclpy ships py.typed but leaves many functions unannotated.)
+# ruff: noqa: PLC0415  (rclpy is imported lazily: the in-process path runs without the ROS wheels)
+"""Start the node stack of a scenario, watch it to the end, stop it by pid (``gpc-ros run``).
+
+Without ``ros2 launch`` (not on PyPI) this module is the launcher: each node is its own process
+(``python -m gpc_ros.nodes.<name>_node --ros-args --params-file SCENARIO --params-file RUN``),
+or all nodes are hosted in this process on one executor (``single_process``). ``RUN`` is a
+generated params file with what the run adds: the recorder's ``bag_path``, topics and snapshot
+nodes, the plant's ``lockstep.wait_for_nodes`` (every node, the recorder too, so nothing of
+sample 0 is missed) and ``lockstep.mode``, and overrides such as the scenario duration.
+
+Processes run in their own session, with ``ROS_DOMAIN_ID`` set, DDS on loopback
+(``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless the caller set it), ``ROS_LOG_DIR`` in the
+run folder unless set, and a parent-death signal so none outlives the launcher. A small monitor
+node follows ``/clock`` (progress) and ``/diagnostics`` (the plant's final report). Stopping
+sends SIGINT to the nodes (the recorder last, so it receives everything in flight), then
+SIGTERM, then SIGKILL, each after a grace period, and runs ``fastdds shm clean`` after a kill.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import fcntl
+import os
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+import yaml
+
+NODE_NAMES = ('plant', 'estimator', 'controller', 'supervisor', 'scenario')
+"""Nodes of the stack, in start order (the recorder comes first, see :func:`node_commands`)."""
+
+RECORDER = 'recorder'
+MONITOR = 'gpc_run_monitor'
+DOMAIN_RANGE = (100, 200)
+"""``--domain-id free`` picks from this range (inclusive)."""
+
+_LOCK_DIR = Path(tempfile.gettempdir()) / 'gpc_ros_domains'
+_PR_SET_PDEATHSIG = 1
+
+
+class LaunchError(Exception):
+    """The stack could not be started or run (a node failed, nothing happened in time)."""
+
+
+# -- domain ids -----------------------------------------------------------------------------
+@dataclass
+class DomainLease:
+    """A ROS domain id, held through an exclusive ``flock`` on a file under /tmp."""
+
+    domain_id: int
+    _file: TextIO | None = None
+
+    def release(self) -> None:
+        if self._file is not None:
+            with contextlib.suppress(OSError):
+                fcntl.flock(self._file, fcntl.LOCK_UN)
+            self._file.close()
+            self._file = None
+
+
+def _try_lock(domain_id: int) -> DomainLease | None:
+    _LOCK_DIR.mkdir(parents=True, exist_ok=True)
+    handle = (_LOCK_DIR / f'{domain_id}.lock').open('a')
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.close()
+        return None
+    return DomainLease(domain_id, handle)
+
+
+def lease_domain(requested: str | int) -> DomainLease:
+    """``'free'``: a random id in :data:`DOMAIN_RANGE` no other ``gpc-ros run`` holds; an int
+    (or its text) is used as given (0..232), and locked too when it is free."""
+    if str(requested) != 'free':
+        try:
+            domain = int(requested)
+        except ValueError:
+            msg = f"--domain-id: expected 0..232 or 'free', got {requested!r}"
+            raise ValueError(msg) from None
+        if not 0 <= domain <= 232:
+            msg = f'--domain-id: must be in 0..232, got {domain}'
+            raise ValueError(msg)
+        return _try_lock(domain) or DomainLease(domain)
+    candidates = list(range(DOMAIN_RANGE[0], DOMAIN_RANGE[1] + 1))
+    random.shuffle(candidates)
+    for domain in candidates:
+        lease = _try_lock(domain)
+        if lease is not None:
+            return lease
+    msg = f'no free ROS domain id in {DOMAIN_RANGE[0]}..{DOMAIN_RANGE[1]}'
+    raise LaunchError(msg)
+
+
+def ros_environment(domain_id: int, log_dir: Path) -> dict[str, str]:
+    """The environment of the run: inherited, plus domain id, loopback discovery, log dir."""
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env.setdefault('ROS_LOG_DIR', str(log_dir))
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+def process_uptime_s() -> float:
+    """Seconds since this process was started (``/proc``), to time ``gpc-ros run`` itself."""
+    try:
+        fields = Path('/proc/self/stat').read_text().rsplit(')', 1)[1].split()
+        start_ticks = int(fields[19])  # field 22 of proc(5): starttime in clock ticks
+        uptime = float(Path('/proc/uptime').read_text().split()[0])
+        return uptime - start_ticks / os.sysconf('SC_CLK_TCK')
+    except (OSError, IndexError, ValueError):
+        return time.monotonic() - _IMPORTED_AT
+
+
+_IMPORTED_AT = time.monotonic()
+
+
+# -- the run plan ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RunPlan:
+    """What to start: nodes, params files, the bag, the expected length."""
+
+    scenario_file: Path
+    nodes: tuple[str, ...]
+    bag_path: Path
+    topics: tuple[str, ...]
+    n_samples: int
+    sample_time_s: float
+    overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    realtime: bool = False
+
+    def run_params(self, existing: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+        """The generated params document (node-name keys) added after the scenario file."""
+        doc: dict[str, dict[str, Any]] = {}
+
+        def put(node: str, name: str, value: Any) -> None:
+            doc.setdefault(node, {})[name] = value
+
+        wait = list(existing.get('plant', {}).get('lockstep.wait_for_nodes', []) or [])
+        for name in (*self.nodes, RECORDER):
+            if name != 'plant' and name not in wait:
+                wait.append(name)
+        put('plant', 'lockstep.wait_for_nodes', wait)
+        if self.realtime:
+            put('plant', 'lockstep.mode', 'realtime')
+        topics = list(dict.fromkeys(['/clock', *self.topics, '/diagnostics']))
+        put(RECORDER, 'bag_path', str(self.bag_path))
+        put(RECORDER, 'topics', topics)
+        put(RECORDER, 'snapshot_nodes', list(self.nodes))
+        for node, values in self.overrides.items():
+            for name, value in values.items():
+                put(node, name, value)
+        return {node: {'ros__parameters': _nest(values)} for node, values in doc.items()}
+
+
+def _nest(values: Mapping[str, Any]) -> dict[str, Any]:
+    tree: dict[str, Any] = {}
+    for name, value in values.items():
+        branch = tree
+        *parents, leaf = name.split('.')
+        for part in parents:
+            branch = branch.setdefault(part, {})
+        branch[leaf] = value
+    return tree
+
+
+def node_commands(plan: RunPlan, run_file: Path) -> list[tuple[str, list[str]]]:
+    """``(name, argv)`` of every process, the recorder first."""
+    files = ['--params-file', str(plan.scenario_file), '--params-file', str(run_file)]
+    return [
+        (name, [sys.executable, '-m', f'gpc_ros.nodes.{name}_node', '--ros-args', *files])
+        for name in (RECORDER, *plan.nodes)
+    ]
+
+
+# -- watching -------------------------------------------------------------------------------
+@dataclass
+class Progress:
+    """What the monitor saw (written by the spin thread, read by the launcher)."""
+
+    first_sample_at: float | None = None
+    """``time.monotonic()`` when ``/clock`` of sample 0 arrived."""
+    sim_time_s: float = 0.0
+    finished: dict[str, str] | None = None
+    """The plant's final OK report (``samples``, ``samples_per_s``, ``timeouts``, ...)."""
+    errors: list[str] = field(default_factory=list)
+    warnings: int = 0
+
+
+class Monitor:
+    """A node following ``/clock`` and ``/diagnostics`` (add ``node`` to an executor)."""
+
+    def __init__(self) -> None:
+        from diagnostic_msgs.msg import (  # type: ignore[import-untyped]
+            DiagnosticArray,
+            DiagnosticStatus,
+        )
+        from rclpy.node import Node
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+
+        from gpc_ros.nodes.lockstep import lockstep_qos
+
+        self._ok, self._error, self._warn = (
+            DiagnosticStatus.OK,
+            DiagnosticStatus.ERROR,
+            DiagnosticStatus.WARN,
+        )
+        self.progress = Progress()
+        self.lock = threading.Lock()
+        self.node = Node(MONITOR)
+        # Best effort: the monitor never slows the lock-step loop down.
+        best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self.node.create_subscription(Clock, '/clock', self._on_clock, best_effort)
+        self.node.create_subscription(
+            DiagnosticArray, '/diagnostics', self._on_diagnostics, lockstep_qos(100)
+        )
+
+    def _on_clock(self, msg: Any) -> None:
+        with self.lock:
+            if self.progress.first_sample_at is None:
+                self.progress.first_sample_at = time.monotonic()
+            self.progress.sim_time_s = msg.clock.sec + msg.clock.nanosec * 1e-9
+
+    def _on_diagnostics(self, msg: Any) -> None:
+        with self.lock:
+            for status in msg.status:
+                if status.level == self._ok and status.message.startswith('finished'):
+                    self.progress.finished = {kv.key: kv.value for kv in status.values}
+                elif status.level == self._error:
+                    self.progress.errors.append(f'{status.name}: {status.message}')
+                elif status.level == self._warn:
+                    self.progress.warnings += 1
+
+    def snapshot(self) -> Progress:
+        with self.lock:
+            p = self.progress
+            return Progress(
+                p.first_sample_at, p.sim_time_s, p.finished, list(p.errors), p.warnings
+            )
+
+
+@contextlib.contextmanager
+def ros_context(domain_id: int, args: Sequence[str] = ()) -> Iterator[None]:
+    """rclpy's default context initialised on ``domain_id`` (node classes build on it)."""
+    import rclpy
+    from rclpy.utilities import try_shutdown
+
+    rclpy.init(domain_id=domain_id, args=['gpc-ros', *args])
+    try:
+        yield
+    finally:
+        try_shutdown()
+
+
+class Spinner:
+    """``executor.spin()`` in a thread (``spin_once`` in a loop is throttled); join on stop."""
+
+    def __init__(self, executor: Any) -> None:
+        self.executor = executor
+        self.error: BaseException | None = None
+        self.thread = threading.Thread(target=self._spin, name='gpc-run-spin', daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except BaseException as exc:  # StopNode, shutdown: reported to the caller
+            self.error = exc
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        self.executor.shutdown(timeout_sec=timeout_s)
+        self.thread.join(timeout=timeout_s)
+
+
+# -- processes ------------------------------------------------------------------------------
+def _parent_death_signal() -> None:
+    """In the child: SIGTERM when the launcher dies (Linux), so no node outlives it."""
+    with contextlib.suppress(Exception):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+class NodeProcess:
+    """One node process; stdout and stderr go to ``<log_dir>/<name>.log``."""
+
+    def __init__(self, name: str, argv: Sequence[str], env: Mapping[str, str], log_dir: Path):
+        self.name = name
+        self.log_path = log_dir / f'{name}.log'
+        with self.log_path.open('wb') as log:
+            self.popen = subprocess.Popen(
+                list(argv),
+                env=dict(env),
+                stdin=subprocess.DEVNULL,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,  # a terminal's Ctrl-C reaches the launcher only
+                preexec_fn=_parent_death_signal,  # noqa: PLW1509  (no threads exist yet)
+            )
+        self.killed = False
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    def poll(self) -> int | None:
+        return self.popen.poll()
+
+    def signal(self, sig: int) -> None:
+        if self.popen.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.popen.pid, sig)
+            if sig == signal.SIGKILL:
+                self.killed = True
+
+    def tail(self, lines: int = 15) -> str:
+        try:
+            text = self.log_path.read_text(errors='replace')
+        except OSError:
+            return ''
+        return '\n'.join(text.splitlines()[-lines:])
+
+
+def stop_processes(
+    processes: Sequence[NodeProcess], *, grace_s: float = 5.0, last: str = RECORDER
+) -> None:
+    """SIGINT every live process (``last`` after the others have exited), then escalate."""
+    first = [p for p in processes if p.name != last]
+    final = [p for p in processes if p.name == last]
+    for group in (first, final):
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            live = [p for p in group if p.poll() is None]
+            if not live:
+                break
+            for p in live:
+                p.signal(sig)
+            deadline = time.monotonic() + grace_s
+            while time.monotonic() < deadline and any(p.poll() is None for p in live):
+                time.sleep(0.02)
+    for p in processes:
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            p.popen.wait(timeout=grace_s)
+    if any(p.killed for p in processes):
+        shm_clean()
+
+
+def shm_clean() -> None:
+    """``fastdds shm clean``: remove shared-memory segments left by killed processes."""
+    fastdds = Path(sys.executable).parent / 'fastdds'
+    if fastdds.exists():
+        subprocess.run([str(fastdds), 'shm', 'clean'], capture_output=True, check=False)
+
+
+# -- the run --------------------------------------------------------------------------------
+@dataclass
+class RunResult:
+    """How a run ended."""
+
+    ok: bool
+    interrupted: bool
+    first_sample_s: float | None
+    """Seconds from the start of ``gpc-ros run`` to sample 0 on ``/clock``."""
+    finished: dict[str, str] | None
+    failures: list[str]
+    log_dir: Path
+    exit_codes: dict[str, int | None]
+
+
+ProgressCallback = Callable[[float], None]
+
+
+def _node_classes(nodes: Sequence[str]) -> list[type]:
+    """The node class of each node module, the recorder first."""
+    import importlib
+
+    from rclpy.node import Node
+
+    out = []
+    for name in (RECORDER, *nodes):
+        module = importlib.import_module(f'gpc_ros.nodes.{name}_node')
+        classes = [
+            obj
+            for obj in vars(module).values()
+            if isinstance(obj, type)
+            and issubclass(obj, Node)
+            and obj is not Node
+            and obj.__module__ == module.__name__
+        ]
+        if len(classes) != 1:
+            msg = f'gpc_ros.nodes.{name}_node: expected one Node class, found {len(classes)}'
+            raise LaunchError(msg)
+        out.append(classes[0])
+    return out
+
+
+def run_stack(
+    plan: RunPlan,
+    *,
+    domain_id: int,
+    work_dir: Path,
+    single_process: bool = False,
+    on_progress: ProgressCallback | None = None,
+    startup_timeout_s: float = 60.0,
+    linger_s: float = 0.5,
+) -> RunResult:
+    """Run the plan to its end (the plant's final report), a node failure, or Ctrl-C.
+
+    Parameters
+    ----------
+    plan
+        Nodes, params files and bag.
+    domain_id
+        ``ROS_DOMAIN_ID`` of the run.
+    work_dir
+        Folder for the generated params file, node logs and ``ROS_LOG_DIR``.
+    single_process
+        Host every node in this process on one executor instead of one process each.
+    on_progress
+        Called with the simulated time (s) while the run goes on.
+    startup_timeout_s
+        Give up when sample 0 has not appeared after this long.
+    linger_s
+        After the plant's final report, let in-flight messages reach the recorder this long.
+    """
+    from rclpy.executors import SingleThreadedExecutor
+
+    from gpc_ros.stack import load_params_file
+
+    log_dir = work_dir / 'roslog'
+    log_dir.mkdir(parents=True, exist_ok=True)
+    env = ros_environment(domain_id, log_dir)
+    for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR'):
+        os.environ.setdefault(key, env[key])  # the monitor in this process, too
+    run_file = work_dir / 'run_params.yaml'
+    existing = load_params_file(plan.scenario_file)
+    run_file.write_text(yaml.safe_dump(plan.run_params(existing), sort_keys=False))
+    plan.bag_path.parent.mkdir(parents=True, exist_ok=True)
+
+    processes: list[NodeProcess] = []
+    hosted: list[Any] = []
+    failures: list[str] = []
+    interrupted = False
+    ros_args = ['--ros-args', '--params-file', str(plan.scenario_file), '--params-file']
+    ros_args.append(str(run_file))
+    if not single_process:
+        for name, argv in node_commands(plan, run_file):
+            processes.append(NodeProcess(name, argv, env, work_dir))
+        ros_args = []
+    with ros_context(domain_id, ros_args):
+        executor = SingleThreadedExecutor()
+        monitor = Monitor()
+        executor.add_node(monitor.node)
+        if single_process:
+            try:
+                for cls in _node_classes(plan.nodes):
+                    node = cls()
+                    hosted.append(node)
+                    executor.add_node(node)
+            except Exception as exc:
+                failures.append(f'{cls.__name__}: {exc}')
+        spinner = Spinner(executor)
+        try:
+            if not failures:
+                _watch(plan, monitor, processes, spinner, failures, on_progress, startup_timeout_s)
+                if not failures:
+                    time.sleep(linger_s)
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            if processes:
+                stop_processes(processes)
+            spinner.stop()
+            for node in reversed(hosted):  # the recorder (first) closes its bag last
+                with contextlib.suppress(Exception):
+                    node.destroy_node()
+            monitor.node.destroy_node()
+    progress = monitor.snapshot()
+    exit_codes: dict[str, int | None] = {p.name: p.poll() for p in processes}
+    for p in processes:
+        code = exit_codes[p.name]
+        # A node stopped by our SIGINT exits 0 (or -2 when it had no time to install handlers).
+        if code not in (0, -signal.SIGINT) and f'{p.name}:' not in ' '.join(failures):
+            failures.append(f'{p.name} exited with code {code}')
+    first = None
+    if progress.first_sample_at is not None:
+        first = process_uptime_s() - (time.monotonic() - progress.first_sample_at)
+    return RunResult(
+        ok=not failures and not interrupted,
+        interrupted=interrupted,
+        first_sample_s=first,
+        finished=progress.finished,
+        failures=failures,
+        log_dir=work_dir,
+        exit_codes=exit_codes,
+    )
+
+
+def _watch(  # noqa: PLR0917  (a private helper of run_stack)
+    plan: RunPlan,
+    monitor: Monitor,
+    processes: Sequence[NodeProcess],
+    spinner: Spinner,
+    failures: list[str],
+    on_progress: ProgressCallback | None,
+    startup_timeout_s: float,
+) -> None:
+    started = time.monotonic()
+    while True:
+        progress = monitor.snapshot()
+        if on_progress is not None:
+            on_progress(progress.sim_time_s)
+        if progress.finished is not None:
+            return
+        for p in processes:
+            code = p.poll()
+            if code is not None:
+                why = 'failed' if code else 'stopped before the end'
+                failures.append(f'{p.name}: {why} (exit code {code})\n{p.tail()}')
+        if spinner.error is not None or not spinner.thread.is_alive():
+            failures.append(f'executor stopped: {spinner.error!r}')
+        if progress.errors:
+            failures.extend(progress.errors)
+        if failures:
+            return
+        if progress.first_sample_at is None and time.monotonic() - started > startup_timeout_s:
+            failures.append(f'no sample after {startup_timeout_s:.0f} s')
+            return
+        time.sleep(0.05)

@@ -1,0 +1,168 @@
+"""``gpc-ros run`` end to end: bags of the node stack and of the in-process loop, read back."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from ros_helpers import ros_env, shm_clean
+
+from gpc_ros.bag_io import read_bag
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO = ROOT / 'test' / 'data' / 'process_a_gpc.yaml'
+DEMO = ROOT / 'params' / 'demo_stirred_tank.yaml'
+NODES_PRESENT = all(
+    importlib.util.find_spec(f'gpc_ros.nodes.{name}_node') is not None
+    for name in ('plant', 'controller', 'estimator', 'scenario')
+)
+# Not ``python -m gpc_ros.cli``: that imports the cli module twice (as __main__ too).
+GPC_ROS = [sys.executable, '-c', 'import sys; from gpc_ros.cli import main; sys.exit(main())']
+needs_nodes = pytest.mark.skipif(not NODES_PRESENT, reason='the node stack is not there yet')
+
+
+def gpc_ros_run(
+    *args: str, domain_id: int | None, tmp_path: Path, timeout_s: float = 90.0
+) -> subprocess.CompletedProcess[str]:
+    env = ros_env(domain_id or 0, tmp_path / 'roslog')
+    command = [*GPC_ROS, 'run', *args, '--quiet']
+    if domain_id is not None:
+        command += ['--domain-id', str(domain_id)]
+    return subprocess.run(
+        command, env=env, capture_output=True, text=True, timeout=timeout_s, check=False
+    )
+
+
+def check_bag(bag: Path, n_samples: int | None = None) -> None:
+    """metadata.yaml v9 + mcap; opens with AnyReader (read_bag) and the mcap reader."""
+    from mcap.reader import make_reader
+
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['version'] == 9
+    assert meta['storage_identifier'] == 'mcap'
+    (mcap_file,) = bag.glob('*.mcap')
+    with mcap_file.open('rb') as stream:
+        summary = make_reader(stream).get_summary()
+    assert summary is not None and summary.statistics is not None
+    assert summary.statistics.message_count > 0
+    data = read_bag(bag)
+    if n_samples is not None:
+        assert data.series('y').values.size >= n_samples
+
+
+def test_in_process_run_writes_a_bag_and_a_table(tmp_path: Path) -> None:
+    bag = tmp_path / 'bag'
+    plot = tmp_path / 'run.png'
+    done = gpc_ros_run(
+        str(SCENARIO), '--in-process', '--out', str(bag), '--plot', str(plot),
+        domain_id=None, tmp_path=tmp_path,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert 'IAE' in done.stdout and 'overshoot' in done.stdout
+    assert f'bag: {bag}' in done.stdout
+    assert plot.stat().st_size > 10_000
+    check_bag(bag, 200)
+    data = read_bag(bag)
+    assert data.n_samples == 200
+    assert data.params['/controller']['n2'] == 10
+
+
+@pytest.mark.parametrize(
+    ('args', 'match'),
+    [
+        (['no_such_scenario', '--in-process'], 'unknown scenario'),
+        ([str(SCENARIO), '--in-process', '--out', '{tmp}'], 'exists already'),
+        ([str(SCENARIO), '--in-process', '--duration', '-1'], '--duration'),
+        ([str(SCENARIO), '--domain-id', '999'], '--domain-id'),
+    ],
+)
+def test_bad_input_is_a_clear_error(tmp_path: Path, args: list[str], match: str) -> None:
+    args = [a.replace('{tmp}', str(tmp_path)) for a in args]
+    done = gpc_ros_run(*args, domain_id=None, tmp_path=tmp_path)
+    assert done.returncode == 2
+    assert match in done.stderr
+    assert 'Traceback' not in done.stderr
+
+
+@needs_nodes
+def test_multi_process_run_equals_in_process(ros_domain_id: int, tmp_path: Path) -> None:
+    bag, offline = tmp_path / 'ros', tmp_path / 'offline'
+    done = gpc_ros_run(
+        str(SCENARIO), '--out', str(bag), domain_id=ros_domain_id, tmp_path=tmp_path
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert 'IAE' in done.stdout and 'first sample after' in done.stdout
+    check_bag(bag, 200)
+    ref = gpc_ros_run(
+        str(SCENARIO), '--in-process', '--out', str(offline), domain_id=None, tmp_path=tmp_path
+    )
+    assert ref.returncode == 0, ref.stderr
+    ros, local = read_bag(bag), read_bag(offline)
+    for topic in ('y', 'u'):
+        a, b = ros.series(topic).values[:200], local.series(topic).values[:200]
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9, err_msg=topic)
+
+
+@needs_nodes
+def test_single_process_demo_shortened(ros_domain_id: int, tmp_path: Path) -> None:
+    if not DEMO.exists():
+        pytest.skip('params/demo_stirred_tank.yaml is not there yet')
+    bag = tmp_path / 'demo'
+    done = gpc_ros_run(
+        'demo_stirred_tank', '--single-process', '--duration', '480', '--out', str(bag),
+        domain_id=ros_domain_id, tmp_path=tmp_path,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr
+    check_bag(bag, 60)
+
+
+@needs_nodes
+def test_node_failure_gives_a_non_zero_exit(ros_domain_id: int, tmp_path: Path) -> None:
+    # lockstep.* is checked by the plant node only: the launcher starts, the plant exits 1.
+    scenario = tmp_path / 'bad.yaml'
+    doc = yaml.safe_load(SCENARIO.read_text())
+    doc['plant']['ros__parameters']['lockstep'] = {'timeout_s': -1.0}
+    scenario.write_text(yaml.safe_dump(doc))
+    done = gpc_ros_run(
+        str(scenario), '--out', str(tmp_path / 'bag'), domain_id=ros_domain_id, tmp_path=tmp_path
+    )
+    assert done.returncode == 1, done.stdout + done.stderr
+    assert 'plant' in done.stderr
+    assert 'Traceback' not in done.stderr
+
+
+@needs_nodes
+def test_sigint_leaves_a_complete_bag(ros_domain_id: int, tmp_path: Path) -> None:
+    bag = tmp_path / 'bag'
+    scenario = tmp_path / 'long.yaml'
+    doc = yaml.safe_load(SCENARIO.read_text())
+    doc['plant']['ros__parameters']['lockstep'] = {'mode': 'realtime', 'realtime_scale': 20.0}
+    doc['scenario']['ros__parameters']['duration_s'] = 100000.0
+    scenario.write_text(yaml.safe_dump(doc))
+    env = ros_env(ros_domain_id, tmp_path / 'roslog')
+    command = [*GPC_ROS, 'run', str(scenario), '--out', str(bag)]
+    command += ['--quiet', '--domain-id', str(ros_domain_id)]
+    proc = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 30.0
+        while not list(bag.glob('*.mcap')) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(3.0)  # some samples
+        os.kill(proc.pid, signal.SIGINT)
+        out, err = proc.communicate(timeout=30.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+            shm_clean()
+    assert proc.returncode == 130, err.decode()
+    check_bag(bag, 10)
+    assert b'IAE' in out
