@@ -34,5 +34,13 @@ test: lint types unit
 bench: $(STAMP)
 	$(PY) benchmarks/run.py
 
+# `make demo`: the default scenario on the node stack (one process per node), ending with the
+# results table, the bag path and a plot. DEMO names another scenario in params/.
+DEMO ?= demo_stirred_tank
+.PHONY: demo
+demo: $(STAMP)
+	mkdir -p bags
+	$(VENV)/bin/gpc-ros run $(DEMO) --plot bags/$(DEMO).png
+
 clean:
 	rm -rf build install log .pytest_cache .mypy_cache .ruff_cache

@@ -39,6 +39,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from gpc_ros.contracts import PlantSample
 from gpc_ros.simulator import Record
 
 FloatArray = npt.NDArray[np.float64]
@@ -49,24 +50,33 @@ SNAPSHOT_TOPIC = '/gpc/param_snapshot'
 FLOAT64 = 'std_msgs/msg/Float64'
 MULTI_ARRAY = 'std_msgs/msg/Float64MultiArray'
 STRING = 'std_msgs/msg/String'
+UINT64 = 'std_msgs/msg/UInt64'
 CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
 PER_SAMPLE_SLACK = 3
 """A numeric topic with at least ``n_clock - PER_SAMPLE_SLACK`` and at most ``n_clock + 1``
 messages is aligned by position."""
 
+ACK_TOPICS = ('/controller/done', '/estimator/done', '/supervisor/done', '/scenario/done')
+"""Lock-step acknowledgements (std_msgs/UInt64, data = the sample index)."""
+
 RECORD_TOPICS: dict[str, str] = {
     CLOCK: CLOCK_TYPE,
-    '/setpoint': FLOAT64,
     '/y': FLOAT64,
-    '/u': FLOAT64,
     '/u_applied': FLOAT64,
+    '/plant/signals': MULTI_ARRAY,
+    '/plant/d_u': FLOAT64,
+    '/plant/d_y': FLOAT64,
+    '/setpoint': FLOAT64,
     '/model': MULTI_ARRAY,
     '/prediction_error': FLOAT64,
-    '/plant/signals': MULTI_ARRAY,
+    '/u': FLOAT64,
     '/supervisor/decision': STRING,
+    **dict.fromkeys(ACK_TOPICS, UINT64),
     SNAPSHOT_TOPIC: STRING,
 }
-"""Topic -> type of what :func:`write_record` writes (the topics the node stack publishes)."""
+"""Topic -> type of what :func:`write_record` can write: the node stack's topics that the
+in-process record has data for (not ``estimator/health``, ``controller/diagnostics``,
+``supervisor/performance`` or ``plant/true_model``)."""
 
 _CDR_LE = b'\x00\x01\x00\x00'  # CDR encapsulation header, little endian
 
@@ -90,6 +100,8 @@ class TopicSeries:
     samples: IntArray
     values: Any
     labels: tuple[str, ...] = ()
+    parts: tuple[tuple[str, int], ...] = ()
+    """Float64MultiArray: the ``(label, size)`` dimensions of the first message."""
 
     def __len__(self) -> int:
         return int(self.stamps_ns.size)
@@ -101,6 +113,17 @@ class TopicSeries:
             raise KeyError(msg)
         values: FloatArray = self.values[:, self.labels.index(label)]
         return values
+
+    def part(self, label: str) -> FloatArray:
+        """The columns of one labelled part (``model``: ``part('a')`` is a1..a_na), 2-D."""
+        start = 0
+        for name, size in self.parts:
+            if name == label:
+                block: FloatArray = self.values[:, start : start + size]
+                return block
+            start += size
+        msg = f'{self.topic}: no part {label!r} (parts: {[p for p, _ in self.parts]})'
+        raise KeyError(msg)
 
 
 @dataclass(frozen=True)
@@ -172,12 +195,17 @@ def _float64(raw: bytes | memoryview) -> float | None:
     return None
 
 
-def _layout_labels(layout: Any) -> tuple[str, ...]:
-    """Column labels: one dimension labelled ``'a,b,c'`` or one label per 1-D dimension."""
-    dims = list(layout.dim)
-    if len(dims) == 1 and ',' in dims[0].label:
-        return tuple(part.strip() for part in dims[0].label.split(','))
-    return tuple(d.label for d in dims)
+def _layout_parts(layout: Any) -> tuple[tuple[str, int], ...]:
+    """The labelled parts of a layout: one dimension per part, ``(label, size)``."""
+    return tuple((str(d.label), int(d.size)) for d in layout.dim)
+
+
+def part_columns(parts: Sequence[tuple[str, int]]) -> tuple[str, ...]:
+    """Column labels of labelled parts: ``label`` for a part of size 1, else ``label[i]``."""
+    columns: list[str] = []
+    for label, size in parts:
+        columns += [label] if size == 1 else [f'{label}[{i}]' for i in range(size)]
+    return tuple(columns)
 
 
 def _stack_rows(rows: Sequence[FloatArray]) -> FloatArray:
@@ -240,7 +268,7 @@ def read_bag(
     stamps: dict[str, list[int]] = {}
     raw_values: dict[str, list[Any]] = {}
     types: dict[str, str] = {}
-    labels: dict[str, tuple[str, ...]] = {}
+    parts: dict[str, tuple[tuple[str, int], ...]] = {}
     try:
         with AnyReader(
             _reader_paths(bag_path), default_typestore=get_typestore(Stores.ROS2_JAZZY)
@@ -259,7 +287,9 @@ def read_bag(
                         value = float(msg.data)
                     elif msgtype == MULTI_ARRAY:
                         value = np.asarray(msg.data, dtype=float)
-                        labels.setdefault(topic, _layout_labels(msg.layout))
+                        parts.setdefault(topic, _layout_parts(msg.layout))
+                    elif msgtype == UINT64:
+                        value = float(msg.data)
                     elif msgtype == STRING:
                         value = str(msg.data)
                     elif msgtype == CLOCK_TYPE:
@@ -282,12 +312,12 @@ def read_bag(
     for topic, msgtype in types.items():
         topic_stamps = np.asarray(stamps[topic], dtype=np.int64)
         values: Any = raw_values[topic]
-        if msgtype in {FLOAT64, CLOCK_TYPE}:
+        if msgtype in {FLOAT64, CLOCK_TYPE, UINT64}:
             values = np.asarray(values, dtype=float)
         elif msgtype == MULTI_ARRAY:
             values = _stack_rows(values)
         count = topic_stamps.size
-        numeric = msgtype in {FLOAT64, MULTI_ARRAY}
+        numeric = msgtype in {FLOAT64, MULTI_ARRAY, UINT64}
         if topic == CLOCK:
             aligned = True
         elif per_sample is not None:
@@ -299,8 +329,9 @@ def read_bag(
         else:
             samples = np.searchsorted(clock_stamps, topic_stamps, side='right') - 1
             samples = np.maximum(samples, 0).astype(np.int64)
+        topic_parts = parts.get(topic, ())
         series[topic] = TopicSeries(
-            topic, msgtype, topic_stamps, samples, values, labels.get(topic, ())
+            topic, msgtype, topic_stamps, samples, values, part_columns(topic_parts), topic_parts
         )
     return BagData(bag_path, series, clock_s, _sample_time(clock_s, params), params)
 
@@ -343,18 +374,17 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def _multi_array(typestore: Any, values: Sequence[float], labels: Sequence[str]) -> Any:
+def _multi_array(typestore: Any, parts: Sequence[tuple[str, Sequence[float]]]) -> Any:
+    """A Float64MultiArray of labelled parts, one dimension ``(label, size)`` per part: the
+    layout the nodes publish (:func:`gpc_ros.nodes.lockstep.float_array`)."""
     types = typestore.types
-    dim = types['std_msgs/msg/MultiArrayDimension'](
-        label=','.join(labels), size=len(values), stride=len(values)
-    )
-    layout = types['std_msgs/msg/MultiArrayLayout'](dim=[dim], data_offset=0)
-    return types[MULTI_ARRAY](layout=layout, data=np.asarray(values, dtype=float))
-
-
-def model_labels(na: int, nb: int) -> tuple[str, ...]:
-    """Column labels of the ``model`` topic: ``a1..a_na`` (A monic, a0 omitted), ``b0..b_nb``."""
-    return tuple(f'a{i}' for i in range(1, na + 1)) + tuple(f'b{i}' for i in range(nb + 1))
+    dims: list[Any] = []
+    data: list[float] = []
+    for label, values in parts:
+        dims.append(types['std_msgs/msg/MultiArrayDimension'](label, len(values), 1))
+        data.extend(float(v) for v in values)
+    layout = types['std_msgs/msg/MultiArrayLayout'](dim=dims, data_offset=0)
+    return types[MULTI_ARRAY](layout=layout, data=np.asarray(data, dtype=float))
 
 
 def write_record(
@@ -362,6 +392,8 @@ def write_record(
     path: str | Path,
     *,
     params: Mapping[str, Mapping[str, Any]] | None = None,
+    initial: PlantSample | None = None,
+    topics: Collection[str] | None = None,
     start_ns: int | None = None,
 ) -> Path:
     """Write an in-process record as a rosbag2 v9 MCAP bag in the node stack's layout.
@@ -374,6 +406,13 @@ def write_record(
         The bag directory to create; an existing path is an error.
     params
         ``{node: {dotted param: value}}``: one ``/gpc/param_snapshot`` message per node.
+    initial
+        The plant's sample 0 (``plant.reset()``): the plant publishes what it applied over the
+        *last* sample, so ``u_applied`` and ``plant/signals`` of sample 0 come from here (NaN
+        and the first recorded signals without it).
+    topics
+        Write only these (for example ``Stack.topics``); default every topic of
+        :data:`RECORD_TOPICS` the record has data for.
     start_ns
         Log stamp of sample 0 (default: now).
 
@@ -389,8 +428,19 @@ def write_record(
     typestore = get_typestore(Stores.ROS2_JAZZY)
     types = typestore.types
     base = time.time_ns() if start_ns is None else int(start_ns)
-    ts = record.sample_time_s
     n = int(record.y.size)
+    wanted = set(RECORD_TOPICS) if topics is None else {_absolute(t) for t in topics}
+    wanted |= {CLOCK, SNAPSHOT_TOPIC}
+    names = list(record.signals)
+    # What the plant publishes at t is the sample it holds: signals of step t - 1.
+    first_signals = dict(initial.signals) if initial is not None else {}
+    signal_rows = [
+        {k: float(first_signals.get(k, record.signals[k][0])) for k in names},
+        *({k: float(record.signals[k][t]) for k in names} for t in range(n - 1)),
+    ]
+    u_applied = [initial.u_applied if initial is not None else math.nan]
+    u_applied += [float(v) for v in record.u_applied[: n - 1]]
+    tuning = {int(str(entry['sample'])): entry for entry in record.tuning}
     writer = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP)
     writer.open()
     try:
@@ -404,42 +454,54 @@ def write_record(
             return conns[topic]
 
         def put(topic: str, stamp: int, msg: Any) -> None:
-            writer.write(conn(topic), stamp, typestore.serialize_cdr(msg, RECORD_TOPICS[topic]))
+            if topic in wanted:
+                data = typestore.serialize_cdr(msg, RECORD_TOPICS[topic])
+                writer.write(conn(topic), stamp, data)
 
         def put_float(topic: str, stamp: int, value: float) -> None:
-            writer.write(conn(topic), stamp, _CDR_LE + struct.pack('<d', value))
+            if topic in wanted:
+                writer.write(conn(topic), stamp, _CDR_LE + struct.pack('<d', value))
 
-        snapshot_stamp = base
         for node, values in (params or {}).items():
+            if node.startswith('/**'):
+                continue
             text = yaml.safe_dump(params_document(node, values), sort_keys=False)
-            put(SNAPSHOT_TOPIC, snapshot_stamp, types[STRING](data=text))
-        model_cols: tuple[str, ...] = ()
-        if record.theta:
-            A0, B0 = record.theta[0]
-            model_cols = model_labels(len(A0) - 1, len(B0) - 1)
-        signal_names = sorted(record.signals)
-        tuning = {int(str(entry['sample'])): entry for entry in record.tuning}
+            put(SNAPSHOT_TOPIC, base, types[STRING](data=text))
         for t in range(n):
-            stamp = base + round(t * ts * 1e9)
-            sec, nanosec = divmod(round(t * ts * 1e9), 1_000_000_000)
-            clock = types[CLOCK_TYPE](clock=types['builtin_interfaces/msg/Time'](sec, nanosec))
-            put(CLOCK, stamp, clock)
-            put_float('/setpoint', stamp, float(record.w[t]))
+            ns = round(t * record.sample_time_s * 1e9)
+            stamp = base + ns
+            sec, nanosec = divmod(ns, 1_000_000_000)
+            put(
+                CLOCK, stamp, types[CLOCK_TYPE](types['builtin_interfaces/msg/Time'](sec, nanosec))
+            )
             put_float('/y', stamp, float(record.y[t]))
-            put_float('/u', stamp, float(record.u[t]))
-            put_float('/u_applied', stamp, float(record.u_applied[t]))
+            put_float('/u_applied', stamp, u_applied[t])
+            if names:
+                row = signal_rows[t]
+                put(
+                    '/plant/signals',
+                    stamp,
+                    _multi_array(typestore, [(k, [row[k]]) for k in names]),
+                )
+                for key in ('d_u', 'd_y'):
+                    if key in row:
+                        put_float(f'/plant/{key}', stamp, row[key])
+            put_float('/setpoint', stamp, float(record.w[t]))
             if t < len(record.theta):
                 A, B = record.theta[t]
-                put('/model', stamp, _multi_array(typestore, [*A[1:], *B], model_cols))
+                accepted = 1.0 if t >= len(record.accepted) or record.accepted[t] else 0.0
+                parts = [('a', A[1:]), ('b', B), ('c', ()), ('accepted', (accepted,))]
+                put('/model', stamp, _multi_array(typestore, parts))
             if t < len(record.prediction_error):
                 put_float('/prediction_error', stamp, float(record.prediction_error[t]))
-            if signal_names:
-                row = [float(record.signals[name][t]) for name in signal_names]
-                put('/plant/signals', stamp, _multi_array(typestore, row, signal_names))
+            put_float('/u', stamp, float(record.u[t]))
             if t in tuning:
                 changes = {k: _plain(v) for k, v in tuning[t].items()}
                 text = yaml.safe_dump(changes, sort_keys=True)
                 put('/supervisor/decision', stamp, types[STRING](data=text))
+            for ack in ACK_TOPICS:
+                if ack in wanted:
+                    put(ack, stamp, types[UINT64](data=t))
     finally:
         writer.close()
     return bag_path

@@ -277,9 +277,10 @@ def _run_in_process(stack: Any, params: Mapping[str, Mapping[str, Any]], bag: Pa
     from gpc_ros.bag_io import write_record  # noqa: PLC0415
     from gpc_ros.stack import run_in_process  # noqa: PLC0415
 
-    record = run_in_process(stack)
+    initial = stack.plant.reset()  # sample 0 as the plant node publishes it
+    record = run_in_process(stack)  # resets the plant again: the same run
     bag.parent.mkdir(parents=True, exist_ok=True)
-    write_record(record, bag, params=params)
+    write_record(record, bag, params=params, initial=initial, topics=stack.topics)
     return 0
 
 

@@ -166,6 +166,22 @@ class RunPlan:
         return {node: {'ros__parameters': _nest(values)} for node, values in doc.items()}
 
 
+class _QuotedDumper(yaml.SafeDumper):
+    """Every string quoted: rcl's YAML parser reads a bare ``y`` (a topic name) as a bool."""
+
+
+def _quoted(dumper: yaml.SafeDumper, value: str) -> yaml.ScalarNode:
+    return dumper.represent_scalar('tag:yaml.org,2002:str', value, style="'")
+
+
+_QuotedDumper.add_representer(str, _quoted)
+
+
+def params_yaml(document: Mapping[str, Any]) -> str:
+    """A params document as YAML that rcl reads back with the same types."""
+    return yaml.dump(dict(document), Dumper=_QuotedDumper, sort_keys=False)
+
+
 def _nest(values: Mapping[str, Any]) -> dict[str, Any]:
     tree: dict[str, Any] = {}
     for name, value in values.items():
@@ -414,6 +430,7 @@ def run_stack(
     on_progress: ProgressCallback | None = None,
     startup_timeout_s: float = 60.0,
     linger_s: float = 0.5,
+    observe: Callable[[Any], None] | None = None,
 ) -> RunResult:
     """Run the plan to its end (the plant's final report), a node failure, or Ctrl-C.
 
@@ -433,6 +450,8 @@ def run_stack(
         Give up when sample 0 has not appeared after this long.
     linger_s
         After the plant's final report, let in-flight messages reach the recorder this long.
+    observe
+        Called with the monitor node before the run starts (to add subscriptions: benchmarks).
     """
     from rclpy.executors import SingleThreadedExecutor
 
@@ -445,7 +464,7 @@ def run_stack(
         os.environ.setdefault(key, env[key])  # the monitor in this process, too
     run_file = work_dir / 'run_params.yaml'
     existing = load_params_file(plan.scenario_file)
-    run_file.write_text(yaml.safe_dump(plan.run_params(existing), sort_keys=False))
+    run_file.write_text(params_yaml(plan.run_params(existing)))
     plan.bag_path.parent.mkdir(parents=True, exist_ok=True)
 
     processes: list[NodeProcess] = []
@@ -462,6 +481,8 @@ def run_stack(
         executor = SingleThreadedExecutor()
         monitor = Monitor()
         executor.add_node(monitor.node)
+        if observe is not None:
+            observe(monitor.node)
         if single_process:
             try:
                 for cls in _node_classes(plan.nodes):

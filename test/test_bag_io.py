@@ -8,13 +8,8 @@ import numpy as np
 import pytest
 import yaml
 
-from gpc_ros.bag_io import (
-    BagError,
-    model_labels,
-    params_document,
-    read_bag,
-    write_record,
-)
+from gpc_ros.bag_io import BagError, params_document, read_bag, write_record
+from gpc_ros.contracts import PlantSample
 from gpc_ros.simulator import Record
 
 
@@ -40,7 +35,10 @@ PARAMS = {
 
 def test_round_trip_of_every_topic(tmp_path: Path) -> None:
     rec = _record()
-    bag = write_record(rec, tmp_path / 'run', params=PARAMS, start_ns=1_000_000_000)
+    initial = PlantSample(y=0.0, u_applied=0.5, signals={'disturbance': 9.0, 'flow': -1.0})
+    bag = write_record(
+        rec, tmp_path / 'run', params=PARAMS, initial=initial, start_ns=1_000_000_000
+    )
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert meta['version'] == 9
     assert meta['storage_identifier'] == 'mcap'
@@ -50,14 +48,19 @@ def test_round_trip_of_every_topic(tmp_path: Path) -> None:
     np.testing.assert_allclose(data.clock_s, rec.time_s, rtol=0, atol=1e-9)
     for topic, expected in (('y', rec.y), ('u', rec.u), ('setpoint', rec.w)):
         np.testing.assert_array_equal(data.signal(topic), expected)
-    np.testing.assert_array_equal(data.signal('/u_applied'), rec.u_applied)
+    # The plant publishes at t what it applied over the last sample (and its signals).
+    np.testing.assert_array_equal(data.signal('/u_applied'), [0.5, *rec.u_applied[:-1]])
     np.testing.assert_array_equal(data.signal('prediction_error'), rec.prediction_error)
     model = data.series('model')
-    assert model.labels == model_labels(1, 1) == ('a1', 'b0', 'b1')
-    np.testing.assert_array_equal(model.column('a1'), [a[1] for a, _ in rec.theta])
+    assert model.parts == (('a', 1), ('b', 2), ('c', 0), ('accepted', 1))
+    assert model.labels == ('a', 'b[0]', 'b[1]', 'accepted')
+    np.testing.assert_array_equal(model.column('a'), [a[1] for a, _ in rec.theta])
+    np.testing.assert_array_equal(model.part('b'), [b for _, b in rec.theta])
     signals = data.series('plant/signals')
     assert signals.labels == ('disturbance', 'flow')
-    np.testing.assert_array_equal(signals.column('flow'), rec.signals['flow'])
+    np.testing.assert_array_equal(signals.column('flow'), [-1.0, *rec.signals['flow'][:-1]])
+    acks = data.series('controller/done')
+    np.testing.assert_array_equal(acks.values, np.arange(rec.y.size))
     decision = data.series('supervisor/decision')
     assert decision.samples.tolist() == [20]
     assert yaml.safe_load(decision.values[0]) == rec.tuning[0]
