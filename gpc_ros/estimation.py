@@ -212,8 +212,9 @@ class EstimatorConfig:
         contain the held increment plus the 1 % settling of ``1/C_e``.
     condition_every
         The eigenvalues of P (reported condition number and the positive-definiteness check)
-        are computed every this many updates (default 1: every update, about 6 us of the cost);
-        in between the last value is reported and only a positive diagonal is checked.
+        are computed every this many updates (default 10; they cost about 6 us, a third of an
+        update); in between the last value is reported and only a positive diagonal is checked.
+        With ``max_condition`` set they are computed at every update, since they gate it.
     """
 
     na: int = 1
@@ -244,7 +245,7 @@ class EstimatorConfig:
     jump_check_during_inflation: bool = False
     max_condition: float | None = None
     hold_samples: int | None = None
-    condition_every: int = 1
+    condition_every: int = 10
 
     def __post_init__(self) -> None:
         def fail(name: str, value: object, why: str) -> None:
@@ -698,7 +699,9 @@ class RecursiveEstimator:
         # is exactly symmetric when P(t-1) is
         # -- supervisor (10.1.2.2) --
         self._since_cond += 1
-        if self._since_cond >= cfg.condition_every:
+        # With a condition gate the eigenvalues are needed every update; otherwise the
+        # reported condition is refreshed every `condition_every` updates.
+        if self._since_cond >= (1 if cfg.max_condition is not None else cfg.condition_every):
             condition = self._cond_of(P_new)
             self._since_cond = 0
         else:
