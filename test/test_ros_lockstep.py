@@ -12,7 +12,7 @@ from ros_helpers import Observer, observer, process_group, wait_until
 from std_msgs.msg import Float64
 
 from gpc_ros.nodes.echo_demo import EchoControllerConfig, EchoPlantConfig, simulate
-from gpc_ros.nodes.lockstep import lockstep_qos
+from gpc_ros.nodes.lockstep import diagnostics_qos, lockstep_qos
 
 ECHO = 'gpc_ros.nodes.echo_demo'
 
@@ -27,7 +27,7 @@ class Recording:
         for topic in topics:
             obs.node.create_subscription(Float64, topic, self._receiver(topic), lockstep_qos())
         obs.node.create_subscription(
-            DiagnosticArray, '/diagnostics', self._on_diag, lockstep_qos(100)
+            DiagnosticArray, '/diagnostics', self._on_diag, diagnostics_qos()
         )
 
     def _receiver(self, topic: str) -> Any:

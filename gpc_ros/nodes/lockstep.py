@@ -29,6 +29,7 @@ output topic (and one ``UInt64`` acknowledgement if the plant waits for it).
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
@@ -54,14 +55,156 @@ LOCKSTEP_DEPTH = 1000
 MODES = ('lockstep', 'realtime')
 
 
-def lockstep_qos(depth: int = LOCKSTEP_DEPTH) -> QoSProfile:
-    """Reliable, transient-local, keep-last ``depth``: the QoS of every per-sample topic."""
+def lockstep_qos(depth: int = LOCKSTEP_DEPTH, *, durable: bool = False) -> QoSProfile:
+    """Reliable, keep-last ``depth``, volatile: the QoS of every per-sample topic.
+
+    Volatile, so a node restarted mid-run gets only new samples (no replay of up to ``depth``
+    old ones); the plant's start-up handshake (``wait_for_subscribers``) makes sure nobody
+    misses sample 0. ``durable=True`` gives transient local (``/diagnostics``).
+    """
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=depth,
         reliability=ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE,
     )
+
+
+def diagnostics_qos() -> QoSProfile:
+    """``/diagnostics``: transient local, so a late observer still sees the final statistics."""
+    return lockstep_qos(100, durable=True)
+
+
+class IndexedCollector:
+    """Collect per-sample inputs keyed by their sample index; robust to restarted publishers.
+
+    ``std_msgs`` values carry no stamp, so the index of a message comes from:
+
+    * an **ack** topic (``std_msgs/UInt64``): its ``data`` is the sample index;
+    * a **stamped** topic (``topic -> ack``): the k-th message of a publisher's incarnation
+      belongs to the sample in the k-th message of its ack topic (paired by the DDS
+      publication sequence number; a publisher that restarts begins again at 1);
+    * any other topic: the publisher publishes once per sample from sample 0 and never
+      restarts (the plant, the scenario, the estimator), so the index is the publication
+      sequence number - 1.
+
+    ``on_sample(t, values)`` fires for the lowest sample with every topic present; samples
+    below it that are incomplete are dropped (counted in ``discarded``), as are messages for
+    samples already taken. With ``on_sample=None`` samples are taken by hand (:meth:`take`).
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        inputs: Mapping[str, type],
+        on_sample: Callable[[int, dict[str, Any]], None] | None = None,
+        *,
+        stamps: Mapping[str, str] | None = None,
+        acks: Sequence[str] = (),
+        depth: int = LOCKSTEP_DEPTH,
+    ) -> None:
+        self.topics = tuple(inputs)
+        self.stamps = dict(stamps or {})
+        self.acks = frozenset(acks) | frozenset(self.stamps.values())
+        self.on_sample = on_sample
+        self.next_sample = 0
+        """Samples below this have been taken (or dropped)."""
+        self.discarded = 0
+        self.latest: dict[str, Any] = {}
+        self.arrivals: dict[str, int] = dict.fromkeys(self.topics, 0)
+        self._pending: dict[int, dict[str, Any]] = {}
+        self._by_seq: dict[str, dict[int, Any]] = {t: {} for t in self.stamps}
+        self._ack_seq: dict[str, dict[int, int]] = {a: {} for a in set(self.stamps.values())}
+        self._last_seq: dict[str, int] = {}
+        self._started = on_sample is not None
+        qos = lockstep_qos(depth)
+        subscribed = dict(inputs)
+        for ack in self.stamps.values():
+            subscribed.setdefault(ack, UInt64)
+        self._subscriptions = [
+            node.create_subscription(
+                msg_type,
+                topic,
+                self._receiver(topic),  # type: ignore[arg-type]  (with MessageInfo)
+                qos,
+            )
+            for topic, msg_type in subscribed.items()
+        ]
+
+    def start(self, on_sample: Callable[[int, dict[str, Any]], None] | None = None) -> None:
+        if on_sample is not None:
+            self.on_sample = on_sample
+        self._started = True
+        self.drain()
+
+    def _restart_check(self, topic: str, seq: int) -> None:
+        last = self._last_seq.get(topic, 0)
+        self._last_seq[topic] = seq
+        if seq <= last:  # a new incarnation of the publisher
+            for stamped, ack in self.stamps.items():
+                if topic in (stamped, ack):
+                    self._by_seq[stamped].clear()
+                    self._ack_seq[ack].clear()
+
+    def _receiver(self, topic: str) -> Callable[[Any, Any], None]:
+        def receive(msg: Any, info: Any) -> None:
+            seq = int(info['publication_sequence_number'])
+            self._restart_check(topic, seq)
+            value = msg if hasattr(msg, 'layout') else msg.data
+            if topic in self.acks:
+                index = int(value)
+                for stamped, ack in self.stamps.items():
+                    if ack == topic:
+                        if seq in self._by_seq[stamped]:
+                            self._put(index, stamped, self._by_seq[stamped].pop(seq))
+                        else:
+                            self._ack_seq[ack][seq] = index
+                if topic in self.topics:
+                    self._put(index, topic, value)
+            elif topic in self.stamps:
+                ack = self.stamps[topic]
+                if seq in self._ack_seq[ack]:
+                    self._put(self._ack_seq[ack].pop(seq), topic, value)
+                else:
+                    self._by_seq[topic][seq] = value
+            else:
+                self._put(seq - 1, topic, value)
+            self.drain()
+
+        return receive
+
+    def _put(self, index: int, topic: str, value: Any) -> None:
+        self.arrivals[topic] = self.arrivals.get(topic, 0) + 1
+        self.latest[topic] = value
+        if index < self.next_sample:
+            self.discarded += 1
+            return
+        self._pending.setdefault(index, {})[topic] = value
+
+    def complete(self, index: int) -> bool:
+        return len(self._pending.get(index, ())) == len(self.topics)
+
+    def drain(self) -> None:
+        """Fire ``on_sample`` for every complete sample, lowest first."""
+        while self._started and self.on_sample is not None and self._pending:
+            ready = [i for i in self._pending if self.complete(i)]
+            if not ready:
+                return
+            index = min(ready)
+            for old in [i for i in self._pending if i < index]:
+                self.discarded += len(self._pending.pop(old))
+            values = self._pending.pop(index)
+            self.next_sample = index + 1
+            self.on_sample(index, values)
+
+    def take(self, index: int) -> tuple[dict[str, Any], list[str]]:
+        """Take sample ``index`` as far as it has arrived; later messages for it are dropped.
+        Returns ``(values, missing_topics)``."""
+        for old in [i for i in self._pending if i < index]:
+            self.discarded += len(self._pending.pop(old))
+        values = self._pending.pop(index, {})
+        self.next_sample = max(self.next_sample, index + 1)
+        return values, [t for t in self.topics if t not in values]
 
 
 def _data(msg: Any) -> Any:
@@ -216,6 +359,29 @@ class LockstepConfig:
     publish_clock: bool = field(
         default=True, metadata={'doc': 'publish /clock (sim time t Ts)', 'read_only': True}
     )
+    input_stamps: tuple[str, ...] = field(
+        default=(),
+        metadata={
+            'doc': "'input:ack' pairs: the input's sample index comes from that ack topic "
+            '(a restarted publisher is then aligned again)',
+            'read_only': True,
+        },
+    )
+    credit_topic: str = field(
+        default='',
+        metadata={
+            'doc': "UInt64 topic of the last sample a recorder has written (flow control); '' off",
+            'read_only': True,
+        },
+    )
+    max_ahead: int = field(
+        default=200,
+        metadata={'doc': 'samples the plant may run ahead of credit_topic', 'range': (1, 900)},
+    )
+    settle_s: float = field(
+        default=0.3,
+        metadata={'doc': 'wait this long after the peers are up before sample 0'},
+    )
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -234,11 +400,23 @@ class LockstepConfig:
             raise ValueError(msg)
         _validate_topics('input_topics', self.input_topics)
         _validate_topics('ack_topics', self.ack_topics)
+        for entry in self.input_stamps:
+            topic, _, ack = entry.partition(':')
+            if topic not in self.input_topics or not ack:
+                msg = f"input_stamps: entries are 'input:ack' for an input topic, got {entry!r}"
+                raise ValueError(msg)
+        if not (math.isfinite(self.settle_s) and self.settle_s >= 0.0):
+            msg = f'settle_s: must be finite and >= 0, got {self.settle_s!r}'
+            raise ValueError(msg)
         for entry in self.wait_for_subscribers:
             topic, _, count = entry.rpartition(':')
             if not topic or not count.isdigit():
                 msg = f"wait_for_subscribers: entries are 'topic:count', got {entry!r}"
                 raise ValueError(msg)
+
+    def stamp_map(self) -> dict[str, str]:
+        """``input_stamps`` as input topic -> ack topic."""
+        return dict(entry.partition(':')[::2] for entry in self.input_stamps)
 
     def subscriber_counts(self) -> dict[str, int]:
         """``wait_for_subscribers`` as topic -> required count."""
@@ -303,13 +481,22 @@ class LockstepPlantDriver:
         self.held: dict[str, float] = dict.fromkeys(config.input_topics, 0.0)
         self.held.update(initial_inputs or {})
         inputs: dict[str, type] = dict.fromkeys(config.input_topics, Float64)
-        inputs.update(dict.fromkeys(config.ack_topics, UInt64))
+        stamps = config.stamp_map()
+        acks = tuple(dict.fromkeys((*config.ack_topics, *stamps.values())))
+        inputs.update(dict.fromkeys(acks, UInt64))
         # Samples are taken only once sample 0 is out (on_sample is set at the start).
-        self.collector = SampleCollector(node, inputs, None)
+        self.collector = IndexedCollector(node, inputs, None, stamps=stamps, acks=acks)
         qos = lockstep_qos()
         self._clock_pub = node.create_publisher(ClockMsg, '/clock', qos)
-        # Transient local: a late observer still sees the last reports (the final statistics).
-        self._diag_pub = node.create_publisher(DiagnosticArray, '/diagnostics', lockstep_qos(100))
+        self._diag_pub = node.create_publisher(DiagnosticArray, '/diagnostics', diagnostics_qos())
+        self.credit = -1
+        """The last sample the recorder reported written (credit_topic)."""
+        self._waiting_credit: int | None = None
+        self._credit_since = 0.0
+        if config.credit_topic:
+            node.create_subscription(UInt64, config.credit_topic, self._on_credit, qos)
+        self._peers_since: float | None = None
+        self._last_counts: dict[str, int] = {}
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._published_at = 0.0
         self._created_at = time.monotonic()
@@ -334,6 +521,7 @@ class LockstepPlantDriver:
     def _try_start(self) -> None:
         missing = self._missing_peers()
         if missing:
+            self._peers_since = None
             waited = time.monotonic() - self._created_at
             if waited > self.config.startup_timeout_s:
                 self._startup_timer.cancel()
@@ -341,6 +529,10 @@ class LockstepPlantDriver:
                 self.node.get_logger().error(msg)
                 self._report(DiagnosticStatus.ERROR, msg, {})
                 self.finished.set_exception(TimeoutError(msg))
+            return
+        if self._peers_since is None:
+            self._peers_since = time.monotonic()
+        if time.monotonic() - self._peers_since < self.config.settle_s:
             return
         self._startup_timer.cancel()
         self.stats.started_at = time.monotonic()
@@ -353,8 +545,7 @@ class LockstepPlantDriver:
             self._tick_timer = self.node.create_timer(
                 period, self._check_timeout, clock=self._steady
             )
-            self.collector.on_sample = self._on_sample
-            self.collector.drain()
+            self.collector.start(self._on_sample)
 
     # -- one sample -------------------------------------------------------------------------
     def _publish(self, t: int) -> None:
@@ -371,10 +562,6 @@ class LockstepPlantDriver:
 
     def _advance(self, values: Mapping[str, Any], missing: Sequence[str]) -> None:
         t = self.sample
-        for topic in self.config.ack_topics:
-            if topic in values and int(values[topic]) != t:
-                self.stats.ack_mismatches += 1
-                self._warn(f'sample {t}: {topic} acknowledged sample {values[topic]}')
         inputs = {
             topic: float(values[topic]) for topic in self.config.input_topics if topic in values
         }
@@ -383,19 +570,50 @@ class LockstepPlantDriver:
             self.stats.held_inputs += len(missing)
         self.apply_inputs(t, dict(self.held))
         self.stats.samples = t + 1
-        self._publish(t + 1)
+        self._next(t + 1)
+
+    def _next(self, t: int) -> None:
+        """Publish sample ``t`` unless the recorder is more than ``max_ahead`` samples behind."""
+        if self.config.credit_topic and t - self.credit > self.config.max_ahead:
+            if self._waiting_credit is None:
+                self._credit_since = time.monotonic()
+            self._waiting_credit = t
+            return
+        self._waiting_credit = None
+        self._publish(t)
+
+    def _on_credit(self, msg: UInt64) -> None:
+        self.credit = max(self.credit, int(msg.data))
+        waiting = self._waiting_credit
+        if (
+            waiting is not None
+            and not self.finished.done()
+            and waiting - self.credit <= self.config.max_ahead
+        ):
+            self._next(waiting)
 
     def _on_sample(self, index: int, values: dict[str, Any]) -> None:
-        if not self.finished.done():
+        if not self.finished.done() and index == self.sample and self._waiting_credit is None:
             self._advance(values, ())
 
     def _check_timeout(self) -> None:
         if self.finished.done():
             return
+        blocked = self._waiting_credit
+        if blocked is not None:
+            waited = time.monotonic() - self._credit_since
+            if waited > self.config.timeout_s:
+                self._warn(
+                    f'sample {blocked}: no credit from {self.config.credit_topic} '
+                    f'after {waited:.3f} s (recorder at {self.credit}); going on'
+                )
+                self._waiting_credit = None
+                self._publish(blocked)
+            return
         waited = time.monotonic() - self._published_at
         if waited <= self.config.timeout_s:
             return
-        values, missing = self.collector.take_partial()
+        values, missing = self.collector.take(self.sample)
         self.stats.timeouts += 1
         held = {topic: self.held[topic] for topic in missing if topic in self.held}
         msg = f'sample {self.sample}: no {", ".join(missing)} after {waited:.3f} s; holding {held}'
@@ -406,7 +624,13 @@ class LockstepPlantDriver:
     def _on_tick(self) -> None:
         if self.finished.done():
             return
-        values, counts = self.collector.take_latest()
+        counts = {
+            topic: self.collector.arrivals.get(topic, 0) - self._last_counts.get(topic, 0)
+            for topic in self.collector.topics
+        }
+        self._last_counts = dict(self.collector.arrivals)
+        values = {t: self.collector.latest[t] for t, n in counts.items() if n > 0}
+        self.collector.take(self.sample)
         missing = [topic for topic, n in counts.items() if n == 0]
         extra = sum(n - 1 for n in counts.values() if n > 1)
         self.stats.dropped_inputs += extra
@@ -457,6 +681,7 @@ class LockstepPlantDriver:
                 'held_inputs': str(stats.held_inputs),
                 'dropped_inputs': str(stats.dropped_inputs),
                 'ack_mismatches': str(stats.ack_mismatches),
+                'discarded': str(self.collector.discarded),
             },
         )
         self.node.get_logger().info(msg)
@@ -466,3 +691,29 @@ class LockstepPlantDriver:
 def create_sample_publisher(node: Node, msg_type: type, topic: str) -> Any:
     """A publisher with :func:`lockstep_qos`, for topics that carry one message per sample."""
     return node.create_publisher(msg_type, topic, lockstep_qos())
+
+
+def float_array(parts: Sequence[tuple[str, Sequence[float]]]) -> Any:
+    """A ``Float64MultiArray`` of labelled parts: one dimension per part (label, size), the
+    data concatenated in order."""
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: PLC0415
+
+    msg = Float64MultiArray()
+    data: list[float] = []
+    for label, values in parts:
+        values = [float(v) for v in values]
+        msg.layout.dim.append(MultiArrayDimension(label=label, size=len(values), stride=1))
+        data.extend(values)
+    msg.data = data
+    return msg
+
+
+def array_parts(msg: Any) -> dict[str, list[float]]:
+    """The labelled parts of a :func:`float_array` message."""
+    data = list(msg.data)
+    parts: dict[str, list[float]] = {}
+    offset = 0
+    for dim in msg.layout.dim:
+        parts[dim.label] = data[offset : offset + dim.size]
+        offset += dim.size
+    return parts

@@ -1,0 +1,69 @@
+# mypy: disable-error-code="no-untyped-call"
+# (rclpy ships py.typed but leaves many functions unannotated.)
+"""Estimator node: recursive estimation of the CARIMA model (thesis 5.1.5, 7.2.3).
+
+Parameters: the :class:`gpc_ros.estimation.EstimatorConfig` fields (``na``, ``nb``,
+``method``, ``nc`` read-only; ``C_e`` is polynomial text such as ``'(1-0.8q^-1)^2'``).
+
+Per sample ``t`` it takes ``u_applied`` (u_applied(t-1)), ``y`` (y(t)) and ``setpoint`` (w(t))
+and publishes ``model`` (layout :data:`gpc_ros.stack.MODEL_LABELS`), ``prediction_error``,
+``estimator/health`` (:data:`gpc_ros.stack.HEALTH_LABELS`) and the ack ``estimator/done``.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from rclpy.node import Node
+from std_msgs.msg import Float64, Float64MultiArray, UInt64
+
+from gpc_ros.estimation import EstimatorConfig, RecursiveEstimator
+from gpc_ros.nodes.common import run_node
+from gpc_ros.nodes.lockstep import IndexedCollector, create_sample_publisher, float_array
+from gpc_ros.nodes.params import ConfigParameters
+from gpc_ros.stack import HEALTH_LABELS, health_values, model_parts, node_metadata
+
+
+class EstimatorNode(Node):
+    """Answers every sample with one model estimate."""
+
+    def __init__(self) -> None:
+        super().__init__('estimator')
+        default = EstimatorConfig()
+        self.params = ConfigParameters(
+            self, default, metadata=node_metadata('estimator', default), on_change=self._retune
+        )
+        self.estimator = RecursiveEstimator(self.params.config)
+        self.model_pub = create_sample_publisher(self, Float64MultiArray, 'model')
+        self.error_pub = create_sample_publisher(self, Float64, 'prediction_error')
+        self.health_pub = create_sample_publisher(self, Float64MultiArray, 'estimator/health')
+        self.done_pub = create_sample_publisher(self, UInt64, 'estimator/done')
+        self.inputs = IndexedCollector(
+            self,
+            {'u_applied': Float64, 'y': Float64, 'setpoint': Float64},
+            self._on_sample,
+        )
+
+    def _retune(self, config: EstimatorConfig) -> None:
+        self.estimator.retune(config)
+
+    def _on_sample(self, t: int, values: dict[str, Any]) -> None:
+        est = self.estimator.update(values['u_applied'], values['y'], setpoint=values['setpoint'])
+        self.model_pub.publish(float_array(model_parts(est, self.estimator.config)))
+        self.error_pub.publish(Float64(data=float(est.prediction_error)))
+        health = zip(HEALTH_LABELS, health_values(est), strict=True)
+        self.health_pub.publish(float_array([(k, [v]) for k, v in health]))
+        self.done_pub.publish(UInt64(data=t))
+        if not est.accepted:
+            self.get_logger().debug(f'sample {t}: estimate rejected: {est.reason}')
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Console script ``estimator_node``."""
+    return run_node(EstimatorNode, sys.argv if args is None else args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

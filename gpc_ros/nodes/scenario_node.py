@@ -1,0 +1,102 @@
+# mypy: disable-error-code="no-untyped-call"
+# (rclpy ships py.typed but leaves many functions unannotated.)
+"""Scenario node: the setpoint sequence and the timed parameter changes of a run.
+
+Parameters (read-only, :class:`gpc_ros.stack.ScenarioConfig`): ``duration_s``,
+``setpoint_times_s``, ``setpoint_values``, ``events`` (``'TIME_S NODE PARAM VALUE'``, VALUE
+read as YAML) and ``sample_time_s``.
+
+On ``/clock`` = t Ts from the plant it first applies the events due at sample t, one after the
+other, through the target node's SetParameters service, waiting for each response (a rejected
+event is logged with the node's reason and the run goes on), then publishes ``setpoint``
+(w(t)) and the ack ``scenario/done`` (data = t).
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.task import Future
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import Float64, UInt64
+
+from gpc_ros.nodes.common import run_node
+from gpc_ros.nodes.lockstep import create_sample_publisher, lockstep_qos
+from gpc_ros.nodes.param_tools import to_python
+from gpc_ros.nodes.params import ConfigParameters
+from gpc_ros.settings import current_values
+from gpc_ros.simulator import Event
+from gpc_ros.stack import ScenarioConfig, build_schedule, coerce_param_value
+
+
+class ScenarioNode(Node):
+    """Publishes w(t) for every sample after applying the events of t."""
+
+    def __init__(self) -> None:
+        super().__init__('scenario')
+        self.params = ConfigParameters(self, ScenarioConfig())
+        self.schedule = build_schedule(current_values(self.params.config))
+        self.setpoints = self.schedule.setpoint_array()
+        self.events: dict[int, list[Event]] = {}
+        for event in self.schedule.events:
+            self.events.setdefault(event.sample, []).append(event)
+        self.param_clients: dict[str, AsyncParameterClient] = {}
+        self.sample_time_s = self.params.config.sample_time_s
+        self.setpoint_pub = create_sample_publisher(self, Float64, 'setpoint')
+        self.done_pub = create_sample_publisher(self, UInt64, 'scenario/done')
+        self.create_subscription(ClockMsg, '/clock', self._on_clock, lockstep_qos())
+        self.applied: list[tuple[int, str, str, bool, str]] = []
+
+    def _client(self, target: str) -> AsyncParameterClient:
+        if target not in self.param_clients:
+            ns = self.get_namespace().rstrip('/')
+            self.param_clients[target] = AsyncParameterClient(self, f'{ns}/{target}')
+        return self.param_clients[target]
+
+    def _on_clock(self, msg: ClockMsg) -> None:
+        ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+        t = round(ns * 1e-9 / self.sample_time_s)
+        self._apply(t, list(self.events.get(t, ())))
+
+    def _apply(self, t: int, pending: list[Event]) -> None:
+        if not pending:
+            w = float(self.setpoints[min(t, self.setpoints.size - 1)])
+            self.setpoint_pub.publish(Float64(data=w))
+            self.done_pub.publish(UInt64(data=t))
+            return
+        event, rest = pending[0], pending[1:]
+        client = self._client(event.target)
+        names = list(event.changes)
+
+        def got(future: Future) -> None:
+            current = [to_python(v) for v in future.result().values]
+            parameters = [
+                Parameter(name, value=coerce_param_value(value, event.changes[name]))
+                for name, value in zip(names, current, strict=True)
+            ]
+            client.set_parameters_atomically(parameters, callback=done)
+
+        def done(future: Future) -> None:
+            result = future.result().result
+            text = f'{event.target} {dict(event.changes)}'
+            if result.successful:
+                self.get_logger().info(f'sample {t}: set {text}')
+            else:
+                self.get_logger().error(f'sample {t}: {text} rejected: {result.reason}')
+            self.applied.append((t, event.target, names[0], result.successful, result.reason))
+            self._apply(t, rest)
+
+        client.get_parameters(names, callback=got)
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Console script ``scenario_node``."""
+    return run_node(ScenarioNode, sys.argv if args is None else args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

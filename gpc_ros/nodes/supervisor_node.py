@@ -1,0 +1,169 @@
+# mypy: disable-error-code="no-untyped-call"
+# (rclpy ships py.typed but leaves many functions unannotated.)
+"""Supervisor node: the performance supervisor/tuner of thesis chapter 10.
+
+Parameters: ``enabled`` (read-only; when false the node idles and publishes nothing),
+``controller_node`` (read-only, default ``controller``: the node it tunes) and the
+:class:`gpc_ros.supervisor.SupervisorConfig` fields (``servo_knob``, ``na``, ``sample_time_s``
+read-only).
+
+At start it reads the controller's parameters through its parameter service (the knobs start
+from the controller's live config). Per sample ``t`` it takes ``setpoint`` (w(t)), ``y``
+(y(t)) and ``u`` (u(t), stamped by ``controller/done``), calls ``observe``; the changes it
+returns are set on the controller through the controller's SetParameters service (atomically,
+so every change is a real parameter change on ``/parameter_events``), and only after the
+response does it publish ``supervisor/performance`` (:data:`gpc_ros.stack.PERFORMANCE_LABELS`),
+``supervisor/decision`` (std_msgs/String, one message per new decision:
+``'<sample> <kind>: <reason> {changes}'``) and the ack ``supervisor/done`` (data = t).
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.task import Future
+from std_msgs.msg import Float64, Float64MultiArray, String, UInt64
+
+from gpc_ros.nodes.common import run_node
+from gpc_ros.nodes.lockstep import IndexedCollector, create_sample_publisher, float_array
+from gpc_ros.nodes.param_tools import to_python
+from gpc_ros.nodes.params import ConfigParameters
+from gpc_ros.settings import field_specs, to_param
+from gpc_ros.stack import (
+    PERFORMANCE_LABELS,
+    SUPERVISOR_DEFAULT,
+    SupervisorSettings,
+    controller_config,
+    node_metadata,
+    performance_values,
+)
+from gpc_ros.supervisor import Supervisor, SupervisorConfig
+
+
+@dataclass(frozen=True, slots=True)
+class SupervisorLink:
+    """Which controller node the supervisor tunes."""
+
+    controller_node: str = field(
+        default='controller',
+        metadata={'doc': 'node whose parameters the supervisor sets', 'read_only': True},
+    )
+
+
+class SupervisorNode(Node):
+    """Observes every sample and retunes the controller through its parameters."""
+
+    def __init__(self) -> None:
+        super().__init__('supervisor')
+        self.settings = ConfigParameters(self, SupervisorSettings()).config
+        self.link = ConfigParameters(self, SupervisorLink()).config
+        self.params = ConfigParameters(
+            self,
+            SUPERVISOR_DEFAULT,
+            metadata=node_metadata('supervisor', SUPERVISOR_DEFAULT),
+            on_change=self._retune,
+        )
+        self.supervisor: Supervisor | None = None
+        self.controller_specs: dict[str, Any] = {}
+        self._decisions = 0
+        if not self.settings.enabled:
+            self.get_logger().info('supervisor disabled (enabled: false)')
+            return
+        target = self.link.controller_node
+        if not target.startswith('/'):
+            ns = self.get_namespace().rstrip('/')
+            target = f'{ns}/{target}'
+        self.client = AsyncParameterClient(self, target)
+        self._wait = self.create_timer(0.05, self._fetch)
+
+    def _retune(self, config: SupervisorConfig) -> None:
+        if self.supervisor is not None:
+            self.supervisor.retune(config)
+
+    # -- start-up: read the controller's config ---------------------------------------------
+    def _fetch(self) -> None:
+        if not self.client.services_are_ready():
+            return
+        self._wait.cancel()
+        self.client.list_parameters(callback=self._listed)
+
+    def _listed(self, future: Future) -> None:
+        names = list(future.result().result.names)
+        self.client.get_parameters(names, callback=lambda f: self._got(names, f))
+
+    def _got(self, names: list[str], future: Future) -> None:
+        values = {n: to_python(v) for n, v in zip(names, future.result().values, strict=True)}
+        values = {k: v for k, v in values.items() if v is not None}
+        config = controller_config(values, ignore_unknown=True)
+        self.controller_specs, _ = field_specs(config)
+        self.supervisor = Supervisor(self.params.config, config)
+        self.perf_pub = create_sample_publisher(self, Float64MultiArray, 'supervisor/performance')
+        self.decision_pub = create_sample_publisher(self, String, 'supervisor/decision')
+        self.done_pub = create_sample_publisher(self, UInt64, 'supervisor/done')
+        self.inputs = IndexedCollector(
+            self,
+            {'setpoint': Float64, 'y': Float64, 'u': Float64},
+            self._on_sample,
+            stamps={'u': 'controller/done'},
+        )
+        self.get_logger().info(f'supervising {self.client.remote_node_name}')
+
+    # -- one sample -------------------------------------------------------------------------
+    def _on_sample(self, t: int, values: dict[str, Any]) -> None:
+        if self.supervisor is None:  # the subscriptions exist only after it
+            return
+        changes = self.supervisor.observe(values['setpoint'], values['y'], values['u'])
+        if not changes:
+            self._finish(t)
+            return
+        parameters = self._changes_to_parameters(changes)
+        self.client.set_parameters_atomically(
+            parameters, callback=lambda f: self._applied(t, changes, f)
+        )
+
+    def _changes_to_parameters(self, changes: Mapping[str, object]) -> list[Parameter]:
+        parameters = []
+        for name, value in changes.items():
+            spec = self.controller_specs.get(name)
+            if spec is None:
+                self.get_logger().error(f'change {name}: not a controller parameter')
+                continue
+            parameters.append(Parameter(name, value=to_param(spec, value)))
+        return parameters
+
+    def _applied(self, t: int, changes: Mapping[str, object], future: Future) -> None:
+        result = future.result().result
+        if not result.successful:
+            msg = f'{t} rejected: the controller refused {dict(changes)}: {result.reason}'
+            self.get_logger().error(msg)
+            self.decision_pub.publish(String(data=msg))
+        self._finish(t)
+
+    def _finish(self, t: int) -> None:
+        if self.supervisor is None:
+            return
+        values = performance_values(self.supervisor)
+        self.perf_pub.publish(
+            float_array([(k, [v]) for k, v in zip(PERFORMANCE_LABELS, values, strict=True)])
+        )
+        decisions = self.supervisor.decisions
+        for decision in decisions[self._decisions :]:
+            text = f'{decision.sample} {decision.kind}: {decision.reason} {dict(decision.changes)}'
+            self.decision_pub.publish(String(data=text))
+        self._decisions = len(decisions)
+        self.done_pub.publish(UInt64(data=t))
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Console script ``supervisor_node``."""
+    return run_node(SupervisorNode, sys.argv if args is None else args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
