@@ -13,7 +13,12 @@ import sys
 from collections.abc import Sequence
 
 # (subcommand module, help) in the order shown by --help.
-_SUBCOMMANDS: tuple[str, ...] = ('gpc_ros.cli_analyze', 'gpc_ros.cli_param', 'gpc_ros.cli_run')
+_SUBCOMMANDS: tuple[str, ...] = (
+    'gpc_ros.cli_analyze',
+    'gpc_ros.cli_identify',
+    'gpc_ros.cli_param',
+    'gpc_ros.cli_run',
+)
 
 
 class UsageError(Exception):
