@@ -85,6 +85,30 @@ class RSTLaw:
 Mode = Literal['auto', 'manual']
 
 
+def validate_prefilter(num: Poly, den: Poly) -> None:
+    """Check a setpoint prefilter ``F_sp = num/den``: ``F_sp(1) = 1``, stable (2.1.10, 4.6).
+
+    Raises
+    ------
+    ValueError
+        Naming ``fsp_num/fsp_den`` and the polynomials.
+    """
+    den1 = float(np.sum(den))
+    if (
+        den[0] == 0.0
+        or den1 == 0.0
+        or not math.isclose(float(np.sum(num)) / den1, 1.0, rel_tol=1e-6)
+    ):
+        msg = (
+            f'fsp_num/fsp_den: the prefilter must have F_sp(1) = 1 and a non-zero leading '
+            f'denominator, got ({format_poly(num)})/({format_poly(den)})'
+        )
+        raise ValueError(msg)
+    if den.size > 1 and float(np.max(np.abs(np.roots(den)))) >= 1.0:
+        msg = f'fsp_den: the prefilter must be stable, got {format_poly(den)}'
+        raise ValueError(msg)
+
+
 class IncrementalController:
     """Runs an :class:`RSTLaw` sample by sample.
 
@@ -197,6 +221,21 @@ class IncrementalController:
     def w(self) -> float:
         """The prefiltered setpoint used at the last sample."""
         return self._w[0]
+
+    def set_mode(self, mode: Mode, manual_output: float | None = None) -> None:
+        """Switch between automatic and manual; manual holds ``manual_output`` (default: the
+        current output). The return to automatic is bumpless (setpoint tracking in manual)."""
+        if mode not in ('auto', 'manual'):
+            msg = f"mode: must be 'auto' or 'manual', got {mode!r}"
+            raise ValueError(msg)
+        if manual_output is not None:
+            if not math.isfinite(manual_output):
+                msg = f'manual_output: must be finite, got {manual_output!r}'
+                raise ValueError(msg)
+            self.manual_output = manual_output
+        elif mode == 'manual':
+            self.manual_output = self._u
+        self.mode = mode
 
     def track(self, u_applied: float) -> None:
         """Report what the actuator actually applied at ``t-1`` (anti-windup, 7.2.2)."""

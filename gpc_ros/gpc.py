@@ -30,6 +30,7 @@ from gpc_ros.control_law import (
     IncrementalController,
     Mode,
     RSTLaw,
+    validate_prefilter,
 )
 from gpc_ros.poly import (
     DELTA,
@@ -145,20 +146,7 @@ class GPCConfig:
         if abs(p_at_one) < 1e-12:
             msg = f'P: P(1) must not be 0, got {format_poly(self.P)}'
             raise ValueError(msg)
-        den1 = at_one(self.fsp_den)
-        if (
-            self.fsp_den[0] == 0.0
-            or den1 == 0.0
-            or not math.isclose(at_one(self.fsp_num) / den1, 1.0, rel_tol=1e-6)
-        ):
-            msg = (
-                f'fsp_num/fsp_den: the prefilter must have F_sp(1) = 1 and a non-zero leading '
-                f'denominator, got ({format_poly(self.fsp_num)})/({format_poly(self.fsp_den)})'
-            )
-            raise ValueError(msg)
-        if self.fsp_den.size > 1 and not is_stable(self.fsp_den):
-            msg = f'fsp_den: the prefilter must be stable, got {format_poly(self.fsp_den)}'
-            raise ValueError(msg)
+        validate_prefilter(self.fsp_num, self.fsp_den)
 
     @property
     def P_normalised(self) -> Poly:
@@ -681,17 +669,8 @@ class GPCController:
 
     # -- operator interface ---------------------------------------------------------------
     def set_mode(self, mode: Mode, manual_output: float | None = None) -> None:
-        if mode not in ('auto', 'manual'):
-            msg = f"mode: must be 'auto' or 'manual', got {mode!r}"
-            raise ValueError(msg)
-        if manual_output is not None:
-            if not math.isfinite(manual_output):
-                msg = f'manual_output: must be finite, got {manual_output!r}'
-                raise ValueError(msg)
-            self._runtime.manual_output = manual_output
-        elif mode == 'manual':
-            self._runtime.manual_output = self._runtime.u
-        self._runtime.mode = mode
+        """Manual/automatic (see :meth:`IncrementalController.set_mode`)."""
+        self._runtime.set_mode(mode, manual_output)
 
     @property
     def diagnostics(self) -> GPCDiagnostics:

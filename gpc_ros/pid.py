@@ -232,17 +232,8 @@ class PIDController:
 
     # -- operator interface ---------------------------------------------------------------
     def set_mode(self, mode: Mode, manual_output: float | None = None) -> None:
-        if mode not in ('auto', 'manual'):
-            msg = f"mode: must be 'auto' or 'manual', got {mode!r}"
-            raise ValueError(msg)
-        if manual_output is not None:
-            if not math.isfinite(manual_output):
-                msg = f'manual_output: must be finite, got {manual_output!r}'
-                raise ValueError(msg)
-            self._runtime.manual_output = manual_output
-        elif mode == 'manual':
-            self._runtime.manual_output = self._runtime.u
-        self._runtime.mode = mode
+        """Manual/automatic (see :meth:`IncrementalController.set_mode`)."""
+        self._runtime.set_mode(mode, manual_output)
 
     @property
     def diagnostics(self) -> PIDDiagnostics:

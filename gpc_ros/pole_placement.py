@@ -39,7 +39,14 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg import lapack
 
-from gpc_ros.control_law import ActuatorLimits, DesignError, IncrementalController, Mode, RSTLaw
+from gpc_ros.control_law import (
+    ActuatorLimits,
+    DesignError,
+    IncrementalController,
+    Mode,
+    RSTLaw,
+    validate_prefilter,
+)
 from gpc_ros.gpc import PIDGains, pid_equivalent
 from gpc_ros.poly import (
     Poly,
@@ -117,20 +124,7 @@ class PPConfig:
         if not (math.isfinite(self.cond_limit) and 1.0 < self.cond_limit <= 1e15):
             msg = f'cond_limit: must be a number in (1, 1e15], got {self.cond_limit!r}'
             raise ValueError(msg)
-        den1 = at_one(self.fsp_den)
-        if (
-            self.fsp_den[0] == 0.0
-            or den1 == 0.0
-            or not math.isclose(at_one(self.fsp_num) / den1, 1.0, rel_tol=1e-6)
-        ):
-            msg = (
-                f'fsp_num/fsp_den: the prefilter must have F_sp(1) = 1 and a non-zero leading '
-                f'denominator, got ({format_poly(self.fsp_num)})/({format_poly(self.fsp_den)})'
-            )
-            raise ValueError(msg)
-        if self.fsp_den.size > 1 and not is_stable(self.fsp_den):
-            msg = f'fsp_den: the prefilter must be stable, got {format_poly(self.fsp_den)}'
-            raise ValueError(msg)
+        validate_prefilter(self.fsp_num, self.fsp_den)
         P_bar = mul(self.P, self.C_c)  # P̄ = P C (3.2.2)
         P_bar.setflags(write=False)
         object.__setattr__(self, '_P_bar', P_bar)
@@ -605,17 +599,8 @@ class PPController:
 
     # -- operator interface ---------------------------------------------------------------
     def set_mode(self, mode: Mode, manual_output: float | None = None) -> None:
-        if mode not in ('auto', 'manual'):
-            msg = f"mode: must be 'auto' or 'manual', got {mode!r}"
-            raise ValueError(msg)
-        if manual_output is not None:
-            if not math.isfinite(manual_output):
-                msg = f'manual_output: must be finite, got {manual_output!r}'
-                raise ValueError(msg)
-            self._runtime.manual_output = manual_output
-        elif mode == 'manual':
-            self._runtime.manual_output = self._runtime.u
-        self._runtime.mode = mode
+        """Manual/automatic (see :meth:`IncrementalController.set_mode`)."""
+        self._runtime.set_mode(mode, manual_output)
 
     @property
     def diagnostics(self) -> PPDiagnostics:
