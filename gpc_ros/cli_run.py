@@ -149,8 +149,14 @@ def default_bag_path(scenario_file: Path) -> Path:
 
 
 # -- results --------------------------------------------------------------------------------
-def results(bag: Path, setpoint_fallback: np.ndarray | None = None) -> tuple[str, Any]:
-    """The results table of a bag and the aligned ``(t, w, y, u)`` arrays for the plot."""
+def results(
+    bag: Path, setpoint_fallback: np.ndarray | None = None, n_samples: int | None = None
+) -> tuple[str, Any]:
+    """The results table of a bag and the aligned ``(t, w, y, u)`` arrays for the plot.
+
+    ``n_samples`` cuts the run to the scenario's length (the plant also publishes the sample
+    after its last step), so the stack and the in-process bag give the same table.
+    """
     from gpc_ros.bag_io import read_bag  # noqa: PLC0415
     from gpc_ros.metrics import format_table, segment_metrics  # noqa: PLC0415
 
@@ -164,7 +170,7 @@ def results(bag: Path, setpoint_fallback: np.ndarray | None = None) -> tuple[str
         w = setpoint_fallback
     else:
         return f'(no setpoint in {bag}: nothing to measure)', None
-    n = min(len(y), len(u), len(w))
+    n = min(len(y), len(u), len(w), n_samples if n_samples is not None else len(y))
     if n == 0:
         return '(the bag holds no complete sample)', None
     y, u, w = (np.asarray(a[:n], dtype=float) for a in (y, u, w))
@@ -261,7 +267,7 @@ def run(args: argparse.Namespace) -> int:
     if not bag.exists():
         print('gpc-ros run: no bag was written', file=sys.stderr)
         return code or 1
-    table, signals = results(bag, stack.schedule.setpoint_array())
+    table, signals = results(bag, stack.schedule.setpoint_array(), n_samples)
     print(table)
     print(f'bag: {bag}')
     if first_sample is not None:

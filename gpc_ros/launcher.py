@@ -149,6 +149,8 @@ class RunPlan:
         def put(node: str, name: str, value: Any) -> None:
             doc.setdefault(node, {})[name] = value
 
+        # The plant ends the run: it reports and stops after max_samples steps.
+        put('plant', 'lockstep.max_samples', self.n_samples)
         wait = list(existing.get('plant', {}).get('lockstep.wait_for_nodes', []) or [])
         for name in (*self.nodes, RECORDER):
             if name != 'plant' and name not in wait:
@@ -273,13 +275,30 @@ class Monitor:
 def ros_context(domain_id: int, args: Sequence[str] = ()) -> Iterator[None]:
     """rclpy's default context initialised on ``domain_id`` (node classes build on it)."""
     import rclpy
+    from rclpy.signals import SignalHandlerOptions
     from rclpy.utilities import try_shutdown
 
-    rclpy.init(domain_id=domain_id, args=['gpc-ros', *args])
+    # No rclpy signal handlers: SIGINT/SIGTERM reach the launcher as KeyboardInterrupt, which
+    # stops the nodes in order (see run_stack) instead of shutting the context down under it.
+    rclpy.init(
+        domain_id=domain_id,
+        args=['gpc-ros', *args],
+        signal_handler_options=SignalHandlerOptions.NO,
+    )
+    previous = signal.getsignal(signal.SIGTERM)
+    in_main = threading.current_thread() is threading.main_thread()
+    if in_main:
+        signal.signal(signal.SIGTERM, _terminate)
     try:
         yield
     finally:
+        if in_main:
+            signal.signal(signal.SIGTERM, previous)
         try_shutdown()
+
+
+def _terminate(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
 
 
 class Spinner:
