@@ -125,7 +125,7 @@ class IndexedCollector:
             node.create_subscription(
                 msg_type,
                 topic,
-                self._receiver(topic),  # type: ignore[arg-type]  (with MessageInfo)
+                self._receiver(topic),  # type: ignore[arg-type]
                 qos,
             )
             for topic, msg_type in subscribed.items()
@@ -379,7 +379,7 @@ class LockstepConfig:
         metadata={'doc': 'samples the plant may run ahead of credit_topic', 'range': (1, 900)},
     )
     settle_s: float = field(
-        default=0.3,
+        default=1.0,
         metadata={'doc': 'wait this long after the peers are up before sample 0'},
     )
 

@@ -47,9 +47,19 @@ class ScenarioNode(Node):
         self.param_clients: dict[str, AsyncParameterClient] = {}
         self.sample_time_s = self.params.config.sample_time_s
         self.setpoint_pub = create_sample_publisher(self, Float64, 'setpoint')
+        self.applied: list[tuple[int, str, str, bool, str]] = []
+        for event in self.schedule.events:
+            self._client(event.target)
+        # The ack publisher is the plant's sign that the scenario is ready: it is created once
+        # every event target's parameter services are up (a request sent earlier may be lost).
+        self._ready_timer = self.create_timer(0.05, self._when_ready)
+
+    def _when_ready(self) -> None:
+        if not all(c.services_are_ready() for c in self.param_clients.values()):
+            return
+        self._ready_timer.cancel()
         self.done_pub = create_sample_publisher(self, UInt64, 'scenario/done')
         self.create_subscription(ClockMsg, '/clock', self._on_clock, lockstep_qos())
-        self.applied: list[tuple[int, str, str, bool, str]] = []
 
     def _client(self, target: str) -> AsyncParameterClient:
         if target not in self.param_clients:

@@ -1,0 +1,42 @@
+# Thesis 7.2 (Table 7.3 settings): self-tuning GPC OH on the stirred tank heater with the inlet
+# deflector, T/C 1, Ts = 8 s; open-loop start-up 45/55 % (7.2.3), C_e = (1-0.9q^-1)^2.
+/**:
+  ros__parameters:
+    sample_time_s: 8.0
+plant:
+  ros__parameters:
+    plant: stirred_tank
+    deflector: true
+    seed: 2
+controller:
+  ros__parameters:
+    controller_type: gpc
+    adaptive: true
+    n1: 1
+    n2: 10
+    nu: 1
+    lam: 0.0
+    C_c: '1 - 0.8q^-1'
+    limits:
+      u_min: 0.0
+      u_max: 100.0
+    startup:
+      levels: [45.0, 55.0]
+      period: 5
+      n_samples: 20
+estimator:
+  ros__parameters:
+    na: 1
+    nb: 1
+    C_e: '(1 - 0.9q^-1)^2'
+    trace: 0.1
+    gain_sign: 1
+scenario:
+  ros__parameters:
+    duration_s: 2400.0
+    setpoint_times_s: [0.0, 400.0, 1000.0, 1600.0]
+    setpoint_values: [35.0, 40.0, 35.0, 38.0]
+    events:
+      - '750.0 plant inlet_flow_cm3_s 66.0'
+      - '1300.0 plant inlet_flow_cm3_s 53.0'
+      - '2000.0 plant inlet_flow_cm3_s 66.0'

@@ -1,0 +1,115 @@
+"""gpc_ros.stack and gpc_ros.settings: params files -> the cores, without ROS."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gpc_ros.estimation import EstimatorConfig
+from gpc_ros.gpc import GPCConfig
+from gpc_ros.settings import apply_values, current_values, field_specs, parse_event
+from gpc_ros.stack import (
+    build_plant,
+    build_stack,
+    controller_config,
+    load_params_file,
+    run_in_process,
+)
+
+PARAMS = Path(__file__).resolve().parents[1] / 'params'
+
+
+def test_load_params_file_merges_star_and_flattens(tmp_path: Path) -> None:
+    path = tmp_path / 'p.yaml'
+    path.write_text(
+        '/**:\n  ros__parameters:\n    sample_time_s: 8.0\n'
+        '/plant:\n  ros__parameters:\n    plant: stirred_tank\n'
+        'controller:\n  ros__parameters:\n    limits: {u_max: 100.0}\n'
+        '    sample_time_s: 4.0\n'
+    )
+    params = load_params_file(path)
+    assert params['plant'] == {'sample_time_s': 8.0, 'plant': 'stirred_tank'}
+    assert params['controller'] == {'sample_time_s': 4.0, 'limits.u_max': 100.0}
+    assert params['/**'] == {'sample_time_s': 8.0}
+
+
+def test_c_e_is_polynomial_text_and_round_trips() -> None:
+    specs, _ = field_specs(EstimatorConfig())
+    assert specs['C_e'].kind == 'poly_tuple'
+    config = apply_values(EstimatorConfig(), {'C_e': '(1 - 0.8q^-1)^2'})
+    assert config.C_e == pytest.approx((1.0, -1.6, 0.64), abs=1e-15)
+    again = apply_values(EstimatorConfig(), {'C_e': current_values(config)['C_e']})
+    assert again.C_e == config.C_e
+
+
+def test_nested_and_optional_fields() -> None:
+    config = apply_values(GPCConfig(), {'limits.u_max': 100.0, 'lam_rel': float('nan')})
+    assert config.limits.u_max == 100.0
+    assert config.lam_rel is None
+    assert '_P_bar' not in field_specs(controller_config({'controller_type': 'pp'}))[0]
+
+
+@pytest.mark.parametrize(
+    ('values', 'words'),
+    [
+        ({'n2': 0}, ('n2', '0')),
+        ({'C_c': '1 - 1.5q^-1'}, ('C_c',)),
+        ({'no_such': 1.0}, ('no_such',)),
+    ],
+)
+def test_invalid_values_name_the_parameter(values: dict[str, object], words: tuple[str]) -> None:
+    with pytest.raises(ValueError, match=words[0]) as info:
+        apply_values(GPCConfig(), values)
+    assert all(w in str(info.value) for w in words)
+
+
+def test_strict_types_follow_rclpy() -> None:
+    with pytest.raises(ValueError, match='lam'):
+        apply_values(GPCConfig(), {'lam': 1}, strict=True)
+
+
+def test_parse_event() -> None:
+    assert parse_event('750.0 plant inlet_flow_cm3_s 66.0') == (
+        750.0,
+        'plant',
+        'inlet_flow_cm3_s',
+        66.0,
+    )
+    assert parse_event("10 controller C_c '1 - 0.9q^-1'")[3] == '1 - 0.9q^-1'
+    with pytest.raises(ValueError, match='TIME_S'):
+        parse_event('soon plant x 1')
+
+
+def test_live_plant_changes_only_what_it_can() -> None:
+    plant = build_plant({'plant': 'stirred_tank'})
+    plant.retune(apply_values(plant.config, {'inlet_flow_cm3_s': 66.0}))
+    assert plant.inner.inlet_flow_cm3_s == 66.0
+    with pytest.raises(ValueError, match='time_constant_s'):
+        plant.retune(apply_values(plant.config, {'time_constant_s': 30.0}))
+
+
+@pytest.mark.parametrize('path', sorted(PARAMS.glob('*.yaml')), ids=lambda p: p.stem)
+def test_every_params_file_builds_and_runs(path: Path) -> None:
+    params = load_params_file(path)
+    params['scenario']['duration_s'] = 60 * build_stack(params).sample_time_s
+    record = run_in_process(build_stack(params))
+    assert record.y.size == 60
+    assert np.all(np.isfinite(record.u)) and np.all(np.isfinite(record.y))
+    again = run_in_process(build_stack(params))
+    np.testing.assert_array_equal(again.u, record.u)  # deterministic for a seed
+
+
+def test_inconsistent_sample_time_is_rejected() -> None:
+    params = load_params_file(PARAMS / 'pid_comparison.yaml')
+    params['controller']['sample_time_s'] = 1.0
+    with pytest.raises(ValueError, match='sample_time_s'):
+        build_stack(params)
+
+
+def test_event_to_unknown_node_is_rejected() -> None:
+    params = load_params_file(PARAMS / 'pid_comparison.yaml')
+    params['scenario']['events'] = ['8.0 estimator trace 1.0']
+    with pytest.raises(ValueError, match='estimator'):
+        build_stack(params)
