@@ -17,6 +17,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/params', sorted(glob('params/*.yaml'))),
+        ('share/' + package_name + '/launch', sorted(glob('launch/*.py'))),
     ],
     python_requires='>=3.10',
     install_requires=['numpy', 'scipy', 'pyyaml', 'rosbags', 'mcap', 'matplotlib', 'tqdm'],

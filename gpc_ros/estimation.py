@@ -39,7 +39,6 @@ from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
-from scipy import signal
 
 from gpc_ros.contracts import ModelEstimate
 from gpc_ros.poly import Poly, format_poly, max_abs_root
@@ -925,6 +924,9 @@ def regression_data(
         ``Phi[k] = φ(k+1)`` and ``target[k] = Δy^e(k+1)`` for the samples ``t = 1 .. N-1`` (the
         first sample starts the data history); filters start from rest, as the recursion does.
     """
+
+    from scipy import signal  # noqa: PLC0415 - lazy: 0.6 s at import, nodes start faster
+
     if config.nc:
         msg = f'regression_data: the batch regression needs nc = 0, got nc = {config.nc}'
         raise ValueError(msg)

@@ -15,10 +15,13 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Iterable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
-from scipy import signal
+
+if TYPE_CHECKING:
+    from scipy import signal
 
 Poly = npt.NDArray[np.float64]
 
@@ -168,6 +171,9 @@ def power(p: Poly, n: int) -> Poly:
 
 def lfilter_ic(b: Poly, a: Poly, x: npt.ArrayLike) -> Poly:
     """``b(q^-1)/a(q^-1)`` applied to ``x`` from rest (a thin typed wrapper on lfilter)."""
+
+    from scipy import signal  # noqa: PLC0415 - lazy: 0.6 s at import, nodes start faster
+
     return np.asarray(signal.lfilter(b, a, np.asarray(x, dtype=float)), dtype=float)
 
 
@@ -181,6 +187,9 @@ def to_dlti(numerator: Poly, denominator: Poly, *, dt: float) -> signal.dlti:
     The delay is whatever the numerator's leading zeros say: to get the process
     ``q^-1 B/A`` pass ``shift(B, 1)``.
     """
+
+    from scipy import signal  # noqa: PLC0415 - lazy: 0.6 s at import, nodes start faster
+
     n = max(numerator.size, denominator.size)
     return signal.dlti(pad(numerator, n), pad(denominator, n), dt=dt)
 
@@ -236,6 +245,9 @@ def zoh_discretize(
 
 
 def _zoh_raw(num_s: Sequence[float], den_s: Sequence[float], dt: float) -> tuple[Poly, Poly]:
+
+    from scipy import signal  # noqa: PLC0415 - lazy: 0.6 s at import, nodes start faster
+
     num_d, den_d, _ = signal.cont2discrete((list(num_s), list(den_s)), dt, method='zoh')
     num = np.atleast_1d(np.squeeze(np.asarray(num_d, dtype=float)))
     den = np.asarray(den_d, dtype=float).ravel()
