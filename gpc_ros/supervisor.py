@@ -117,6 +117,14 @@ class SupervisorConfig:
         Order of ``C_c = (1 - c1 q^-1)^na`` (1.11).
     gain
         k of (10.2.2), default 1.
+    overshoot_gain
+        k of (10.2.2) for the overshoot terms; None: ``gain``. The overshoot of a loop near
+        its 20 % point changes by about 1 per unit relative change of the knob (Process C
+        with a first-order model: 0 at N2 = 11, 0.2 at N2 = 9), so the relative error
+        ``(P_m - P_d)/P_d`` is multiplied by about 5 on its way round the tuning loop: with
+        k = 1 every adjustment overshoots the fixed point four times over and the knob
+        oscillates with growing amplitude into the unstable region. A gain below
+        ``2 P_d/|∂P_m/∂ln t_p|`` (0.4 there) makes the iteration converge.
     max_increase, max_decrease
         Bounds on one relative change ``(t_p(t) - t_p(t-1))/t_p(t-1)`` of (10.2.3): at most
         ``+max_increase`` and at least ``-max_decrease``. (10.2.2) with k = 1 sends a knob to
@@ -212,6 +220,7 @@ class SupervisorConfig:
     decay_ratio_target: float | None = None
     na: int = 1
     gain: float = 1.0
+    overshoot_gain: float | None = None
     max_increase: float = math.inf
     max_decrease: float = 0.5
     start_sample: int = 100
@@ -332,6 +341,7 @@ class SupervisorConfig:
                 fail('load_threshold', "regulatory_objective 'decay_ratio' needs a threshold")
         integer('na', 1)
         positive('gain')
+        positive('overshoot_gain', optional=True)
         positive('max_increase', inf_ok=True)
         number('max_decrease', lo=0.0, hi=0.95)
         integer('start_sample', 0)
@@ -874,6 +884,8 @@ class Supervisor:
         self._slow_n = 0
         self._level_armed = True
         self._last_block_e = 0.0
+        self._block_transient = False  # the current block holds setpoint-transient samples
+        self._last_block_clean = False  # the last completed block lies outside any transient
         self._detect_level = 0.0
         self._mode_since = 0
         self._returns = 0
@@ -1145,6 +1157,7 @@ class Supervisor:
     def _servo_adjust(self, meas: ServoMeasurement, changes: dict[str, object]) -> None:
         cfg = self._config
         k = cfg.gain
+        k_ov = cfg.gain if cfg.overshoot_gain is None else cfg.overshoot_gain
         window_s = cfg.servo_window * cfg.sample_time_s
         rel: float | None = None
         why = ''
@@ -1157,7 +1170,7 @@ class Supervisor:
             why = f'τ63 = {rise:.4g} s vs target {target:.4g} s'
             lim = cfg.overshoot_limit
             if lim is not None and math.isfinite(meas.overshoot) and meas.overshoot > lim:
-                rel_ov = k * (meas.overshoot - lim) / lim  # (10.2.2), "+": overshoot too high
+                rel_ov = k_ov * (meas.overshoot - lim) / lim  # (10.2.2), "+": overshoot too high
                 if rel_ov > rel:
                     rel = rel_ov
                     why = f'overshoot {meas.overshoot:.3g} above the limit {lim:.3g}'
@@ -1167,7 +1180,7 @@ class Supervisor:
             and math.isfinite(meas.overshoot)
         ):
             lim = cfg.overshoot_limit
-            rel = k * (meas.overshoot - lim) / lim  # (10.2.2), below the limit -> faster
+            rel = k_ov * (meas.overshoot - lim) / lim  # (10.2.2), below the limit -> faster
             why = f'overshoot {meas.overshoot:.3g} vs limit {lim:.3g} (fastest response)'
         if rel is None or not math.isfinite(rel):
             return
@@ -1247,6 +1260,7 @@ class Supervisor:
         cfg = self._config
         t = self._t
         self._block_e.append(abs(e))
+        self._block_transient = self._block_transient or in_transient
         self._block_du.append(abs(du))
         alarm = ''
         # two time scales of the filtered |e| and |Δu| (Liu and Gertler 1987b)
@@ -1295,6 +1309,8 @@ class Supervisor:
             self._block_e.clear()
             self._block_du.clear()
             self._last_block_e = m_e
+            self._last_block_clean = not self._block_transient
+            self._block_transient = False
             if self._prev_block is not None:
                 pe, pdu = self._prev_block
                 self._blocks.append((m_e, m_du))
@@ -1319,7 +1335,8 @@ class Supervisor:
                 self._blocks = [(m_e, m_du)]
             self._prev_block = (m_e, m_du)
         worse = cfg.growth_ratio**cfg.growth_blocks * self._detect_level
-        recovering = self._mode == 'recovering' and not in_transient
+        # a block holding samples of a setpoint transient measures the step, not a growth
+        recovering = self._mode == 'recovering' and self._last_block_clean
         if not alarm and recovering and self._last_block_e > worse:
             alarm = (
                 f'block mean |e| {self._last_block_e:.3g} grew beyond '

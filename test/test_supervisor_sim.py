@@ -22,16 +22,18 @@ follows each of them, so a per-measurement tolerance would test the noise, not t
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
 
+from gpc_ros.analysis import closed_loop, transfer_functions
 from gpc_ros.contracts import PlantSample
 from gpc_ros.estimation import EstimatorConfig, RecursiveEstimator
-from gpc_ros.gpc import GPCController, preset
+from gpc_ros.gpc import GPCController, design_gpc, preset
 from gpc_ros.pole_placement import PPConfig, PPController
 from gpc_ros.poly import zoh_discretize
-from gpc_ros.simulator import ClosedLoop, Schedule, StartupSequence
+from gpc_ros.simulator import ClosedLoop, Record, Schedule, StartupSequence
 from gpc_ros.supervisor import Supervisor, SupervisorConfig
 
 A_C, B_C = zoh_discretize([1.0], [15.0, 23.0, 9.0, 1.0], 1.0)  # Process C (Table 5.1)
@@ -78,15 +80,25 @@ def estimator() -> RecursiveEstimator:
     return RecursiveEstimator(EstimatorConfig(na=1, nb=0, C_e=(1.0, -1.8, 0.81), trace=0.02))
 
 
-def run(controller: str, *, objective: str = 'rise_time', seed: int = 0):  # type: ignore[no-untyped-def]
+def run(
+    controller: str,
+    *,
+    objective: str = 'rise_time',
+    seed: int = 0,
+    model: tuple[np.ndarray, np.ndarray] | None = None,
+    **extra: Any,
+) -> tuple[Supervisor, Record]:
+    """One 10.3 run; ``model`` fixes the model (no estimator), ``extra`` sets the supervisor."""
     schedule, d_u = scenario()
+    cc: Any
+    ctrl: Any
     if controller == 'oh':
         cc = preset('oh', na=1, nb=0, n2=5, C_c=np.array([1.0, -0.8]))
         ctrl, knob = GPCController(cc), 'n2'
     else:
         cc = PPConfig(P=np.array([1.0, -0.8]), C_c=np.array([1.0, -0.8]))
         ctrl, knob = PPController(cc), 'tau_p'
-    spec = (
+    spec: dict[str, Any] = (
         {'rise_time_target_s': 6.0}
         if objective == 'rise_time'
         else {'servo_objective': 'min_rise_time', 'overshoot_limit': 0.2}
@@ -95,11 +107,18 @@ def run(controller: str, *, objective: str = 'rise_time', seed: int = 0):  # typ
         servo_knob=knob,  # type: ignore[arg-type]
         variance_target=0.01,
         monitor_start_sample=25,
-        **spec,  # type: ignore[arg-type]
+        **spec,
+        **extra,
     )
     sup = Supervisor(cfg, cc)
-    loop = ClosedLoop(ProcessC(d_u, seed=seed), ctrl, estimator=estimator(), supervisor=sup,
-                      startup=STARTUP)  # fmt: skip
+    if model is None:
+        loop = ClosedLoop(
+            ProcessC(d_u, seed=seed), ctrl, estimator=estimator(), supervisor=sup, startup=STARTUP
+        )
+    else:
+        loop = ClosedLoop(
+            ProcessC(d_u, seed=seed), ctrl, model=model, supervisor=sup, startup=STARTUP
+        )
     return sup, loop.run(schedule)
 
 
@@ -171,14 +190,73 @@ def test_pp_final_pole_matches_thesis() -> None:
     assert np.median(p1[len(p1) // 2 :]) == pytest.approx(0.87, abs=0.03)
 
 
+# -- the overshoot objective (10.2.1.1 (i), Fig 10.4) ------------------------------------
+#
+# The first-order estimate converges to about A = 1 - 0.98q^-1, B = 0.066 (second half of the
+# runs above). On the true Process C that model gives, by gpc_ros.analysis (poles of
+# T A Δ + q^-1 B S, servo step response):
+#
+#     c1 = 0.8:  N2 = 7: 47 %, |pole| 0.999;  8: 30 %;  9: 21 %, 0.981;  10: 14 %;  12: 6 %
+#     c1 = 0.95: N2 = 4: 51 %, |pole| 0.972;  6: 26 %;  7: 18 %, 0.963;  8: 11 %;  10: 0 %
+#
+# so 20 % is reachable with a stable loop. Two things stop the tuner from getting there:
+# (1) the tuner gain: the overshoot changes by ~0.1 per unit of N2 near N2 = 9 (~1 per unit
+#     relative change), so (10.2.2) with k = 1 returns 5 times the overshoot error: every
+#     adjustment overshoots the fixed point ~4 times over (a zero overshoot halves N2,
+#     12 -> 6, straight past the boundary). overshoot_gain = 0.25 converges.
+# (2) the adaptive loop: with the estimator running, N2 <= 9 (c1 = 0.95), N2 <= 12 (c1 = 0.9)
+#     and every N2 <= 14 for c1 <= 0.85 diverge after a while from a converged start (b0 of
+#     the estimate drifts down in regulation, 0.066 -> 0.034, then a setpoint step kicks the
+#     loop into a growing oscillation); the fastest adaptive loop that stays stable on all of
+#     3 seeds is N2 = 10, c1 = 0.95 with 6-14 % (fitted). The instability monitor catches
+#     each divergence correctly, and the tuner restarts from the safe end.
+
+MODEL_C = (np.array([1.0, -0.98]), np.array([0.066]))  # the converged first-order estimate
+
+
+def _overshoot_of(n2: int, c1: float) -> tuple[float, float]:
+    law = design_gpc(*MODEL_C, preset('oh', na=1, nb=0, n2=n2, C_c=np.array([1.0, -c1]))).law
+    pole = closed_loop(law, A_C, B_C).max_abs_pole
+    y = transfer_functions(law, A_C, B_C).servo.step(200)
+    return max(0.0, float(y.max()) - 1.0), pole
+
+
+def test_twenty_percent_overshoot_is_reachable_stably_with_the_converged_model() -> None:
+    """The analysis numbers above: 20 % lies between N2 = 8 and 10 (c1 = 0.8) and between
+    6 and 8 (c1 = 0.95), with every pole inside the unit circle."""
+    for c1, (lo, hi) in ((0.8, (8, 10)), (0.95, (6, 8))):
+        (ov_lo, pole_lo), (ov_hi, _) = _overshoot_of(lo, c1), _overshoot_of(hi, c1)
+        assert ov_lo > 0.2 > ov_hi
+        assert pole_lo < 0.99
+
+
+def test_overshoot_objective_meets_its_limit_on_the_converged_model() -> None:
+    """With the model fixed at the converged estimate the tuner ends at the limit (EXACT-like).
+
+    overshoot_gain = 0.25: median 0.18-0.21 over 3 seeds, quartiles 0.15-0.25, N2 7 ± 1;
+    k = 1: median 0.12-0.18 with quartiles 0.02-0.37 and N2 jumping 4-14 (seed 0 here).
+    S_u² ends at 0.015-0.016 with c1 at its bound 0.95: at 20 % overshoot the variance
+    target 0.01 is not reachable within c1 <= 0.95, the two targets conflict here.
+    """
+    tuned, _ = run('oh', objective='overshoot', model=MODEL_C, overshoot_gain=0.25)
+    _, over, _ = second_half(tuned)
+    assert np.median(over) == pytest.approx(0.2, abs=0.05)
+    q25, q75 = np.percentile(over, [25, 75])
+    rough, _ = run('oh', objective='overshoot', model=MODEL_C)
+    _, over_k1, _ = second_half(rough)
+    r25, r75 = np.percentile(over_k1, [25, 75])
+    assert q75 - q25 < 0.15 < r75 - r25
+
+
 @pytest.mark.xfail(
     strict=True,
-    reason='overshoot objective not met: the adaptive OH loop goes unstable before its '
-    'overshoot reaches 20 %; the instability monitor then detunes it (median overshoot 0)',
+    reason='adaptive loop unstable before 20 %: with the estimator running, the b0 estimate '
+    'drifts down for N2 <= 9 at c1 = 0.95 (all N2 <= 14 at c1 <= 0.85) and the loop diverges; '
+    'each divergence is detuned by the monitor, so the median overshoot is 0 (4 seeds)',
 )
 def test_gpc_oh_overshoot_objective() -> None:
     """Fig 10.4: fastest response with overshoot <= 20 %: the median overshoot of the second
     half within 0.2 ± 0.05 (the fitted overshoot's noise RMS is 0.024, test_supervisor)."""
-    sup, _ = run('oh', objective='overshoot')
+    sup, _ = run('oh', objective='overshoot', overshoot_gain=0.25)
     _, over, _ = second_half(sup)
     assert np.median(over) == pytest.approx(0.2, abs=0.05)
