@@ -26,12 +26,13 @@ from typing import Any
 
 import numpy as np
 import pytest
+from scipy.optimize import brentq
 
 from gpc_ros.analysis import closed_loop, transfer_functions
 from gpc_ros.contracts import PlantSample
 from gpc_ros.estimation import EstimatorConfig, RecursiveEstimator
 from gpc_ros.gpc import GPCController, design_gpc, preset
-from gpc_ros.pole_placement import PPConfig, PPController
+from gpc_ros.pole_placement import PPConfig, PPController, design_pp
 from gpc_ros.poly import zoh_discretize
 from gpc_ros.simulator import ClosedLoop, Record, Schedule, StartupSequence
 from gpc_ros.supervisor import Supervisor, SupervisorConfig
@@ -177,10 +178,34 @@ def test_pp_detunes_beyond_the_model_free_pole() -> None:
     assert np.median(p1) > math.exp(-1 / 6)
 
 
+def _pp_tau63(p1: float, c1: float, model: tuple[np.ndarray, np.ndarray]) -> float:
+    """τ63 (samples from the setpoint step, interpolated) of PP on the true Process C."""
+    law = design_pp(*model, PPConfig(P=np.array([1.0, -p1]), C_c=np.array([1.0, -c1]))).law
+    y = transfer_functions(law, A_C, B_C).servo.step(200)
+    i = int(np.nonzero(y >= 0.63)[0][0])
+    return float(i - 1 + (0.63 - y[i - 1]) / (y[i] - y[i - 1]))
+
+
+def test_pp_pole_needed_for_six_samples_matches_thesis() -> None:
+    """The p1 *necessary* for τ63 = 6 (10.3.2) on the converged model is the thesis' 0.87.
+
+    τ63 counts from the setpoint step sample, so that the model-free design e^{-1/6} gives
+    exactly 6 (y(k) = 1 - p1^k from k = 1: the q^-1 of the process). On the true plant with
+    the converged first-order estimate (second-half means of 4 seeds: a1 -0.980 .. -0.989,
+    b0 0.065-0.067) and c1 in 0.8-0.95, bisection gives p1 = 0.878-0.895. Tolerance ±0.03:
+    half the gap between 0.87 and e^{-1/6} plus the ±0.02 reading accuracy of the figure.
+    """
+    p1 = brentq(lambda p: _pp_tau63(p, 0.9, MODEL_C) - 6.0, 0.8, 0.95)
+    assert p1 == pytest.approx(0.87, abs=0.03)
+    assert p1 > math.exp(-1 / 6) + 0.02
+
+
 @pytest.mark.xfail(
     strict=True,
-    reason='thesis p1 = 0.87 not reproduced: median p1 of the second half is 0.90-0.92 '
-    '(4 seeds); the mismatch of the first-order estimate here is larger than in the thesis',
+    reason='the tuner settles above the necessary pole: median p1 of the second half 0.90-0.92 '
+    '(4 seeds) against 0.885-0.89 needed; 9-13 monitor detunes per run reset p1 to 0.98 and '
+    'the retightening from there, plus windows whose 63 % is not reached (counted as 20, a '
+    'halving of τ_p), weigh the median upward',
 )
 def test_pp_final_pole_matches_thesis() -> None:
     """±0.03 around 0.87: half the gap between the thesis value and e^{-1/6} = 0.846 plus the
