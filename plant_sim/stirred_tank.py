@@ -34,6 +34,30 @@ K_p and 35 degC) but the responses are second order (steam) and two-speed (flow)
     V1 dT1/dt = (1-b) F (T_in - T1) + R (T2 - T1) + q - h (T1 - T_amb)
     V2 dT2/dt = b F (T_in - T2) + ((1-b) F + R) (T1 - T2)          (T2 leaves the tank)
 
+The defaults (b = 0.05, V2 = 0.10 V = 254 cm3, R = 0.2 F) give modes of 46.0 s and 3.9 s at
+53 cm3/s: the low-frequency response stays that of the well-mixed tank (least squares with the
+band-pass C_e on a 64 s PRBS at T_s = 8 s: a1 = -0.90, b0 = 0.12 against -0.88, 0.12 with the
+deflector; the thesis's recursive estimator on the same record: about -0.88, 0.14; the real
+tank's self-tuner: -0.85, 0.14, Fig 8.4), while the 3.9 s outlet zone is the fast unmodelled
+part: a 5 % valve step shows 0.13 degC after one sample instead of 0.34, and the best
+first-order fit to a 7 % step misses by 0.053 degC rms. That weak one-sample response is what
+makes C_e = C_c = 1 fail in closed loop (Figs 7.6, 8.3): a b0 estimate driven negative by the
+noise is not corrected before the valve saturates, after which the regressor carries no input.
+With the fast mode removed (a 0.3 degC first-sample response) the unfiltered loops recover in
+most noise sequences, which the thesis's plant did not. An outlet zone of 25 % with a 35 %
+short-circuit (an earlier default) made the first sample 0.05 degC and the band-pass estimates
+a1 = -1.1 .. -1.9, unlike the thesis.
+
+Noise: ``noise_std_deflector_on_degC`` is white thermocouple noise, present in both
+configurations (one draw per sample, so with the deflector the sequence is plain white). Without
+the deflector the mixing fluctuation is added: parcels of cold inlet water reaching the outlet
+make a dip proportional to the outlet-inlet temperature difference, with a first-order
+(Ornstein-Uhlenbeck) time course of ``mixing_noise_time_constant_s`` (default 4 s, the outlet
+zone's residence time), sampled exactly as an AR(1) with ``rho = exp(-T_s/tau_mix)`` (0.14 at
+8 s). Its sigma is ``sqrt(sigma_off^2 - sigma_on^2)`` at the calibration point (T - T_in =
+30 degC), so the total there is ``noise_std_deflector_off_degC`` = 0.6 degC; it scales with
+``T - T_in`` elsewhere (0.48 degC at 66 cm3/s, 50 %).
+
 Outlet pipe: plug flow. The thermocouple sees the water that left the tank when the outlet
 volume passed was ``pipe_volume`` less than now, so ``t_d = pipe_volume/F`` and a flow change
 mid-delay acts physically. 212 cm3 gives 4.0/3.2 s (Table 7.2: 4/3 s). For T/C 2 the digest's
@@ -43,7 +67,8 @@ rounding of the table. The outlet temperature is stored at every integration sub
 interpolated, so fractional delays are resolved below one sample.
 
 Integration: classical RK4 with the input held over the sample (ZOH), sub-steps of at most
-``max_substep_s`` (default 1 s, 8 per sample; the fastest mode is ~8 s).
+``max_substep_s`` (default 1 s, 8 per sample; the fastest mode is the outlet zone's, 3.9 s at
+53 cm3/s and 3.3 s at 66, where one RK4 sub-step errs by ~(h/tau)^5/120 < 1e-4 of it).
 """
 
 from __future__ import annotations
@@ -93,7 +118,11 @@ class StirredTankConfig:
     tc1_pipe_volume_cm3, tc2_pipe_volume_cm3
         Outlet-pipe volume up to thermocouple 1 and 2 (212 and 2080 cm3).
     bypass_fraction, outlet_zone_fraction, recirculation_ratio
-        The deflector-off mixing model [RECON].
+        The deflector-off mixing model [RECON]: inlet share short-circuiting into the outlet
+        zone (0.05), its share of the volume (0.10) and its exchange with the main zone over
+        ``F_in`` (0.2).
+    mixing_noise_time_constant_s
+        Time constant of the deflector-off mixing fluctuation (4 s) [RECON].
     measurement_min_degC, measurement_max_degC
         Thermocouple span; readings are clipped to it (22-54 degC).
     valve_min_pct, valve_max_pct
@@ -123,9 +152,10 @@ class StirredTankConfig:
     level_regulator_gain_cm3_s_per_cm: float = 13.0
     tc1_pipe_volume_cm3: float = 212.0
     tc2_pipe_volume_cm3: float = 2080.0
-    bypass_fraction: float = 0.35
-    outlet_zone_fraction: float = 0.25
-    recirculation_ratio: float = 0.15
+    bypass_fraction: float = 0.05
+    outlet_zone_fraction: float = 0.1
+    recirculation_ratio: float = 0.2
+    mixing_noise_time_constant_s: float = 4.0
     measurement_min_degC: float = 22.0
     measurement_max_degC: float = 54.0
     valve_min_pct: float = 0.0
@@ -144,7 +174,13 @@ class StirredTankConfig:
         positive('nominal_flow_cm3_s', self.nominal_flow_cm3_s)
         finite('nominal_valve_pct', self.nominal_valve_pct)
         finite('nominal_temperature_degC', self.nominal_temperature_degC)
-        finite('nominal_inlet_temperature_degC', self.nominal_inlet_temperature_degC)
+        t_in_nom = finite('nominal_inlet_temperature_degC', self.nominal_inlet_temperature_degC)
+        if not self.nominal_temperature_degC > t_in_nom:
+            msg = (
+                'nominal_temperature_degC: must be > nominal_inlet_temperature_degC, got '
+                f'{self.nominal_temperature_degC!r}, {t_in_nom!r}'
+            )
+            raise ValueError(msg)
         positive('gain_degC_per_pct', self.gain_degC_per_pct)
         positive('time_constant_s', self.time_constant_s)
         non_negative('heat_loss_cm3_s', self.heat_loss_cm3_s)
@@ -156,6 +192,7 @@ class StirredTankConfig:
         in_range('bypass_fraction', self.bypass_fraction, 0.0, 0.95)
         in_range('outlet_zone_fraction', self.outlet_zone_fraction, 0.01, 0.9)
         non_negative('recirculation_ratio', self.recirculation_ratio)
+        positive('mixing_noise_time_constant_s', self.mixing_noise_time_constant_s)
         low = finite('measurement_min_degC', self.measurement_min_degC)
         high = finite('measurement_max_degC', self.measurement_max_degC)
         if not low < high:
@@ -230,6 +267,14 @@ class StirredTankHeater:
         self._level = cfg.nominal_level_cm
         self._t1 = t_nom
         self._t2 = t_nom
+        self._mixing = 0.0
+        self._mixing_rho = math.exp(-cfg.sample_time_s / cfg.mixing_noise_time_constant_s)
+        # Mixing-noise sigma at the calibration point, so that the total is the deflector-off
+        # sigma there: sqrt(sigma_off^2 - sigma_on^2) (the T/C noise is independent of it).
+        self._mixing_std = math.sqrt(
+            max(0.0, cfg.noise_std_deflector_off_degC**2 - cfg.noise_std_deflector_on_degC**2)
+        )
+        self._mixing_reference_degC = t_nom - cfg.nominal_inlet_temperature_degC
         self._vcum = 0.0
         self._buf_v: list[float] = []
         self._buf_t: list[float] = []
@@ -309,6 +354,7 @@ class StirredTankHeater:
         span = max(cfg.tc1_pipe_volume_cm3, cfg.tc2_pipe_volume_cm3) + 1.0
         self._buf_v = [-span, 0.0]
         self._buf_t = [self._t2, self._t2]
+        self._mixing = self._fresh_mixing()
         return self._sample(self._valve)
 
     def step(self, u: float) -> PlantSample:
@@ -340,47 +386,80 @@ class StirredTankHeater:
         cfg = self._cfg
         dt = self._dt
         half = 0.5 * dt
+        sixth = dt / 6.0
         area = self._area
         f = self._flow
         t_in = self._t_in
         h = cfg.heat_loss_cm3_s
         t_amb = cfg.ambient_temperature_degC
-        outflow = self._outlet_flow
+        f_nom = cfg.nominal_flow_cm3_s
+        k_level = cfg.level_regulator_gain_cm3_s_per_cm
+        l_nom = cfg.nominal_level_cm
         level, t1, t2, vcum = self._level, self._t1, self._t2, self._vcum
         buf_v, buf_t = self._buf_v, self._buf_t
         if self._deflector:
-
-            def rates(lv: float, ta: float, tb: float) -> tuple[float, float, float, float]:
-                fo = outflow(lv)
-                # V dT/dt = F_in (T_in - T) + q - h (T - T_amb)
-                dta = (f * (t_in - ta) + q - h * (ta - t_amb)) / (area * lv)
-                return (f - fo) / area, dta, dta, fo
+            # V dT/dt = F_in (T_in - T) + q - h (T - T_amb); A dL/dt = F_in - F_out(L)
+            heat = f * t_in + q + h * t_amb
+            cool = f + h
+            for _ in range(self._substeps):
+                # RK4 stages of (L, T, outflow volume), written out: the per-sample cost.
+                lv1 = level
+                fo1 = max(0.0, f_nom + k_level * (lv1 - l_nom))
+                d1 = (heat - cool * t1) / (area * lv1)
+                lv2 = level + half * (f - fo1) / area
+                fo2 = max(0.0, f_nom + k_level * (lv2 - l_nom))
+                d2 = (heat - cool * (t1 + half * d1)) / (area * lv2)
+                lv3 = level + half * (f - fo2) / area
+                fo3 = max(0.0, f_nom + k_level * (lv3 - l_nom))
+                d3 = (heat - cool * (t1 + half * d2)) / (area * lv3)
+                lv4 = level + dt * (f - fo3) / area
+                fo4 = max(0.0, f_nom + k_level * (lv4 - l_nom))
+                d4 = (heat - cool * (t1 + dt * d3)) / (area * lv4)
+                level += sixth * (6.0 * f - fo1 - 2.0 * fo2 - 2.0 * fo3 - fo4) / area
+                t1 += sixth * (d1 + 2.0 * d2 + 2.0 * d3 + d4)
+                vcum += sixth * (fo1 + 2.0 * fo2 + 2.0 * fo3 + fo4)
+                buf_v.append(vcum)
+                buf_t.append(t1)
+            t2 = t1
         else:
             b = cfg.bypass_fraction
-            alpha = cfg.outlet_zone_fraction
             r = cfg.recirculation_ratio * f
-
-            def rates(lv: float, ta: float, tb: float) -> tuple[float, float, float, float]:
-                fo = outflow(lv)
-                vol = area * lv
-                dta = ((1 - b) * f * (t_in - ta) + r * (tb - ta) + q - h * (ta - t_amb)) / (
-                    (1 - alpha) * vol
-                )
-                dtb = (b * f * (t_in - tb) + ((1 - b) * f + r) * (ta - tb)) / (alpha * vol)
-                return (f - fo) / area, dta, dtb, fo
-
-        for _ in range(self._substeps):
-            k1 = rates(level, t1, t2)
-            k2 = rates(level + half * k1[0], t1 + half * k1[1], t2 + half * k1[2])
-            k3 = rates(level + half * k2[0], t1 + half * k2[1], t2 + half * k2[2])
-            k4 = rates(level + dt * k3[0], t1 + dt * k3[1], t2 + dt * k3[2])
-            sixth = dt / 6.0
-            level += sixth * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-            t1 += sixth * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
-            t2 += sixth * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
-            vcum += sixth * (k1[3] + 2 * k2[3] + 2 * k3[3] + k4[3])
-            buf_v.append(vcum)
-            buf_t.append(t2)
+            # Main zone (volume (1 - alpha) V) and outlet zone (alpha V), T2 leaves the tank:
+            #   (1-alpha) V dT1/dt = (1-b) F (T_in - T1) + R (T2 - T1) + q - h (T1 - T_amb)
+            #   alpha V dT2/dt     = b F (T_in - T2) + ((1-b) F + R) (T1 - T2)
+            heat1 = (1 - b) * f * t_in + q + h * t_amb
+            cool1 = (1 - b) * f + r + h
+            heat2 = b * f * t_in
+            through = (1 - b) * f + r
+            cool2 = f + r
+            c1 = 1.0 / (1.0 - cfg.outlet_zone_fraction)
+            c2 = 1.0 / cfg.outlet_zone_fraction
+            for _ in range(self._substeps):
+                lv1 = level
+                fo1 = max(0.0, f_nom + k_level * (lv1 - l_nom))
+                a1 = (heat1 - cool1 * t1 + r * t2) * c1 / (area * lv1)
+                b1 = (heat2 + through * t1 - cool2 * t2) * c2 / (area * lv1)
+                lv2 = level + half * (f - fo1) / area
+                fo2 = max(0.0, f_nom + k_level * (lv2 - l_nom))
+                x1, x2 = t1 + half * a1, t2 + half * b1
+                a2 = (heat1 - cool1 * x1 + r * x2) * c1 / (area * lv2)
+                b2 = (heat2 + through * x1 - cool2 * x2) * c2 / (area * lv2)
+                lv3 = level + half * (f - fo2) / area
+                fo3 = max(0.0, f_nom + k_level * (lv3 - l_nom))
+                x1, x2 = t1 + half * a2, t2 + half * b2
+                a3 = (heat1 - cool1 * x1 + r * x2) * c1 / (area * lv3)
+                b3 = (heat2 + through * x1 - cool2 * x2) * c2 / (area * lv3)
+                lv4 = level + dt * (f - fo3) / area
+                fo4 = max(0.0, f_nom + k_level * (lv4 - l_nom))
+                x1, x2 = t1 + dt * a3, t2 + dt * b3
+                a4 = (heat1 - cool1 * x1 + r * x2) * c1 / (area * lv4)
+                b4 = (heat2 + through * x1 - cool2 * x2) * c2 / (area * lv4)
+                level += sixth * (6.0 * f - fo1 - 2.0 * fo2 - 2.0 * fo3 - fo4) / area
+                t1 += sixth * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+                t2 += sixth * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+                vcum += sixth * (fo1 + 2.0 * fo2 + 2.0 * fo3 + fo4)
+                buf_v.append(vcum)
+                buf_t.append(t2)
         self._level, self._t1, self._t2, self._vcum = level, t1, t2, vcum
         self._time_s += cfg.sample_time_s
         # Forget water that has passed both thermocouples (amortised pruning).
@@ -407,15 +486,35 @@ class StirredTankHeater:
         w = (target - v0) / (v1 - v0) if v1 > v0 else 1.0
         return buf_t[i - 1] + w * (buf_t[i] - buf_t[i - 1])
 
+    def _fresh_mixing(self) -> float:
+        """A draw from the stationary (unit-variance) mixing fluctuation, deflector off only."""
+        if self._deflector or self._mixing_std <= 0.0:
+            return 0.0
+        return float(self._rng.standard_normal())
+
+    def _noise(self, true_t: float) -> float:
+        """Measurement noise: white T/C noise plus, without the deflector, mixing fluctuations.
+
+        With the deflector the draws are those of a plain white sequence (one per sample).
+        """
+        cfg = self._cfg
+        white_std = cfg.noise_std_deflector_on_degC
+        noise = white_std * float(self._rng.standard_normal()) if white_std > 0.0 else 0.0
+        if self._deflector or self._mixing_std <= 0.0:
+            return noise
+        # Unit-variance AR(1) m(t) = rho m(t-1) + sqrt(1 - rho^2) e(t), rho = exp(-T_s/tau_mix):
+        # the exact sampling of a first-order (Ornstein-Uhlenbeck) fluctuation.
+        rho = self._mixing_rho
+        innovation = float(self._rng.standard_normal())
+        self._mixing = rho * self._mixing + math.sqrt(1.0 - rho * rho) * innovation
+        # Unmixed inlet water: the dip scales with the outlet-inlet temperature difference.
+        scale = (true_t - self._t_in) / self._mixing_reference_degC
+        return noise + self._mixing_std * scale * self._mixing
+
     def _sample(self, u_requested: float) -> PlantSample:
         cfg = self._cfg
         true_t = self._thermocouple_temperature()
-        sigma = (
-            cfg.noise_std_deflector_on_degC
-            if self._deflector
-            else cfg.noise_std_deflector_off_degC
-        )
-        noise = sigma * float(self._rng.standard_normal()) if sigma > 0.0 else 0.0
+        noise = self._noise(true_t)
         reading = min(max(true_t + noise, cfg.measurement_min_degC), cfg.measurement_max_degC)
         outlet_flow = self._outlet_flow(self._level)
         delay = self._pipe_volume() / outlet_flow if outlet_flow > 0.0 else math.inf
@@ -470,7 +569,10 @@ class StirredTankHeater:
             alpha = self._cfg.outlet_zone_fraction
             merged = (1 - alpha) * self._t1 + alpha * self._t2
             self._t1 = self._t2 = merged
+        turned_off = self._deflector and not on
         self._deflector = on
+        if turned_off:  # the mixing fluctuation starts afresh (one draw)
+            self._mixing = self._fresh_mixing()
 
     @property
     def thermocouple(self) -> int:

@@ -9,9 +9,12 @@ import numpy as np
 import pytest
 from scipy.optimize import curve_fit
 
+from gpc_ros.estimation import EstimatorConfig, batch_least_squares, identify
 from plant_sim import StirredTankConfig, StirredTankHeater, make_plant
+from plant_sim.linear import Prbs, PrbsConfig
 
 QUIET = {'noise_std_deflector_on_degC': 0.0, 'noise_std_deflector_off_degC': 0.0}
+C_E_BANDPASS = tuple(np.convolve([1.0, -0.8], [1.0, -0.8]))  # (1 - 0.8q^-1)^2
 
 
 def _quiet(**settings: object) -> StirredTankHeater:
@@ -130,8 +133,11 @@ def test_flow_change_mid_delay_is_plug_flow() -> None:
 def test_no_deflector_is_not_first_order_and_noisier() -> None:
     responses = {}
     finals = {}
+    first = {}
     for deflector in (True, False):
         plant = _quiet(deflector=deflector)
+        plant.reset()
+        first[deflector] = plant.step(55.0).y - 35.0
         plant.reset()
         y = np.array([plant.step(57.0).y for _ in range(100)]) - 35.0
         responses[deflector] = _first_order_fit(y, 8.0, 4.0)
@@ -139,9 +145,56 @@ def test_no_deflector_is_not_first_order_and_noisier() -> None:
     # Same steady state either way (the mixing model preserves the energy balance).
     assert finals[False] == pytest.approx(finals[True], rel=1e-6)
     # With the deflector the fit is exact (rms < 1e-6 degC); without it the best first-order
-    # fit misses by > 0.05 degC rms on a 6 degC step (about the thesis's 0.08 degC noise).
+    # fit misses by > 0.05 degC rms on a 6 degC step (measured 0.053; about the thesis's
+    # 0.08 degC noise, so visible in Fig 7.2 only as a shape).
     assert responses[True][2] < 1e-6
     assert responses[False][2] > 0.05
+    # The 3.9 s outlet zone is the fast unmodelled part: after one sample a 5 % step shows
+    # 0.134 degC against 0.340 (4 s of the 48 s exponential); under half is the mark of a
+    # lag, not of noise (the run is noise-free).
+    assert first[True] == pytest.approx(5 * 0.85 * (1 - math.exp(-4.0 / 48.0)), rel=1e-4)
+    assert first[False] < 0.5 * first[True]
+
+
+def _prbs_record(deflector: bool, *, seed: int, quiet: bool) -> tuple[np.ndarray, np.ndarray]:
+    """PRBS +-5 % about 50 %, clock 8 samples (64 s), 1022 samples; ``u[t]`` held over t."""
+    plant = (
+        _quiet(deflector=deflector, seed=seed)
+        if quiet
+        else StirredTankHeater(StirredTankConfig(deflector=deflector, seed=seed))
+    )
+    y0 = plant.reset().y
+    u = Prbs(PrbsConfig(amplitude=5.0, clock_period_samples=8, offset=50.0)).generate(1022)
+    y = np.array([y0] + [plant.step(float(v)).y for v in u[:-1]])
+    return u, y
+
+
+def test_no_deflector_low_frequency_model_stays_first_order() -> None:
+    """Fig 8.4: the band-pass first-order model of the unmixed tank is close to the mixed one."""
+    config = EstimatorConfig(na=1, nb=0, C_e=C_E_BANDPASS)
+    u, y_on = _prbs_record(True, seed=0, quiet=True)
+    a1_on, b0_on = batch_least_squares(u, y_on, config).theta
+    # The exact first-order plant: the 4 s T/C dead time (half a sample, which nb = 0 cannot
+    # hold) already moves the fit from the delay-free -0.846, 0.131 to -0.880, 0.120.
+    assert a1_on == pytest.approx(-0.880, abs=0.005)
+    assert b0_on == pytest.approx(0.120, abs=0.005)
+    for seed in (1, 2, 3):
+        u, y = _prbs_record(False, seed=seed, quiet=False)
+        a1, b0 = batch_least_squares(u, y, config).theta
+        # Measured -0.892 .. -0.900 and 0.116 .. 0.119 (noise-free -0.903, 0.116): the mixing
+        # lag moves a1 by -0.02 and b0 by -0.004; 0.03 and 0.01 leave room for the noise
+        # (spread 0.008 and 0.003 over these seeds) and rule out the earlier surrogate
+        # (a1 -1.1 .. -1.9, b0 near 0).
+        assert a1 == pytest.approx(a1_on, abs=0.03)
+        assert b0 == pytest.approx(b0_on, abs=0.01)
+        # The thesis's estimator (constant trace 0.2) on the same record hovers where the
+        # self-tuner on the real tank did (-0.85, 0.14, Fig 8.4): medians over the second PRBS
+        # period measured -0.866 .. -0.881 and 0.137 .. 0.144. The band is the brief one:
+        # a1 -0.80 .. -0.90, b0 0.10 .. 0.18.
+        theta = identify(u, y, EstimatorConfig(na=1, nb=0, C_e=C_E_BANDPASS, trace=0.2)).theta
+        a1_med, b0_med = np.median(theta[511:], axis=0)
+        assert -0.90 < a1_med < -0.80
+        assert 0.10 < b0_med < 0.18
 
 
 @pytest.mark.parametrize(('deflector', 'sigma'), [(True, 0.08), (False, 0.6)])
@@ -149,9 +202,44 @@ def test_measurement_noise(deflector: bool, sigma: float) -> None:
     plant = make_plant('stirred_tank', deflector=deflector, seed=5)
     plant.reset()
     ys = np.array([plant.step(50.0).y for _ in range(5000)])
-    # 5000 samples: std-of-std = sigma/sqrt(10000) = 1 %; 5 % is 5 standard errors.
+    # 5000 samples: std-of-std = sigma/sqrt(10000) = 1 % (the mixing part's lag-1 correlation
+    # of 0.13 adds under 2 % to that); 5 % is 5 standard errors.
     assert np.std(ys) == pytest.approx(sigma, rel=0.05)
+    # Mean within 5 standard errors of white noise (4.4 with the AR(1) factor
+    # sqrt((1 + 0.13)/(1 - 0.13)) = 1.14).
     assert np.mean(ys) == pytest.approx(35.0, abs=5 * sigma / math.sqrt(5000))
+
+
+def test_deflector_on_noise_is_the_plain_white_sequence() -> None:
+    plant = make_plant('stirred_tank', seed=7)
+    noise = [plant.reset().signals['noise_degC']]
+    noise += [plant.step(50.0).signals['noise_degC'] for _ in range(99)]
+    expected = 0.08 * np.random.default_rng(7).standard_normal(100)
+    np.testing.assert_allclose(noise, expected, rtol=0.0, atol=1e-15)
+
+
+def _mixing_noise(n: int, **settings: object) -> np.ndarray:
+    plant = make_plant('stirred_tank', deflector=False, seed=9, **settings)
+    plant.reset()
+    return np.array([plant.step(50.0).signals['noise_degC'] for _ in range(n)])
+
+
+def test_mixing_noise_is_coloured_and_scales_with_the_temperature_rise() -> None:
+    sigma_mix = math.sqrt(0.6**2 - 0.08**2)  # 0.595 at T - T_in = 30 degC
+    share = sigma_mix**2 / 0.6**2  # 0.982 of the variance is the mixing fluctuation
+    # Lag-1 correlation share * exp(-T_s / 4 s): 0.765 at T_s = 1 s, 0.133 at 8 s. With n
+    # samples its standard error is about (1 - r^2)/sqrt(n): 0.003 (20000) and 0.014 (5000);
+    # the tolerances are about 5 of them.
+    for sample_time_s, n, tol in ((1.0, 20000, 0.02), (8.0, 5000, 0.07)):
+        e = _mixing_noise(n, sample_time_s=sample_time_s)
+        r1 = float(np.corrcoef(e[:-1], e[1:])[0, 1])
+        assert r1 == pytest.approx(share * math.exp(-sample_time_s / 4.0), abs=tol)
+    # At 66 cm3/s the steady rise is 1590/66 = 24.1 degC, so the mixing sigma is 0.595 *
+    # 24.1/30 = 0.478 and the total 0.484 (std-of-std 1 %, tolerance 5 %).
+    e66 = _mixing_noise(5000, inlet_flow_cm3_s=66.0)
+    heat = 53.0 * 30.0  # q(50 %): the calibration point, degC cm3/s
+    expected = math.hypot(sigma_mix * heat / 66.0 / 30.0, 0.08)
+    assert np.std(e66) == pytest.approx(expected, rel=0.05)
 
 
 def test_reproducible_noise() -> None:

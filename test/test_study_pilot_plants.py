@@ -94,8 +94,8 @@ def saturation_run(rec: Record) -> int:
 def test_sth_without_filters_fails(controller: str, seed: int) -> None:
     """Figs 7.6 / 8.3: "no usable model, b̂0 turns negative, u saturates permanently"."""
     rec = run_sth(controller, False, seed)
-    # Measured: b̂0 negative on 88-100 % of the closed-loop samples and the valve at a limit
-    # for 113-137 consecutive samples (15-18 min) out of 138. Half the closed-loop samples
+    # Measured: b̂0 negative on 93-99 % of the closed-loop samples and the valve at a limit
+    # for 115-137 consecutive samples (15-18 min) out of 138. Half the closed-loop samples
     # with the wrong gain sign, or 50 samples (400 s, eight open-loop time constants) at a
     # limit, is failure by any reading.
     assert np.mean(b0_estimates(rec) < 0.0) > 0.5 or saturation_run(rec) >= 50
@@ -107,26 +107,28 @@ def test_sth_without_filters_fails(controller: str, seed: int) -> None:
 def test_sth_with_bandpass_filter_and_cc_controls(controller: str, seed: int) -> None:
     """Figs 7.9 / 8.4: C_e = (1 - 0.8q^-1)^2, C_c = 1 - 0.8q^-1 control well."""
     rec, failed = run_sth(controller, True, seed), run_sth(controller, False, seed)
-    # Valve never pinned: at most 5 consecutive samples at a limit (measured at most 3, right
-    # after a setpoint change), against 113-137 without the filters.
+    # Valve never pinned: at most 5 consecutive samples at a limit (measured at most 3),
+    # against 115-137 without the filters.
     assert saturation_run(rec) <= 5
-    # IAE under a third of the unfiltered run's (measured 0.19-0.23): most of the remaining
+    # IAE under a third of the unfiltered run's (measured 0.16-0.22): most of the remaining
     # IAE is the 5 degC steps, the flow disturbance (-6.5 degC open loop) and the 0.6 degC
-    # noise (about 66 of the 350-520).
+    # noise (about 66 of the 340-460).
     assert iae(rec, STARTUP, STH_SAMPLES) < iae(failed, STARTUP, STH_SAMPLES) / 3.0
     # The gain sign is right most of the time: b̂0 > 0 on at least 75 % of the closed-loop
-    # samples (measured 80-99 %). The thesis says more (next test).
+    # samples (measured 88-96 %). The thesis says more (next test).
     assert np.mean(b0_estimates(rec) > 0.0) >= 0.75
 
 
 @pytest.mark.xfail(
     strict=True,
     reason=(
-        'surrogate mismatch: without the deflector plant_sim.stirred_tank answers a 5 % valve '
-        'step with 0.054 degC in the first sample (0.34 with the deflector), so the first-order '
-        'model has b0 near 0; the x10 covariance inflation after each setpoint change then '
-        'drives b0 below 0 for a few samples, and a1 settles at -1.1 to -1.9 (unstable model), '
-        'where the thesis reports b0 ~ 0.14, a1 ~ -0.85 (Fig 8.4, L3516)'
+        'not reproduced, and not for want of a first-order surrogate: without the deflector '
+        '(band-pass least squares on a PRBS: a1 -0.90, b0 0.12, as mixed) the closed-loop '
+        'medians are b0 0.13-0.15 and a1 -0.96 (Fig 8.4, L3516: 0.14 and -0.85), but b0 <= 0 '
+        'on 5-12 closed-loop samples (the x10 covariance inflation after setpoint changes, '
+        'and the 750 s flow step) and |a1| >= 1 on 60-65; the noise-free well-mixed tank '
+        '(deflector in) already has b0 <= 0 for 6-7 samples after the flow step and '
+        '|a1| >= 1 for 30-33, so "throughout" is beyond this estimator and disturbance'
     ),
 )
 @pytest.mark.parametrize('controller', ['oh', 'pp'])
