@@ -877,3 +877,32 @@ def coerce_param_value(current: object, value: object) -> object:
     if isinstance(current, list) and current and isinstance(current[0], float):
         return coerce_value('floats', value)
     return value
+
+
+def handshake_parameters(
+    stack: Stack, *, observers: int = 0, recorder: bool = False
+) -> dict[str, dict[str, object]]:
+    """Start-up handshake parameters of every node: ``{node: {parameter: value}}``.
+
+    The plant gets :func:`lockstep_parameters`; every responder gets
+    ``handshake.subscribers`` (its per-sample writers and how many readers each must be matched
+    to before it acknowledges samples: see :class:`gpc_ros.nodes.lockstep.ReadyGate`).
+    ``observers`` counts extra readers of ``y``, ``u``, ``u_applied`` and ``model``.
+    """
+    rec = 1 if recorder else 0
+    adaptive = stack.estimator is not None
+    sup = stack.supervisor is not None
+    nodes: dict[str, dict[str, int]] = {
+        'controller': {'u': 1 + sup + observers + rec},
+        'scenario': {'setpoint': 1 + adaptive + sup + rec},
+    }
+    if adaptive:
+        nodes['estimator'] = {'model': 1 + observers + rec}
+    if sup:
+        nodes['supervisor'] = {'supervisor/performance': rec}
+    out: dict[str, dict[str, object]] = {
+        node: {'handshake.subscribers': [f'{t}:{n}' for t, n in counts.items()]}
+        for node, counts in nodes.items()
+    }
+    out['plant'] = lockstep_parameters(stack, observers=observers, recorder=recorder)
+    return out

@@ -15,7 +15,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 
 from gpc_ros.nodes.lockstep import array_parts, diagnostics_qos, lockstep_qos
 from gpc_ros.nodes.param_tools import params_document
-from gpc_ros.stack import NODE_NAMES, Stack, build_stack, lockstep_parameters
+from gpc_ros.stack import NODE_NAMES, Stack, build_stack, handshake_parameters
 
 MODULES = {name: f'gpc_ros.nodes.{name}_node' for name in NODE_NAMES}
 
@@ -86,9 +86,10 @@ def start_stack(
     """Start every node of the stack with one params file; returns the (unrun) in-process stack."""
     stack = build_stack(params)
     full = {name: dict(values) for name, values in params.items()}
-    full.setdefault('plant', {}).update(
-        lockstep_parameters(stack, observers=observers, recorder=recorder)
-    )
+    for node, values in handshake_parameters(
+        stack, observers=observers, recorder=recorder
+    ).items():
+        full.setdefault(node, {}).update(values)
     full['plant'].update({'lockstep.timeout_s': 5.0, **(plant_extra or {})})
     path = write_params(full, workdir / 'run_params.yaml')
     for name in NODE_NAMES:

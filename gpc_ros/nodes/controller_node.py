@@ -37,7 +37,9 @@ from std_msgs.msg import Float64, Float64MultiArray, UInt64
 
 from gpc_ros.nodes.common import run_node
 from gpc_ros.nodes.lockstep import (
+    HandshakeConfig,
     IndexedCollector,
+    ReadyGate,
     array_parts,
     create_sample_publisher,
     diagnostics_qos,
@@ -93,7 +95,8 @@ class ControllerNode(Node):
         self.started = False
         self.u_pub = create_sample_publisher(self, Float64, 'u')
         self.diag_pub = create_sample_publisher(self, Float64MultiArray, 'controller/diagnostics')
-        self.done_pub = create_sample_publisher(self, UInt64, 'controller/done')
+        handshake = ConfigParameters(self, HandshakeConfig(), prefix='handshake.').config
+        self.gate = ReadyGate(self, handshake.counts(), {'u': self.u_pub}, self._ready)
         self.alarm_pub = self.create_publisher(DiagnosticArray, '/diagnostics', diagnostics_qos())
         inputs: dict[str, type] = {'y': Float64, 'u_applied': Float64, 'setpoint': Float64}
         self.model_topic = ''
@@ -110,10 +113,15 @@ class ControllerNode(Node):
         if realtime:
             self.create_timer(self.timing.period_s, self._on_tick)
 
+    def _ready(self) -> None:
+        self.done_pub = create_sample_publisher(self, UInt64, 'controller/done')
+
     def _retune(self, config: Any) -> None:
         self.controller.retune(config)
 
     def _on_sample(self, t: int, values: dict[str, Any]) -> None:
+        if not hasattr(self, 'done_pub'):  # not matched yet (a restart): skip the sample
+            return
         y, u_applied, w = values['y'], values['u_applied'], values['setpoint']
         if not self.started:
             self.started = True

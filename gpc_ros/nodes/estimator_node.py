@@ -21,7 +21,13 @@ from std_msgs.msg import Float64, Float64MultiArray, UInt64
 
 from gpc_ros.estimation import EstimatorConfig, RecursiveEstimator
 from gpc_ros.nodes.common import run_node
-from gpc_ros.nodes.lockstep import IndexedCollector, create_sample_publisher, float_array
+from gpc_ros.nodes.lockstep import (
+    HandshakeConfig,
+    IndexedCollector,
+    ReadyGate,
+    create_sample_publisher,
+    float_array,
+)
 from gpc_ros.nodes.params import ConfigParameters
 from gpc_ros.stack import HEALTH_LABELS, health_values, model_parts, node_metadata
 
@@ -39,17 +45,23 @@ class EstimatorNode(Node):
         self.model_pub = create_sample_publisher(self, Float64MultiArray, 'model')
         self.error_pub = create_sample_publisher(self, Float64, 'prediction_error')
         self.health_pub = create_sample_publisher(self, Float64MultiArray, 'estimator/health')
-        self.done_pub = create_sample_publisher(self, UInt64, 'estimator/done')
+        handshake = ConfigParameters(self, HandshakeConfig(), prefix='handshake.').config
+        self.gate = ReadyGate(self, handshake.counts(), {'model': self.model_pub}, self._ready)
         self.inputs = IndexedCollector(
             self,
             {'u_applied': Float64, 'y': Float64, 'setpoint': Float64},
             self._on_sample,
         )
 
+    def _ready(self) -> None:
+        self.done_pub = create_sample_publisher(self, UInt64, 'estimator/done')
+
     def _retune(self, config: EstimatorConfig) -> None:
         self.estimator.retune(config)
 
     def _on_sample(self, t: int, values: dict[str, Any]) -> None:
+        if not hasattr(self, 'done_pub'):  # not matched yet (a restart): skip the sample
+            return
         est = self.estimator.update(values['u_applied'], values['y'], setpoint=values['setpoint'])
         self.model_pub.publish(float_array(model_parts(est, self.estimator.config)))
         self.error_pub.publish(Float64(data=float(est.prediction_error)))

@@ -131,6 +131,13 @@ class IndexedCollector:
             for topic, msg_type in subscribed.items()
         ]
 
+    def matched_publishers(self, topic: str) -> int:
+        """Writers matched to our reader of ``topic`` (0 if we do not read it)."""
+        for sub in self._subscriptions:
+            if sub.topic_name.rstrip('/').endswith(topic.lstrip('/')):
+                return int(sub.get_publisher_count())
+        return 0
+
     def start(self, on_sample: Callable[[int, dict[str, Any]], None] | None = None) -> None:
         if on_sample is not None:
             self.on_sample = on_sample
@@ -497,6 +504,8 @@ class LockstepPlantDriver:
             node.create_subscription(UInt64, config.credit_topic, self._on_credit, qos)
         self._peers_since: float | None = None
         self._last_counts: dict[str, int] = {}
+        self.publishers: dict[str, Any] = {'/clock': self._clock_pub}
+        """The plant's per-sample writers by topic (the node adds its own) for the handshake."""
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._published_at = 0.0
         self._created_at = time.monotonic()
@@ -511,10 +520,13 @@ class LockstepPlantDriver:
         }
         missing = [n for n in self.config.wait_for_nodes if '/' + n.lstrip('/') not in names]
         for topic in self.collector.topics:
-            if self.node.count_publishers(topic) == 0:
+            if self.collector.matched_publishers(topic) == 0:
                 missing.append(f'a publisher of {topic}')
         for topic, count in self.config.subscriber_counts().items():
-            if self.node.count_subscribers(topic) < count:
+            # Our own writers: matched readers (what delivery needs); others: the graph.
+            own = self.publishers.get(topic)
+            have = own.get_subscription_count() if own else self.node.count_subscribers(topic)
+            if have < count:
                 missing.append(f'{count} subscribers of {topic}')
         return missing
 
@@ -602,7 +614,7 @@ class LockstepPlantDriver:
         blocked = self._waiting_credit
         if blocked is not None:
             waited = time.monotonic() - self._credit_since
-            if waited > self.config.timeout_s:
+            if waited > self.config.startup_timeout_s:  # a recorder may lag: wait long
                 self._warn(
                     f'sample {blocked}: no credit from {self.config.credit_topic} '
                     f'after {waited:.3f} s (recorder at {self.credit}); going on'
@@ -717,3 +729,57 @@ def array_parts(msg: Any) -> dict[str, list[float]]:
         parts[dim.label] = data[offset : offset + dim.size]
         offset += dim.size
     return parts
+
+
+@dataclass(frozen=True, slots=True)
+class HandshakeConfig:
+    """A responder's start-up handshake, declared as ``handshake.*`` parameters."""
+
+    subscribers: tuple[str, ...] = field(
+        default=(),
+        metadata={
+            'doc': "'topic:count': the node acknowledges samples only once its writer of topic "
+            'is matched to count readers (nobody misses sample 0)',
+            'read_only': True,
+        },
+    )
+
+    def __post_init__(self) -> None:
+        for entry in self.subscribers:
+            topic, _, count = entry.rpartition(':')
+            if not topic or not count.isdigit():
+                msg = f"subscribers: entries are 'topic:count', got {entry!r}"
+                raise ValueError(msg)
+
+    def counts(self) -> dict[str, int]:
+        return {e.rpartition(':')[0]: int(e.rpartition(':')[2]) for e in self.subscribers}
+
+
+class ReadyGate:
+    """Call ``on_ready`` once every writer in ``publishers`` has its ``counts`` of readers.
+
+    A responder creates its ack publisher in ``on_ready``: the plant waits for a publisher of
+    every ack topic, so the run starts only when every writer is matched to its readers.
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        counts: Mapping[str, int],
+        publishers: Mapping[str, Any],
+        on_ready: Callable[[], None],
+    ) -> None:
+        self.node = node
+        self.counts = dict(counts)
+        self.publishers = publishers
+        self.on_ready = on_ready
+        self._timer = node.create_timer(0.02, self._check)
+
+    def _check(self) -> None:
+        for topic, count in self.counts.items():
+            pub = self.publishers.get(topic)
+            have = pub.get_subscription_count() if pub else self.node.count_subscribers(topic)
+            if have < count:
+                return
+        self._timer.cancel()
+        self.on_ready()

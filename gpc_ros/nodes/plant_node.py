@@ -95,6 +95,9 @@ class PlantNode(Node):
             apply_inputs=self._apply,
             initial_inputs={'u': self.sample.u_applied},
         )
+        self.driver.publishers.update({'y': self.y_pub, 'u_applied': self.u_pub})
+        if self.model_pub is not None:
+            self.driver.publishers['plant/true_model'] = self.model_pub
 
     def _retune(self, config: object) -> None:
         self.plant.retune(config)

@@ -39,9 +39,10 @@ from rclpy.serialization import serialize_message
 from rclpy.task import Future
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
-from std_msgs.msg import String
+from std_msgs.msg import String, UInt64
 
 from gpc_ros.nodes.common import run_node
+from gpc_ros.nodes.lockstep import lockstep_qos
 from gpc_ros.nodes.param_tools import params_yaml, to_python
 from gpc_ros.nodes.params import ConfigParameters
 
@@ -64,6 +65,18 @@ class RecorderConfig:
     snapshot_delay_s: float = field(default=0.5, metadata={'read_only': True})
     qos_depth: int = field(default=1000, metadata={'read_only': True, 'range': (1, 100000)})
     flush_period_s: float = field(default=1.0, metadata={'read_only': True})
+    credit_topic: str = field(
+        default='',
+        metadata={
+            'doc': 'publish the last sample written (count of /clock messages - 1) on this '
+            "UInt64 topic, for the plant's flow control; '' off",
+            'read_only': True,
+        },
+    )
+    credit_every: int = field(
+        default=10,
+        metadata={'doc': 'publish the credit every this many samples', 'read_only': True},
+    )
 
     def __post_init__(self) -> None:
         for name in ('snapshot_delay_s', 'flush_period_s'):
@@ -100,6 +113,11 @@ class RecorderNode(Node):
         self.counts: dict[str, int] = {}
         self.subscriptions_: list[Any] = []
         self.pending: dict[str, str | None] = {}
+        self.credit_pub: Any = (
+            self.create_publisher(UInt64, config.credit_topic, lockstep_qos())
+            if config.credit_topic
+            else None
+        )
         for entry in config.topics:
             name, _, msgtype = entry.partition(':')
             self.pending[self.resolve_topic_name(name)] = msgtype or None
@@ -143,10 +161,14 @@ class RecorderNode(Node):
         self.connections[topic] = connection
         self.counts[topic] = 0
 
+        clock = topic == '/clock' and self.credit_pub is not None
+
         def write(data: bytes) -> None:
             if self.writer is not None:
                 self.writer.write(connection, time.time_ns(), data)
                 self.counts[topic] += 1
+                if clock and self.counts[topic] % self.config.credit_every == 0:
+                    self.credit_pub.publish(UInt64(data=self.counts[topic] - 1))
 
         self.subscriptions_.append(self.create_subscription(cls, topic, write, qos, raw=True))
 

@@ -25,7 +25,12 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64, UInt64
 
 from gpc_ros.nodes.common import run_node
-from gpc_ros.nodes.lockstep import create_sample_publisher, lockstep_qos
+from gpc_ros.nodes.lockstep import (
+    HandshakeConfig,
+    ReadyGate,
+    create_sample_publisher,
+    lockstep_qos,
+)
 from gpc_ros.nodes.param_tools import to_python
 from gpc_ros.nodes.params import ConfigParameters
 from gpc_ros.settings import current_values
@@ -52,12 +57,18 @@ class ScenarioNode(Node):
             self._client(event.target)
         # The ack publisher is the plant's sign that the scenario is ready: it is created once
         # every event target's parameter services are up (a request sent earlier may be lost).
+        self.handshake = ConfigParameters(self, HandshakeConfig(), prefix='handshake.').config
         self._ready_timer = self.create_timer(0.05, self._when_ready)
 
     def _when_ready(self) -> None:
         if not all(c.services_are_ready() for c in self.param_clients.values()):
             return
         self._ready_timer.cancel()
+        self.gate = ReadyGate(
+            self, self.handshake.counts(), {'setpoint': self.setpoint_pub}, self._ready
+        )
+
+    def _ready(self) -> None:
         self.done_pub = create_sample_publisher(self, UInt64, 'scenario/done')
         self.create_subscription(ClockMsg, '/clock', self._on_clock, lockstep_qos())
 

@@ -31,7 +31,13 @@ from rclpy.task import Future
 from std_msgs.msg import Float64, Float64MultiArray, String, UInt64
 
 from gpc_ros.nodes.common import run_node
-from gpc_ros.nodes.lockstep import IndexedCollector, create_sample_publisher, float_array
+from gpc_ros.nodes.lockstep import (
+    HandshakeConfig,
+    IndexedCollector,
+    ReadyGate,
+    create_sample_publisher,
+    float_array,
+)
 from gpc_ros.nodes.param_tools import to_python
 from gpc_ros.nodes.params import ConfigParameters
 from gpc_ros.settings import field_specs, to_param
@@ -63,6 +69,7 @@ class SupervisorNode(Node):
         super().__init__('supervisor')
         self.settings = ConfigParameters(self, SupervisorSettings()).config
         self.link = ConfigParameters(self, SupervisorLink()).config
+        self.handshake = ConfigParameters(self, HandshakeConfig(), prefix='handshake.').config
         self.params = ConfigParameters(
             self,
             SUPERVISOR_DEFAULT,
@@ -81,6 +88,9 @@ class SupervisorNode(Node):
             target = f'{ns}/{target}'
         self.client = AsyncParameterClient(self, target)
         self._wait = self.create_timer(0.05, self._fetch)
+
+    def _ready(self) -> None:
+        self.done_pub = create_sample_publisher(self, UInt64, 'supervisor/done')
 
     def _retune(self, config: SupervisorConfig) -> None:
         if self.supervisor is not None:
@@ -105,7 +115,9 @@ class SupervisorNode(Node):
         self.supervisor = Supervisor(self.params.config, config)
         self.perf_pub = create_sample_publisher(self, Float64MultiArray, 'supervisor/performance')
         self.decision_pub = create_sample_publisher(self, String, 'supervisor/decision')
-        self.done_pub = create_sample_publisher(self, UInt64, 'supervisor/done')
+        self.gate = ReadyGate(
+            self, self.handshake.counts(), {'supervisor/performance': self.perf_pub}, self._ready
+        )
         self.inputs = IndexedCollector(
             self,
             {'setpoint': Float64, 'y': Float64, 'u': Float64},
@@ -116,6 +128,8 @@ class SupervisorNode(Node):
 
     # -- one sample -------------------------------------------------------------------------
     def _on_sample(self, t: int, values: dict[str, Any]) -> None:
+        if not hasattr(self, 'done_pub'):  # not matched yet (a restart): skip the sample
+            return
         if self.supervisor is None:  # the subscriptions exist only after it
             return
         changes = self.supervisor.observe(values['setpoint'], values['y'], values['u'])
