@@ -139,6 +139,26 @@ def test_node_failure_gives_a_non_zero_exit(ros_domain_id: int, tmp_path: Path) 
     assert 'Traceback' not in done.stderr
 
 
+def _samples_on_disk(bag: Path) -> int:
+    """Messages on /y in the complete chunks of a bag that is still being written."""
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+
+    count = 0
+    for path in bag.glob('*.mcap'):
+        y_channels: set[int] = set()
+        try:
+            with path.open('rb') as f:
+                for record in StreamReader(f, skip_magic=False, emit_chunks=False).records:
+                    if isinstance(record, Channel) and record.topic == '/y':
+                        y_channels.add(record.id)
+                    elif isinstance(record, Message) and record.channel_id in y_channels:
+                        count += 1
+        except Exception:  # the unfinished tail of a file being written raises; count so far
+            pass
+    return count
+
+
 @needs_nodes
 def test_sigint_leaves_a_complete_bag(ros_domain_id: int, tmp_path: Path) -> None:
     bag = tmp_path / 'bag'
@@ -152,10 +172,11 @@ def test_sigint_leaves_a_complete_bag(ros_domain_id: int, tmp_path: Path) -> Non
     command += ['--quiet', '--domain-id', str(ros_domain_id)]
     proc = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
-        deadline = time.monotonic() + 30.0
-        while not list(bag.glob('*.mcap')) and time.monotonic() < deadline:
-            time.sleep(0.1)
-        time.sleep(3.0)  # some samples
+        # Interrupt once samples have reached the disk (the recorder closes a chunk every
+        # second), however long the start-up takes on a loaded machine.
+        deadline = time.monotonic() + 60.0
+        while _samples_on_disk(bag) < 20 and time.monotonic() < deadline:
+            time.sleep(0.2)
         os.kill(proc.pid, signal.SIGINT)
         out, err = proc.communicate(timeout=30.0)
     finally:
