@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import math
 import os
 import sys
@@ -312,6 +313,13 @@ def _run_stack(  # noqa: PLR0917  (a private helper of run)
         if not (name == 'estimator' and stack.estimator is None)
         and not (name == 'supervisor' and stack.supervisor is None)
     )
+    from gpc_ros.stack import handshake_parameters  # noqa: PLC0415
+
+    # What the plant waits for each sample (every ack, the recorder's credit) and when each
+    # responder may start acknowledging: without it the lock step is not deterministic.
+    handshake = handshake_parameters(stack, recorder=True)
+    for node, values in overrides.items():
+        handshake.setdefault(node, {}).update(values)
     plan = launcher.RunPlan(
         scenario_file=scenario_file,
         nodes=nodes,
@@ -322,6 +330,7 @@ def _run_stack(  # noqa: PLR0917  (a private helper of run)
         overrides=overrides,
         realtime=args.realtime,
     )
+    plan = dataclasses.replace(plan, overrides=handshake)
     lease = launcher.lease_domain(args.domain_id)
     work_dir = Path(tempfile.mkdtemp(prefix='gpc_ros_run_'))
     try:

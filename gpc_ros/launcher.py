@@ -230,7 +230,7 @@ class Monitor:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from rosgraph_msgs.msg import Clock
 
-        from gpc_ros.nodes.lockstep import lockstep_qos
+        from gpc_ros.nodes.lockstep import diagnostics_qos
 
         self._ok, self._error, self._warn = (
             DiagnosticStatus.OK,
@@ -244,7 +244,7 @@ class Monitor:
         best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
         self.node.create_subscription(Clock, '/clock', self._on_clock, best_effort)
         self.node.create_subscription(
-            DiagnosticArray, '/diagnostics', self._on_diagnostics, lockstep_qos(100)
+            DiagnosticArray, '/diagnostics', self._on_diagnostics, diagnostics_qos()
         )
 
     def _on_clock(self, msg: Any) -> None:

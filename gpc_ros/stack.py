@@ -905,4 +905,7 @@ def handshake_parameters(
         for node, counts in nodes.items()
     }
     out['plant'] = lockstep_parameters(stack, observers=observers, recorder=recorder)
+    if recorder:
+        # The recorder's side of the flow control the plant waits on (lockstep.credit_topic).
+        out['recorder'] = {'credit_topic': 'recorder/written'}
     return out

@@ -93,21 +93,34 @@ def test_bad_input_is_a_clear_error(tmp_path: Path, args: list[str], match: str)
 
 
 @needs_nodes
-def test_multi_process_run_equals_in_process(ros_domain_id: int, tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ('scenario', 'extra', 'samples'),
+    [
+        (str(SCENARIO), (), 200),
+        # The demo with the supervisor on: its first retunes come at samples 70 and 79, so the
+        # comparison covers real runtime parameter changes through the controller's services.
+        ('demo_stirred_tank', ('--duration', '960'), 120),
+    ],
+    ids=['process_a', 'demo_with_supervisor'],
+)
+def test_multi_process_run_equals_in_process(
+    scenario: str, extra: tuple[str, ...], samples: int, ros_domain_id: int, tmp_path: Path
+) -> None:
     bag, offline = tmp_path / 'ros', tmp_path / 'offline'
     done = gpc_ros_run(
-        str(SCENARIO), '--out', str(bag), domain_id=ros_domain_id, tmp_path=tmp_path
+        scenario, *extra, '--out', str(bag), domain_id=ros_domain_id, tmp_path=tmp_path
     )
     assert done.returncode == 0, done.stdout + done.stderr
     assert 'IAE' in done.stdout and 'first sample after' in done.stdout
-    check_bag(bag, 200)
+    check_bag(bag, samples)
     ref = gpc_ros_run(
-        str(SCENARIO), '--in-process', '--out', str(offline), domain_id=None, tmp_path=tmp_path
-    )
+        scenario, *extra, '--in-process', '--out', str(offline), domain_id=None,
+        tmp_path=tmp_path,
+    )  # fmt: skip
     assert ref.returncode == 0, ref.stderr
     ros, local = read_bag(bag), read_bag(offline)
-    for topic in ('y', 'u'):
-        a, b = ros.series(topic).values[:200], local.series(topic).values[:200]
+    for topic in ('y', 'u', 'u_applied'):
+        a, b = ros.series(topic).values[:samples], local.series(topic).values[:samples]
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-9, err_msg=topic)
 
 
