@@ -23,6 +23,7 @@ from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
+from scipy.linalg import lapack as _lapack
 
 from gpc_ros.control_law import (
     ActuatorLimits,
@@ -274,35 +275,29 @@ def _solve_h(g: list[float], n1: int, n2: int, nu: int, lam: float) -> tuple[lis
         if not m > 1e-300:
             raise _singular(n1, n2, nu, lam, 'zero')
         return [x / m for x in col], 1.0
-    # Columns of G_r (2.1.20): column k holds g̃_{j-1-k} for j = N1..N2, zero below index 0.
-    cols = [
-        [g[j - 1 - k] if j - 1 - k >= 0 else 0.0 for j in range(n1, n2 + 1)] for k in range(nu)
-    ]
-    # M = G_rᵀG_r + λI (one small matrix product), then its Cholesky factor L.
-    Gr_t = np.array(cols)
-    M = (Gr_t @ Gr_t.T + lam * np.eye(nu)).tolist()
-    L = [[0.0] * nu for _ in range(nu)]
-    for r in range(nu):
-        for s in range(r + 1):
-            acc = M[r][s] - sum(L[r][k] * L[s][k] for k in range(s))
-            if r == s:
-                if not acc > 1e-300:
-                    raise _singular(n1, n2, nu, lam, 'not positive definite')
-                L[r][r] = math.sqrt(acc)
-            else:
-                L[r][s] = acc / L[s][s]
-    pivots = [L[r][r] for r in range(nu)]
-    cond = (max(pivots) / min(pivots)) ** 2
+    # G_rᵀ (2.1.20): row k holds g̃_{j-1-k} for j = N1..N2, zero below index 0.
+    rows = n2 - n1 + 1
+    Gr_t = np.zeros((nu, rows))
+    g_arr = np.asarray(g)
+    for k in range(nu):
+        first = max(0, k + 1 - n1)  # the first j whose index j-1-k is >= 0
+        if first < rows:
+            Gr_t[k, first:] = g_arr[n1 - 1 - k + first : n2 - k]
+    M = Gr_t @ Gr_t.T  # G_rᵀG_r + λI
+    M.flat[:: nu + 1] += lam
+    # Cholesky M = L Lᵀ (LAPACK potrf); M is positive definite unless the moves do not act.
+    L, info = _lapack.dpotrf(M, lower=1)
+    if info != 0:
+        raise _singular(n1, n2, nu, lam, 'not positive definite')
+    pivots = np.abs(np.diag(L))
+    cond = float((pivots.max() / pivots.min()) ** 2)
     if not cond < _COND_LIMIT:
         raise _singular(n1, n2, nu, lam, f'condition estimate {cond:.3g}')
-    # x = M^-1 e_0 (M symmetric, so x is the first row of M^-1): L z = e_0, Lᵀ x = z.
-    z = [0.0] * nu
-    for r in range(nu):
-        z[r] = ((1.0 if r == 0 else 0.0) - sum(L[r][k] * z[k] for k in range(r))) / L[r][r]
-    x = [0.0] * nu
-    for r in reversed(range(nu)):
-        x[r] = (z[r] - sum(L[k][r] * x[k] for k in range(r + 1, nu))) / L[r][r]
-    h: list[float] = (np.array(x) @ Gr_t).tolist()  # h = xᵀ G_rᵀ
+    # x = M^-1 e_0 (M symmetric: x is the first row of M^-1), by potrs on the factor.
+    e0 = np.zeros(nu)
+    e0[0] = 1.0
+    x, info = _lapack.dpotrs(L, e0, lower=1)
+    h: list[float] = (x @ Gr_t).tolist()  # h = xᵀ G_rᵀ
     return h, cond
 
 
