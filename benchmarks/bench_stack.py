@@ -32,7 +32,8 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
-SCENARIO = ROOT / 'test' / 'data' / 'process_a_gpc.yaml'
+# The demo: all six nodes (plant, estimator, controller, supervisor, scenario, recorder).
+SCENARIO = ROOT / 'params' / 'demo_stirred_tank.yaml'
 ECHO = 'gpc_ros.nodes.echo_demo'
 LOCKSTEP_SAMPLES = 3000
 REALTIME_HZ = 10.0
@@ -106,22 +107,10 @@ def _stack_run(
         overrides['plant'] = {'lockstep.realtime_scale': ts * REALTIME_HZ}
     stack = build_stack(params)
     work = Path(tempfile.mkdtemp(prefix='gpc_bench_stack_'))
-    nodes = tuple(
-        n
-        for n in launcher.NODE_NAMES
-        if not (n == 'estimator' and stack.estimator is None)
-        and not (n == 'supervisor' and stack.supervisor is None)
-    )
-    plan = launcher.RunPlan(
-        scenario_file=SCENARIO,
-        nodes=nodes,
-        bag_path=work / 'bag',
-        topics=tuple(stack.topics),
-        n_samples=stack.schedule.n_samples,
-        sample_time_s=stack.sample_time_s,
-        overrides=overrides,
+    plan = launcher.make_plan(
+        stack, scenario_file=SCENARIO, bag_path=work / 'bag', overrides=overrides,
         realtime=realtime,
-    )
+    )  # fmt: skip
     lease = launcher.lease_domain('free')
     try:
         result = launcher.run_stack(
@@ -183,7 +172,7 @@ def _first_sample_s(repeats: int = 3) -> tuple[float, float]:
             env = dict(os.environ, ROS_LOG_DIR=tmp)
             env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
             code = 'import sys; from gpc_ros.cli import main; sys.exit(main())'
-            args = ['run', str(SCENARIO), '--quiet', '--duration', '20']
+            args = ['run', str(SCENARIO), '--quiet', '--duration', '160']
             args += ['--out', str(Path(tmp) / 'bag')]
             done = subprocess.run(
                 [sys.executable, '-c', code, *args],
@@ -208,7 +197,10 @@ def run(realtime_s: float | None = None) -> list[Row]:
     """The rows of this suite (see the module docstring)."""
     rows: list[Row] = []
     echo = _echo_rate(LOCKSTEP_SAMPLES)
-    duration = float(LOCKSTEP_SAMPLES)  # Process A: Ts = 1 s
+    from gpc_ros.stack import build_stack, load_params_file
+
+    ts = build_stack(load_params_file(SCENARIO)).sample_time_s
+    duration = LOCKSTEP_SAMPLES * ts
     for single, label in ((False, 'separate processes'), (True, 'single process')):
         finished = _stack_run(single_process=single, duration_s=duration)
         rate = float(finished['samples_per_s'])
@@ -223,7 +215,7 @@ def run(realtime_s: float | None = None) -> list[Row]:
     latency = _Latency()
     finished = _stack_run(
         single_process=False,
-        duration_s=seconds * REALTIME_HZ,  # Ts = 1 s run at 10 samples per second
+        duration_s=seconds * REALTIME_HZ * ts,  # samples of Ts run at 10 per second
         realtime=True,
         observe=latency.attach,
     )

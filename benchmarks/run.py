@@ -30,16 +30,17 @@ def main() -> int:
         if args.only and args.only not in suite:
             continue
         print(f'running {suite} ...', file=sys.stderr, flush=True)
-        try:
-            module = importlib.import_module(suite)
-        except ModuleNotFoundError as exc:
-            print(f'  skipped: {exc}', file=sys.stderr)
-            continue
-        rows.extend(module.run())
+        rows.extend(importlib.import_module(suite).run())
     print(f'\n{"benchmark":58} {"value":>12} {"baseline":>12} {"ratio":>7}  goal')
+    print('(ratio = how many times better than the baseline measured in the same run)')
     for r in rows:
         value, base = float(r['value']), float(r['baseline'])  # type: ignore[arg-type]
-        ratio = base / value if value else float('nan')
+        # ratio > 1 means ours is better: faster for times, more for rates (unit '.../s')
+        if str(r['unit']).endswith('/s'):
+            ratio = value / base if base else float('nan')
+        else:
+            ratio = base / value if value else float('nan')
+        r['ratio'] = ratio
         print(
             f'{r["name"]:58} {value:10.3g} {r["unit"]!s:>1} {base:10.3g}   {ratio:6.2f}x  '
             f'{r["goal"]}  (baseline: {r["baseline_name"]})'

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 import math
 import os
 import sys
@@ -307,30 +306,10 @@ def _run_stack(  # noqa: PLR0917  (a private helper of run)
     except ImportError:
         msg = 'rclpy is not installed (pip install .[ros]); use --in-process to run without ROS'
         raise UsageError(msg) from None
-    nodes = tuple(
-        name
-        for name in launcher.NODE_NAMES
-        if not (name == 'estimator' and stack.estimator is None)
-        and not (name == 'supervisor' and stack.supervisor is None)
-    )
-    from gpc_ros.stack import handshake_parameters  # noqa: PLC0415
-
-    # What the plant waits for each sample (every ack, the recorder's credit) and when each
-    # responder may start acknowledging: without it the lock step is not deterministic.
-    handshake = handshake_parameters(stack, recorder=True)
-    for node, values in overrides.items():
-        handshake.setdefault(node, {}).update(values)
-    plan = launcher.RunPlan(
-        scenario_file=scenario_file,
-        nodes=nodes,
-        bag_path=bag.resolve(),
-        topics=tuple(stack.topics),
-        n_samples=n_samples,
-        sample_time_s=ts,
-        overrides=overrides,
+    plan = launcher.make_plan(
+        stack, scenario_file=scenario_file, bag_path=bag.resolve(), overrides=overrides,
         realtime=args.realtime,
-    )
-    plan = dataclasses.replace(plan, overrides=handshake)
+    )  # fmt: skip
     lease = launcher.lease_domain(args.domain_id)
     work_dir = Path(tempfile.mkdtemp(prefix='gpc_ros_run_'))
     try:

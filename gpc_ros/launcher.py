@@ -168,6 +168,41 @@ class RunPlan:
         return {node: {'ros__parameters': _nest(values)} for node, values in doc.items()}
 
 
+def make_plan(
+    stack: Any,
+    *,
+    scenario_file: Path,
+    bag_path: Path,
+    overrides: Mapping[str, Mapping[str, Any]] | None = None,
+    realtime: bool = False,
+) -> RunPlan:
+    """The :class:`RunPlan` of a stack: its nodes, and the lock-step handshake of
+    :func:`gpc_ros.stack.handshake_parameters` (what the plant waits for each sample, when each
+    responder may start, the recorder's credit) under the caller's ``overrides``. Without the
+    handshake a launched run is not deterministic."""
+    from gpc_ros.stack import handshake_parameters
+
+    nodes = tuple(
+        name
+        for name in NODE_NAMES
+        if not (name == 'estimator' and stack.estimator is None)
+        and not (name == 'supervisor' and stack.supervisor is None)
+    )
+    merged = handshake_parameters(stack, recorder=True)
+    for node, values in (overrides or {}).items():
+        merged.setdefault(node, {}).update(values)
+    return RunPlan(
+        scenario_file=scenario_file,
+        nodes=nodes,
+        bag_path=bag_path,
+        topics=tuple(stack.topics),
+        n_samples=stack.schedule.n_samples,
+        sample_time_s=stack.sample_time_s,
+        overrides=merged,
+        realtime=realtime,
+    )
+
+
 class _QuotedDumper(yaml.SafeDumper):
     """Every string quoted: rcl's YAML parser reads a bare ``y`` (a topic name) as a bool."""
 
