@@ -30,7 +30,7 @@ import os
 import sys
 import tempfile
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -150,12 +150,17 @@ def default_bag_path(scenario_file: Path) -> Path:
 
 # -- results --------------------------------------------------------------------------------
 def results(
-    bag: Path, setpoint_fallback: np.ndarray | None = None, n_samples: int | None = None
+    bag: Path,
+    setpoint_fallback: np.ndarray | None = None,
+    n_samples: int | None = None,
+    breaks: Sequence[int] = (),
 ) -> tuple[str, Any]:
     """The results table of a bag and the aligned ``(t, w, y, u)`` arrays for the plot.
 
     ``n_samples`` cuts the run to the scenario's length (the plant also publishes the sample
-    after its last step), so the stack and the in-process bag give the same table.
+    after its last step), so the stack and the in-process bag give the same table. ``breaks``
+    start regulatory periods (the scenario's disturbances), so a load step is not counted as
+    the overshoot of the setpoint step before it.
     """
     from gpc_ros.bag_io import read_bag  # noqa: PLC0415
     from gpc_ros.metrics import format_table, segment_metrics  # noqa: PLC0415
@@ -175,7 +180,8 @@ def results(
         return '(the bag holds no complete sample)', None
     y, u, w = (np.asarray(a[:n], dtype=float) for a in (y, u, w))
     ts = data.sample_time_s if math.isfinite(data.sample_time_s) else 1.0
-    table = format_table(segment_metrics(y, w, u, ts))
+    cuts = sorted({k for k in breaks if 0 < k < n})
+    table = format_table(segment_metrics(y, w, u, ts, breaks=cuts))
     return table, (np.arange(n) * ts, w, y, u)
 
 
@@ -267,7 +273,8 @@ def run(args: argparse.Namespace) -> int:
     if not bag.exists():
         print('gpc-ros run: no bag was written', file=sys.stderr)
         return code or 1
-    table, signals = results(bag, stack.schedule.setpoint_array(), n_samples)
+    disturbances = [ev.sample for ev in stack.schedule.events if ev.target == 'plant']
+    table, signals = results(bag, stack.schedule.setpoint_array(), n_samples, disturbances)
     print(table)
     print(f'bag: {bag}')
     if first_sample is not None:
