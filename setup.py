@@ -32,6 +32,7 @@ setup(
             'mypy',
             'types-PyYAML',
             'colcon-common-extensions',
+            'mcap-ros2-support',
         ],
     },
     zip_safe=True,

@@ -53,6 +53,11 @@ def run_node(
                 rclpy.spin_once(node, timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # A SIGINT can shut the context down while the executor is inside take_message, which
+        # then raises a RuntimeError from the bindings: that is the shutdown, not a failure.
+        if ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()
