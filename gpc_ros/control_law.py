@@ -335,3 +335,22 @@ class IncrementalController:
     def _push(history: list[float], value: float) -> None:
         history.pop()
         history.insert(0, value)
+
+
+class LawController:
+    """What the GPC, pole-placement and PID controllers share: the law runtime they drive and
+    the operator interface on it. Subclasses set ``self._runtime``."""
+
+    _runtime: IncrementalController
+
+    @property
+    def runtime(self) -> IncrementalController:
+        return self._runtime
+
+    def reset(self, u: float | None = None, y: float = 0.0) -> None:
+        """Start from rest at output ``u`` with measurement ``y`` (see the runtime's reset)."""
+        self._runtime.reset(u, y)
+
+    def set_mode(self, mode: Mode, manual_output: float | None = None) -> None:
+        """Manual/automatic (see :meth:`IncrementalController.set_mode`)."""
+        self._runtime.set_mode(mode, manual_output)

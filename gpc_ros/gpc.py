@@ -29,7 +29,7 @@ from gpc_ros.control_law import (
     ActuatorLimits,
     DesignError,
     IncrementalController,
-    Mode,
+    LawController,
     RSTLaw,
     validate_prefilter,
 )
@@ -573,7 +573,7 @@ class GPCDiagnostics:
     S: tuple[float, ...]
 
 
-class GPCController:
+class GPCController(LawController):
     """Self-tuning GPC: ``set_model`` redesigns, ``step`` runs the law (contract in contracts)."""
 
     def __init__(self, config: GPCConfig, *, u0: float = 0.0) -> None:
@@ -598,13 +598,6 @@ class GPCController:
     @property
     def design(self) -> GPCDesign | None:
         return self._design
-
-    @property
-    def runtime(self) -> IncrementalController:
-        return self._runtime
-
-    def reset(self, u: float | None = None, y: float = 0.0) -> None:
-        self._runtime.reset(u, y)
 
     def set_model(self, A: Poly, B: Poly) -> bool:
         """Redesign for the model; on a :class:`DesignError` keep the last law and report it."""
@@ -663,9 +656,6 @@ class GPCController:
         return float(np.asarray(design.h) @ future[cfg.n1 - 1 : cfg.n2]) / h_sum
 
     # -- operator interface ---------------------------------------------------------------
-    def set_mode(self, mode: Mode, manual_output: float | None = None) -> None:
-        """Manual/automatic (see :meth:`IncrementalController.set_mode`)."""
-        self._runtime.set_mode(mode, manual_output)
 
     @property
     def diagnostics(self) -> GPCDiagnostics:

@@ -32,7 +32,7 @@ from typing import Literal, get_args
 
 import numpy as np
 
-from gpc_ros.control_law import ActuatorLimits, IncrementalController, Mode, RSTLaw
+from gpc_ros.control_law import ActuatorLimits, IncrementalController, LawController, RSTLaw
 from gpc_ros.gpc import PIDGains
 from gpc_ros.poly import Poly
 
@@ -175,7 +175,7 @@ class PIDDiagnostics:
     S: tuple[float, ...]
 
 
-class PIDController:
+class PIDController(LawController):
     """Velocity PID with the controller contract of :class:`gpc_ros.gpc.GPCController`.
 
     ``set_model`` is a no-op that returns True, so the PID can sit in the same adaptive loop as
@@ -195,13 +195,6 @@ class PIDController:
     @property
     def law(self) -> RSTLaw:
         return self._law
-
-    @property
-    def runtime(self) -> IncrementalController:
-        return self._runtime
-
-    def reset(self, u: float | None = None, y: float = 0.0) -> None:
-        self._runtime.reset(u, y)
 
     def set_model(self, A: Poly, B: Poly) -> bool:
         """Accept and ignore a model: a fixed PID does not adapt."""
@@ -231,9 +224,6 @@ class PIDController:
         return self._runtime.step(w, y, u_applied=u_applied)
 
     # -- operator interface ---------------------------------------------------------------
-    def set_mode(self, mode: Mode, manual_output: float | None = None) -> None:
-        """Manual/automatic (see :meth:`IncrementalController.set_mode`)."""
-        self._runtime.set_mode(mode, manual_output)
 
     @property
     def diagnostics(self) -> PIDDiagnostics:

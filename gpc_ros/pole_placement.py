@@ -43,7 +43,7 @@ from gpc_ros.control_law import (
     ActuatorLimits,
     DesignError,
     IncrementalController,
-    Mode,
+    LawController,
     RSTLaw,
     validate_prefilter,
 )
@@ -493,7 +493,7 @@ class PPDiagnostics:
     pid_form: str
 
 
-class PPController:
+class PPController(LawController):
     """Self-tuning pole placement: ``set_model`` redesigns, ``step`` runs the law.
 
     The contract is that of :class:`gpc_ros.gpc.GPCController`. A model whose Sylvester matrix
@@ -524,13 +524,6 @@ class PPController:
     def design(self) -> PPDesign | None:
         """The design whose law is in use."""
         return self._design
-
-    @property
-    def runtime(self) -> IncrementalController:
-        return self._runtime
-
-    def reset(self, u: float | None = None, y: float = 0.0) -> None:
-        self._runtime.reset(u, y)
 
     def set_model(self, A: Poly, B: Poly) -> bool:
         """Redesign for the model; True when the new law is in use.
@@ -598,9 +591,6 @@ class PPController:
         return self._runtime.step(w, y, u_applied=u_applied, v=v)
 
     # -- operator interface ---------------------------------------------------------------
-    def set_mode(self, mode: Mode, manual_output: float | None = None) -> None:
-        """Manual/automatic (see :meth:`IncrementalController.set_mode`)."""
-        self._runtime.set_mode(mode, manual_output)
 
     @property
     def diagnostics(self) -> PPDiagnostics:
