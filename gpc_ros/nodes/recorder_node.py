@@ -11,7 +11,9 @@ Parameters (all read-only, ``recorder`` node):
     ``name:pkg/msg/Type``. ``/parameter_events`` is always recorded.
 ``snapshot_nodes`` (string array, default ``[]``)
     Nodes whose parameters are stored at the start; empty: every node visible
-    ``snapshot_delay_s`` after the start.
+    ``snapshot_delay_s`` after the start. ``/clock`` is subscribed only once the snapshot is
+    written (or after 10 s without an answer), so a plant that waits for its ``/clock``
+    subscribers starts after it.
 ``snapshot_delay_s`` (double, 0.5), ``qos_depth`` (integer, 1000), ``flush_period_s`` (double,
     1.0: close the pending MCAP chunk and flush the file this often; 0: only at the end).
 
@@ -130,6 +132,10 @@ class RecorderNode(Node):
         )
         self.snapshots: dict[str, str] = {}
         self._param_clients: dict[str, AsyncParameterClient] = {}
+        # /clock is subscribed only after the start snapshot: the plant waits for its /clock
+        # subscribers before sample 0, so the snapshot always precedes the run.
+        self._awaiting: set[str] = set()
+        self._snapshot_done = False
         self._started = time.monotonic()
         self._discovery = self.create_timer(0.05, self._discover)
         self._snapshot_timer = self.create_timer(0.1, self._snapshot)
@@ -178,6 +184,8 @@ class RecorderNode(Node):
             return
         graph = dict(self.get_topic_names_and_types())
         for topic, msgtype in list(self.pending.items()):
+            if topic == '/clock' and not self._snapshot_done:
+                continue
             known = msgtype or next(iter(graph.get(topic, [])), None)
             if known is None or (msgtype is None and not self.count_publishers(topic)):
                 continue
@@ -186,7 +194,9 @@ class RecorderNode(Node):
 
     # -- parameter snapshot -----------------------------------------------------------------
     def _snapshot(self) -> None:
-        if time.monotonic() - self._started < self.config.snapshot_delay_s:
+        # The delay lets "every visible node" appear; named nodes are simply waited for.
+        named = bool(self.config.snapshot_nodes)
+        if not named and time.monotonic() - self._started < self.config.snapshot_delay_s:
             return
         self._snapshot_timer.cancel()
         me = self.get_fully_qualified_name()
@@ -197,9 +207,16 @@ class RecorderNode(Node):
             full = '/' + name.lstrip('/')
             if full != me and full not in self._param_clients:
                 self._param_clients[full] = AsyncParameterClient(self, full)
+                self._awaiting.add(full)
+        self._snapshot_started = time.monotonic()
+        self._snapshot_done = not self._awaiting
         self._snapshot_timer = self.create_timer(0.05, self._request_snapshots)
 
     def _request_snapshots(self) -> None:
+        if not self._snapshot_done and time.monotonic() - self._snapshot_started > 10.0:
+            missing = ', '.join(sorted(self._awaiting))
+            self.get_logger().warning(f'no parameter snapshot from {missing} after 10 s')
+            self._snapshot_done = True
         for name, client in list(self._param_clients.items()):
             if client.services_are_ready():
                 del self._param_clients[name]
@@ -222,6 +239,9 @@ class RecorderNode(Node):
             if self.writer is not None:
                 data = serialize_message(String(data=text))
                 self.writer.write(self.snapshot_conn, time.time_ns(), data)
+            self._awaiting.discard(name)
+            if not self._awaiting:
+                self._snapshot_done = True
 
         return got
 
