@@ -15,14 +15,18 @@ Lock step: per sample ``t`` it takes ``y`` (y(t)), ``u_applied`` (u_applied(t-1)
 ``u`` for the plant). The first sample it receives resets the law at ``(u_applied, y)``, so a
 restarted controller continues bumplessly from what the actuator holds.
 
-Real time: a wall-clock timer of ``timing.period_s``; each tick uses the newest value of every
-input; if an input has no new message since the last tick the output is held (not computed from
-stale data) and the late input is reported (log and ``/diagnostics``).
+Real time: a wall-clock timer of ``timing.period_s``, ticking half a period after the plant
+publishes (phase from the first ``y``); from the first complete set of inputs on, each tick uses
+the newest value of every input; if an input has no new message since the last tick the output
+is held (not computed from stale data: the held u is republished with its ack) and the late
+input is reported on ``/diagnostics`` (WARN, keys ``tick``, ``late``, ``held_u``; a throttled
+log).
 """
 
 from __future__ import annotations
 
 import sys
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -32,6 +36,8 @@ from diagnostic_msgs.msg import (  # type: ignore[import-untyped]
     DiagnosticStatus,
     KeyValue,
 )
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
 from rclpy.node import Node
 from std_msgs.msg import Float64, Float64MultiArray, UInt64
 
@@ -44,6 +50,7 @@ from gpc_ros.nodes.lockstep import (
     create_sample_publisher,
     diagnostics_qos,
     float_array,
+    lockstep_qos,
 )
 from gpc_ros.nodes.params import ConfigParameters
 from gpc_ros.poly import Poly
@@ -110,8 +117,33 @@ class ControllerNode(Node):
         self.inputs = IndexedCollector(self, inputs, None if realtime else self._on_sample)
         self.tick = 0
         self._seen: dict[str, int] = {}
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._timer: Any = None
+        self._last_warn = 0.0
         if realtime:
-            self.create_timer(self.timing.period_s, self._on_tick)
+            self.create_subscription(
+                Float64,
+                'y',
+                self._set_phase,  # type: ignore[arg-type]
+                lockstep_qos(1),
+            )
+
+    def _set_phase(self, msg: Float64, info: Any) -> None:
+        """Real time: the first ``y`` sets the phase of the timer: it ticks half a period after
+        the plant publishes (from the message's source timestamp, so a slow first delivery does
+        not shift it), and plant and controller never tick at the same moment (a tick would then
+        see zero or two new samples by chance)."""
+        if self._timer is not None:
+            return
+        period_ns = round(self.timing.period_s * 1e9)
+        age_ns = time.time_ns() - int(info['source_timestamp'])
+        wait_ns = max((period_ns // 2 - age_ns) % period_ns, 1_000_000)
+        self._timer = self.create_timer(wait_ns * 1e-9, self._start_ticks, clock=self._steady)
+
+    def _start_ticks(self) -> None:
+        self.destroy_timer(self._timer)
+        self._timer = self.create_timer(self.timing.period_s, self._on_tick, clock=self._steady)
+        self._on_tick()
 
     def _ready(self) -> None:
         self.done_pub = create_sample_publisher(self, UInt64, 'controller/done')
@@ -157,18 +189,30 @@ class ControllerNode(Node):
         self._seen = arrivals
         self.inputs.take(self.inputs.next_sample + 10**9)  # latest-value semantics: no queue
         t, self.tick = self.tick, self.tick + 1
+        if late and not self.started:  # waiting for the first complete inputs: nothing to hold
+            return
         if late:
-            msg = f'tick {t}: no new {", ".join(late)}; holding u = {self.controller.runtime.u}'
-            self.get_logger().warning(msg)
+            u = self.controller.runtime.u
+            msg = f'tick {t}: no new {", ".join(late)}; holding u = {u}'
+            now = time.monotonic()
+            if now - self._last_warn > 1.0:  # a throttled log; the diagnostics carry every tick
+                self._last_warn = now
+                self.get_logger().warning(msg)
             status = DiagnosticStatus(
                 level=DiagnosticStatus.WARN,
                 name=f'{self.get_fully_qualified_name()}: realtime',
                 message=msg,
-                values=[KeyValue(key='late', value=','.join(late))],
+                values=[
+                    KeyValue(key='tick', value=str(t)),
+                    KeyValue(key='late', value=','.join(late)),
+                    KeyValue(key='held_u', value=repr(u)),
+                ],
             )
             self.alarm_pub.publish(DiagnosticArray(status=[status]))
-            if self.started:
-                self.u_pub.publish(Float64(data=self.controller.runtime.u))
+            if self.started and hasattr(self, 'done_pub'):
+                # u and its stamp together: the plant pairs the k-th u with the k-th ack
+                self.u_pub.publish(Float64(data=u))
+                self.done_pub.publish(UInt64(data=t))
             return
         self._on_sample(t, dict(self.inputs.latest))
 

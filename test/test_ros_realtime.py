@@ -1,0 +1,264 @@
+"""Real-time mode over real DDS (separate processes, loopback, own domain).
+
+The plant advances on the wall clock (``lockstep.mode: realtime``, ``lockstep.realtime_scale``),
+the controller on its own timer (``timing.mode: realtime``) with latest-value semantics. The
+scenario is ``pid_comparison`` (Ts = 8 s, PI K_c = 1.2, tau_I = 60 s) scaled to 20 samples/s.
+
+The only timing assertion is the wall-clock sample rate, with a generous tolerance: rclpy timers
+do not drift (measured), but on a loaded 2-core machine a callback can be late and rcl then
+skips the missed period, so a run can only get slower; -20 %/+5 % covers that and still fails a
+plant that runs lock step (hundreds of samples/s) or paced by anything other than its timer.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from ros_helpers import Observer, ProcessGroup, observer, process_group, wait_until
+from stack_ros import MODULES, StackRecording, write_params
+from std_msgs.msg import Float64
+
+from gpc_ros.nodes.lockstep import diagnostics_qos, lockstep_qos
+from gpc_ros.stack import (
+    NODE_NAMES,
+    Stack,
+    build_stack,
+    handshake_parameters,
+    load_params_file,
+    run_in_process,
+)
+
+PARAMS = Path(__file__).resolve().parents[1] / 'params'
+RATE = 20.0  # samples/s on the wall clock
+TS = 8.0  # pid_comparison's sample time, s
+
+
+def _params(samples: int) -> dict[str, dict[str, object]]:
+    params = load_params_file(PARAMS / 'pid_comparison.yaml')
+    params['scenario']['duration_s'] = samples * TS
+    params['scenario']['events'] = []  # setpoint steps only: the error at a step's end is ~0
+    return params
+
+
+PLANT_RT = {'lockstep.mode': 'realtime', 'lockstep.realtime_scale': TS * RATE}
+CONTROLLER_RT = {'timing.mode': 'realtime', 'timing.period_s': 1.0 / RATE}
+
+
+def start_realtime(
+    group: ProcessGroup, params: dict[str, dict[str, object]], workdir: Path
+) -> tuple[Stack, list[str]]:
+    """Like ``stack_ros.start_stack`` with the plant and the controller in real-time mode
+    (``timing.*`` is a node parameter, unknown to ``build_stack``). Returns the stack and the
+    command-line arguments of a node (to restart one)."""
+    stack = build_stack(params)
+    full = {name: dict(values) for name, values in params.items()}
+    for node, values in handshake_parameters(stack, observers=2).items():
+        full.setdefault(node, {}).update(values)
+    full['plant'].update(PLANT_RT)
+    full['controller'].update(CONTROLLER_RT)
+    args = ['--ros-args', '--params-file', str(write_params(full, workdir / 'run_params.yaml'))]
+    for name in NODE_NAMES:
+        if (name == 'estimator' and stack.estimator is None) or (
+            name == 'supervisor' and stack.supervisor is None
+        ):
+            continue
+        group.start_module(name, MODULES[name], *args)
+    return stack, args
+
+
+class Timeline:
+    """Wall-clock arrival of every y and every /diagnostics status (for ordering, not timing)."""
+
+    def __init__(self, obs: Observer) -> None:
+        self.lock = threading.Lock()
+        self.y_at: list[float] = []
+        self.diag: list[tuple[float, DiagnosticStatus]] = []
+        self.u: list[tuple[float, float]] = []
+        obs.node.create_subscription(Float64, 'y', self._on_y, lockstep_qos())
+        obs.node.create_subscription(Float64, 'u', self._on_u, lockstep_qos())
+        # a second reader of u_applied too: the plant waits for observers=2 readers of each
+        obs.node.create_subscription(Float64, 'u_applied', lambda _msg: None, lockstep_qos())
+        obs.node.create_subscription(
+            DiagnosticArray, '/diagnostics', self._on_diag, diagnostics_qos()
+        )
+
+    def _on_y(self, msg: Float64) -> None:
+        with self.lock:
+            self.y_at.append(time.monotonic())
+
+    def _on_u(self, msg: Float64) -> None:
+        with self.lock:
+            self.u.append((time.monotonic(), msg.data))
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        now = time.monotonic()
+        with self.lock:
+            self.diag.extend((now, s) for s in msg.status)
+
+    def warnings(self, node: str) -> list[tuple[float, DiagnosticStatus]]:
+        with self.lock:
+            return [
+                (at, s)
+                for at, s in self.diag
+                if s.level == DiagnosticStatus.WARN and s.name.startswith(f'/{node}:')
+            ]
+
+
+def _values(status: DiagnosticStatus) -> dict[str, str]:
+    return {kv.key: kv.value for kv in status.values}
+
+
+def _finished_at(tl: Timeline) -> float:
+    with tl.lock:
+        return next(
+            at
+            for at, s in tl.diag
+            if s.level == DiagnosticStatus.OK and s.message.startswith('finished')
+        )
+
+
+def _runs(indices: list[int]) -> list[list[int]]:
+    """Consecutive runs of sorted sample indices."""
+    runs: list[list[int]] = []
+    for i in sorted(indices):
+        if runs and i == runs[-1][-1] + 1:
+            runs[-1].append(i)
+        else:
+            runs.append([i])
+    return runs
+
+
+def test_realtime_loop_runs_on_the_wall_clock(ros_domain_id: int, tmp_path: Path) -> None:
+    samples = 100  # 5 s at 20 samples/s; the setpoint steps 35 -> 40 degC at sample 50
+    params = _params(samples)
+    with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
+        rec = StackRecording(obs, model=False)
+        tl = Timeline(obs)
+        start_realtime(group, params, tmp_path)
+        wait_until(lambda: rec.finished() is not None, 30.0, 'the plant to finish')
+        wait_until(lambda: len(rec.values['u']) >= samples + 1, 5.0, 'the last u')
+        stats = rec.finished()
+        assert stats is not None
+        finished = _finished_at(tl)
+        controller_warnings = [s for at, s in tl.warnings('controller') if at < finished]
+        plant_warnings = tl.warnings('plant')
+    # the wall clock: samples / elapsed, seen by the plant and by the observer (y arrivals)
+    elapsed = tl.y_at[-1] - tl.y_at[0]
+    observed_rate = (len(tl.y_at) - 1) / elapsed
+    print(f'\nrealtime: {samples} samples in {elapsed:.2f} s = {observed_rate:.2f} samples/s')
+    assert int(stats['samples']) == samples
+    assert 0.8 * RATE < float(stats['samples_per_s']) < 1.05 * RATE
+    assert 0.8 * RATE < observed_rate < 1.05 * RATE
+    # no held or missed samples beyond a few: on an idle machine there are none (measured:
+    # 0 of 100 in each of 3 runs); with another test's stack starting on the same 2 cores a
+    # delivery can exceed the 25 ms margin, and then it must be reported: every held sample
+    # is a plant WARN, every late controller input a controller WARN
+    held = int(stats['timeouts'])
+    print(f'held samples {held}, late controller ticks {len(controller_warnings)}')
+    assert held <= 5, stats
+    assert len([w for _, w in plant_warnings if _values(w)['missing']]) == held
+    assert len(controller_warnings) <= 5
+    # the loop controlled: y is within 0.3 degC of the setpoint at the end of the step ...
+    y = np.array(rec.values['y'][: samples + 1])
+    assert np.max(np.abs(y[90:] - 40.0)) < 0.3, y[90:]
+    # ... and, when every u arrived within its sample, the run equals the lock-step loop
+    if held == 0 and stats['dropped_inputs'] == '0' and not controller_warnings:
+        ref = run_in_process(build_stack(params))
+        np.testing.assert_allclose(y[:samples], ref.y, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(rec.values['u'][:samples], ref.u, rtol=0, atol=1e-9)
+
+
+def test_realtime_controller_killed_and_restarted(ros_domain_id: int, tmp_path: Path) -> None:
+    samples, kill_at = 200, 70
+    params = _params(samples)
+    params['scenario']['setpoint_times_s'] = [0.0, 400.0]  # 40 degC from sample 50 on
+    params['scenario']['setpoint_values'] = [35.0, 40.0]
+    with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
+        rec = StackRecording(obs, model=False)
+        tl = Timeline(obs)
+        _, args = start_realtime(group, params, tmp_path)
+        controller = next(p for p in group.processes if p.name == 'controller')
+        wait_until(lambda: len(rec.values['y']) >= kill_at, 30.0, 'the first samples')
+        os.kill(controller.pid, signal.SIGKILL)
+        controller.popen.wait(timeout=5)
+        controller.killed = True
+        wait_until(lambda: len(tl.warnings('plant')) >= 10, 10.0, 'the plant to hold u')
+        group.start_module('controller2', MODULES['controller'], *args)
+        wait_until(lambda: rec.finished() is not None, 30.0, 'the plant to finish')
+        wait_until(lambda: len(rec.values['u_applied']) >= samples + 1, 5.0, 'the last sample')
+        stats = rec.finished()
+        assert stats is not None
+        plant_warnings = [_values(s) for _, s in tl.warnings('plant')]
+    assert int(stats['samples']) == samples
+    held_at = [int(v['sample']) for v in plant_warnings if 'u' in v['missing'].split(',')]
+    gap = max(_runs(held_at), key=len)  # the samples without a controller
+    print(f'\nkilled at ~{kill_at}: plant held u over samples {gap[0]}..{gap[-1]}')
+    assert len(gap) >= 10
+    assert gap[-1] < samples - 20, f'the restarted controller came too late: {gap}'
+    assert int(stats['held_inputs']) >= 2 * len(gap)  # u and controller/done, per sample
+    u_applied = np.array(rec.values['u_applied'])  # u_applied[t] = u applied over sample t - 1
+    y = np.array(rec.values['y'])
+    held = u_applied[gap[0]]  # the last u of the killed controller
+    np.testing.assert_array_equal(u_applied[gap[0] + 1 : gap[-1] + 2], np.full(len(gap), held))
+    # bumpless: the restarted controller starts from (u_applied, y); its first move is one PI
+    # step on the current error, no jump back to 0 or to a stale u
+    first_new = u_applied[gap[-1] + 2]
+    error = abs(40.0 - y[gap[-1] + 1])
+    k_c, tau_i = 1.2, 60.0
+    assert abs(first_new - held) <= k_c * (1.0 + TS / tau_i) * error + 1e-9
+    print(f'held u = {held:.3f}, first new u = {first_new:.3f} (error {error:.3f} degC)')
+    # the loop goes on: few held samples after the restart (none when idle; load, see test 1)
+    assert len([i for i in held_at if i > gap[-1] + 2]) <= 5
+    assert np.max(np.abs(y[samples - 10 : samples + 1] - 40.0)) < 0.5, y[-10:]
+
+
+def test_realtime_stale_input_is_reported(ros_domain_id: int, tmp_path: Path) -> None:
+    """The scenario (setpoint) is paused with SIGSTOP: the controller reports ``setpoint`` late
+    on /diagnostics at every tick and holds u instead of computing it from a stale setpoint."""
+    samples, pause_at = 110, 30
+    params = _params(samples)
+    with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
+        rec = StackRecording(obs, model=False)
+        tl = Timeline(obs)
+        start_realtime(group, params, tmp_path)
+        scenario = next(p for p in group.processes if p.name == 'scenario')
+        wait_until(lambda: len(rec.values['y']) >= pause_at, 30.0, 'the first samples')
+        os.kill(scenario.pid, signal.SIGSTOP)
+        try:
+            wait_until(lambda: len(tl.warnings('controller')) >= 10, 10.0, 'the late setpoint')
+        finally:
+            os.kill(scenario.pid, signal.SIGCONT)
+        wait_until(lambda: rec.finished() is not None, 30.0, 'the plant to finish')
+        wait_until(lambda: len(rec.values['u_applied']) >= samples + 1, 5.0, 'the last sample')
+        stats = rec.finished()
+        assert stats is not None
+        finished = _finished_at(tl)
+        reports = [_values(s) for at, s in tl.warnings('controller') if at < finished]
+    assert int(stats['samples']) == samples
+    ticks = [int(v['tick']) for v in reports]
+    run = max(_runs(ticks), key=len)
+    print(f'\nsetpoint paused: controller reported {len(run)} consecutive late ticks')
+    assert len(run) >= 5  # under load a tick may still see one setpoint of the backlog
+    assert len([v for v in reports if 'setpoint' in v['late'].split(',')]) >= 10
+    during = [v for v in reports if int(v['tick']) in run]
+    assert all('setpoint' in v['late'].split(',') for v in during)
+    held = {float(v['held_u']) for v in during}
+    assert len(held) == 1  # u held, not recomputed on the stale setpoint
+    # the plant applied exactly that u over the pause (a run of >= 10 identical samples)
+    u_applied = np.array(rec.values['u_applied'])
+    (held_u,) = held
+    same = [i for i in range(1, len(u_applied)) if u_applied[i] == held_u]
+    assert max(len(r) for r in _runs(same)) >= len(run) - 2
+    # after SIGCONT the loop runs on: the last 10 samples on the setpoint (40 degC)
+    y = np.array(rec.values['y'])
+    assert np.max(np.abs(y[samples - 10 : samples + 1] - 40.0)) < 0.5, y[-10:]
