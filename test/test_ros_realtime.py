@@ -205,7 +205,9 @@ def test_realtime_controller_killed_and_restarted(ros_domain_id: int, tmp_path: 
     print(f'\nkilled at ~{kill_at}: plant held u over samples {gap[0]}..{gap[-1]}')
     assert len(gap) >= 10
     assert gap[-1] < samples - 20, f'the restarted controller came too late: {gap}'
-    assert int(stats['held_inputs']) >= 2 * len(gap)  # u and controller/done, per sample
+    # Both inputs (u and controller/done) are held for every sample of the gap, except that the
+    # controller may die between publishing u and its ack: then the first sample holds one.
+    assert int(stats['held_inputs']) >= 2 * len(gap) - 1
     u_applied = np.array(rec.values['u_applied'])  # u_applied[t] = u applied over sample t - 1
     y = np.array(rec.values['y'])
     held = u_applied[gap[0]]  # the last u of the killed controller
