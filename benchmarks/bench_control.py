@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from benchmarks.reference_gpc import reference_design, reference_move
 from benchmarks.timing import median_seconds
 from gpc_ros.gpc import GPCConfig, GPCController
+from gpc_ros.pole_placement import PPConfig, PPController
 from gpc_ros.poly import Poly
 
 Row = dict[str, object]
@@ -24,15 +27,22 @@ def _models(na: int, nb: int, count: int = 64) -> list[tuple[Poly, Poly]]:
     return out
 
 
-def _gpc_step(config: GPCConfig, na: int, nb: int) -> tuple[float, float]:
-    models = _models(na, nb)
-    ctrl = GPCController(config)
+def _adaptive_step(ctrl: GPCController | PPController, models: list[tuple[Poly, Poly]]) -> Any:
+    """One full adaptive step per call: a new model from the list (redesign), then the move."""
     state = {'i': 0}
 
-    def ours() -> None:
+    def step() -> None:
         i = state['i'] = (state['i'] + 1) % len(models)
         ctrl.set_model(*models[i])
         ctrl.step(1.0, 0.5)
+
+    return step
+
+
+def _gpc_step(config: GPCConfig, na: int, nb: int) -> tuple[float, float]:
+    models = _models(na, nb)
+    ours = _adaptive_step(GPCController(config), models)
+    state = {'i': 0}
 
     hist = np.zeros(64)
 
@@ -99,17 +109,11 @@ def run() -> list[Row]:
 def _pp_pid_rows() -> list[Row]:
     from benchmarks.reference_pp import reference_pp_design
     from gpc_ros.pid import PIDConfig, PIDController
-    from gpc_ros.pole_placement import PPConfig, PPController
 
     models = _models(1, 6)
     cfg = PPConfig(P=np.array([1.0, -0.8]), C_c=np.array([1.0, -0.8]))
-    ctrl = PPController(cfg)
+    ours = _adaptive_step(PPController(cfg), models)
     state = {'i': 0}
-
-    def ours() -> None:
-        i = state['i'] = (state['i'] + 1) % len(models)
-        ctrl.set_model(*models[i])
-        ctrl.step(1.0, 0.5)
 
     hist = np.zeros(64)
 
