@@ -109,10 +109,19 @@ class RecorderNode(Node):
             msg = f'bag path {path} exists already; not overwriting (choose a new bag_path)'
             raise FileExistsError(msg)
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
-        self.writer: Writer | None = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
-        self.writer.open()
+        writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        writer.open()
+        self.writer: Writer | None = writer
         self.connections: dict[str, Any] = {}
         self.counts: dict[str, int] = {}
+        try:
+            self._start(config, path, writer)
+        except BaseException:
+            # A SIGINT while the node is still being built: leave a complete, readable bag.
+            self.close()
+            raise
+
+    def _start(self, config: RecorderConfig, path: Path, writer: Writer) -> None:
         self.subscriptions_: list[Any] = []
         self.pending: dict[str, str | None] = {}
         self.credit_pub: Any = (
@@ -127,7 +136,7 @@ class RecorderNode(Node):
         self._subscribe(
             PARAMETER_EVENTS, 'rcl_interfaces/msg/ParameterEvent', QoSProfile(depth=1000)
         )
-        self.snapshot_conn = self.writer.add_connection(
+        self.snapshot_conn = writer.add_connection(
             SNAPSHOT_TOPIC, 'std_msgs/msg/String', typestore=self.typestore
         )
         self.snapshots: dict[str, str] = {}
