@@ -189,6 +189,14 @@ def make_plan(
         and not (name == 'supervisor' and stack.supervisor is None)
     )
     merged = handshake_parameters(stack, recorder=True)
+    if realtime:
+        # The controller on its own wall-clock timer, one tick per plant sample.
+        plant = {**stack.params.get('plant', {}), **(overrides or {}).get('plant', {})}
+        scale = float(str(plant.get('lockstep.realtime_scale', 1.0)))
+        merged['controller'] = {
+            'timing.mode': 'realtime',
+            'timing.period_s': stack.sample_time_s / scale,
+        }
     for node, values in (overrides or {}).items():
         merged.setdefault(node, {}).update(values)
     return RunPlan(
