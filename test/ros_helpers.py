@@ -178,3 +178,49 @@ def wait_until(predicate: Callable[[], Any], timeout_s: float, what: str) -> Non
         if time.monotonic() > deadline:
             pytest.fail(f'timed out after {timeout_s} s waiting for {what}')
         time.sleep(0.02)
+
+
+class Recording:
+    """Float64 values per topic and the ``/diagnostics`` statuses, collected by an observer."""
+
+    def __init__(self, obs: Observer, topics: Sequence[str]) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from std_msgs.msg import Float64
+
+        from gpc_ros.nodes.lockstep import diagnostics_qos, lockstep_qos
+
+        self.lock = threading.Lock()
+        self.values: dict[str, list[Any]] = {topic: [] for topic in topics}
+        self.diagnostics: list[Any] = []
+        for topic in topics:
+            obs.node.create_subscription(Float64, topic, self._receiver(topic), lockstep_qos())
+        obs.node.create_subscription(
+            DiagnosticArray, '/diagnostics', self._on_diag, diagnostics_qos()
+        )
+
+    def _receiver(self, topic: str) -> Any:
+        def receive(msg: Any) -> None:
+            with self.lock:
+                self.values[topic].append(msg.data)
+
+        return receive
+
+    def _on_diag(self, msg: Any) -> None:
+        with self.lock:
+            self.diagnostics.extend(msg.status)
+
+    def finished(self) -> dict[str, str] | None:
+        """The key/values of the plant's final OK status, or None before it."""
+        from diagnostic_msgs.msg import DiagnosticStatus
+
+        with self.lock:
+            for status in self.diagnostics:
+                if status.level == DiagnosticStatus.OK and status.message.startswith('finished'):
+                    return {kv.key: kv.value for kv in status.values}
+        return None
+
+    def warnings(self) -> list[Any]:
+        from diagnostic_msgs.msg import DiagnosticStatus
+
+        with self.lock:
+            return [s for s in self.diagnostics if s.level == DiagnosticStatus.WARN]

@@ -2,18 +2,16 @@
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import yaml
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from ros_helpers import Observer, ProcessGroup, wait_until
-from std_msgs.msg import Float64, Float64MultiArray
+from ros_helpers import Observer, ProcessGroup, Recording, wait_until
+from std_msgs.msg import Float64MultiArray
 
-from gpc_ros.nodes.lockstep import array_parts, diagnostics_qos, lockstep_qos
+from gpc_ros.nodes.lockstep import array_parts, lockstep_qos
 from gpc_ros.nodes.param_tools import params_document
 from gpc_ros.stack import NODE_NAMES, Stack, build_stack, handshake_parameters
 
@@ -29,49 +27,21 @@ def write_params(params: Mapping[str, Mapping[str, object]], path: Path) -> Path
     return path
 
 
-class StackRecording:
+class StackRecording(Recording):
     """Per-sample values of y, u, u_applied and model, plus the plant's diagnostics."""
 
     def __init__(self, obs: Observer, *, model: bool) -> None:
-        self.lock = threading.Lock()
-        self.values: dict[str, list[Any]] = {'y': [], 'u': [], 'u_applied': [], 'model': []}
-        self.diagnostics: list[DiagnosticStatus] = []
-        for topic in ('y', 'u', 'u_applied'):
-            obs.node.create_subscription(Float64, topic, self._receiver(topic), lockstep_qos())
+        super().__init__(obs, ('y', 'u', 'u_applied'))
+        self.values['model'] = []
         if model:
             obs.node.create_subscription(
                 Float64MultiArray, 'model', self._on_model, lockstep_qos()
             )
-        obs.node.create_subscription(
-            DiagnosticArray, '/diagnostics', self._on_diag, diagnostics_qos()
-        )
-
-    def _receiver(self, topic: str) -> Any:
-        def receive(msg: Float64) -> None:
-            with self.lock:
-                self.values[topic].append(msg.data)
-
-        return receive
 
     def _on_model(self, msg: Float64MultiArray) -> None:
         parts = array_parts(msg)
         with self.lock:
             self.values['model'].append((tuple(parts['a']), tuple(parts['b'])))
-
-    def _on_diag(self, msg: DiagnosticArray) -> None:
-        with self.lock:
-            self.diagnostics.extend(msg.status)
-
-    def finished(self) -> dict[str, str] | None:
-        with self.lock:
-            for status in self.diagnostics:
-                if status.level == DiagnosticStatus.OK and status.message.startswith('finished'):
-                    return {kv.key: kv.value for kv in status.values}
-        return None
-
-    def warnings(self) -> list[DiagnosticStatus]:
-        with self.lock:
-            return [s for s in self.diagnostics if s.level == DiagnosticStatus.WARN]
 
 
 def start_stack(

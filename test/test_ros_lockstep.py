@@ -2,55 +2,16 @@
 
 from __future__ import annotations
 
-import threading
 from pathlib import Path
-from typing import Any
 
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from ros_helpers import Observer, observer, process_group, wait_until
+from ros_helpers import Recording, observer, process_group, wait_until
 from std_msgs.msg import Float64
 
 from gpc_ros.nodes.echo_demo import EchoControllerConfig, EchoPlantConfig, simulate
-from gpc_ros.nodes.lockstep import diagnostics_qos, lockstep_qos
+from gpc_ros.nodes.lockstep import lockstep_qos
 
 ECHO = 'gpc_ros.nodes.echo_demo'
-
-
-class Recording:
-    """Float64 values per topic and diagnostics, collected by the observer node."""
-
-    def __init__(self, obs: Observer, topics: tuple[str, ...]) -> None:
-        self.lock = threading.Lock()
-        self.values: dict[str, list[float]] = {topic: [] for topic in topics}
-        self.diagnostics: list[DiagnosticStatus] = []
-        for topic in topics:
-            obs.node.create_subscription(Float64, topic, self._receiver(topic), lockstep_qos())
-        obs.node.create_subscription(
-            DiagnosticArray, '/diagnostics', self._on_diag, diagnostics_qos()
-        )
-
-    def _receiver(self, topic: str) -> Any:
-        def receive(msg: Float64) -> None:
-            with self.lock:
-                self.values[topic].append(msg.data)
-
-        return receive
-
-    def _on_diag(self, msg: DiagnosticArray) -> None:
-        with self.lock:
-            self.diagnostics.extend(msg.status)
-
-    def finished(self) -> dict[str, str] | None:
-        with self.lock:
-            for status in self.diagnostics:
-                if status.level == DiagnosticStatus.OK and status.message.startswith('finished'):
-                    return {kv.key: kv.value for kv in status.values}
-        return None
-
-    def warnings(self) -> list[DiagnosticStatus]:
-        with self.lock:
-            return [s for s in self.diagnostics if s.level == DiagnosticStatus.WARN]
 
 
 def _plant_args(samples: int, *extra: str) -> list[str]:

@@ -11,8 +11,8 @@ import pytest
 import yaml
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from ros_helpers import VENV_BIN, observer, process_group, ros_env, wait_until
-from test_ros_lockstep import ECHO, Recording
+from ros_helpers import VENV_BIN, Recording, observer, process_group, ros_env, wait_until
+from test_ros_lockstep import ECHO
 
 from gpc_ros.nodes.echo_demo import EchoControllerConfig, EchoPlantConfig, simulate
 
