@@ -184,17 +184,9 @@ def default_plant(name: str) -> Any:
     if name not in PLANT_NAMES:
         msg = f'plant: unknown plant {name!r}; valid: {", ".join(PLANT_NAMES)}'
         raise ValueError(msg)
-    if name == 'stirred_tank':
-        from plant_sim.stirred_tank import StirredTankHeater  # noqa: PLC0415
+    from plant_sim import make_plant  # noqa: PLC0415
 
-        return StirredTankHeater()
-    if name == 'tanks':
-        from plant_sim.tanks import InteractingTanks  # noqa: PLC0415
-
-        return InteractingTanks()
-    from plant_sim.linear import make_linear_process  # noqa: PLC0415
-
-    return make_linear_process(name)
+    return make_plant(name)
 
 
 def live_fields(plant: Any) -> frozenset[str]:

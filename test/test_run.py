@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import signal
 import subprocess
@@ -19,14 +18,8 @@ from gpc_ros.bag_io import read_bag
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / 'test' / 'data' / 'process_a_gpc.yaml'
-DEMO = ROOT / 'params' / 'demo_stirred_tank.yaml'
-NODES_PRESENT = all(
-    importlib.util.find_spec(f'gpc_ros.nodes.{name}_node') is not None
-    for name in ('plant', 'controller', 'estimator', 'scenario')
-)
 # Not ``python -m gpc_ros.cli``: that imports the cli module twice (as __main__ too).
 GPC_ROS = [sys.executable, '-c', 'import sys; from gpc_ros.cli import main; sys.exit(main())']
-needs_nodes = pytest.mark.skipif(not NODES_PRESENT, reason='the node stack is not there yet')
 
 
 def gpc_ros_run(
@@ -92,7 +85,6 @@ def test_bad_input_is_a_clear_error(tmp_path: Path, args: list[str], match: str)
     assert 'Traceback' not in done.stderr
 
 
-@needs_nodes
 @pytest.mark.parametrize(
     ('scenario', 'extra', 'samples'),
     [
@@ -124,10 +116,7 @@ def test_multi_process_run_equals_in_process(
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-9, err_msg=topic)
 
 
-@needs_nodes
 def test_single_process_demo_shortened(ros_domain_id: int, tmp_path: Path) -> None:
-    if not DEMO.exists():
-        pytest.skip('params/demo_stirred_tank.yaml is not there yet')
     bag = tmp_path / 'demo'
     done = gpc_ros_run(
         'demo_stirred_tank', '--single-process', '--duration', '480', '--out', str(bag),
@@ -137,7 +126,6 @@ def test_single_process_demo_shortened(ros_domain_id: int, tmp_path: Path) -> No
     check_bag(bag, 60)
 
 
-@needs_nodes
 def test_node_failure_gives_a_non_zero_exit(ros_domain_id: int, tmp_path: Path) -> None:
     # lockstep.* is checked by the plant node only: the launcher starts, the plant exits 1.
     scenario = tmp_path / 'bad.yaml'
@@ -172,7 +160,6 @@ def _samples_on_disk(bag: Path) -> int:
     return count
 
 
-@needs_nodes
 def test_sigint_leaves_a_complete_bag(ros_domain_id: int, tmp_path: Path) -> None:
     bag = tmp_path / 'bag'
     scenario = tmp_path / 'long.yaml'
