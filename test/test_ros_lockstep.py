@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import pytest
 from ros_helpers import Recording, observer, process_group, wait_until
-from std_msgs.msg import Float64
+from std_msgs.msg import Float64, UInt64
 
 from gpc_ros.nodes.echo_demo import EchoControllerConfig, EchoPlantConfig, simulate
 from gpc_ros.nodes.lockstep import lockstep_qos
@@ -120,3 +121,36 @@ def test_realtime_mode_runs_on_the_wall_clock(ros_domain_id: int, tmp_path: Path
     if late == 0:  # every u arrived within its 40 ms: the run equals the lock-step loop
         ys, _ = simulate(samples, EchoPlantConfig(), EchoControllerConfig())
         assert rec.values['y'] == pytest.approx(ys, abs=1e-12, rel=0)
+
+
+def test_the_end_waits_for_the_recorders_credit(ros_domain_id: int, tmp_path: Path) -> None:
+    """The final report comes only once the credit topic covers the last sample."""
+    samples = 20
+    with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
+        rec = Recording(obs, ('y', 'u'))
+        credit = obs.node.create_publisher(UInt64, 'written', lockstep_qos())
+        group.start_module('controller', ECHO, 'controller')
+        group.start_module(
+            'plant',
+            ECHO,
+            *_plant_args(
+                samples,
+                '-p',
+                'lockstep.wait_for_nodes:=[echo_controller, test_observer]',
+                '-p',
+                "lockstep.wait_for_subscribers:=['y:2', 'u:2']",
+                '-p',
+                'lockstep.credit_topic:=written',
+                '-p',
+                'lockstep.max_ahead:=50',
+            ),
+        )
+        wait_until(lambda: len(rec.values['y']) >= samples + 1, 40.0, 'the last sample')
+        for granted in (samples // 2, samples - 1):  # behind the last sample: no end yet
+            credit.publish(UInt64(data=granted))
+            time.sleep(0.5)
+            assert rec.finished() is None
+        credit.publish(UInt64(data=samples))
+        wait_until(lambda: rec.finished() is not None, 5.0, 'the final report')
+        assert len(rec.values['y']) == samples + 1  # nothing was published past the end
+        assert not rec.warnings()

@@ -499,6 +499,9 @@ class LockstepPlantDriver:
         self.credit = -1
         """The last sample the recorder reported written (credit_topic)."""
         self._waiting_credit: int | None = None
+        self._draining: int | None = None
+        """The last sample, published, while the end waits for the recorder's credit."""
+        self._drain_timer: Any = None
         self._credit_since = 0.0
         if config.credit_topic:
             node.create_subscription(UInt64, config.credit_topic, self._on_credit, qos)
@@ -570,6 +573,36 @@ class LockstepPlantDriver:
         self.publish_outputs(t)
         self._published_at = time.monotonic()
         if self.config.max_samples and t >= self.config.max_samples:
+            self._drain(t)
+
+    def _drain(self, t: int) -> None:
+        """The last sample is out: report the end once the recorder has written it.
+
+        Without this a lagging recorder (up to ``max_ahead`` samples behind) would be stopped
+        with samples still in its queue. Waits at most ``startup_timeout_s``.
+        """
+        self.stats.finished_at = time.monotonic()
+        if self._tick_timer is not None:
+            self._tick_timer.cancel()
+        if not self.config.credit_topic or self.credit >= t:
+            self._finish()
+            return
+        self._draining = t
+        self._credit_since = time.monotonic()
+        self._drain_timer = self.node.create_timer(0.05, self._check_drain, clock=self._steady)
+
+    def _check_drain(self) -> None:
+        if self.finished.done():
+            self._drain_timer.cancel()
+            return
+        waited = time.monotonic() - self._credit_since
+        if self.credit >= self.sample or waited > self.config.startup_timeout_s:
+            if self.credit < self.sample:
+                self._warn(
+                    f'finished, but {self.config.credit_topic} reports only sample '
+                    f'{self.credit} of {self.sample} written after {waited:.3f} s'
+                )
+            self._drain_timer.cancel()
             self._finish()
 
     def _advance(self, values: Mapping[str, Any], missing: Sequence[str]) -> None:
@@ -596,6 +629,9 @@ class LockstepPlantDriver:
 
     def _on_credit(self, msg: UInt64) -> None:
         self.credit = max(self.credit, int(msg.data))
+        if self._draining is not None:
+            self._check_drain()
+            return
         waiting = self._waiting_credit
         if (
             waiting is not None
@@ -605,11 +641,14 @@ class LockstepPlantDriver:
             self._next(waiting)
 
     def _on_sample(self, index: int, values: dict[str, Any]) -> None:
-        if not self.finished.done() and index == self.sample and self._waiting_credit is None:
+        if self._running() and index == self.sample and self._waiting_credit is None:
             self._advance(values, ())
 
+    def _running(self) -> bool:
+        return self._draining is None and not self.finished.done()
+
     def _check_timeout(self) -> None:
-        if self.finished.done():
+        if not self._running():
             return
         blocked = self._waiting_credit
         if blocked is not None:
@@ -634,7 +673,7 @@ class LockstepPlantDriver:
         self.collector.drain()
 
     def _on_tick(self) -> None:
-        if self.finished.done():
+        if not self._running():
             return
         counts = {
             topic: self.collector.arrivals.get(topic, 0) - self._last_counts.get(topic, 0)
@@ -677,7 +716,8 @@ class LockstepPlantDriver:
     def _finish(self) -> None:
         if self.finished.done():
             return
-        self.stats.finished_at = time.monotonic()
+        if not self.stats.finished_at:
+            self.stats.finished_at = time.monotonic()
         if self._tick_timer is not None:
             self._tick_timer.cancel()
         stats = self.stats

@@ -16,6 +16,11 @@ Parameters (all read-only, ``recorder`` node):
     subscribers starts after it.
 ``snapshot_delay_s`` (double, 0.5), ``qos_depth`` (integer, 1000), ``flush_period_s`` (double,
     1.0: close the pending MCAP chunk and flush the file this often; 0: only at the end).
+``credit_topic`` (string, ``''``), ``credit_every`` (integer, 10)
+    Publish the last sample written (``/clock`` messages - 1) as UInt64 on ``credit_topic``
+    every ``credit_every`` samples and every 0.1 s when it moved: the plant's flow control
+    (``lockstep.credit_topic``), which also holds the end of the run until the last sample is
+    written.
 
 Bag layout: ``<bag_path>/metadata.yaml`` (rosbag2 version 9, storage identifier ``mcap``) and
 ``<bag_path>/<name>.mcap``; messages are the raw CDR bytes received (``raw=True``), stamped with
@@ -77,7 +82,10 @@ class RecorderConfig:
     )
     credit_every: int = field(
         default=10,
-        metadata={'doc': 'publish the credit every this many samples', 'read_only': True},
+        metadata={
+            'doc': 'publish the credit every this many samples (and every 0.1 s when it moved)',
+            'read_only': True,
+        },
     )
 
     def __post_init__(self) -> None:
@@ -150,7 +158,19 @@ class RecorderNode(Node):
         self._snapshot_timer = self.create_timer(0.1, self._snapshot)
         if config.flush_period_s > 0:
             self.create_timer(config.flush_period_s, self.flush)
+        if self.credit_pub is not None:
+            # Between the every-credit_every messages too: the plant ends the run only once
+            # its last sample is written, whatever its index.
+            self._credited = 0
+            self.create_timer(0.1, self._publish_credit)
         self.get_logger().info(f'recording into {path}')
+
+    def _publish_credit(self) -> None:
+        """Publish the last sample written (``/clock`` messages - 1), once per new count."""
+        written = self.counts.get('/clock', 0)
+        if written > self._credited:
+            self._credited = written
+            self.credit_pub.publish(UInt64(data=written - 1))
 
     # -- topics -----------------------------------------------------------------------------
     def _qos_for(self, topic: str) -> QoSProfile:
@@ -183,7 +203,7 @@ class RecorderNode(Node):
                 self.writer.write(connection, time.time_ns(), data)
                 self.counts[topic] += 1
                 if clock and self.counts[topic] % self.config.credit_every == 0:
-                    self.credit_pub.publish(UInt64(data=self.counts[topic] - 1))
+                    self._publish_credit()
 
         self.subscriptions_.append(self.create_subscription(cls, topic, write, qos, raw=True))
 
