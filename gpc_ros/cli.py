@@ -15,6 +15,7 @@ from collections.abc import Sequence
 # (subcommand module, help) in the order shown by --help.
 _SUBCOMMANDS: tuple[str, ...] = (
     'gpc_ros.cli_analyze',
+    'gpc_ros.cli_bag',
     'gpc_ros.cli_identify',
     'gpc_ros.cli_param',
     'gpc_ros.cli_run',

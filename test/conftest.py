@@ -20,8 +20,10 @@ settings.load_profile('gpc_ros')
 
 _worker = os.environ.get('PYTEST_XDIST_WORKER', 'gw0')
 _WORKER_INDEX = int(_worker[2:]) if _worker.startswith('gw') and _worker[2:].isdigit() else 0
-# Domain ids 0..232 are valid; each xdist worker owns a disjoint block of 50.
-_domain_ids = itertools.count(20 + 50 * _WORKER_INDEX)
+# Domain ids 0..232 are valid; each xdist worker owns a disjoint block of 50 from
+# GPC_TEST_DOMAIN_BASE (default 20), so two test runs at once can be given disjoint blocks.
+_BASE = int(os.environ.get('GPC_TEST_DOMAIN_BASE', '20'))
+_domain_ids = itertools.count(_BASE + 50 * _WORKER_INDEX)
 
 
 @pytest.fixture
