@@ -51,4 +51,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    # Run as ``python -m gpc_ros.cli``: call the copy the subcommands import, so that their
+    # UsageError is the one caught.
+    from gpc_ros import cli  # noqa: PLW0406  (the module as the subcommands see it)
+
+    sys.exit(cli.main())

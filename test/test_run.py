@@ -18,8 +18,7 @@ from gpc_ros.bag_io import read_bag
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / 'test' / 'data' / 'process_a_gpc.yaml'
-# Not ``python -m gpc_ros.cli``: that imports the cli module twice (as __main__ too).
-GPC_ROS = [sys.executable, '-c', 'import sys; from gpc_ros.cli import main; sys.exit(main())']
+GPC_ROS = [sys.executable, '-m', 'gpc_ros']
 
 
 def gpc_ros_run(

@@ -1,0 +1,7 @@
+"""``python -m gpc_ros``: the ``gpc-ros`` command line."""
+
+import sys
+
+from gpc_ros.cli import main
+
+sys.exit(main())
