@@ -114,7 +114,15 @@ class ControllerNode(Node):
         if self.model_topic:
             inputs[self.model_topic] = Float64MultiArray
         realtime = self.timing.mode == 'realtime'
-        self.inputs = IndexedCollector(self, inputs, None if realtime else self._on_sample)
+        # model and setpoint carry their sample index through the publisher's ack (a restarted
+        # estimator or scenario, or a relay in between, stays aligned); y and u_applied come
+        # from the plant, which never restarts.
+        stamps = {'setpoint': 'scenario/done'}
+        if self.model_topic == 'model':
+            stamps['model'] = 'estimator/done'
+        self.inputs = IndexedCollector(
+            self, inputs, None if realtime else self._on_sample, stamps=stamps
+        )
         self.tick = 0
         self._seen: dict[str, int] = {}
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)

@@ -51,6 +51,7 @@ class EstimatorNode(Node):
             self,
             {'u_applied': Float64, 'y': Float64, 'setpoint': Float64},
             self._on_sample,
+            stamps={'setpoint': 'scenario/done'},  # a restarted scenario stays aligned
         )
 
     def _ready(self) -> None:

@@ -515,6 +515,8 @@ class LockstepPlantDriver:
         self._startup_timer = node.create_timer(0.02, self._try_start, clock=self._steady)
         self._tick_timer: Any = None
         self._last_warn = 0.0
+        self.extra_stats: dict[str, str] = {}
+        """Node-specific counters added to the final statistics (``/diagnostics``)."""
 
     # -- start-up ---------------------------------------------------------------------------
     def _missing_peers(self) -> list[str]:
@@ -702,10 +704,18 @@ class LockstepPlantDriver:
             self._last_warn = now
             self.node.get_logger().warning(msg)
 
-    def _report(self, level: bytes, msg: str, values: Mapping[str, str]) -> None:
+    def report(
+        self, level: bytes, msg: str, values: Mapping[str, str], *, name: str = 'lockstep'
+    ) -> None:
+        """Publish one status on ``/diagnostics`` (``'<node>: <name>'``, stamped now)."""
+        self._report(level, msg, values, name=name)
+
+    def _report(
+        self, level: bytes, msg: str, values: Mapping[str, str], *, name: str = 'lockstep'
+    ) -> None:
         status = DiagnosticStatus(
             level=level,
-            name=f'{self.node.get_fully_qualified_name()}: lockstep',
+            name=f'{self.node.get_fully_qualified_name()}: {name}',
             message=msg,
             values=[KeyValue(key=k, value=v) for k, v in values.items()],
         )
@@ -734,6 +744,7 @@ class LockstepPlantDriver:
                 'dropped_inputs': str(stats.dropped_inputs),
                 'ack_mismatches': str(stats.ack_mismatches),
                 'discarded': str(self.collector.discarded),
+                **self.extra_stats,
             },
         )
         self.node.get_logger().info(msg)
