@@ -14,7 +14,16 @@ import importlib
 from typing import Any
 
 # The ``bag`` subcommand modules, in the order shown by ``gpc-ros bag --help``.
-_BAG_COMMANDS: tuple[str, ...] = ()
+_BAG_COMMANDS: tuple[str, ...] = (
+    'gpc_ros.bag_info',
+    'gpc_ros.bag_report',
+    'gpc_ros.bag_plot',
+    'gpc_ros.bag_export',
+    'gpc_ros.bag_play',
+    'gpc_ros.bag_reestimate',
+    'gpc_ros.bag_compare',
+    'gpc_ros.bag_recover',
+)
 
 
 def register(subparsers: Any) -> None:
