@@ -16,6 +16,14 @@ run folder unless set, and a parent-death signal so none outlives the launcher. 
 node follows ``/clock`` (progress) and ``/diagnostics`` (the plant's final report). Stopping
 sends SIGINT to the nodes (the recorder last, so it receives everything in flight), then
 SIGTERM, then SIGKILL, each after a grace period, and runs ``fastdds shm clean`` after a kill.
+
+Across machines (``make_plan(..., nodes=...)``, ``gpc-ros run --nodes``) a launcher starts only
+some of the nodes; the generated params are the same on every machine, so the plant still waits
+for every node of the stack (``lockstep.wait_for_nodes``) and the recorder still takes its
+snapshot of all of them. Each side ends at the plant's final report on ``/diagnostics``; a side
+without the plant also ends, with a failure, when the plant leaves the graph without one. The
+standard discovery settings pass through to every node: ``ROS_DOMAIN_ID`` (``--domain-id``),
+``ROS_AUTOMATIC_DISCOVERY_RANGE`` and ``ROS_STATIC_PEERS``.
 """
 
 from __future__ import annotations
@@ -43,6 +51,9 @@ NODE_NAMES = ('plant', 'estimator', 'controller', 'supervisor', 'scenario')
 
 RECORDER = 'recorder'
 MONITOR = 'gpc_run_monitor'
+"""The monitor node's name; each launcher adds its pid (two machines each run one)."""
+DISCOVERY_RANGES = ('OFF', 'LOCALHOST', 'SUBNET', 'SYSTEM_DEFAULT')
+"""Values of ``ROS_AUTOMATIC_DISCOVERY_RANGE`` that rcl accepts."""
 DOMAIN_RANGE = (100, 200)
 """``--domain-id free`` picks from this range (inclusive)."""
 
@@ -81,17 +92,33 @@ def _try_lock(domain_id: int) -> DomainLease | None:
     return DomainLease(domain_id, handle)
 
 
-def lease_domain(requested: str | int) -> DomainLease:
+def lease_domain(requested: str | int | None, *, partial: bool = False) -> DomainLease:
     """``'free'``: a random id in :data:`DOMAIN_RANGE` no other ``gpc-ros run`` holds; an int
-    (or its text) is used as given (0..232), and locked too when it is free."""
+    (or its text) is used as given (0..232), and locked too when it is free.
+
+    ``None`` (no ``--domain-id``): ``ROS_DOMAIN_ID`` when it is set, else ``'free'``; but a
+    ``partial`` run (some nodes run elsewhere) must meet them on a domain both sides know, so
+    there it is a :class:`ValueError`.
+    """
+    setting = '--domain-id'
+    if requested is None:
+        requested = os.environ.get('ROS_DOMAIN_ID', '').strip() or None
+        setting = 'ROS_DOMAIN_ID'
+        if requested is None and partial:
+            msg = (
+                '--domain-id: a run with --nodes meets the other nodes on a domain id every '
+                'machine uses: give --domain-id N (or set ROS_DOMAIN_ID) on each'
+            )
+            raise ValueError(msg)
+        requested = requested or 'free'
     if str(requested) != 'free':
         try:
             domain = int(requested)
         except ValueError:
-            msg = f"--domain-id: expected 0..232 or 'free', got {requested!r}"
+            msg = f"{setting}: expected 0..232 or 'free', got {requested!r}"
             raise ValueError(msg) from None
         if not 0 <= domain <= 232:
-            msg = f'--domain-id: must be in 0..232, got {domain}'
+            msg = f'{setting}: must be in 0..232, got {domain}'
             raise ValueError(msg)
         return _try_lock(domain) or DomainLease(domain)
     candidates = list(range(DOMAIN_RANGE[0], DOMAIN_RANGE[1] + 1))
@@ -104,12 +131,28 @@ def lease_domain(requested: str | int) -> DomainLease:
     raise LaunchError(msg)
 
 
-def ros_environment(domain_id: int, log_dir: Path) -> dict[str, str]:
-    """The environment of the run: inherited, plus domain id, loopback discovery, log dir."""
-    env = dict(os.environ)
+def ros_environment(
+    domain_id: int, log_dir: Path, base: Mapping[str, str] | None = None
+) -> dict[str, str]:
+    """The environment of the run: ``base`` (default ``os.environ``) plus the domain id, the
+    log dir (unless set) and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless the caller set
+    a range (an empty value counts as unset: rcl would read it as SUBNET, multicast).
+    ``ROS_STATIC_PEERS`` passes through. A range rcl does not know is an error (rcl would only
+    warn and fall back to LOCALHOST)."""
+    env = dict(os.environ if base is None else base)
     env['ROS_DOMAIN_ID'] = str(domain_id)
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    env.setdefault('ROS_LOG_DIR', str(log_dir))
+    discovery = env.get('ROS_AUTOMATIC_DISCOVERY_RANGE', '').strip()
+    if not discovery:
+        discovery = 'LOCALHOST'
+    if discovery not in DISCOVERY_RANGES:
+        msg = (
+            f'ROS_AUTOMATIC_DISCOVERY_RANGE: expected one of {", ".join(DISCOVERY_RANGES)}, '
+            f'got {discovery!r}'
+        )
+        raise ValueError(msg)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = discovery
+    if not env.get('ROS_LOG_DIR'):
+        env['ROS_LOG_DIR'] = str(log_dir)
     env['PYTHONUNBUFFERED'] = '1'
     return env
 
@@ -141,6 +184,25 @@ class RunPlan:
     sample_time_s: float
     overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     realtime: bool = False
+    local: tuple[str, ...] | None = None
+    """The nodes this launcher starts (the recorder is one of them); None: all of them. The
+    others run elsewhere (another machine) with the same scenario and run params."""
+
+    @property
+    def started(self) -> tuple[str, ...]:
+        """The nodes started here, the recorder first."""
+        every = (RECORDER, *self.nodes)
+        return every if self.local is None else tuple(n for n in every if n in self.local)
+
+    @property
+    def records(self) -> bool:
+        """True when the recorder runs here: this side has the bag (and the results)."""
+        return RECORDER in self.started
+
+    @property
+    def partial(self) -> bool:
+        """True when some nodes of the stack run elsewhere."""
+        return len(self.started) < len(self.nodes) + 1
 
     def run_params(self, existing: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
         """The generated params document (node-name keys) added after the scenario file."""
@@ -175,19 +237,26 @@ def make_plan(
     bag_path: Path,
     overrides: Mapping[str, Mapping[str, Any]] | None = None,
     realtime: bool = False,
+    nodes: str | Sequence[str] | None = None,
 ) -> RunPlan:
     """The :class:`RunPlan` of a stack: its nodes, and the lock-step handshake of
     :func:`gpc_ros.stack.handshake_parameters` (what the plant waits for each sample, when each
     responder may start, the recorder's credit) under the caller's ``overrides``. Without the
-    handshake a launched run is not deterministic."""
+    handshake a launched run is not deterministic.
+
+    ``nodes`` (names, or their comma-separated text, ``'plant,recorder'``) starts only those
+    (:func:`select_nodes`); the handshake still names every node of the stack, so the plant
+    waits for the ones started elsewhere.
+    """
     from gpc_ros.stack import handshake_parameters
 
-    nodes = tuple(
+    every = tuple(
         name
         for name in NODE_NAMES
         if not (name == 'estimator' and stack.estimator is None)
         and not (name == 'supervisor' and stack.supervisor is None)
     )
+    local = select_nodes((RECORDER, *every), nodes)
     merged = handshake_parameters(stack, recorder=True)
     if realtime:
         # The controller on its own wall-clock timer, one tick per plant sample.
@@ -201,14 +270,42 @@ def make_plan(
         merged.setdefault(node, {}).update(values)
     return RunPlan(
         scenario_file=scenario_file,
-        nodes=nodes,
+        nodes=every,
         bag_path=bag_path,
         topics=tuple(stack.topics),
         n_samples=stack.schedule.n_samples,
         sample_time_s=stack.sample_time_s,
         overrides=merged,
         realtime=realtime,
+        local=local,
     )
+
+
+def select_nodes(
+    available: Sequence[str], requested: str | Sequence[str] | None
+) -> tuple[str, ...] | None:
+    """The nodes to start of ``available`` (None: all).
+
+    ``requested`` is a sequence of node names or their comma-separated text; an empty entry,
+    a name that is not a node of the scenario, or nothing at all is a :class:`ValueError`
+    naming ``--nodes`` and the value.
+    """
+    if requested is None:
+        return None
+    text = requested if isinstance(requested, str) else ','.join(requested)
+    names = [part.strip() for part in text.split(',')]
+    if not text.strip() or any(not name for name in names):
+        msg = f'--nodes: expected comma-separated node names, got {text!r}'
+        raise ValueError(msg)
+    unknown = [name for name in names if name not in available]
+    if unknown:
+        msg = (
+            f'--nodes: {", ".join(repr(n) for n in unknown)} is not a node of this scenario '
+            f'(its nodes: {", ".join(available)})'
+        )
+        raise ValueError(msg)
+    chosen = tuple(name for name in available if name in names)
+    return None if len(chosen) == len(available) else chosen
 
 
 class _QuotedDumper(yaml.SafeDumper):
@@ -239,11 +336,12 @@ def _nest(values: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def node_commands(plan: RunPlan, run_file: Path) -> list[tuple[str, list[str]]]:
-    """``(name, argv)`` of every process, the recorder first."""
+    """``(name, argv)`` of every process started here (:attr:`RunPlan.started`), the recorder
+    first."""
     files = ['--params-file', str(plan.scenario_file), '--params-file', str(run_file)]
     return [
         (name, [sys.executable, '-m', f'gpc_ros.nodes.{name}_node', '--ros-args', *files])
-        for name in (RECORDER, *plan.nodes)
+        for name in plan.started
     ]
 
 
@@ -282,7 +380,7 @@ class Monitor:
         )
         self.progress = Progress()
         self.lock = threading.Lock()
-        self.node = Node(MONITOR)
+        self.node = Node(f'{MONITOR}_{os.getpid()}')
         # Best effort: the monitor never slows the lock-step loop down.
         best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
         self.node.create_subscription(Clock, '/clock', self._on_clock, best_effort)
@@ -460,13 +558,13 @@ ProgressCallback = Callable[[float], None]
 
 
 def _node_classes(nodes: Sequence[str]) -> list[type]:
-    """The node class of each node module, the recorder first."""
+    """The node class of each node module, in the order given."""
     import importlib
 
     from rclpy.node import Node
 
     out = []
-    for name in (RECORDER, *nodes):
+    for name in nodes:
         module = importlib.import_module(f'gpc_ros.nodes.{name}_node')
         classes = [
             obj
@@ -509,7 +607,8 @@ def run_stack(
     on_progress
         Called with the simulated time (s) while the run goes on.
     startup_timeout_s
-        Give up when sample 0 has not appeared after this long.
+        Give up when sample 0 has not appeared after this long (the plant side's own limit is
+        the plant's ``lockstep.startup_timeout_s``).
     linger_s
         After the plant's final report, let in-flight messages reach the recorder this long.
     observe
@@ -523,11 +622,12 @@ def run_stack(
     log_dir.mkdir(parents=True, exist_ok=True)
     env = ros_environment(domain_id, log_dir)
     for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR'):
-        os.environ.setdefault(key, env[key])  # the monitor in this process, too
+        os.environ[key] = env[key]  # the monitor in this process, too
     run_file = work_dir / 'run_params.yaml'
     existing = load_params_file(plan.scenario_file)
     run_file.write_text(params_yaml(plan.run_params(existing)))
-    plan.bag_path.parent.mkdir(parents=True, exist_ok=True)
+    if plan.records:
+        plan.bag_path.parent.mkdir(parents=True, exist_ok=True)
 
     processes: list[NodeProcess] = []
     hosted: list[Any] = []
@@ -547,7 +647,7 @@ def run_stack(
             observe(monitor.node)
         if single_process:
             try:
-                for cls in _node_classes(plan.nodes):
+                for cls in _node_classes(plan.started):
                     node = cls()
                     hosted.append(node)
                     executor.add_node(node)
@@ -600,6 +700,7 @@ def _watch(  # noqa: PLR0917  (a private helper of run_stack)
     startup_timeout_s: float,
 ) -> None:
     started = time.monotonic()
+    plant = _PlantPresence(monitor.node) if 'plant' not in plan.started else None
     while True:
         progress = monitor.snapshot()
         if on_progress is not None:
@@ -615,9 +716,51 @@ def _watch(  # noqa: PLR0917  (a private helper of run_stack)
             failures.append(f'executor stopped: {spinner.error!r}')
         if progress.errors:
             failures.extend(progress.errors)
+        if plant is not None and plant.gone():
+            failures.append(
+                f'plant: left the ROS graph before its final report (not seen for '
+                f'{PLANT_GONE_S:.0f} s: stopped on its machine, or the network between is down)'
+            )
         if failures:
             return
         if progress.first_sample_at is None and time.monotonic() - started > startup_timeout_s:
-            failures.append(f'no sample after {startup_timeout_s:.0f} s')
+            hint = ''
+            if plant is not None:
+                hint = (
+                    ' from the plant running elsewhere (is it started, on the same '
+                    'ROS_DOMAIN_ID, and reachable: ROS_STATIC_PEERS or '
+                    'ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET?)'
+                )
+            failures.append(f'no sample after {startup_timeout_s:.0f} s{hint}')
             return
         time.sleep(0.05)
+
+
+PLANT_GONE_S = 3.0
+"""A side without the plant fails when the plant, once seen, is out of the graph this long."""
+
+
+class _PlantPresence:
+    """Whether the ``/plant`` node, once seen in the graph, has left it (polled every 0.5 s).
+
+    A link that is down for less than the DDS lease (Fast DDS: 20 s) keeps the plant in the
+    graph; a plant that stops (Ctrl-C on its machine) leaves it at once.
+    """
+
+    def __init__(self, node: Any) -> None:
+        self.node = node
+        self.seen_at: float | None = None
+        self._next_look = 0.0
+
+    def gone(self) -> bool:
+        now = time.monotonic()
+        if now < self._next_look:
+            return False
+        self._next_look = now + 0.5
+        names = {
+            ns.rstrip('/') + '/' + name for name, ns in self.node.get_node_names_and_namespaces()
+        }
+        if '/plant' in names:
+            self.seen_at = now
+            return False
+        return self.seen_at is not None and now - self.seen_at > PLANT_GONE_S
