@@ -74,8 +74,15 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument(
         '--domain-id',
-        default='free',
-        help="ROS_DOMAIN_ID, or 'free' (default): one no other gpc-ros run uses",
+        default=None,
+        help="ROS_DOMAIN_ID, or 'free': one no other gpc-ros run uses (default: the "
+        "environment's ROS_DOMAIN_ID if set, else 'free')",
+    )
+    parser.add_argument(
+        '--nodes',
+        metavar='NAME,...',
+        help='start only these nodes (e.g. plant,recorder); the others run on another machine '
+        '(same scenario and --domain-id); the side with the recorder prints the results',
     )
     parser.add_argument(
         '--duration', type=float, metavar='SECONDS', help='override the scenario duration_s'
@@ -266,10 +273,16 @@ def run(args: argparse.Namespace) -> int:
     n_samples = stack.schedule.n_samples
     ts = stack.sample_time_s
     if args.in_process:
+        if args.nodes is not None:
+            msg = '--nodes: not with --in-process (the in-process loop has no nodes)'
+            raise UsageError(msg)
         code = _run_in_process(stack, params, bag)
         first_sample = None
     else:
         code, first_sample = _run_stack(args, stack, scenario_file, bag, overrides, n_samples, ts)
+        if args.nodes is not None and 'recorder' not in args.nodes.replace(' ', '').split(','):
+            print(f'gpc-ros run: {args.nodes} done (the bag and results are on the recorder side)')
+            return code
     if not bag.exists():
         print('gpc-ros run: no bag was written', file=sys.stderr)
         return code or 1
@@ -315,9 +328,9 @@ def _run_stack(  # noqa: PLR0917  (a private helper of run)
         raise UsageError(msg) from None
     plan = launcher.make_plan(
         stack, scenario_file=scenario_file, bag_path=bag.resolve(), overrides=overrides,
-        realtime=args.realtime,
+        realtime=args.realtime, nodes=args.nodes,
     )  # fmt: skip
-    lease = launcher.lease_domain(args.domain_id)
+    lease = launcher.lease_domain(args.domain_id, partial=plan.partial)
     work_dir = Path(tempfile.mkdtemp(prefix='gpc_ros_run_'))
     try:
         with progress_bar(n_samples * ts, quiet=args.quiet) as update:
