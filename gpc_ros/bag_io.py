@@ -47,6 +47,11 @@ IntArray = npt.NDArray[np.int64]
 
 CLOCK = '/clock'
 SNAPSHOT_TOPIC = '/gpc/param_snapshot'
+SNAPSHOT_END_TOPIC = '/gpc/param_snapshot_end'
+RUN_INFO_TOPIC = '/gpc/run_info'
+PARAMETER_EVENTS = '/parameter_events'
+META_TOPICS = (SNAPSHOT_TOPIC, SNAPSHOT_END_TOPIC, RUN_INFO_TOPIC)
+"""Topics every read includes: the parameter snapshots (start, end) and the run info."""
 FLOAT64 = 'std_msgs/msg/Float64'
 MULTI_ARRAY = 'std_msgs/msg/Float64MultiArray'
 STRING = 'std_msgs/msg/String'
@@ -73,6 +78,7 @@ RECORD_TOPICS: dict[str, str] = {
     '/supervisor/decision': STRING,
     **dict.fromkeys(ACK_TOPICS, UINT64),
     SNAPSHOT_TOPIC: STRING,
+    RUN_INFO_TOPIC: STRING,
 }
 """Topic -> type of what :func:`write_record` can write: the node stack's topics that the
 in-process record has data for (not ``estimator/health``, ``controller/diagnostics``,
@@ -135,6 +141,14 @@ class BagData:
     clock_s: FloatArray
     sample_time_s: float
     params: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """``{node: {dotted name: value}}`` at the start (``/gpc/param_snapshot``)."""
+    params_end: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """The same at the end of the run (``/gpc/param_snapshot_end``; empty if not recorded)."""
+    run_info: dict[str, Any] = field(default_factory=dict)
+    """``/gpc/run_info`` (package version, scenario file name and text, ...) merged over the
+    ``custom_data`` of metadata.yaml."""
+    available: dict[str, str] = field(default_factory=dict)
+    """Topic -> type of every topic in the bag, read or not (``topics=`` reads a subset)."""
 
     @property
     def n_samples(self) -> int:
@@ -187,6 +201,18 @@ def _reader_paths(path: Path) -> list[Path]:
     return [path]
 
 
+def reader_paths(path: Path) -> list[Path]:
+    """What to open with AnyReader: the bag directory, or its one .mcap without metadata.yaml.
+
+    Raises
+    ------
+    BagError
+        The path is missing, not a directory or ``.mcap`` file, or a directory without
+        metadata.yaml and not exactly one ``.mcap`` file.
+    """
+    return _reader_paths(path)
+
+
 def _float64(raw: bytes | memoryview) -> float | None:
     data = bytes(raw)
     if len(data) == 12 and data[:4] == _CDR_LE:
@@ -227,11 +253,18 @@ def _flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
     return flat
 
 
+def _yaml_or_none(text: str) -> Any:
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return None
+
+
 def parse_snapshots(texts: Iterable[str]) -> dict[str, dict[str, Any]]:
     """``/gpc/param_snapshot`` texts -> ``{node: {dotted name: value}}`` (later ones win)."""
     params: dict[str, dict[str, Any]] = {}
     for text in texts:
-        document = yaml.safe_load(text)
+        document = _yaml_or_none(text)
         if not isinstance(document, Mapping):
             continue
         for node, body in document.items():
@@ -264,7 +297,7 @@ def read_bag(
         The path is missing or not a bag, or rosbags cannot open it.
     """
     bag_path = Path(path)
-    wanted = None if topics is None else {_absolute(t) for t in topics} | {CLOCK, SNAPSHOT_TOPIC}
+    wanted = None if topics is None else {_absolute(t) for t in topics} | {CLOCK, *META_TOPICS}
     stamps: dict[str, list[int]] = {}
     raw_values: dict[str, list[Any]] = {}
     types: dict[str, str] = {}
@@ -273,6 +306,7 @@ def read_bag(
         with AnyReader(
             _reader_paths(bag_path), default_typestore=get_typestore(Stores.ROS2_JAZZY)
         ) as reader:
+            available = {c.topic: c.msgtype for c in reader.connections}
             connections = [c for c in reader.connections if wanted is None or c.topic in wanted]
             for c in connections:
                 types[c.topic] = c.msgtype
@@ -302,12 +336,20 @@ def read_bag(
         raise
     except Exception as exc:  # rosbags raises its own error types for damaged or foreign files
         msg = f'bag {bag_path}: cannot read ({type(exc).__name__}: {exc})'
+        if bag_path.is_dir() and not (bag_path / 'metadata.yaml').exists():
+            msg += f'; no metadata.yaml: was its recorder killed? try gpc-ros bag recover {path}'
         raise BagError(msg) from exc
 
     clock_s = np.asarray(raw_values.get(CLOCK, []), dtype=float)
     clock_stamps = np.asarray(stamps.get(CLOCK, []), dtype=np.int64)
     n_clock = clock_s.size
     params = parse_snapshots(raw_values.get(SNAPSHOT_TOPIC, []))
+    params_end = parse_snapshots(raw_values.get(SNAPSHOT_END_TOPIC, []))
+    run_info = _custom_data(bag_path)
+    for text in raw_values.get(RUN_INFO_TOPIC, []):
+        document = _yaml_or_none(text)
+        if isinstance(document, Mapping):
+            run_info.update({str(k): v for k, v in document.items()})
     series: dict[str, TopicSeries] = {}
     for topic, msgtype in types.items():
         topic_stamps = np.asarray(stamps[topic], dtype=np.int64)
@@ -333,7 +375,31 @@ def read_bag(
         series[topic] = TopicSeries(
             topic, msgtype, topic_stamps, samples, values, part_columns(topic_parts), topic_parts
         )
-    return BagData(bag_path, series, clock_s, _sample_time(clock_s, params), params)
+    return BagData(
+        bag_path,
+        series,
+        clock_s,
+        _sample_time(clock_s, params),
+        params,
+        params_end,
+        run_info,
+        dict(sorted(available.items())),
+    )
+
+
+def _custom_data(path: Path) -> dict[str, Any]:
+    """The ``custom_data`` of a bag directory's metadata.yaml (empty without one)."""
+    meta = path / 'metadata.yaml'
+    if not meta.is_file():
+        return {}
+    try:
+        document = yaml.safe_load(meta.read_text(encoding='utf-8'))
+        custom = document['rosbag2_bagfile_information'].get('custom_data') or {}
+    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError):
+        return {}
+    if not isinstance(custom, Mapping):
+        return {}
+    return {str(k).removeprefix('gpc_ros.'): v for k, v in custom.items()}
 
 
 def _sample_time(clock_s: FloatArray, params: Mapping[str, Mapping[str, Any]]) -> float:
@@ -348,6 +414,51 @@ def _sample_time(clock_s: FloatArray, params: Mapping[str, Mapping[str, Any]]) -
 
 
 # -- writing --------------------------------------------------------------------------------
+CUSTOM_DATA_KEYS = ('package', 'package_version', 'source', 'scenario_file')
+"""The run-info entries also stored in metadata.yaml's ``custom_data`` (short strings)."""
+
+
+def run_info_document(
+    *, source: str, scenario_file: str | Path | None = None, scenario_text: str | None = None
+) -> dict[str, Any]:
+    """What a bag records about its run (``/gpc/run_info``, YAML).
+
+    Parameters
+    ----------
+    source
+        Who wrote the bag: ``recorder`` (the node stack) or ``in-process``.
+    scenario_file
+        The scenario's params file (its name and, unless ``scenario_text`` is given, its text
+        are stored).
+    scenario_text
+        The params file's text, if already read.
+    """
+    from gpc_ros import __version__  # noqa: PLC0415
+
+    info: dict[str, Any] = {
+        'package': 'gpc_ros',
+        'package_version': __version__,
+        'source': source,
+        'created': time.strftime('%Y-%m-%dT%H:%M:%S%z'),
+    }
+    if scenario_file is not None:
+        path = Path(scenario_file)
+        info['scenario_file'] = str(path)
+        if scenario_text is None:
+            try:
+                scenario_text = path.read_text(encoding='utf-8')
+            except OSError as exc:
+                scenario_text = f'(not readable: {exc})'
+    if scenario_text is not None:
+        info['scenario'] = scenario_text
+    return info
+
+
+def custom_data(info: Mapping[str, Any]) -> dict[str, str]:
+    """The :data:`CUSTOM_DATA_KEYS` entries of a run-info document, as strings."""
+    return {f'gpc_ros.{k}': str(info[k]) for k in CUSTOM_DATA_KEYS if k in info}
+
+
 def params_document(node_name: str, values: Mapping[str, Any]) -> dict[str, Any]:
     """``{'/node': {'ros__parameters': {...}}}`` with dotted names nested (a params file).
 
@@ -395,6 +506,7 @@ def write_record(
     initial: PlantSample | None = None,
     topics: Collection[str] | None = None,
     start_ns: int | None = None,
+    run_info: Mapping[str, Any] | None = None,
 ) -> Path:
     """Write an in-process record as a rosbag2 v9 MCAP bag in the node stack's layout.
 
@@ -415,6 +527,9 @@ def write_record(
         :data:`RECORD_TOPICS` the record has data for.
     start_ns
         Log stamp of sample 0 (default: now).
+    run_info
+        The ``/gpc/run_info`` document (default :func:`run_info_document` with source
+        ``in-process``); its short entries also go to metadata.yaml's ``custom_data``.
 
     Returns
     -------
@@ -430,7 +545,7 @@ def write_record(
     base = time.time_ns() if start_ns is None else int(start_ns)
     n = int(record.y.size)
     wanted = set(RECORD_TOPICS) if topics is None else {_absolute(t) for t in topics}
-    wanted |= {CLOCK, SNAPSHOT_TOPIC}
+    wanted |= {CLOCK, SNAPSHOT_TOPIC, RUN_INFO_TOPIC}
     names = list(record.signals)
     # What the plant publishes at t is the sample it holds: signals of step t - 1.
     first_signals = dict(initial.signals) if initial is not None else {}
@@ -441,7 +556,10 @@ def write_record(
     u_applied = [initial.u_applied if initial is not None else math.nan]
     u_applied += [float(v) for v in record.u_applied[: n - 1]]
     tuning = {int(str(entry['sample'])): entry for entry in record.tuning}
+    info = dict(run_info) if run_info is not None else run_info_document(source='in-process')
     writer = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP)
+    for key, value in custom_data(info).items():
+        writer.set_custom_data(key, value)
     writer.open()
     try:
         conns: dict[str, Any] = {}
@@ -462,6 +580,7 @@ def write_record(
             if topic in wanted:
                 writer.write(conn(topic), stamp, _CDR_LE + struct.pack('<d', value))
 
+        put(RUN_INFO_TOPIC, base, types[STRING](data=yaml.safe_dump(info, sort_keys=False)))
         for node, values in (params or {}).items():
             if node.startswith('/**'):
                 continue

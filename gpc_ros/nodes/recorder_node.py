@@ -16,6 +16,9 @@ Parameters (all read-only, ``recorder`` node):
     subscribers starts after it.
 ``snapshot_delay_s`` (double, 0.5), ``qos_depth`` (integer, 1000), ``flush_period_s`` (double,
     1.0: close the pending MCAP chunk and flush the file this often; 0: only at the end).
+``scenario_file`` (string, ``''``)
+    The scenario's params file, stored by name and text in ``/gpc/run_info``; empty: the first
+    ``--params-file`` of the recorder's own command line, if any.
 ``credit_topic`` (string, ``''``), ``credit_every`` (integer, 10)
     Publish the last sample written (``/clock`` messages - 1) as UInt64 on ``credit_topic``
     every ``credit_every`` samples and every 0.1 s when it moved: the plant's flow control
@@ -26,7 +29,13 @@ Bag layout: ``<bag_path>/metadata.yaml`` (rosbag2 version 9, storage identifier 
 ``<bag_path>/<name>.mcap``; messages are the raw CDR bytes received (``raw=True``), stamped with
 the wall-clock receive time in ns. ``/gpc/param_snapshot`` (std_msgs/String) holds one message
 per snapshot node: the YAML of ``{'/node': {'ros__parameters': {...}}}``, loadable as a params
-file; later changes are on ``/parameter_events``. SIGINT and SIGTERM close the bag cleanly.
+file; later changes are on ``/parameter_events``. ``/gpc/param_snapshot_end`` holds the same
+documents at the end (written when the bag is closed: each start snapshot with every later
+``/parameter_events`` change of that node applied, so it needs no service call to a node that
+may be stopping too). ``/gpc/run_info`` (std_msgs/String, YAML) holds the package version, the
+scenario file's name and text and the recorder's parameters; the short entries are also in
+metadata.yaml's ``custom_data`` (``gpc_ros.package_version``, ...). SIGINT and SIGTERM close the
+bag cleanly.
 """
 
 from __future__ import annotations
@@ -39,22 +48,30 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import yaml
 from rclpy.node import Node
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.task import Future
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 from std_msgs.msg import String, UInt64
 
+from gpc_ros.bag_io import (
+    RUN_INFO_TOPIC,
+    SNAPSHOT_END_TOPIC,
+    SNAPSHOT_TOPIC,
+    custom_data,
+    run_info_document,
+)
 from gpc_ros.nodes.common import run_node
 from gpc_ros.nodes.lockstep import lockstep_qos
 from gpc_ros.nodes.param_tools import params_yaml, to_python
 from gpc_ros.nodes.params import ConfigParameters
 
-SNAPSHOT_TOPIC = '/gpc/param_snapshot'
 PARAMETER_EVENTS = '/parameter_events'
+PARAMETER_EVENT_TYPE = 'rcl_interfaces/msg/ParameterEvent'
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,6 +89,13 @@ class RecorderConfig:
     snapshot_delay_s: float = field(default=0.5, metadata={'read_only': True})
     qos_depth: int = field(default=1000, metadata={'read_only': True, 'range': (1, 100000)})
     flush_period_s: float = field(default=1.0, metadata={'read_only': True})
+    scenario_file: str = field(
+        default='',
+        metadata={
+            'doc': "scenario params file stored in /gpc/run_info ('': the first --params-file)",
+            'read_only': True,
+        },
+    )
     credit_topic: str = field(
         default='',
         metadata={
@@ -93,6 +117,22 @@ class RecorderConfig:
             if not getattr(self, name) >= 0.0:
                 msg = f'{name}: must be >= 0, got {getattr(self, name)!r}'
                 raise ValueError(msg)
+
+
+def params_files(argv: Sequence[str]) -> list[str]:
+    """The ``--params-file`` arguments after ``--ros-args`` in a command line."""
+    if '--ros-args' not in argv:
+        return []
+    rest = list(argv[list(argv).index('--ros-args') + 1 :])
+    return [rest[i + 1] for i, arg in enumerate(rest[:-1]) if arg == '--params-file']
+
+
+def apply_parameter_event(values: dict[str, Any], event: Any) -> None:
+    """Apply one ``rcl_interfaces/ParameterEvent`` (new, changed, deleted) to ``values``."""
+    for parameter in (*event.new_parameters, *event.changed_parameters):
+        values[parameter.name] = to_python(parameter.value)
+    for parameter in event.deleted_parameters:
+        values.pop(parameter.name, None)
 
 
 def message_class(msgtype: str) -> Any:
@@ -117,12 +157,31 @@ class RecorderNode(Node):
             msg = f'bag path {path} exists already; not overwriting (choose a new bag_path)'
             raise FileExistsError(msg)
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
+        files = params_files(sys.argv)
+        scenario = config.scenario_file or (files[0] if files else None)
+        self.run_info = run_info_document(source='recorder', scenario_file=scenario)
+        self.run_info['params_files'] = files
+        self.run_info['recorder'] = {
+            'topics': list(config.topics),
+            'flush_period_s': config.flush_period_s,
+            'qos_depth': config.qos_depth,
+        }
         writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        for key, value in custom_data(self.run_info).items():
+            writer.set_custom_data(key, value)
         writer.open()
         self.writer: Writer | None = writer
         self.connections: dict[str, Any] = {}
         self.counts: dict[str, int] = {}
+        # Each snapshot node's parameters as they stand now: the start snapshot, then every
+        # /parameter_events change of that node (the end snapshot).
+        self.live_params: dict[str, dict[str, Any]] = {}
         try:
+            info = writer.add_connection(
+                RUN_INFO_TOPIC, 'std_msgs/msg/String', typestore=self.typestore
+            )
+            text = yaml.safe_dump(self.run_info, sort_keys=False)
+            writer.write(info, time.time_ns(), serialize_message(String(data=text)))
             self._start(config, path, writer)
         except BaseException:
             # A SIGINT while the node is still being built: leave a complete, readable bag.
@@ -141,11 +200,12 @@ class RecorderNode(Node):
             name, _, msgtype = entry.partition(':')
             self.pending[self.resolve_topic_name(name)] = msgtype or None
         self.pending.pop(PARAMETER_EVENTS, None)
-        self._subscribe(
-            PARAMETER_EVENTS, 'rcl_interfaces/msg/ParameterEvent', QoSProfile(depth=1000)
-        )
+        self._subscribe(PARAMETER_EVENTS, PARAMETER_EVENT_TYPE, QoSProfile(depth=1000))
         self.snapshot_conn = writer.add_connection(
             SNAPSHOT_TOPIC, 'std_msgs/msg/String', typestore=self.typestore
+        )
+        self.snapshot_end_conn = writer.add_connection(
+            SNAPSHOT_END_TOPIC, 'std_msgs/msg/String', typestore=self.typestore
         )
         self.snapshots: dict[str, str] = {}
         self._param_clients: dict[str, AsyncParameterClient] = {}
@@ -197,6 +257,7 @@ class RecorderNode(Node):
         self.counts[topic] = 0
 
         clock = topic == '/clock' and self.credit_pub is not None
+        events = topic == PARAMETER_EVENTS
 
         def write(data: bytes) -> None:
             if self.writer is not None:
@@ -204,8 +265,17 @@ class RecorderNode(Node):
                 self.counts[topic] += 1
                 if clock and self.counts[topic] % self.config.credit_every == 0:
                     self._publish_credit()
+                if events:
+                    self._track(data, cls)
 
         self.subscriptions_.append(self.create_subscription(cls, topic, write, qos, raw=True))
+
+    def _track(self, data: bytes, cls: Any) -> None:
+        """Apply a parameter event to the live parameters of a snapshot node."""
+        event = deserialize_message(data, cls)
+        values = self.live_params.get(event.node)
+        if values is not None:
+            apply_parameter_event(values, event)
 
     def _discover(self) -> None:
         if not self.pending:
@@ -265,6 +335,7 @@ class RecorderNode(Node):
             values = {n: to_python(v) for n, v in zip(names, future.result().values, strict=True)}
             text = params_yaml(name, values)
             self.snapshots[name] = text
+            self.live_params[name] = dict(values)
             if self.writer is not None:
                 data = serialize_message(String(data=text))
                 self.writer.write(self.snapshot_conn, time.time_ns(), data)
@@ -287,9 +358,18 @@ class RecorderNode(Node):
         storage.close_chunk()
         storage.bio.flush()
 
+    def write_end_snapshots(self) -> None:
+        """One ``/gpc/param_snapshot_end`` message per node snapshotted at the start."""
+        if self.writer is None or not hasattr(self, 'snapshot_end_conn'):
+            return
+        for name in sorted(self.live_params):
+            data = serialize_message(String(data=params_yaml(name, self.live_params[name])))
+            self.writer.write(self.snapshot_end_conn, time.time_ns(), data)
+
     def close(self) -> None:
-        """Write the summary and metadata.yaml; safe to call twice."""
+        """Write the end snapshots, the summary and metadata.yaml; safe to call twice."""
         if self.writer is not None:
+            self.write_end_snapshots()
             writer, self.writer = self.writer, None
             writer.close()
             total = sum(self.counts.values())
