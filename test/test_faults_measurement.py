@@ -1,0 +1,207 @@
+"""Measurement faults in-process: NaN, inf, absurd values, spikes, a frozen sensor and
+out-of-range thermocouple readings on the stirred tank heater under self-tuning GPC with the
+performance supervisor (the demo scenario).
+
+The faults are injected and screened by the plant node's own classes
+(:class:`gpc_ros.nodes.plant_node.SensorFaultInjector`, :class:`MeasurementGuard`) through
+:class:`gpc_ros.supervisor.ScreenedPlant`, in the loop of :func:`gpc_ros.stack.run_in_process`.
+Each test asserts what the loop does at the faulted samples: the controller holds u, the
+estimator does not move theta and reports the update as not accepted, the supervisor does not
+retune, and the rejection is recorded (``y_rejected``, the screen's reasons).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+
+from gpc_ros.contracts import PlantSample
+from gpc_ros.nodes.plant_node import (
+    MeasurementGuard,
+    ScreenConfig,
+    SensorFault,
+    SensorFaultInjector,
+)
+from gpc_ros.simulator import Record
+from gpc_ros.stack import StackLoop, build_stack, load_params_file
+from gpc_ros.supervisor import ScreenedPlant
+
+PARAMS = Path(__file__).resolve().parents[1] / 'params'
+SAMPLES = 260
+SPAN = ScreenConfig(enabled=True, max_rate=6.0, frozen_samples=5, y_min=22.0, y_max=54.0)
+
+
+class FaultyPlant:
+    """A plant whose readings get the faults of ``faults`` (sample of the first corrupted
+    reading -> fault), exactly as the plant node applies ``fault.*``."""
+
+    def __init__(self, plant: Any, faults: Mapping[int, SensorFault]) -> None:
+        self.plant = plant
+        self.faults = dict(faults)
+        self.injector = SensorFaultInjector()
+        self._t = 0
+
+    @property
+    def sample_time_s(self) -> float:
+        return float(self.plant.sample_time_s)
+
+    def _faulty(self, sample: PlantSample) -> PlantSample:
+        if self._t in self.faults:
+            self.injector.set(self.faults[self._t])
+        y, faulty = self.injector.apply(sample.y)
+        self._t += 1
+        signals = {**sample.signals, 'fault': float(faulty)}
+        return PlantSample(y=y, u_applied=sample.u_applied, signals=signals)
+
+    def reset(self) -> PlantSample:
+        self._t = 0
+        self.injector = SensorFaultInjector()
+        return self._faulty(self.plant.reset())
+
+    def step(self, u: float) -> PlantSample:
+        return self._faulty(self.plant.step(u))
+
+
+def _params() -> dict[str, dict[str, object]]:
+    params = load_params_file(PARAMS / 'demo_stirred_tank.yaml')
+    params['scenario']['duration_s'] = SAMPLES * 8.0
+    params['scenario']['events'] = []
+    return params
+
+
+def run(
+    faults: Mapping[int, SensorFault], screen: ScreenConfig | None
+) -> tuple[Record, ScreenedPlant | None]:
+    """The demo loop with ``faults`` injected, screened by ``screen`` (None: no screen)."""
+    stack = build_stack(_params())
+    plant: Any = FaultyPlant(stack.plant, faults)
+    screened = ScreenedPlant(plant, MeasurementGuard(screen)) if screen else None
+    if screened is not None:
+        plant = screened
+    first = plant.reset()
+    stack.controller.reset(first.u_applied, first.y)
+    loop = StackLoop(
+        plant,
+        stack.controller,
+        estimator=stack.estimator,
+        model=stack.model,
+        supervisor=stack.supervisor,
+        startup=stack.startup,
+    )
+    return loop.run(stack.schedule), screened
+
+
+@pytest.fixture(scope='module')
+def baseline() -> Record:
+    return run({}, SPAN)[0]
+
+
+def _assert_held(rec: Record, samples: list[int]) -> None:
+    """At every sample in ``samples``: u held, theta unchanged and not accepted, no retune."""
+    theta = [(*a, *b) for a, b in rec.theta]
+    tuned = {entry['sample'] for entry in rec.tuning}
+    for t in samples:
+        assert rec.u[t] == rec.u[t - 1], f'u moved at rejected sample {t}'
+        assert theta[t] == theta[t - 1], f'theta moved at rejected sample {t}'
+        assert not rec.accepted[t], f'estimate at rejected sample {t} reported accepted'
+        assert t + 1 not in tuned, f'supervisor retuned on the rejected sample {t}'
+
+
+def _finite_and_bounded(rec: Record) -> None:
+    assert np.all(np.isfinite(rec.u)) and np.all((rec.u >= 0.0) & (rec.u <= 100.0))
+    assert np.all(np.isfinite(np.array([(*a, *b) for a, b in rec.theta])))
+
+
+def _rejected(rec: Record) -> list[int]:
+    """The samples whose reading was rejected (``rec.signals[k]`` comes with y(k + 1))."""
+    return [int(t) + 1 for t in np.flatnonzero(np.array(rec.signals['y_rejected']) == 1.0)]
+
+
+def test_no_fault_no_rejection(baseline: Record) -> None:
+    """The screen settings reject nothing in a fault-free run (no false alarms)."""
+    assert _rejected(baseline) == []
+    assert np.all(np.isfinite(baseline.y))
+
+
+CASES = {
+    'nan': ({100: SensorFault(mode='nan', samples=2)}, [100, 101]),
+    'inf': ({100: SensorFault(mode='inf', value=-1.0, samples=1)}, [100]),
+    'absurd': ({100: SensorFault(mode='value', value=1e9, samples=3)}, [100, 101, 102]),
+    'spike': ({100: SensorFault(mode='offset', value=15.0, samples=1)}, [100]),
+    # a thermocouple reading pinned at the end of its span (the plant clips to 22-54 degC)
+    'thermocouple_high': ({100: SensorFault(mode='value', value=54.0, samples=4)}, [100, 103]),
+    'thermocouple_low': ({100: SensorFault(mode='value', value=-40.0, samples=2)}, [100, 101]),
+    # frozen for 12 samples: the screen rejects from the 5th identical reading on
+    'frozen': ({100: SensorFault(mode='frozen', samples=12)}, list(range(103, 112))),
+}
+
+
+@pytest.mark.parametrize('name', list(CASES))
+def test_screened_fault(name: str, baseline: Record) -> None:
+    faults, expected = CASES[name]
+    rec, screened = run(faults, SPAN)
+    assert screened is not None
+    rejected = _rejected(rec)
+    for t in expected:
+        assert t in rejected, f'{name}: sample {t} not rejected ({rejected})'
+    # only readings from the faulted samples (and, for the velocity limit, the first good
+    # reading after a long fault) are rejected; each has a recorded reason
+    fault_end = max(f.samples for f in faults.values()) + min(faults)
+    assert all(min(faults) <= t <= fault_end + 1 for t in rejected), rejected
+    assert [t for t, _ in screened.reasons] == rejected
+    assert all(reason for _, reason in screened.reasons)
+    _assert_held(rec, rejected)
+    _finite_and_bounded(rec)
+    np.testing.assert_array_equal(rec.u[:100], baseline.u[:100])  # identical up to the fault
+    # the loop gets back on track: the last 60 samples track the setpoint like the baseline
+    err = np.abs(rec.y[-60:] - rec.w[-60:]).mean()
+    err_ref = np.abs(baseline.y[-60:] - baseline.w[-60:]).mean()
+    assert err <= 2.0 * err_ref + 0.5, (err, err_ref)
+
+
+def test_unscreened_nonfinite_handled_by_the_blocks() -> None:
+    """Without the screen a NaN or inf still reaches no state: the control law holds u and the
+    estimator holds its inputs (the blocks' own guards)."""
+    faults = {100: SensorFault(mode='nan', samples=1), 150: SensorFault(mode='inf', samples=1)}
+    rec, _ = run(faults, None)
+    assert math.isnan(rec.y[100]) and math.isinf(rec.y[150])
+    _assert_held(rec, [100, 150])
+    _finite_and_bounded(rec)
+
+
+def test_unscreened_absurd_value_is_absorbed() -> None:
+    """Why the screen exists: without it a finite absurd reading (1e6 degC) is acted on."""
+    rec, _ = run({100: SensorFault(mode='value', value=1e6, samples=1)}, None)
+    theta = [(*a, *b) for a, b in rec.theta]
+    assert rec.u[100] != rec.u[99] or theta[100] != theta[99]
+
+
+def test_supervisor_screen_logs_decisions() -> None:
+    """The operations supervisor's own screen (SupervisorConfig.max_rate/frozen_samples) records
+    each transition as a 'measurement' decision, so the event is in its decision log."""
+    params = _params()
+    params['supervisor']['max_rate'] = 6.0
+    stack = build_stack(params)
+    assert stack.supervisor is not None
+    plant = ScreenedPlant(
+        FaultyPlant(stack.plant, {100: SensorFault(mode='offset', value=15.0)}), stack.supervisor
+    )
+    first = plant.reset()
+    stack.controller.reset(first.u_applied, first.y)
+    rec = StackLoop(
+        plant,
+        stack.controller,
+        estimator=stack.estimator,
+        supervisor=stack.supervisor,
+        startup=stack.startup,
+    ).run(stack.schedule)
+    kinds = [(d.sample, d.kind) for d in stack.supervisor.decisions if d.kind == 'measurement']
+    assert len(kinds) == 2, stack.supervisor.decisions  # rejected, then accepted again
+    _assert_held(rec, [100])
