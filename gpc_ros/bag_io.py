@@ -312,7 +312,9 @@ def read_bag(
                 types[c.topic] = c.msgtype
                 stamps.setdefault(c.topic, [])
                 raw_values.setdefault(c.topic, [])
-            for connection, stamp, raw in reader.messages(connections=connections):
+            # (an empty list would mean every connection to rosbags)
+            messages = reader.messages(connections=connections) if connections else iter(())
+            for connection, stamp, raw in messages:
                 topic, msgtype = connection.topic, connection.msgtype
                 value: Any = _float64(raw) if msgtype == FLOAT64 else None
                 if value is None:

@@ -156,6 +156,10 @@ def recover(path: Path, out: Path | None = None) -> Recovery:
                     result.counts[connection.topic] = result.counts.get(connection.topic, 0) + 1
                     if connection.topic == RUN_INFO_TOPIC and not run_info:
                         run_info = _run_info(record.data)
+        if not connections:
+            why = '; '.join(result.truncated) or 'no channel in the file'
+            msg = f'bag {path}: nothing to recover: no complete channel record ({why})'
+            raise BagError(msg)
         for key, value in custom_data(run_info).items():
             writer.set_custom_data(key, value)
         writer.set_custom_data('gpc_ros.recovered_from', str(path))

@@ -13,8 +13,9 @@ How the run is cut (the same rules as ``gpc-ros run``'s results table): the scen
 after its last step) and only complete samples (``y``, ``u`` and ``setpoint`` all recorded);
 the scenario's plant events (``scenario.events``) start regulatory periods, so a load step is
 not counted as the overshoot of the setpoint step before it. ``--start``/``--end`` keep the
-samples with ``start <= k Ts <= end`` (seconds on the sample clock); the first segment of a
-range that starts inside a step is then a regulatory period.
+samples with ``start <= k Ts <= end`` (seconds on the sample clock): the run's segments clipped
+to that range (:func:`gpc_ros.metrics.segment_metrics`'s ``window``; a segment the range cuts
+into is measured from the range's start as a regulatory period).
 
 Examples
 --------
@@ -208,13 +209,9 @@ def run_metrics(
     y, w, u = complete_signals(data, n_cut)
     ts = data.sample_time_s if math.isfinite(data.sample_time_s) else 1.0
     k0, k1 = sample_range(y.size, ts, start_s, end_s)
-    inside = sorted({k - k0 for k in cuts if k0 < k < k1})
-    rows = segment_metrics(y[k0:k1], w[k0:k1], u[k0:k1], ts, breaks=inside)
-    shifted = [
-        dataclasses.replace(r, start=r.start + k0, stop=r.stop + k0, start_s=r.start_s + k0 * ts)
-        for r in rows
-    ]
-    return shifted, (k0, k1)
+    inside = sorted({k for k in cuts if 0 < k < y.size})
+    rows = segment_metrics(y, w, u, ts, breaks=inside, window=(k0, k1))
+    return rows, (k0, k1)
 
 
 # -- the report -----------------------------------------------------------------------------

@@ -212,6 +212,7 @@ def segment_metrics(
     breaks: Iterable[int] = (),
     rise_fraction: float = RISE_FRACTION,
     settling_band: float = SETTLING_BAND,
+    window: tuple[int, int] | None = None,
 ) -> list[SegmentMetrics]:
     """Measures of every segment of a run.
 
@@ -225,6 +226,11 @@ def segment_metrics(
         Extra regulatory-period starts (see :func:`segments`).
     rise_fraction, settling_band
         The rise-time level and settling band as fractions of the step.
+    window
+        Measure only samples ``k0 <= k < k1``: the run's segments clipped to the window (a
+        segment that starts before ``k0`` is measured from ``k0`` as a regulatory period; one
+        that starts at ``k0`` keeps its kind; times stay relative to each segment's start).
+        The whole run is still validated and segmented.
 
     Raises
     ------
@@ -247,6 +253,9 @@ def segment_metrics(
         if not np.all(np.isfinite(array)):
             msg = f'{name}: contains non-finite values'
             raise ValueError(msg)
+    cut = segments(w_arr, breaks=breaks)
+    if window is not None:
+        cut = _clip(cut, window, y_arr.size)
     return [
         measure(
             seg,
@@ -257,8 +266,26 @@ def segment_metrics(
             rise_fraction=rise_fraction,
             settling_band=settling_band,
         )
-        for seg in segments(w_arr, breaks=breaks)
+        for seg in cut
     ]
+
+
+def _clip(cut: Sequence[Segment], window: tuple[int, int], n: int) -> list[Segment]:
+    k0, k1 = int(window[0]), int(window[1])
+    if not 0 <= k0 < k1 <= n:
+        msg = f'window: need 0 <= k0 < k1 <= {n}, got {window!r}'
+        raise ValueError(msg)
+    out = []
+    for seg in cut:
+        start, stop = max(seg.start, k0), min(seg.stop, k1)
+        if start >= stop:
+            continue
+        if start > seg.start:  # cut into: what is left is measured as a regulatory period
+            seg = Segment(REGULATORY, start, stop, seg.setpoint, 0.0)
+        else:
+            seg = Segment(seg.kind, start, stop, seg.setpoint, seg.step)
+        out.append(seg)
+    return out
 
 
 def _cell(value: float, fmt: str) -> str:

@@ -124,3 +124,24 @@ def test_validation(kwargs: dict[str, object], match: str) -> None:
     args = {'sample_time_s': 1.0, **kwargs}
     with pytest.raises(ValueError, match=match):
         segment_metrics(**args)  # type: ignore[arg-type]
+
+
+def test_window_clips_the_segments_of_the_whole_run() -> None:
+    ts, n = 1.0, 60
+    w = np.where(np.arange(n) >= 20, 2.0, 0.0)
+    y = _first_order(n, 20, 5, 0.0, 2.0)
+    u = np.sin(np.arange(n))
+    whole = segment_metrics(y, w, u, ts)
+    # A window starting at the step keeps the step, its measures and the move into it (TV).
+    (step,) = segment_metrics(y, w, u, ts, window=(20, 60))
+    assert step == whole[1]
+    # A window cutting into the step measures the rest as a regulatory period from k0.
+    first, rest = segment_metrics(y, w, u, ts, window=(10, 30))
+    assert (first.kind, first.start, first.stop) == (REGULATORY, 10, 20)
+    assert (rest.kind, rest.start, rest.stop) == (STEP, 20, 30)
+    (cut,) = segment_metrics(y, w, u, ts, window=(25, 60))
+    assert (cut.kind, cut.start, cut.start_s) == (REGULATORY, 25, 25.0)
+    assert cut.iae == pytest.approx(ts * np.abs(w[25:] - y[25:]).sum())
+    assert cut.u_total_variation == pytest.approx(np.abs(np.diff(u[24:])).sum())
+    with pytest.raises(ValueError, match='window'):
+        segment_metrics(y, w, u, ts, window=(30, 30))
