@@ -98,7 +98,8 @@ def test_report_equals_metrics_of_the_record(
     assert drift['a1']['first'] == a1[0] and drift['a1']['last'] == a1[-1]
     assert drift['a1']['range'] == pytest.approx(max(a1) - min(a1))
     samples = [d['sample'] for d in report['decisions']]
-    assert samples == [int(e['sample']) for e in record.tuning if int(e['sample']) < n]
+    tuned = [int(str(e['sample'])) for e in record.tuning]
+    assert samples == [k for k in tuned if k < n]
     # the text and Markdown forms carry the same rows
     code, text, _ = _run(capsys, 'report', str(bag))
     assert code == 0 and 'IAE' in text and 'supervisor decisions: ' in text
