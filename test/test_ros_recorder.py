@@ -14,6 +14,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from ros_helpers import VENV_BIN, Recording, observer, process_group, ros_env, wait_until
 from test_ros_lockstep import ECHO
 
+import gpc_ros
 from gpc_ros.nodes.echo_demo import EchoControllerConfig, EchoPlantConfig, simulate
 
 rosbags_highlevel = pytest.importorskip('rosbags.highlevel')
@@ -102,6 +103,21 @@ def test_records_echo_loop_snapshot_and_parameter_events(
         for p in e.changed_parameters
     ]
     assert ('/echo_controller', 'setpoint', 3.0) in changed
+    # the end snapshot: the start snapshot with the later parameter events applied
+    end = {
+        node: doc[node]['ros__parameters']
+        for doc in (yaml.safe_load(m.data) for m in messages['/gpc/param_snapshot_end'])
+        for node in doc
+    }
+    assert set(end) == set(snapshots)
+    assert end['/echo_controller'] == {**snapshots['/echo_controller'], 'setpoint': 3.0}
+    assert end['/echo_plant'] == snapshots['/echo_plant']
+    # run info: package version (also in metadata.yaml's custom_data), recorder settings
+    (info_msg,) = messages['/gpc/run_info']
+    info = yaml.safe_load(info_msg.data)
+    assert info['package'] == 'gpc_ros' and info['package_version'] == gpc_ros.__version__
+    assert info['source'] == 'recorder' and info['recorder']['flush_period_s'] == 1.0
+    assert meta['custom_data']['gpc_ros.package_version'] == gpc_ros.__version__
 
     # the mcap library reads the same file
     (mcap_file,) = bag.glob('*.mcap')
