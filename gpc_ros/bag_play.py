@@ -6,7 +6,9 @@ serialized bytes as they are), in bag order, message ``i`` at ``start + (stamp_i
 rate`` on the wall clock. Per-sample topics keep their lock-step meaning: the ``k``-th message
 a subscriber receives on ``/y`` is sample ``k`` (the index the nodes' ``IndexedCollector`` takes
 from the publication sequence number), so every played topic gets a publisher of its own that
-publishes from sample 0.
+publishes from sample 0. A node that pairs a topic with an acknowledgement (the estimator takes
+``setpoint`` as the sample in the matching ``/scenario/done``) needs that ack played too:
+``--topics y u_applied setpoint scenario/done``.
 
 ``--clock`` publishes ``/clock``: the recorded ``/clock`` (the run's sample clock ``t Ts``, the
 sim time its nodes ran on), or, for a bag without one, the log stamp of each message. Without
@@ -71,7 +73,8 @@ class PlayOptions:
 
     rate: float = 1.0
     loop: bool = False
-    wait_subscribers: int = 0
+    wait_subscribers: tuple[str, ...] = ()
+    """``N`` (every played topic) or ``TOPIC:N`` entries: matched readers to wait for."""
     wait_for: tuple[str, ...] = ()
     wait_timeout_s: float = 30.0
     delay_s: float = 0.0
@@ -81,13 +84,30 @@ class PlayOptions:
         if not (math.isfinite(self.rate) and self.rate > 0):
             msg = f'--rate: must be a positive number, got {self.rate!r}'
             raise BagError(msg)
-        if self.wait_subscribers < 0:
-            msg = f'--wait-subscribers: must be >= 0, got {self.wait_subscribers!r}'
-            raise BagError(msg)
+        self.subscriber_counts(())  # validates the entries
         for name, value in (('--wait-timeout', self.wait_timeout_s), ('--delay', self.delay_s)):
             if not (math.isfinite(value) and value >= 0):
                 msg = f'{name}: must be a number >= 0, got {value!r}'
                 raise BagError(msg)
+
+    def subscriber_counts(self, topics: Sequence[str]) -> dict[str, int]:
+        """Topic -> readers to wait for, for the played ``topics``."""
+        default = 0
+        counts: dict[str, int] = {}
+        for entry in self.wait_subscribers:
+            topic, _, count = entry.rpartition(':')
+            if not count.isdigit() or (':' in entry and not topic):
+                msg = f'--wait-subscribers: expected N or TOPIC:N (N >= 0), got {entry!r}'
+                raise BagError(msg)
+            if topic:
+                counts[_absolute(topic)] = int(count)
+            else:
+                default = int(count)
+        for topic in counts:
+            if topics and topic not in topics:
+                msg = f'--wait-subscribers: {topic} is not played (played: {sorted(topics)})'
+                raise BagError(msg)
+        return {t: counts.get(t, default) for t in topics}
 
 
 def _absolute(topic: str) -> str:
@@ -184,8 +204,8 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument('--loop', action='store_true', help='start again at the end (Ctrl-C)')
     parser.add_argument(
-        '--wait-subscribers', type=int, default=0, metavar='N',
-        help='start once every played topic has N matched subscribers',
+        '--wait-subscribers', nargs='+', default=[], metavar='N|TOPIC:N',
+        help='start once every played topic (or TOPIC) has N matched subscribers',
     )  # fmt: skip
     parser.add_argument(
         '--wait-for', action='append', default=[], metavar='TOPIC',
@@ -206,12 +226,13 @@ def run(args: argparse.Namespace) -> int:
     options = PlayOptions(
         rate=args.rate,
         loop=args.loop,
-        wait_subscribers=args.wait_subscribers,
+        wait_subscribers=tuple(args.wait_subscribers),
         wait_for=tuple(_absolute(t) for t in args.wait_for),
         wait_timeout_s=args.wait_timeout,
         delay_s=args.delay,
     )
     plan = load_plan(args.bag, topics=args.topics, clock=args.clock)
+    options.subscriber_counts(list(plan.types))
     try:
         from gpc_ros.nodes import player_node  # noqa: PLC0415
     except ImportError as exc:

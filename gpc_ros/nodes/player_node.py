@@ -36,10 +36,11 @@ def message_class(msgtype: str) -> type:
 
 
 def _missing(node: Node, publishers: Mapping[str, Any], options: PlayOptions) -> list[str]:
+    counts = options.subscriber_counts(list(publishers))
     missing = [
-        f'{options.wait_subscribers} subscribers of {topic}'
+        f'{counts[topic]} subscribers of {topic}'
         for topic, pub in publishers.items()
-        if pub.get_subscription_count() < options.wait_subscribers
+        if pub.get_subscription_count() < counts[topic]
     ]
     missing += [f'a publisher of {t}' for t in options.wait_for if node.count_publishers(t) == 0]
     return missing
