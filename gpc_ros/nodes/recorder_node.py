@@ -237,7 +237,11 @@ class RecorderNode(Node):
         """Match the publishers: transient local/reliable only if every publisher offers it."""
         infos = self.get_publishers_info_by_topic(topic)
         reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
-        durable = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+        # Transient local only when publishers are known to offer it: a typed topic is
+        # subscribed before any publisher exists, and a volatile publisher would not match.
+        durable = bool(infos) and all(
+            i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos
+        )
         return QoSProfile(
             depth=self.config.qos_depth,
             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
