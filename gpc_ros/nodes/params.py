@@ -204,7 +204,10 @@ class ConfigParameters(Generic[ConfigT]):
             if changes:
                 self._checked(replace_paths(self._config, changes))
         except (ValueError, TypeError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
+            return SetParametersResult(
+                successful=False,
+                reason=_naming([p.name for p in parameters if p.name in self.specs], str(exc)),
+            )
         return SetParametersResult(successful=True)
 
     def _post_set(self, parameters: list[Parameter]) -> None:
@@ -214,6 +217,15 @@ class ConfigParameters(Generic[ConfigT]):
         self._config = replace_paths(self._config, changes)
         if self._on_change is not None:
             self._on_change(self._config)
+
+
+def _naming(names: Sequence[str], reason: str) -> str:
+    """The reason of a rejection, prefixed with the parameter names it does not mention (a
+    nested field's own message names the field, ``u_min``, not the parameter,
+    ``limits.u_min``)."""
+    if not names or any(name in reason for name in names):
+        return reason
+    return f'{", ".join(names)}: {reason}'
 
 
 def _get(config: Any, path: tuple[str, ...]) -> Any:

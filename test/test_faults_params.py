@@ -1,0 +1,258 @@
+"""Random parameter sets against every node, in-process (Hypothesis).
+
+Each test builds one real node (rclpy in this process, nothing spun) and sends it bursts of
+random sets of its own parameters: wrong types, out-of-range and extreme values, NaN and inf,
+empty and malformed strings, huge arrays, one at a time and atomically. Asserted:
+
+* no set raises (the node survives every burst);
+* every rejection has a reason that names the parameter (except rclpy's own type check,
+  ``Wrong parameter type, expected ... got ...``, which runs before the node's callbacks and
+  names no parameter: its result is at the parameter's position in the response);
+* after every accepted set the node's core is valid and runs: the controller produces a finite
+  u within its limits on a fixed model, the estimator a finite model, the plant a finite
+  measurement.
+
+The same sets over DDS against a running stack are in ``test_faults_ros.py``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+
+import rclpy
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+RCLPY_TYPE_CHECK = 'Wrong parameter type'
+
+SPECIAL_FLOATS = [math.nan, math.inf, -math.inf, 0.0, -0.0, 1e308, -1e308, 5e-324, 1e-12]
+SPECIAL_TEXT = [
+    '',
+    ' ',
+    'nan',
+    'inf',
+    '1e309',
+    '1, -0.8',
+    '(1-0.8q^-1)^2',
+    '1 - 1.5q^-1 + 0.7q^-2',
+    '0',
+    '0, 1',
+    'q^-1',
+    '1,,2',
+    '(((',
+    'lockstep',
+    'gpc',
+    'pp',
+    'pid',
+    'rls',
+    'none',
+    'nan, 1',
+    '1, ' * 500 + '1',
+]
+
+
+def _floats() -> st.SearchStrategy[float]:
+    return st.one_of(
+        st.sampled_from(SPECIAL_FLOATS),
+        st.floats(allow_nan=True, allow_infinity=True),
+        st.floats(-10.0, 10.0),
+    )
+
+
+def _ints() -> st.SearchStrategy[int]:
+    return st.one_of(
+        st.sampled_from([0, -1, 1, 2, 3, 10**9, -(2**63), 2**63 - 1]),
+        st.integers(-1000, 1000),
+    )
+
+
+def _text() -> st.SearchStrategy[str]:
+    return st.one_of(st.sampled_from(SPECIAL_TEXT), st.text(max_size=30))
+
+
+def _values() -> st.SearchStrategy[Any]:
+    """Any ROS parameter value: every type, extremes, huge arrays."""
+    return st.one_of(
+        st.booleans(),
+        _ints(),
+        _floats(),
+        _text(),
+        st.lists(_floats(), max_size=8),
+        st.lists(st.floats(-1.0, 1.0), min_size=5000, max_size=5000),
+        st.lists(_ints(), min_size=1, max_size=8),
+        st.lists(_text(), min_size=1, max_size=6),
+        st.lists(st.booleans(), min_size=1, max_size=4),
+    )
+
+
+def _value_for(current: Any) -> st.SearchStrategy[Any]:
+    """Mostly values of the parameter's own type (to get past rclpy's type check), some of
+    any type."""
+    if isinstance(current, bool):
+        own: st.SearchStrategy[Any] = st.booleans()
+    elif isinstance(current, int):
+        own = _ints()
+    elif isinstance(current, float):
+        own = _floats()
+    elif isinstance(current, str):
+        own = _text()
+    elif isinstance(current, list) and current and isinstance(current[0], str):
+        own = st.lists(_text(), max_size=5)
+    elif isinstance(current, list) and current and isinstance(current[0], int):
+        own = st.lists(_ints(), min_size=1, max_size=5)
+    else:
+        own = st.lists(_floats(), min_size=1, max_size=6)
+    near: st.SearchStrategy[Any] = own
+    if isinstance(current, float) and not isinstance(current, bool) and math.isfinite(current):
+        lo, hi = sorted((current * 0.5, current * 2.0)) if current else (-1.0, 1.0)
+        near = st.floats(lo, hi)
+    elif isinstance(current, int) and not isinstance(current, bool):
+        near = st.integers(current - 2, current + 2)
+    return st.one_of(near, near, own, own, _values())
+
+
+# -- the nodes ------------------------------------------------------------------------------
+def _controller_check(node: Any) -> None:
+    ctrl = node.controller
+    limits = ctrl.config.limits
+    if node.settings.controller_type != 'pid':
+        ctrl.set_model(np.array([1.0, -0.9]), np.array([0.1, 0.05]))
+    for k in range(5):
+        u = ctrl.step(1.0, 0.1 * k, u_applied=None)
+        assert math.isfinite(u), f'u = {u!r} after an accepted set'
+        assert limits.u_min - 1e-9 <= u <= limits.u_max + 1e-9
+
+
+def _estimator_check(node: Any) -> None:
+    for k in range(5):
+        est = node.estimator.update(0.1 * k, 0.05 * k)
+        assert np.all(np.isfinite(est.A)) and np.all(np.isfinite(est.B))
+
+
+def _plant_check(node: Any) -> None:
+    sample = node.plant.step(float(node.sample.u_applied))
+    assert math.isfinite(sample.y), f'y = {sample.y!r} after an accepted set'
+    node.sample = sample
+
+
+def _no_check(node: Any) -> None:
+    del node
+
+
+NODES: dict[str, tuple[str, str, list[str], Callable[[Any], None]]] = {
+    'plant_stirred_tank': ('plant_node', 'PlantNode', ['-p', 'plant:=stirred_tank'], _plant_check),
+    'plant_C': ('plant_node', 'PlantNode', ['-p', 'plant:=C'], _plant_check),
+    'plant_tanks': ('plant_node', 'PlantNode', ['-p', 'plant:=tanks'], _plant_check),
+    'controller_gpc': ('controller_node', 'ControllerNode', [], _controller_check),
+    'controller_pp': (
+        'controller_node',
+        'ControllerNode',
+        ['-p', 'controller_type:=pp'],
+        _controller_check,
+    ),
+    'controller_pid': (
+        'controller_node',
+        'ControllerNode',
+        ['-p', 'controller_type:=pid'],
+        _controller_check,
+    ),
+    'estimator': ('estimator_node', 'EstimatorNode', [], _estimator_check),
+    'supervisor': ('supervisor_node', 'SupervisorNode', [], _no_check),
+    'scenario': ('scenario_node', 'ScenarioNode', [], _no_check),
+    'relay': ('relay_node', 'RelayNode', [], _no_check),
+    'recorder': ('recorder_node', 'RecorderNode', ['-p', 'bag_path:=BAG'], _no_check),
+}
+
+
+@pytest.fixture
+def ros(ros_domain_id: int) -> Iterator[int]:
+    yield ros_domain_id
+    rclpy.try_shutdown()
+
+
+def _build(key: str, domain: int, tmp_path: Path) -> tuple[Node, Callable[[Any], None]]:
+    import importlib
+
+    module, cls, args, check = NODES[key]
+    args = [a.replace('BAG', str(tmp_path / 'bag')) for a in args]
+    rclpy.init(args=['--ros-args', *args], domain_id=domain)
+    node_cls = getattr(importlib.import_module(f'gpc_ros.nodes.{module}'), cls)
+    return node_cls(), check
+
+
+def _names(node: Node) -> list[str]:
+    result = node.list_parameters([], 0)
+    return sorted(n for n in result.names if n != 'use_sim_time')
+
+
+def _burst_strategy(node: Node) -> st.SearchStrategy[list[tuple[str, Any]]]:
+    names = _names(node)
+    writable = [n for n in names if not node.describe_parameter(n).read_only] or names
+    # values around the start-up values (not the current ones: Hypothesis replays a strategy
+    # and needs it to be the same every time)
+    start = {name: node.get_parameter(name).value for name in names}
+    values = {name: _value_for(value) for name, value in start.items()}
+    pairs = st.one_of(st.sampled_from(writable), st.sampled_from(names)).flatmap(
+        lambda name: st.tuples(st.just(name), values[name])
+    )
+    return st.lists(pairs, min_size=1, max_size=3, unique_by=lambda p: p[0])
+
+
+def _parameter(name: str, value: Any) -> Parameter:
+    return Parameter(name, value=value)
+
+
+@pytest.mark.parametrize('key', list(NODES))
+def test_random_parameter_bursts(key: str, ros: int, tmp_path: Path) -> None:
+    node, check = _build(key, ros, tmp_path)
+    stats = {'sets': 0, 'accepted': 0, 'rejected': 0, 'type': 0}
+    strategy = _burst_strategy(node)
+    try:
+
+        @settings(
+            max_examples=20,
+            deadline=None,
+            suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+        )
+        @given(data=st.data())
+        def bursts(data: st.DataObject) -> None:
+            burst = data.draw(strategy)
+            params = [_parameter(n, v) for n, v in burst]
+            atomic = data.draw(st.booleans())
+            if atomic:
+                results = [node.set_parameters_atomically(params)]
+                named = [[n for n, _ in burst]]
+            else:
+                results = node.set_parameters(params)
+                named = [[n] for n, _ in burst]
+            for result, names in zip(results, named, strict=True):
+                stats['sets'] += 1
+                if result.successful:
+                    stats['accepted'] += 1
+                    continue
+                stats['rejected'] += 1
+                assert result.reason, f'{names}: rejected without a reason'
+                if result.reason.startswith(RCLPY_TYPE_CHECK):
+                    # rclpy's own type check (before any node callback) does not name the
+                    # parameter; its result is the one at the parameter's position
+                    stats['type'] += 1
+                    continue
+                assert any(n in result.reason for n in names), (names, result.reason)
+            if any(r.successful for r in results):
+                check(node)
+
+        bursts()
+    finally:
+        node.destroy_node()
+    print(f'\n{key}: {stats}')
+    assert stats['rejected'] > 0  # the strategy does reach the validation
