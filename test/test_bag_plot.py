@@ -1,0 +1,220 @@
+"""``gpc-ros bag plot``: the figures are written, are not blank, and show the signals asked for
+(each figure's Line2D data equals the bag's series)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from test_bag_reestimate import demo_bags
+
+from gpc_ros.bag_io import BagData, read_bag
+from gpc_ros.bag_plot import (
+    TimeAxis,
+    bag_figures,
+    output_figure,
+    parameter_figure,
+    performance_figure,
+    topics_figure,
+    tuning_figure,
+)
+from gpc_ros.cli import main as gpc_ros_main
+
+
+@pytest.fixture(scope='session')
+def bags(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """The shortened demo in-process and on the multi-process node stack (supervisor on)."""
+    return demo_bags(tmp_path_factory.getbasetemp())
+
+
+@pytest.fixture(scope='session')
+def stack(bags: tuple[Path, Path]) -> BagData:
+    """The multi-process bag, read once."""
+    return read_bag(bags[1])
+
+
+@pytest.fixture(scope='session')
+def local(bags: tuple[Path, Path]) -> BagData:
+    """The in-process bag, read once."""
+    return read_bag(bags[0])
+
+
+def lines(figure: Any, axis: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """label -> (x, y) of the lines of one axis."""
+    return {
+        line.get_label(): (np.asarray(line.get_xdata(), float), np.asarray(line.get_ydata()))
+        for line in figure.axes[axis].get_lines()
+    }
+
+
+def assert_not_blank(png: Path) -> None:
+    from matplotlib.image import imread
+
+    pixels = imread(png)[..., :3]
+    inked = int(np.count_nonzero((pixels < 0.5).any(axis=-1)))  # dark (line, text) pixels
+    assert pixels.shape[0] >= 300 and pixels.shape[1] >= 600
+    assert inked > 3000, f'{png}: {inked} dark pixels'
+    assert float(np.std(pixels)) > 0.05
+
+
+def test_output_figure_shows_y_setpoint_and_u(stack: BagData) -> None:
+    data = stack
+    figure = bag_figures(data, figures=['output'])['output']
+    assert len(figure.axes) == 2
+    top, bottom = lines(figure, 0), lines(figure, 1)
+    ts = data.sample_time_s
+    assert ts == 8.0
+    for label, topic, got in (
+        ('output', 'y', top),
+        ('setpoint', 'setpoint', top),
+        ('control', 'u', bottom),
+    ):
+        x, y = got[label]
+        series = data.series(topic)
+        np.testing.assert_array_equal(y, series.values, err_msg=label)
+        np.testing.assert_array_equal(x, np.arange(len(series)) * ts, err_msg=label)
+    assert figure.axes[1].get_xlabel() == 'time [s]'
+    in_samples = bag_figures(data, figures=['output'], samples=True)['output']
+    np.testing.assert_array_equal(lines(in_samples, 0)['output'][0], np.arange(data.n_samples))
+
+
+def test_the_run_plot_function_draws_what_it_is_given() -> None:
+    t = np.arange(5) * 2.0
+    w, y, u = np.ones(5), np.array([0.0, 0.5, 0.8, 0.9, 1.0]), np.array([3.0, 2, 1.5, 1.2, 1])
+    figure = output_figure(t, w, y, u, title='demo')
+    assert [list(lines(figure, 0)), list(lines(figure, 1))] == [
+        ['setpoint', 'output'],
+        ['control'],
+    ]
+    np.testing.assert_array_equal(lines(figure, 0)['output'][1], y)
+    np.testing.assert_array_equal(lines(figure, 1)['control'][1], u)
+    np.testing.assert_array_equal(lines(figure, 1)['control'][0], t)
+    assert figure.axes[0].get_title() == 'demo'
+
+
+def test_parameter_figure_shows_the_estimates(local: BagData) -> None:
+    data = local
+    figure = parameter_figure(data, TimeAxis.of(data))
+    model = data.series('model')
+    a, b = lines(figure, 0), lines(figure, 1)
+    assert list(a) == ['a1', 'a2'] and list(b) == ['b0', 'b1']
+    np.testing.assert_array_equal(a['a1'][1], model.column('a[0]'))
+    np.testing.assert_array_equal(a['a2'][1], model.column('a[1]'))
+    np.testing.assert_array_equal(b['b1'][1], model.column('b[1]'))
+    np.testing.assert_array_equal(b['b0'][0], np.arange(len(model)) * 8.0)
+
+
+def test_performance_figure_measured_against_targets(stack: BagData) -> None:
+    data = stack
+    figure = performance_figure(data, TimeAxis.of(data))
+    perf = data.series('supervisor/performance')
+    targets = {'rise_time_target_s': 80.0, 'overshoot_limit': 0.2, 'variance_target': 4.0}
+    for axis, (column, target) in enumerate(
+        zip(('rise_time_s', 'overshoot', 'variance'), targets, strict=True)
+    ):
+        got = lines(figure, axis)
+        np.testing.assert_array_equal(got[f'measured {column}'][1], perf.column(column))
+        assert set(got[target][1]) == {targets[target]}
+        assert data.params['/supervisor'][target] == targets[target]
+    # The servo measurement exists after the first step (sample 50): the figure shows it.
+    assert np.isfinite(perf.column('rise_time_s')).any()
+
+
+def test_tuning_figure_from_parameter_events_and_from_in_process_decisions(
+    stack: BagData, local: BagData
+) -> None:
+    assert '/parameter_events' in stack and '/parameter_events' not in local
+    drawn = []
+    for data in (stack, local):
+        figure = tuning_figure(data, TimeAxis.of(data, samples=True))
+        n2, c_c = lines(figure, 0)['n2'], lines(figure, 1)['C_c root 1']
+        drawn.append((n2, c_c))
+        # Held from the snapshot (sample 0) through each change to the end of the run.
+        assert n2[0][0] == 0 and n2[0][-1] == data.n_samples - 1
+        assert list(n2[1]) == [10.0, 15.0, 15.0]
+        assert c_c[1][:2].tolist() == pytest.approx([0.8, 0.64], abs=1e-12)
+    # The same changes in both runs; the sample of a change differs by at most one: the stack's
+    # change is received during the sample it is decided in, the in-process one is stamped
+    # with the first sample it applies to.
+    (ros_n2, ros_cc), (ip_n2, ip_cc) = drawn
+    np.testing.assert_allclose(ros_cc[1], ip_cc[1], rtol=0, atol=1e-12)
+    assert np.abs(ros_n2[0] - ip_n2[0]).max() <= 1
+    assert np.abs(ros_cc[0][:-1] - ip_cc[0][:-1]).max() <= 1
+
+
+def test_any_topics(stack: BagData) -> None:
+    data = stack
+    specs = ['y', 'model:b[0]', 'controller/diagnostics']
+    figure = topics_figure(data, specs, TimeAxis.of(data))
+    np.testing.assert_array_equal(lines(figure, 0)['/y'][1], data.series('y').values)
+    np.testing.assert_array_equal(lines(figure, 1)['b[0]'][1], data.series('model').column('b[0]'))
+    diagnostics = data.series('controller/diagnostics')
+    assert list(lines(figure, 2)) == list(diagnostics.labels)
+    np.testing.assert_array_equal(lines(figure, 2)['lambda'][1], diagnostics.column('lambda'))
+
+
+def test_the_command_writes_every_figure_the_bag_has_data_for(
+    bags: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    for bag, expected in (
+        (bags[1], {'output', 'parameters', 'performance', 'tuning'}),
+        (bags[0], {'output', 'parameters', 'tuning'}),  # no supervisor/performance in-process
+    ):
+        out = tmp_path / bag.name
+        assert gpc_ros_main(['bag', 'plot', str(bag), '--out', str(out)]) == 0
+        assert {p.stem for p in out.glob('*.png')} == expected
+        for png in out.glob('*.png'):
+            assert_not_blank(png)
+    single = tmp_path / 'run.png'
+    args = ['bag', 'plot', str(bags[0]), '--out', str(single), '--topics', 'y', 'u']
+    assert gpc_ros_main(args) == 0
+    assert_not_blank(single)
+    assert f'topics: {single}' in capsys.readouterr().out
+    default = gpc_ros_main(['bag', 'plot', str(bags[0]), '--figures', 'output'])
+    assert default == 0
+    assert_not_blank(bags[0].with_name(bags[0].name + '-plots') / 'output.png')
+
+
+@pytest.mark.parametrize(
+    ('args', 'match'),
+    [
+        (['{tmp}/missing'], 'does not exist'),
+        (['{tmp}/corrupt.mcap'], 'cannot read'),
+        (['{other}'], 'nothing to plot'),
+        (['{local}', '--figures', 'performance'], '/supervisor/performance'),
+        (['{local}', '--figures', 'bogus'], 'unknown'),
+        (['{local}', '--topics', 'nope'], "no topic 'nope'"),
+        (['{local}', '--topics', 'supervisor/decision'], 'not a numeric signal'),
+        (['{local}', '--topics', 'model:zzz'], "no column 'zzz'"),
+        (['{local}', '--topics', 'model:'], 'TOPIC:COLUMN'),
+        (['{local}', '--out', '{tmp}/corrupt.mcap/x.png'], 'cannot write'),
+    ],
+)
+def test_bad_input_is_a_clear_error(
+    bags: tuple[Path, Path],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    args: list[str],
+    match: str,
+) -> None:
+    (tmp_path / 'corrupt.mcap').write_bytes(b'\x89MCAP0\r\n' + b'\x00' * 64)
+    other = tmp_path / 'other'
+    if '{other}' in args:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        from rosbags.typesys import Stores, get_typestore
+
+        store = get_typestore(Stores.ROS2_JAZZY)
+        with Writer(other, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+            conn = writer.add_connection('/chatter', 'std_msgs/msg/String', typestore=store)
+            msg = store.types['std_msgs/msg/String'](data='hello')
+            writer.write(conn, 1, store.serialize_cdr(msg, 'std_msgs/msg/String'))
+    values = {'{tmp}': str(tmp_path), '{local}': str(bags[0]), '{other}': str(other)}
+    for key, value in values.items():
+        args = [a.replace(key, value) for a in args]
+    capsys.readouterr()
+    assert gpc_ros_main(['bag', 'plot', *args]) == 2
+    err = capsys.readouterr().err
+    assert match in err, err
+    assert err.startswith('gpc-ros: error: ')
