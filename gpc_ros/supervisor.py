@@ -175,11 +175,27 @@ class SupervisorConfig:
     error_floor, du_floor
         Levels of ``|e|`` and ``|Δu|`` that are noise, never a growing oscillation (block
         means below them do not count as growth; the slow levels are floored at them).
+    settle_before_level
+        After a setpoint transient, keep the level test (fast against slow ``|e|``, ``|Δu|``)
+        off until the filtered levels have first come back below their thresholds, and apply
+        the transient's bound ``|e| > transient_error_factor·|Δw| + error_floor`` meanwhile: a
+        slow or lightly damped response still decaying after the servo window is not a burst
+        (on the noisy stirred tank, 10.4, most level alarms of a stable loop came from there).
+        Default False: the level test arms as soon as the transient ends, which catches a
+        slowly growing oscillation after a step earlier (Rohrs' example, test_supervisor).
     error_limit
         Optional hard band: ``|w - y| > error_limit`` outside a setpoint transient is an
         instability at once.
     detune_regulatory
-        On an instability, also move c1 to its upper bound (besides the servo knob).
+        On an instability, also move c1 toward its upper bound (besides the servo knob).
+    detune_step
+        None: a detection moves the knobs straight to their safe ends. A number: each detection
+        moves them one step toward the safe end, ``t_p <- t_p (1 + detune_step)`` (N2 by at least
+        1), and a detection or a failed recovery while recovering takes a further step; only
+        with every knob at its safe end does the supervisor escalate (backup or alarm). This is
+        the incremental detuning of Liu and Gertler (10.1.2.1, L3825: "moving the desired
+        closed-loop poles towards the model poles incrementally until stability is restored"):
+        the tuner then resumes near the stability limit instead of from the safe end.
     recovery_samples
         After detuning, samples allowed for the loop to recover before the backup controller.
     restore_ratio
@@ -248,8 +264,10 @@ class SupervisorConfig:
     transient_error_factor: float = 1.5
     error_floor: float = 0.1
     du_floor: float = 0.1
+    settle_before_level: bool = False
     error_limit: float | None = None
     detune_regulatory: bool = True
+    detune_step: float | None = None
     recovery_samples: int = 60
     restore_ratio: float = 0.5
     backup: bool = False
@@ -365,6 +383,8 @@ class SupervisorConfig:
             fail('detune_regulatory', 'must be a bool')
         if not isinstance(self.backup, bool):
             fail('backup', 'must be a bool')
+        if not isinstance(self.settle_before_level, bool):
+            fail('settle_before_level', 'must be a bool')
         integer('monitor_start_sample', 0)
         integer('monitor_block', 2)
         number('growth_ratio', lo=1.0)
@@ -380,6 +400,7 @@ class SupervisorConfig:
         positive('error_floor')
         positive('du_floor', inf_ok=True)
         positive('error_limit', optional=True)
+        positive('detune_step', optional=True)
         integer('recovery_samples', 1)
         number('restore_ratio', lo=0.0, hi=1.0)
         integer('return_samples', 1)
@@ -883,6 +904,7 @@ class Supervisor:
         self._du_slow_m = 0.0
         self._slow_n = 0
         self._level_armed = True
+        self._settled = True  # no setpoint response is decaying
         self._last_block_e = 0.0
         self._block_transient = False  # the current block holds setpoint-transient samples
         self._last_block_clean = False  # the last completed block lies outside any transient
@@ -1075,6 +1097,7 @@ class Supervisor:
             self._window_start = t
             self._transient_left = cfg.transient
             self._load = None
+            self._settled = not cfg.settle_before_level
             # the trend analyser restarts: the step itself is not a growing error
             self._block_e.clear()
             self._block_du.clear()
@@ -1269,9 +1292,9 @@ class Supervisor:
         self._du_fast_m = lf * self._du_fast_m + (1 - lf) * abs(du)
         step = abs(self._step[1] - self._step[0])
         level = ''
+        # a stable response keeps |e| within the step plus its overshoot
+        bound = cfg.transient_error_factor * step + cfg.error_floor
         if in_transient:
-            # a stable response keeps |e| within the step plus its overshoot
-            bound = cfg.transient_error_factor * step + cfg.error_floor
             if abs(e) > bound:
                 level = (
                     f'|e| = {abs(e):.4g} beyond {cfg.transient_error_factor:g} x the setpoint '
@@ -1291,7 +1314,20 @@ class Supervisor:
                     f'filtered |Δu| {self._du_fast_m:.4g} above {cfg.fast_slow_ratio:g} x its '
                     f'slow level {du_ref:.4g}'
                 )
-            if not level:  # the slow level learns only in regulation, not from alarm levels
+            if level and not self._settled:
+                # Just after a setpoint transient a slow or lightly damped response may still
+                # hold |e| well above the noise level: not a burst. Until the filtered levels
+                # are first back below their thresholds the transient's bound applies instead.
+                level = ''
+                if abs(e) > bound:
+                    level = (
+                        f'|e| = {abs(e):.4g} beyond {cfg.transient_error_factor:g} x the '
+                        f'setpoint step {step:.4g} before the response settled'
+                    )
+            elif not level:
+                self._settled = True
+            if not level and self._settled:
+                # the slow level learns only in settled regulation, not from alarm levels
                 self._e_slow_m = ls * self._e_slow_m + (1 - ls) * abs(e)
                 self._du_slow_m = ls * self._du_slow_m + (1 - ls) * abs(du)
                 self._slow_n += 1
@@ -1354,6 +1390,13 @@ class Supervisor:
                     f'stable after detuning: block mean |e| {last:.3g} '
                     f'(at detection {self._detect_level:.3g})',
                 )
+            elif cfg.detune_step is not None and not self._at_safe_end():
+                self._log(
+                    'instability',
+                    f'not recovered within {cfg.recovery_samples} samples (block mean |e| '
+                    f'{last:.3g}, at detection {self._detect_level:.3g}): detune further',
+                )
+                self._detune(changes)
             else:
                 self._escalate(
                     f'detuning did not restore stability within {cfg.recovery_samples} '
@@ -1374,19 +1417,53 @@ class Supervisor:
         if self._mode == 'backup':
             self._log('alarm', 'instability under the backup controller: operator attention')
             return
-        if self._mode == 'recovering' or self._on_probation():
+        if self._on_probation():
             self._escalate('instability persists after detuning', changes)
             return
-        self._servo = self._servo_limits()[
-            1
-        ]  # the safe end: large N2, large λ_rel, slow P (Appendix A, 10.1.2.1)
+        if self._mode == 'recovering' and (cfg.detune_step is None or self._at_safe_end()):
+            self._escalate('instability persists after detuning', changes)
+            return
+        self._detune(changes)
+
+    def _at_safe_end(self) -> bool:
+        """The servo knob (and c1, if detuned too) at the safe end of its bounds."""
+        cfg = self._config
+        servo_hi = self._servo_limits()[1]
+        at = self._servo >= servo_hi * (1.0 - 1e-9)
+        if cfg.servo_knob == 'n2':
+            at = round(self._servo) >= cfg.n2_bounds[1]
+        if cfg.detune_regulatory:
+            at = at and self._tau_c >= self._tau_c_limits()[1] * (1.0 - 1e-9)
+        return bool(at)
+
+    def _detune(self, changes: dict[str, object]) -> None:
+        """Move the knobs to (or one ``detune_step`` toward) their safe ends; mode recovering.
+
+        The safe end: large N2 (Appendix A: OH tends to mean-level control), large λ_rel,
+        slow P (10.1.2.1), c1 toward its upper bound.
+        """
+        cfg = self._config
+        servo_hi, tau_c_hi = self._servo_limits()[1], self._tau_c_limits()[1]
+        if cfg.detune_step is None:
+            self._servo, how = servo_hi, 'to the safe end'
+            if cfg.detune_regulatory:
+                self._tau_c = tau_c_hi
+        else:
+            start = min(max(self._servo, self._servo_limits()[0]), servo_hi)
+            servo = start * (1.0 + cfg.detune_step)
+            if cfg.servo_knob == 'n2':
+                servo = max(servo, round(start) + 1.0)
+            self._servo = min(servo, servo_hi)
+            if cfg.detune_regulatory:
+                tau_c = min(max(self._tau_c, self._tau_c_limits()[0]), tau_c_hi)
+                self._tau_c = min(tau_c * (1.0 + cfg.detune_step), tau_c_hi)
+            how = f'one step (x{1.0 + cfg.detune_step:g}) toward the safe end'
         new = self._servo_changes()
         if cfg.detune_regulatory:
-            self._tau_c = self._tau_c_limits()[1]  # c1 to its upper bound
             new.update(self._regulatory_changes())
         changes.update(new)
         self._set_mode('recovering')
-        self._log('detune', f'detuned to the safe end of the knobs ({cfg.servo_knob}, c1)', new)
+        self._log('detune', f'detuned {how} of the knobs ({cfg.servo_knob}, c1)', new)
 
     def _on_probation(self) -> bool:
         """After a return: until ``return_samples`` passed and a setpoint response was seen."""

@@ -11,7 +11,12 @@ every 100 samples, the first at sample 150 so that the regulatory knob has acted
 before the first setpoint step: with C_c = 1 - 0.8q^-1 and N2 = 5 the adaptive loop diverges
 within 20 samples of a step, see test_initial_settings_diverge_without_supervision), the
 filter constants λ_um = λ_uv = 0.5 ("< 0.9"), the run length 4000 samples, and judging the
-result on the second half of the run.
+result on the second half of the run. The local supervisor's safety nets, proposed in 10.1.2
+and configured here: the estimator's realism checks (positive gain, stable A; 10.1.2.2, see
+:func:`estimator`), incremental detuning by the instability monitor (``detune_step`` 0.5:
+N2, τ_p and τ_c x1.5 per detection, 10.1.2.1 L3825) and its ``du_floor`` 0.3 (|Δu| of about
+three times the mean |Δu| of u at the variance target, σ_u = 0.1, is noise, not a growing
+oscillation; with the default 0.1 the monitor detuned a steady loop on its noise).
 
 Tolerances: servo and variance targets are met when the *median* of the measurements of the
 second half lies within ±25 % of the target. Single measurements scatter by about ±40 %
@@ -21,6 +26,7 @@ follows each of them, so a per-measurement tolerance would test the noise, not t
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -77,8 +83,20 @@ def scenario(n: int = N, first: int = 150) -> tuple[Schedule, np.ndarray]:
     return Schedule(n_samples=n, setpoints=setpoints), d_u
 
 
-def estimator() -> RecursiveEstimator:
-    return RecursiveEstimator(EstimatorConfig(na=1, nb=0, C_e=(1.0, -1.8, 0.81), trace=0.02))
+def estimator(*, checked: bool = True) -> RecursiveEstimator:
+    """Constant-trace RLS of 10.3; ``checked``: the parameter-estimation supervisor's checks.
+
+    10.1.2.2 (L3835): "check if the gain and poles of the discrete-time process model are
+    realistic". Process C is open-loop stable with a positive gain, which the pre-tune test
+    of the global supervisor establishes (10.1.1, L3777), so an update to ``B(1)/A(1) <= 0``
+    or to ``|a1| >= 1`` is rejected (``gain_sign = 1``, ``require_stable_A``). Without the
+    checks the first-order estimate drifts through a1 = -1 during the bursts of the adaptive
+    loop (a1 -1.02 .. -3.7 in seed 0), after which the controller sees a negative gain.
+    """
+    extra: dict[str, Any] = {'gain_sign': 1, 'require_stable_A': True} if checked else {}
+    return RecursiveEstimator(
+        EstimatorConfig(na=1, nb=0, C_e=(1.0, -1.8, 0.81), trace=0.02, **extra)
+    )
 
 
 def run(
@@ -104,12 +122,18 @@ def run(
         if objective == 'rise_time'
         else {'servo_objective': 'min_rise_time', 'overshoot_limit': 0.2}
     )
+    settings: dict[str, Any] = {
+        'detune_step': 0.5,
+        'du_floor': 0.3,
+        'settle_before_level': True,
+        **spec,
+        **extra,
+    }
     cfg = SupervisorConfig(
         servo_knob=knob,  # type: ignore[arg-type]
         variance_target=0.01,
         monitor_start_sample=25,
-        **spec,
-        **extra,
+        **settings,
     )
     sup = Supervisor(cfg, cc)
     if model is None:
@@ -121,6 +145,16 @@ def run(
             ProcessC(d_u, seed=seed), ctrl, model=model, supervisor=sup, startup=STARTUP
         )
     return sup, loop.run(schedule)
+
+
+@functools.cache
+def adaptive(controller: str, objective: str, seed: int) -> tuple[Supervisor, Record]:
+    """A self-tuning run of :func:`run` (cached: several tests read the same runs)."""
+    extra = {'overshoot_gain': 0.25} if objective == 'overshoot' else {}
+    return run(controller, objective=objective, seed=seed, **extra)
+
+
+SEEDS = (0, 1, 2, 3)
 
 
 def second_half(sup: Supervisor) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -141,19 +175,21 @@ def test_initial_settings_diverge_without_supervision() -> None:
     """
     schedule, d_u = scenario(400, first=100)
     cc = preset('oh', na=1, nb=0, n2=5, C_c=np.array([1.0, -0.8]))
-    rec = ClosedLoop(ProcessC(d_u), GPCController(cc), estimator=estimator(), startup=STARTUP).run(
-        schedule
+    loop = ClosedLoop(
+        ProcessC(d_u), GPCController(cc), estimator=estimator(checked=False), startup=STARTUP
     )
+    rec = loop.run(schedule)
     assert np.nanmax(np.abs(rec.y)) > 100.0
 
 
 def test_gpc_oh_meets_rise_time_and_variance_targets() -> None:
     """Fig 10.3: from N2 = 5, C_c = 1 - 0.8q^-1 to τ63 = 6 samples and S_u² = 0.01.
 
-    Measured (seed 0): median τ63 5.3 samples, median S_u² 0.0098, final N2 17, c1 0.82;
-    the instability monitor detuned the loop 3 times (the first right after the first step).
+    Measured (seed 0): median τ63 5.56 samples, median S_u² 0.0103, median N2 of the servo
+    adjustments of the second half 28, c1 0.78 at the end; the instability monitor detuned
+    the loop 4 times (the first in the oscillation of the initial settings).
     """
-    sup, rec = run('oh')
+    sup, rec = adaptive('oh', 'rise_time', 0)
     rise, _, var = second_half(sup)
     assert np.median(rise) == pytest.approx(6.0, rel=0.25)
     assert np.median(var) == pytest.approx(0.01, rel=0.25)
@@ -161,21 +197,25 @@ def test_gpc_oh_meets_rise_time_and_variance_targets() -> None:
     assert np.abs(rec.y[N // 2 :]).max() < 3.0
 
 
+def _servo_p1(sup: Supervisor) -> np.ndarray:
+    """p1 of the tuner's servo adjustments of the second half of the run."""
+    p1 = np.array([-d.changes['P'][1] for d in sup.decisions if d.kind == 'servo'])
+    return p1[len(p1) // 2 :]
+
+
 def test_pp_detunes_beyond_the_model_free_pole() -> None:
     """Fig 10.5: PP from p1 = c1 = 0.8 with τ63 = 6 samples and S_u² = 0.01.
 
     The model-free design would use p1 = e^{-1/6} = 0.846; the tuner detunes beyond it
-    because of the mismatch, as the thesis reports. Measured (seed 0): median τ63 4.98,
-    median S_u² 0.0101, median p1 of the servo adjustments of the second half 0.902 (the
-    thesis 0.87, see the next test); 7 detunes by the instability monitor.
+    because of the mismatch, as the thesis reports. Measured (seed 0): median τ63 5.65,
+    median S_u² 0.0100, median p1 of the servo adjustments of the second half 0.931 (the
+    thesis 0.87, see below); 2 detunes by the instability monitor.
     """
-    sup, _ = run('pp')
+    sup, _ = adaptive('pp', 'rise_time', 0)
     rise, _, var = second_half(sup)
     assert np.median(rise) == pytest.approx(6.0, rel=0.25)
     assert np.median(var) == pytest.approx(0.01, rel=0.25)
-    p1 = np.array([-d.changes['P'][1] for d in sup.decisions if d.kind == 'servo'])
-    p1 = p1[len(p1) // 2 :]
-    assert np.median(p1) > math.exp(-1 / 6)
+    assert np.median(_servo_p1(sup)) > math.exp(-1 / 6)
 
 
 def _pp_tau63(p1: float, c1: float, model: tuple[np.ndarray, np.ndarray]) -> float:
@@ -187,56 +227,89 @@ def _pp_tau63(p1: float, c1: float, model: tuple[np.ndarray, np.ndarray]) -> flo
 
 
 def test_pp_pole_needed_for_six_samples_matches_thesis() -> None:
-    """The p1 *necessary* for τ63 = 6 (10.3.2) on the converged model is the thesis' 0.87.
+    """The p1 *necessary* for τ63 = 6 (10.3.2) on one plausible estimate is the thesis' 0.87.
 
     τ63 counts from the setpoint step sample, so that the model-free design e^{-1/6} gives
     exactly 6 (y(k) = 1 - p1^k from k = 1: the q^-1 of the process). On the true plant with
-    the converged first-order estimate (second-half means of 4 seeds: a1 -0.980 .. -0.989,
-    b0 0.065-0.067) and c1 in 0.8-0.95, bisection gives p1 = 0.878-0.895. Tolerance ±0.03:
-    half the gap between 0.87 and e^{-1/6} plus the ±0.02 reading accuracy of the figure.
+    MODEL_C, the estimate this estimator converges to *without* its realism checks
+    (second-half means of 4 seeds: a1 -0.980 .. -0.989, b0 0.065-0.067) and c1 in 0.8-0.95,
+    bisection gives p1 = 0.878-0.895. Tolerance ±0.03: half the gap between 0.87 and e^{-1/6}
+    plus the ±0.02 reading accuracy of the figure. With the checks (the runs here) the
+    estimate is a1 -0.953 .. -0.962, b0 0.051-0.055, which needs 0.907-0.911.
     """
     p1 = brentq(lambda p: _pp_tau63(p, 0.9, MODEL_C) - 6.0, 0.8, 0.95)
     assert p1 == pytest.approx(0.87, abs=0.03)
     assert p1 > math.exp(-1 / 6) + 0.02
 
 
+def test_pp_tuner_finds_the_pole_its_model_needs() -> None:
+    """10.3.2: "the performance tuner finds that as a result of modelling errors a value of
+    p1 = 0.87 is necessary": the tuner's p1 is the one its own converged model needs.
+
+    Per seed: the model is the mean estimate of the second half, c1 the median of the
+    regulatory adjustments of the second half, the needed p1 makes τ63 = 6 on the true
+    plant (bisection). Measured (seeds 0-3): tuner 0.931, 0.913, 0.923, 0.929 against
+    needed 0.911, 0.907, 0.907, 0.909. Tolerance: half the gap between the needed pole and
+    the model-free e^{-1/6} = 0.846 (about 0.03), so a pass means the tuner lands closer to
+    what the mismatch requires than to the naive design. (The tuner sits 0.006-0.020 above:
+    (10.2.2) is linear in τ63, so it settles where the *mean* τ63 meets the target; the
+    windows that miss 63 % count as 20 samples and skew the mean above the median.)
+    """
+    for seed in SEEDS:
+        sup, rec = adaptive('pp', 'rise_time', seed)
+        half = rec.theta[N // 2 :]
+        model = (
+            np.array([1.0, np.mean([th[0][1] for th in half])]),
+            np.array([np.mean([th[1][0] for th in half])]),
+        )
+        c1s = [-float(d.changes['C_c'][1]) for d in sup.decisions if d.kind == 'regulatory']  # type: ignore[index]
+        c1 = float(np.median(c1s[len(c1s) // 2 :]))
+        needed = brentq(lambda p, c=c1, m=model: _pp_tau63(p, c, m) - 6.0, 0.8, 0.97)
+        tolerance = (needed - math.exp(-1 / 6)) / 2.0
+        assert np.median(_servo_p1(sup)) == pytest.approx(needed, abs=tolerance), seed
+
+
 @pytest.mark.xfail(
     strict=True,
-    reason='the tuner settles above the necessary pole: median p1 of the second half 0.90-0.92 '
-    '(4 seeds) against 0.885-0.89 needed; 9-13 monitor detunes per run reset p1 to 0.98 and '
-    'the retightening from there, plus windows whose 63 % is not reached (counted as 20, a '
-    'halving of τ_p), weigh the median upward',
+    reason='estimate, not tuner: pooled median p1 of the second halves 0.92 (seeds 0-3: '
+    '0.913-0.931) because the converged estimate here (a1 -0.953 .. -0.962, b0 0.051-0.055) '
+    'needs 0.907-0.911 for τ63 = 6 on the true plant (previous test); the thesis does not '
+    'give its estimate, and the one that needs 0.87-0.89 (MODEL_C) is reached only without '
+    'the realism checks, with which the adaptive loop bursts (test_initial_settings_diverge)',
 )
 def test_pp_final_pole_matches_thesis() -> None:
-    """±0.03 around 0.87: half the gap between the thesis value and e^{-1/6} = 0.846 plus the
+    """Final p1 near 0.87, the pooled median of seeds 0-3 (the thesis figure is one noisy
+    realisation). ±0.03: half the gap between the thesis value and e^{-1/6} = 0.846 plus the
     ±0.02 reading accuracy of the value from the thesis text/figure."""
-    sup, _ = run('pp')
-    p1 = np.array([-d.changes['P'][1] for d in sup.decisions if d.kind == 'servo'])
-    assert np.median(p1[len(p1) // 2 :]) == pytest.approx(0.87, abs=0.03)
+    p1 = np.concatenate([_servo_p1(adaptive('pp', 'rise_time', s)[0]) for s in SEEDS])
+    assert np.median(p1) == pytest.approx(0.87, abs=0.03)
 
 
 # -- the overshoot objective (10.2.1.1 (i), Fig 10.4) ------------------------------------
 #
-# The first-order estimate converges to about A = 1 - 0.98q^-1, B = 0.066 (second half of the
-# runs above). On the true Process C that model gives, by gpc_ros.analysis (poles of
+# Without its realism checks the first-order estimate converges to about A = 1 - 0.98q^-1,
+# B = 0.066 (second halves of 4 seeds; with them 1 - 0.955q^-1, 0.053). On the true
+# Process C that model gives, by gpc_ros.analysis (poles of
 # T A Δ + q^-1 B S, servo step response):
 #
 #     c1 = 0.8:  N2 = 7: 47 %, |pole| 0.999;  8: 30 %;  9: 21 %, 0.981;  10: 14 %;  12: 6 %
 #     c1 = 0.95: N2 = 4: 51 %, |pole| 0.972;  6: 26 %;  7: 18 %, 0.963;  8: 11 %;  10: 0 %
 #
-# so 20 % is reachable with a stable loop. Two things stop the tuner from getting there:
+# so 20 % is reachable with a stable loop. Two things kept the tuner from getting there:
 # (1) the tuner gain: the overshoot changes by ~0.1 per unit of N2 near N2 = 9 (~1 per unit
 #     relative change), so (10.2.2) with k = 1 returns 5 times the overshoot error: every
 #     adjustment overshoots the fixed point ~4 times over (a zero overshoot halves N2,
 #     12 -> 6, straight past the boundary). overshoot_gain = 0.25 converges.
-# (2) the adaptive loop: with the estimator running, N2 <= 9 (c1 = 0.95), N2 <= 12 (c1 = 0.9)
-#     and every N2 <= 14 for c1 <= 0.85 diverge after a while from a converged start (b0 of
-#     the estimate drifts down in regulation, 0.066 -> 0.034, then a setpoint step kicks the
-#     loop into a growing oscillation); the fastest adaptive loop that stays stable on all of
-#     3 seeds is N2 = 10, c1 = 0.95 with 6-14 % (fitted). The instability monitor catches
-#     each divergence correctly, and the tuner restarts from the safe end.
+# (2) the adaptive loop: without the estimator's realism checks and with the monitor detuning
+#     straight to the safe end (N2 = 50), N2 <= 9 (c1 = 0.95) and every N2 <= 14 for
+#     c1 <= 0.85 diverged after a while (b0 drifting down in regulation, 0.066 -> 0.034, a1
+#     through -1), and each detune restarted the tuner from N2 = 50: median overshoot 0 on 4
+#     seeds. With the checks (gain sign, stable A, 10.1.2.2) and incremental detuning
+#     (x1.5 per detection, 10.1.2.1) the loop stays bounded and the tuner resumes near the
+#     limit: the test at the end of this file.
 
-MODEL_C = (np.array([1.0, -0.98]), np.array([0.066]))  # the converged first-order estimate
+# the first-order estimate converged without the estimator's realism checks (see above)
+MODEL_C = (np.array([1.0, -0.98]), np.array([0.066]))
 
 
 def _overshoot_of(n2: int, c1: float) -> tuple[float, float]:
@@ -273,15 +346,21 @@ def test_overshoot_objective_meets_its_limit_on_the_converged_model() -> None:
     assert q75 - q25 < 0.15 < r75 - r25
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason='adaptive loop unstable before 20 %: with the estimator running, the b0 estimate '
-    'drifts down for N2 <= 9 at c1 = 0.95 (all N2 <= 14 at c1 <= 0.85) and the loop diverges; '
-    'each divergence is detuned by the monitor, so the median overshoot is 0 (4 seeds)',
-)
 def test_gpc_oh_overshoot_objective() -> None:
-    """Fig 10.4: fastest response with overshoot <= 20 %: the median overshoot of the second
-    half within 0.2 ± 0.05 (the fitted overshoot's noise RMS is 0.024, test_supervisor)."""
-    sup, _ = run('oh', objective='overshoot', overshoot_gain=0.25)
-    _, over, _ = second_half(sup)
+    """Fig 10.4: fastest response with overshoot <= 20 %; "both the overshoot and control
+    signal variance approach the desired target values".
+
+    Pooled over seeds 0-3 (the thesis figure is one noisy realisation): the median fitted
+    overshoot of the second halves within 0.2 ± 0.05 (the fitted overshoot's noise RMS is
+    0.024, test_supervisor: twice that) and the median S_u² within ±25 % of 0.01 (module
+    docstring). Measured: overshoot 0.186 pooled (per seed 0.14-0.21, quartiles 0.06-0.30),
+    S_u² per seed 0.0094-0.0134, median N2 16-20, τ63 4.3-4.6 samples (faster than the 6 of
+    Fig 10.3, as it should be); 2-5 monitor detunes per run, max |y| of the second halves
+    1.30-1.40.
+    """
+    over = np.concatenate([second_half(adaptive('oh', 'overshoot', s)[0])[1] for s in SEEDS])
+    var = np.concatenate([second_half(adaptive('oh', 'overshoot', s)[0])[2] for s in SEEDS])
     assert np.median(over) == pytest.approx(0.2, abs=0.05)
+    assert np.median(var) == pytest.approx(0.01, rel=0.25)
+    for s in SEEDS:
+        assert np.abs(adaptive('oh', 'overshoot', s)[1].y[N // 2 :]).max() < 3.0

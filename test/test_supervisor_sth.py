@@ -15,8 +15,14 @@ Not given by the thesis, chosen here:
 - estimator ``gain_sign = 1`` (as params/supervisor_10_4.yaml): without it the b0 estimate
   turns negative at setpoint steps (trace x10 with σ = 0.6 degC) and even fixed settings at the
   targets (N2 = 8, c1 = 0.93) reach 40-96 s instead of 30 s;
+- estimator ``require_stable_A`` (the tank is open-loop stable, 10.1.2.2 L3835 "check if the
+  gain and poles ... are realistic"): without it the estimate passes a1 = -1 in bursts;
 - instability monitor scaled to the plant: ``error_floor`` = 1 degC (|e| of noise, 1.7 σ) and
-  ``du_floor`` = 5 % (|Δu|), other monitor settings at their defaults; λ_um = λ_uv = 0.5.
+  ``du_floor`` = 5 % (|Δu|); incremental detuning (``detune_step`` 0.5: N2, τ_p and τ_c x1.5
+  per detection, 10.1.2.1 L3825) and ``settle_before_level`` (the level test waits until a
+  setpoint response has settled; without it the slow responses at the end of the 96 s
+  window were read as bursts: OH median τ63 47 s, S_u² 0.17); other monitor settings at
+  their defaults; λ_um = λ_uv = 0.5.
 
 Tolerances: a target is met when the median of the pooled measurements of the last third of
 the runs lies within ±30 % of it; single 96 s windows at σ = 0.6 degC and 120 s variance periods
@@ -115,10 +121,14 @@ def run(controller: str, objective: str, seed: int) -> Run:
         monitor_start_sample=STARTUP.n_samples,
         error_floor=1.0,
         du_floor=5.0,
+        detune_step=0.5,
+        settle_before_level=True,
         **spec,
     )
     sup = Supervisor(cfg, cc)
-    est = RecursiveEstimator(EstimatorConfig(na=1, nb=0, C_e=C_E, trace=0.1, gain_sign=1))
+    est = RecursiveEstimator(
+        EstimatorConfig(na=1, nb=0, C_e=C_E, trace=0.1, gain_sign=1, require_stable_A=True)
+    )
     ClosedLoop(plant, ctrl, estimator=est, supervisor=sup, startup=STARTUP).run(schedule)
 
     def servo_value(changes: Any) -> float:
@@ -156,23 +166,18 @@ def pooled(controller: str, objective: str, name: str, *, since: int = LAST_THIR
 def test_gpc_oh_is_detuned_from_its_poor_start() -> None:
     """Fig 10.7: from N2 = 5, C_c = 1 the tuner raises N2 and c1 (digest 4.8).
 
-    Measured (seeds 0-5, last third): median N2 25, median c1 0.90; 3-10 monitor detunes per
-    run, each to N2 = 50, c1 = 0.95.
+    Measured (seeds 0-5, last third): median N2 8, median c1 0.92; 7-12 monitor detunes per
+    run (x1.5 each).
     """
     assert np.median(pooled('oh', 'rise_time', 'servo_knobs')) > 5
     assert np.median(pooled('oh', 'rise_time', 'c1s')) > 0.5
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason='variance below its target: median S_u² of the last third 0.164 (target 0.25 ± 30 %) '
-    'while the median τ63 is 33.0 s (within 30 ± 9 s); the monitor detuned 3-10 times per run '
-    '(c1 to 0.95 each time) on bursts of the adaptive loop (the estimate jumps under σ = 0.6 '
-    'degC), and (10.2.2) answers a period of S_u² = 2.5 with +900 % but one of 0.025 with at '
-    'most -90 %: the skewed measurements hold the median below the target (median c1 0.90)',
-)
 def test_gpc_oh_meets_rise_time_and_variance_targets() -> None:
-    """Fig 10.7: both specifications met, medians of the last third within ±30 %."""
+    """Fig 10.7: both specifications met, medians of the last third within ±30 %.
+
+    Measured: median τ63 34.9 s, median S_u² 0.26 (seeds 0-5 pooled).
+    """
     rise = pooled('oh', 'rise_time', 'rise_s')
     var = pooled('oh', 'rise_time', 'variance')
     assert np.median(rise) == pytest.approx(RISE_TARGET_S, rel=0.3)
@@ -182,8 +187,8 @@ def test_gpc_oh_meets_rise_time_and_variance_targets() -> None:
 def test_pp_is_detuned_from_its_unstable_start() -> None:
     """Fig 10.9: from P = 1 - 0.5q^-1, C_c = 1 (the loop looks unstable) p1 and c1 rise.
 
-    Measured (seeds 0-5, last third): median p1 0.96, median c1 0.90. Mostly the monitor's
-    doing (7-21 detunes per run to p1 = 0.98, c1 = 0.95), see the next test.
+    Measured (seeds 0-5, last third): median p1 0.61, median c1 0.95; 7-10 monitor detunes
+    per run (x1.5 each); the rise time does not settle, see the next test.
     """
     assert np.median(pooled('pp', 'rise_time', 'servo_knobs')) > 0.5
     assert np.median(pooled('pp', 'rise_time', 'c1s')) > 0.5
@@ -191,11 +196,11 @@ def test_pp_is_detuned_from_its_unstable_start() -> None:
 
 @pytest.mark.xfail(
     strict=True,
-    reason='the adaptive PP loop does not settle: median τ63 of the last third 84 s (window '
-    'capped at 96 s) against 30 ± 9 s; with C_c = 1 the loop is bang-bang from the start '
-    '(seed 1: b0 0.013 at the end of the start-up), the valve saturates and the measurement '
-    'clips at the T/C span (22/54 degC, no information for the estimator); 7-21 monitor '
-    'detunes per run, 5 of 6 runs still at the T/C limit in the last third',
+    reason='the adaptive PP loop does not settle: median τ63 of the last third 44.6 s against '
+    '30 ± 9 s (median S_u² 0.29 is within 0.25 ± 30 %); single windows scatter 2-96 s and 14 '
+    'of 47 miss 63 % within the 96 s window, because the first-order estimate wanders (last '
+    'third, 5-95 %: b0 0.01-0.46, a1 -0.99 .. -0.20; fixed-model reference 0.14, -0.87) and PP '
+    'places the closed-loop pole through it; the tuner (k = 1) follows each window',
 )
 def test_pp_meets_rise_time_and_variance_targets() -> None:
     """Fig 10.9: both specifications met, medians of the last third within ±30 %."""
@@ -207,9 +212,10 @@ def test_pp_meets_rise_time_and_variance_targets() -> None:
 
 @pytest.mark.xfail(
     strict=True,
-    reason='median p1 of the last third 0.96 (the detunes to 0.98 dominate), not 0.88 ± 0.05; '
-    'on this surrogate even a perfect tuner would end near 0.73-0.77 (fixed-model reference '
-    'in the module docstring): the mismatch behind the thesis value is not in the model',
+    reason='median p1 of the last third 0.61, not 0.88 ± 0.05: the windows that miss 63 % '
+    '(previous test) drive p1 down; on this surrogate even a perfect tuner would end near '
+    '0.73-0.77 (fixed-model reference in the module docstring): the mismatch behind the '
+    'thesis value is not in the model',
 )
 def test_pp_final_pole_matches_thesis() -> None:
     """Final p1 ≈ 0.88 (thesis, Fig 10.9). ±0.05: half the gap between 0.88 and the
@@ -226,9 +232,8 @@ def test_pp_final_pole_matches_thesis() -> None:
 def test_overshoot_objective_first_adjustment_tightens(controller: str) -> None:
     """From N2 = 20 / p1 = 0.9, C_c = 1 - 0.95q^-1 the first servo adjustment tightens the loop
     in most runs (at least 4 of 6 seeds; a single noisy first-peak overshoot can point the
-    other way, L3969). Measured: OH 5 of 6 (20 -> 10; seed 1 20 -> 50); PP 4 of 6
-    (0.9 -> 0.81-0.895; seeds 4 and 5 were detuned by the monitor, to 0.98, before the first
-    servo adjustment)."""
+    other way, L3969). Measured: OH 5 of 6 (20 -> 10; seed 1 20 -> 50); PP 6 of 6
+    (0.9 -> 0.81-0.895)."""
     tightened = 0
     for seed in SEEDS:
         r = run(controller, 'overshoot', seed)
@@ -239,24 +244,15 @@ def test_overshoot_objective_first_adjustment_tightens(controller: str) -> None:
 @pytest.mark.parametrize(
     'controller',
     [
-        pytest.param(
-            'oh',
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason='the tightening does not last: median N2 of all servo adjustments 22 '
-                '(start 20), median τ63 of the last third 48.9 s against 46.2 s in the first '
-                'two windows; the adaptive loop bursts once N2 is low (first detune at samples '
-                '142-453, 6-10 per run) and each detune resets N2 to 50',
-            ),
-        ),
+        'oh',
         pytest.param(
             'pp',
             marks=pytest.mark.xfail(
                 strict=True,
-                reason='the knob does not decrease: median p1 of all servo adjustments 0.922 '
-                '(start 0.9), 9-19 monitor detunes per run to p1 = 0.98 (first at samples '
-                '79-447); the rise time does shorten (median 27.5 s in the last third against '
-                '58.7 s in the first two windows) but with median overshoot 0.28 > 0.2',
+                reason='the rise time does not shorten: median τ63 of the last third 54.7 s '
+                'against 52.0 s in the first two windows, although the median p1 of all servo '
+                'adjustments fell to 0.81 (start 0.9); 7-21 monitor detunes per run and 3 of 6 '
+                'runs reach the T/C span (22/54 degC) in the last third',
             ),
         ),
     ],
@@ -264,7 +260,8 @@ def test_overshoot_objective_first_adjustment_tightens(controller: str) -> None:
 def test_overshoot_objective_tightens_the_loop(controller: str) -> None:
     """Figs 10.8, 10.10: the knob decreases and the rise time shortens: the median knob of the
     tuner's adjustments lies below the start and the median τ63 of the last third below the
-    median of the first two windows."""
+    median of the first two windows. Measured OH: median N2 13.5 (start 20), τ63 40.2 s late
+    against 43.7 s in the first two windows (S_u² 0.24 in the last third)."""
     knob0 = run(controller, 'overshoot', 0).knob0
     knobs = pooled(controller, 'overshoot', 'servo_knobs', since=0)
     first = [v for s in SEEDS for _, v in run(controller, 'overshoot', s).rise_s[:2]]
