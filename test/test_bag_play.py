@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
+from test_bag_reestimate import cli_error, foreign_bag
 
 from gpc_ros.bag_io import read_bag
 from gpc_ros.bag_play import PlayOptions, load_plan
@@ -52,21 +53,17 @@ def test_plan_keeps_bag_order_and_offsets(bag: Path) -> None:
 
 
 def test_clock_is_synthesized_from_log_stamps_when_not_recorded(tmp_path: Path) -> None:
-    from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
     store = get_typestore(Stores.ROS2_JAZZY)
-    path = tmp_path / 'noclock'
-    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        conn = writer.add_connection('/y', 'std_msgs/msg/Float64', typestore=store)
-        for k, stamp in enumerate((5_000_000_000, 5_500_000_000, 7_000_000_000)):
-            msg = store.types['std_msgs/msg/Float64'](data=float(k))
-            writer.write(conn, stamp, store.serialize_cdr(msg, 'std_msgs/msg/Float64'))
+    stamps = [5_000_000_000, 5_500_000_000, 7_000_000_000]
+    path = foreign_bag(tmp_path / 'noclock', '/y', 'std_msgs/msg/Float64', [0.0, 1.0, 2.0], stamps)
     plan = load_plan(path, clock=True)
     clocks = [m for m in plan.messages if m.topic == '/clock']
     decoded = [store.deserialize_cdr(m.raw, 'rosgraph_msgs/msg/Clock').clock for m in clocks]
     assert [(c.sec, c.nanosec) for c in decoded] == [(5, 0), (5, 500_000_000), (7, 0)]
     assert [m.offset_ns for m in clocks] == [0, 500_000_000, 2_000_000_000]
+    assert [m.topic for m in plan.messages] == ['/clock', '/y'] * 3
 
 
 @pytest.mark.parametrize(
@@ -85,10 +82,8 @@ def test_bad_input_is_a_clear_error(
     bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], args: list[str], match: str
 ) -> None:
     (tmp_path / 'corrupt.mcap').write_bytes(b'\x89MCAP0\r\n' + b'garbage' * 50)
-    args = [a.replace('{tmp}', str(tmp_path)).replace('{bag}', str(bag)) for a in args]
-    capsys.readouterr()
-    assert gpc_ros_main(['bag', 'play', *args]) == 2
-    assert match in capsys.readouterr().err
+    values = {'{tmp}': str(tmp_path), '{bag}': str(bag)}
+    assert match in cli_error(capsys, ['bag', 'play', *args], values)
 
 
 def test_without_rclpy_play_is_a_clear_error_and_the_rest_works(bag: Path, tmp_path: Path) -> None:

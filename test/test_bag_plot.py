@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_bag_reestimate import demo_bags
+from test_bag_reestimate import cli_error, demo_bags, foreign_bag
 
 from gpc_ros.bag_io import BagData, read_bag
 from gpc_ros.bag_plot import (
@@ -202,19 +202,6 @@ def test_bad_input_is_a_clear_error(
     (tmp_path / 'corrupt.mcap').write_bytes(b'\x89MCAP0\r\n' + b'\x00' * 64)
     other = tmp_path / 'other'
     if '{other}' in args:
-        from rosbags.rosbag2 import StoragePlugin, Writer
-        from rosbags.typesys import Stores, get_typestore
-
-        store = get_typestore(Stores.ROS2_JAZZY)
-        with Writer(other, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-            conn = writer.add_connection('/chatter', 'std_msgs/msg/String', typestore=store)
-            msg = store.types['std_msgs/msg/String'](data='hello')
-            writer.write(conn, 1, store.serialize_cdr(msg, 'std_msgs/msg/String'))
+        foreign_bag(other, '/chatter', 'std_msgs/msg/String', ['hello'])
     values = {'{tmp}': str(tmp_path), '{local}': str(bags[0]), '{other}': str(other)}
-    for key, value in values.items():
-        args = [a.replace(key, value) for a in args]
-    capsys.readouterr()
-    assert gpc_ros_main(['bag', 'plot', *args]) == 2
-    err = capsys.readouterr().err
-    assert match in err, err
-    assert err.startswith('gpc-ros: error: ')
+    assert match in cli_error(capsys, ['bag', 'plot', *args], values)

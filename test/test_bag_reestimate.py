@@ -58,6 +58,35 @@ def demo_bags(base: Path) -> tuple[Path, Path]:
     return in_process, stack
 
 
+def foreign_bag(
+    path: Path, topic: str, msgtype: str, values: list[object], stamps_ns: list[int] | None = None
+) -> Path:
+    """A bag of another program: messages of one topic (``data`` = each value), stamped
+    ``stamps_ns`` (default 1 ms apart)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conn = writer.add_connection(topic, msgtype, typestore=store)
+        for k, value in enumerate(values):
+            msg = store.types[msgtype](data=value)
+            stamp = 1 + 1_000_000 * k if stamps_ns is None else stamps_ns[k]
+            writer.write(conn, stamp, store.serialize_cdr(msg, msgtype))
+    return path
+
+
+def cli_error(capsys: pytest.CaptureFixture[str], args: list[str], values: dict[str, str]) -> str:
+    """``gpc-ros ARGS`` (placeholders replaced by ``values``) exits 2; returns the message."""
+    for key, value in values.items():
+        args = [a.replace(key, value) for a in args]
+    capsys.readouterr()
+    assert gpc_ros_main(args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith('gpc-ros: error: '), err
+    return err
+
+
 @pytest.fixture(scope='session')
 def bags(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return demo_bags(tmp_path_factory.getbasetemp())
@@ -189,21 +218,11 @@ def test_bad_input_is_a_clear_error(
     match: str,
 ) -> None:
     (tmp_path / 'not_a_bag.mcap').write_bytes(b'not an mcap file at all' * 10)
-    clock_only = tmp_path / 'clock_only'
     if '{clock_only}' in args:
-        from rosbags.rosbag2 import StoragePlugin, Writer
-        from rosbags.typesys import Stores, get_typestore
-
-        store = get_typestore(Stores.ROS2_JAZZY)
-        with Writer(clock_only, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-            conn = writer.add_connection('/other', 'std_msgs/msg/Float64', typestore=store)
-            msg = store.types['std_msgs/msg/Float64'](data=1.0)
-            writer.write(conn, 1, store.serialize_cdr(msg, 'std_msgs/msg/Float64'))
-    values = {'{tmp}': str(tmp_path), '{bag}': str(bags[0]), '{clock_only}': str(clock_only)}
-    for key, value in values.items():
-        args = [a.replace(key, value) for a in args]
-    capsys.readouterr()
-    assert gpc_ros_main(['bag', 'reestimate', *args]) == 2
-    err = capsys.readouterr().err
-    assert match in err, err
-    assert err.startswith('gpc-ros: error: ')
+        foreign_bag(tmp_path / 'clock_only', '/other', 'std_msgs/msg/Float64', [1.0])
+    values = {
+        '{tmp}': str(tmp_path),
+        '{bag}': str(bags[0]),
+        '{clock_only}': str(tmp_path / 'clock_only'),
+    }
+    assert match in cli_error(capsys, ['bag', 'reestimate', *args], values)
