@@ -300,11 +300,28 @@ def _decisions(data: BagData, k0: int, k1: int) -> list[dict[str, Any]]:
         return []
     series = data.series('supervisor/decision')
     ts = data.sample_time_s if math.isfinite(data.sample_time_s) else 1.0
-    return [
-        {'sample': int(k), 't_s': float(k * ts), 'decision': _one_line(str(text))}
-        for k, text in zip(series.samples, series.values, strict=True)
-        if k0 <= k < k1
-    ]
+    rows = []
+    for k, text in zip(series.samples, series.values, strict=True):
+        sample = decision_sample(str(text), int(k))
+        if k0 <= sample < k1:
+            rows.append({'sample': sample, 't_s': sample * ts, 'decision': _one_line(str(text))})
+    return rows
+
+
+def decision_sample(text: str, received: int) -> int:
+    """The sample a decision was taken at: the supervisor node's text starts with it
+    (``'70 servo: ...'``), the in-process bag's YAML has a ``sample`` key; else the sample
+    it was recorded in (``received``: a decision arrives a little after its sample)."""
+    first = text.split(maxsplit=1)[0] if text.split() else ''
+    if first.isdigit():
+        return int(first)
+    try:
+        document = yaml.safe_load(text)
+    except yaml.YAMLError:
+        return received
+    if isinstance(document, Mapping) and isinstance(document.get('sample'), int):
+        return int(document['sample'])
+    return received
 
 
 def _one_line(text: str) -> str:
