@@ -5,6 +5,7 @@ The chapter 10.3 simulations are in test_supervisor_sim.py.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import replace
 
@@ -77,6 +78,8 @@ class LinearPlant:
         ({'variance_target': math.nan}, 'variance_target'),
         ({'overshoot_limit': 1.5}, 'overshoot_limit'),
         ({'servo_window': 2}, 'servo_window'),
+        ({'detune_step': 0.0}, 'detune_step'),
+        ({'settle_before_level': 1}, 'settle_before_level'),
     ],
 )
 def test_config_rejects_bad_values_naming_the_field(changes: dict, name: str) -> None:
@@ -305,6 +308,192 @@ def test_commands_stay_within_bounds(
                 assert 0.5 - 1e-12 <= -value[1] <= 0.95 + 1e-12
             else:
                 assert key == 'active' and value in ('adaptive', 'backup')
+
+
+def _piecewise_setpoints(segments: list[tuple[float, int]]) -> list[float]:
+    return [w for w, n in segments for _ in range(n)]
+
+
+@given(
+    segments=st.lists(
+        st.tuples(st.sampled_from([0.0, 1.0, -2.0, 5.0]), st.integers(1, 40)), max_size=12
+    ),
+    noise=st.lists(finite_or_not, min_size=1, max_size=50),
+    knob=st.sampled_from(['n2', 'tau_p', 'lam_rel']),
+    objective=st.sampled_from(['rise_time', 'min_rise_time']),
+    detune_step=st.sampled_from([None, 0.5, 3.0]),
+    settle=st.booleans(),
+)
+def test_commands_stay_within_bounds_with_setpoint_steps(  # noqa: PLR0917 (hypothesis)
+    segments: list[tuple[float, int]],
+    noise: list[float],
+    knob: str,
+    objective: str,
+    detune_step: float | None,
+    settle: bool,
+) -> None:
+    """As above, but with piecewise-constant setpoints: the servo windows complete, so the
+    servo adjustments, the regulatory periods and the monitor's detunes are all exercised
+    (the all-random setpoints above interrupt every window). y is the setpoint plus the
+    drawn values (NaN, inf, 1e6 included), u the drawn values reversed."""
+    cfg = SupervisorConfig(
+        servo_knob=knob,  # type: ignore[arg-type]
+        servo_objective=objective,  # type: ignore[arg-type]
+        rise_time_target_s=6.0,
+        overshoot_limit=0.2,
+        variance_target=0.01,
+        start_sample=0,
+        servo_window=5,
+        regulatory_period=5,
+        monitor_block=3,
+        n2_bounds=(3, 30),
+        lam_rel_bounds=(0.1, 100.0),
+        p1_bounds=(0.6, 0.95),
+        c1_bounds=(0.5, 0.95),
+        detune_step=detune_step,
+        settle_before_level=settle,
+        backup=True,
+        recovery_samples=5,
+        return_samples=3,
+    )
+    ctrl = {
+        'n2': OH,
+        'lam_rel': preset('lw', na=1, nb=0, lam_rel=1.0),
+        'tau_p': PPConfig(P=np.array([1.0, -0.8])),
+    }[knob]
+    sup = Supervisor(cfg, ctrl)
+    ws = _piecewise_setpoints(segments)
+    commanded: set[str] = set()  # the state holds the controller's own knobs until then
+    for t, w in enumerate(ws):
+        v = noise[t % len(noise)]
+        ch = sup.observe(w, w + v, noise[-1 - t % len(noise)])
+        _assert_within_bounds(ch)
+        commanded |= set(ch or ())
+        state = sup.state
+        if commanded & {'n2', 'P', 'lam_rel'}:
+            if knob == 'n2':
+                assert 3 <= state.servo_knob <= 30
+            elif knob == 'tau_p':
+                assert 0.6 - 1e-12 <= state.p1 <= 0.95 + 1e-12
+            else:
+                assert 0.1 - 1e-12 <= state.servo_knob <= 100.0 + 1e-9
+        if 'C_c' in commanded:
+            assert 0.5 - 1e-12 <= state.c1 <= 0.95 + 1e-12
+
+
+def _assert_within_bounds(ch: object) -> None:
+    for key, value in (ch or {}).items():  # type: ignore[attr-defined]
+        if key == 'n2':
+            assert isinstance(value, int) and 3 <= value <= 30
+        elif key == 'lam_rel':
+            assert 0.1 - 1e-12 <= value <= 100.0 + 1e-9
+        elif key == 'P':
+            assert 0.6 - 1e-12 <= -value[1] <= 0.95 + 1e-12
+        elif key == 'C_c':
+            assert 0.5 - 1e-12 <= -value[1] <= 0.95 + 1e-12
+        else:
+            assert key == 'active' and value in ('adaptive', 'backup')
+
+
+def test_random_measurements_exercise_every_adjustment() -> None:
+    """The harness of the property test does reach the servo, regulatory and detune paths
+    (one fixed random draw, NaN included), so the property is not vacuous."""
+    rng = np.random.default_rng(1)
+    noise = list(rng.standard_normal(97) * 0.5)
+    noise[::13] = [math.nan] * len(noise[::13])
+    segments = [(float(i % 2), 25) for i in range(20)]
+    kinds: set[str] = set()
+    for knob in ('n2', 'tau_p'):
+        cfg = SupervisorConfig(
+            servo_knob=knob,  # type: ignore[arg-type]
+            rise_time_target_s=6.0,
+            variance_target=0.01,
+            start_sample=0,
+            servo_window=5,
+            regulatory_period=5,
+            n2_bounds=(3, 30),
+            p1_bounds=(0.6, 0.95),
+            detune_step=0.5,
+            error_limit=1.0,
+        )
+        ctrl = OH if knob == 'n2' else PPConfig(P=np.array([1.0, -0.8]))
+        sup = Supervisor(cfg, ctrl)
+        for t, w in enumerate(_piecewise_setpoints(segments)):
+            v = noise[t % len(noise)] * (4.0 if 300 <= t < 330 else 1.0)
+            _assert_within_bounds(sup.observe(w, w + v, noise[-1 - t % len(noise)]))
+        kinds |= {d.kind for d in sup.decisions}
+    assert {'servo', 'regulatory', 'instability', 'detune'} <= kinds
+
+
+# -- incremental detuning and the settled level test (10.1.2.1) ----------------------------
+
+
+def test_incremental_detune_steps_toward_the_safe_end_then_escalates() -> None:
+    """detune_step 0.5: N2 5 -> 8 -> 11 -> 17 -> 20 (bound) and c1 0.8 -> its bound 0.95 by
+    τ_c x1.5 per detection; only at the safe end does a further detection raise the alarm."""
+    cc = preset('oh', na=1, nb=0, n2=5, C_c=np.array([1.0, -0.8]))
+    cfg = SupervisorConfig(
+        servo_objective='none',
+        regulatory_objective='none',
+        n2_bounds=(2, 20),
+        detune_step=0.5,
+        error_limit=1.0,
+    )
+    sup = Supervisor(cfg, cc)
+    for _ in range(10):
+        sup.observe(0.0, 0.0, 0.0)
+    for _ in range(6):
+        sup.observe(0.0, 5.0, 0.0)  # |e| beyond error_limit: a detection every sample
+    detunes = [d.changes for d in sup.decisions if d.kind == 'detune']
+    # the knob is continuous (5 -> 7.5 -> 11.25 -> 16.9 -> 20), N2 its rounded command
+    assert [c['n2'] for c in detunes] == [8, 11, 17, 20, 20]
+    c1s = [-float(c['C_c'][1]) for c in detunes]  # type: ignore[index]
+    tau = [-1.0 / math.log(c) for c in c1s]
+    assert tau[0] == pytest.approx(1.5 * -1.0 / math.log(0.8))
+    assert tau[1] == pytest.approx(1.5 * tau[0])
+    assert c1s[-1] == pytest.approx(0.95)
+    assert all(a < b for a, b in itertools.pairwise(c1s[:-1]))
+    kinds = [d.kind for d in sup.decisions]
+    assert kinds.count('alarm') >= 1 and kinds.index('alarm') > kinds.index('detune')
+    # without detune_step the first detection goes straight to the bounds
+    sup = Supervisor(replace(cfg, detune_step=None), cc)
+    for _ in range(10):
+        sup.observe(0.0, 0.0, 0.0)
+    sup.observe(0.0, 5.0, 0.0)
+    (d,) = [d for d in sup.decisions if d.kind == 'detune']
+    assert d.changes['n2'] == 20 and -d.changes['C_c'][1] == pytest.approx(0.95)  # type: ignore[index]
+
+
+def _slow_step_run(settle: bool, kick: float = 0.0) -> list[str]:
+    """60 samples of noise-level regulation, a unit step at 60, a slow response (τ = 15
+    samples) observed over a 5-sample window; ``kick`` is added to y from sample 68 on (after
+    the window, while |e| = 0.59 is still above the level threshold 0.4)."""
+    cfg = SupervisorConfig(
+        servo_objective='none',
+        regulatory_objective='none',
+        servo_window=5,
+        settle_before_level=settle,
+    )
+    sup = Supervisor(cfg, OH)
+    rng = np.random.default_rng(0)
+    for t in range(200):
+        w = 1.0 if t >= 60 else 0.0
+        y = (1.0 - math.exp(-(t - 60) / 15.0)) if t >= 60 else 0.0
+        y += 0.02 * rng.standard_normal() + (kick if t >= 68 else 0.0)
+        sup.observe(w, y, 0.0)
+    return [d.reason for d in sup.decisions if d.kind == 'instability']
+
+
+def test_settle_before_level_ignores_a_slow_response_but_not_a_departure() -> None:
+    """A slow first-order response still 0.7 from the setpoint at the end of the servo
+    window: the default level test reads it as a burst; with settle_before_level it waits
+    (the response decays), yet a departure beyond 1.5 x the step + error_floor after the
+    window is still caught before the response settled."""
+    (alarm,) = _slow_step_run(settle=False)[:1]
+    assert 'slow level' in alarm
+    assert _slow_step_run(settle=True) == []
+    caught = _slow_step_run(settle=True, kick=-2.0)
+    assert caught and 'before the response settled' in caught[0]
 
 
 # -- measurement screening -----------------------------------------------------------------
