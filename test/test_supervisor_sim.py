@@ -166,17 +166,19 @@ def second_half(sup: Supervisor) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return rise, over, var
 
 
-def test_initial_settings_diverge_without_supervision() -> None:
+@pytest.mark.parametrize('checked', [False, True])
+def test_initial_settings_diverge_without_supervision(checked: bool) -> None:
     """Why the first setpoint step comes at 150: N2 = 5, C_c = 1 - 0.8q^-1 diverge here.
 
     The thesis calls these settings oscillatory (Fig 10.3). With the project's estimator the
     first-order estimate drifts toward an integrator (a1 -> -1) under the oscillation and b0
-    collapses, after which the loop diverges; the thesis' estimator evidently did not.
+    collapses, after which the loop diverges, with or without the realism checks (which only
+    hold the last good estimate); the thesis' estimator evidently did not.
     """
     schedule, d_u = scenario(400, first=100)
     cc = preset('oh', na=1, nb=0, n2=5, C_c=np.array([1.0, -0.8]))
     loop = ClosedLoop(
-        ProcessC(d_u), GPCController(cc), estimator=estimator(checked=False), startup=STARTUP
+        ProcessC(d_u), GPCController(cc), estimator=estimator(checked=checked), startup=STARTUP
     )
     rec = loop.run(schedule)
     assert np.nanmax(np.abs(rec.y)) > 100.0
@@ -274,8 +276,8 @@ def test_pp_tuner_finds_the_pole_its_model_needs() -> None:
     reason='estimate, not tuner: pooled median p1 of the second halves 0.92 (seeds 0-3: '
     '0.913-0.931) because the converged estimate here (a1 -0.953 .. -0.962, b0 0.051-0.055) '
     'needs 0.907-0.911 for τ63 = 6 on the true plant (previous test); the thesis does not '
-    'give its estimate, and the one that needs 0.87-0.89 (MODEL_C) is reached only without '
-    'the realism checks, with which the adaptive loop bursts (test_initial_settings_diverge)',
+    'give its estimate, and the one that needs 0.88-0.89 (MODEL_C) comes out only without '
+    'the realism checks, and then the PP run of seed 0 diverges (overflow) under the tuner',
 )
 def test_pp_final_pole_matches_thesis() -> None:
     """Final p1 near 0.87, the pooled median of seeds 0-3 (the thesis figure is one noisy
