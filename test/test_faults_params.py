@@ -256,3 +256,45 @@ def test_random_parameter_bursts(key: str, ros: int, tmp_path: Path) -> None:
         node.destroy_node()
     print(f'\n{key}: {stats}')
     assert stats['rejected'] > 0  # the strategy does reach the validation
+
+
+HUGE_POLYNOMIALS = ['(1-0.5q^-1)^1000000', 'q^-100000', '1, ' * 3000 + '1']
+
+
+@pytest.mark.parametrize('text', HUGE_POLYNOMIALS, ids=['power', 'delay', 'list'])
+def test_huge_polynomial_rejected_before_parsing(text: str, ros: int, tmp_path: Path) -> None:
+    """A polynomial parameter with more than MAX_POLY_TERMS coefficients is rejected with a
+    reason naming it, before the text is expanded or its roots computed (either would keep the
+    node busy for minutes: see the xfail below); the controller goes on with its old P."""
+    from gpc_ros.nodes.params import MAX_POLY_TERMS
+
+    node, check = _build('controller_gpc', ros, tmp_path)
+    try:
+        before = node.get_parameter('P').value
+        (result,) = node.set_parameters([Parameter('P', value=text)])
+        assert not result.successful
+        assert result.reason.startswith('P: at most') and str(MAX_POLY_TERMS) in result.reason
+        assert node.get_parameter('P').value == before
+        check(node)
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason='gpc_ros.poly.parse_poly expands (1-0.5q^-1)^1000000 term by term (minutes of CPU); '
+    'it should reject a power above a bound (the nodes check MAX_POLY_TERMS before parsing, '
+    'but build_stack and gpc-ros run --in-process parse params files directly)',
+)
+def test_parse_poly_bounds_a_huge_power() -> None:
+    import subprocess
+    import sys
+
+    code = "from gpc_ros.poly import parse_poly; parse_poly('(1-0.5q^-1)^1000000', name='P')"
+    try:
+        done = subprocess.run(
+            [sys.executable, '-c', code], check=False, timeout=10, capture_output=True
+        )
+    except subprocess.TimeoutExpired:
+        pytest.fail('parse_poly still busy after 10 s')
+    assert done.returncode != 0 and b'P' in done.stderr

@@ -38,6 +38,7 @@ One :class:`ConfigParameters` object owns the parameters of one config dataclass
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Generic, TypeVar
 
@@ -62,6 +63,14 @@ from gpc_ros.settings import (
 __all__ = ['ConfigParameters', 'FieldSpec', 'poly_to_text', 'ros_type']
 
 ConfigT = TypeVar('ConfigT')
+
+MAX_POLY_TERMS = 64
+"""Polynomial parameters take at most this many coefficients (thesis models have fewer than
+10). Checked before the text is parsed and validated: ``(1-0.5q^-1)^1000000`` would keep the
+parser busy for minutes, and the root checks of a config cost O(n^3) in the degree, so an
+unbounded polynomial set over the parameter service would stall the node (and the lock step)."""
+
+_EXPONENT = re.compile(r'\^\s*[-+]?\s*(\d+)')
 
 _POLY_HINT = 'polynomial in q^-1: thesis notation such as (1-0.8q^-1)^2 or coefficients 1, -0.8'
 
@@ -155,7 +164,7 @@ class ConfigParameters(Generic[ConfigT]):
         self.specs, self.skipped = field_specs(default, prefix=prefix, metadata=metadata)
         startup: dict[tuple[str, ...], Any] = {}
         for spec in self.specs.values():
-            startup[spec.path] = from_param(spec, self._declare(spec, default))
+            startup[spec.path] = _convert(spec, self._declare(spec, default))
         try:
             candidate = replace_paths(default, startup)
         except TypeError as exc:
@@ -195,7 +204,7 @@ class ConfigParameters(Generic[ConfigT]):
         for parameter in parameters:
             spec = self.specs.get(parameter.name)
             if spec is not None and parameter.type_ != Parameter.Type.NOT_SET:
-                changes[spec.path] = from_param(spec, parameter.value)
+                changes[spec.path] = _convert(spec, parameter.value)
         return changes
 
     def _on_set(self, parameters: list[Parameter]) -> SetParametersResult:
@@ -226,6 +235,34 @@ def _naming(names: Sequence[str], reason: str) -> str:
     if not names or any(name in reason for name in names):
         return reason
     return f'{", ".join(names)}: {reason}'
+
+
+def _poly_value(spec: FieldSpec, value: Any) -> Any:
+    """``from_param`` for a polynomial parameter, with the :data:`MAX_POLY_TERMS` bound."""
+    name = spec.name
+    if isinstance(value, list | tuple):
+        if len(value) > MAX_POLY_TERMS:
+            msg = f'{name}: at most {MAX_POLY_TERMS} coefficients, got {len(value)}'
+            raise ValueError(msg)
+    else:
+        text = str(value)
+        big = [int(e) for e in _EXPONENT.findall(text) if int(e) >= MAX_POLY_TERMS]
+        if big or len(text) > 40 * MAX_POLY_TERMS:
+            what = f'a power {big[0]}' if big else f'{len(text)} characters'
+            msg = f'{name}: at most {MAX_POLY_TERMS} coefficients, got {what} in {text[:60]!r}'
+            raise ValueError(msg)
+    poly = from_param(spec, value)
+    if poly is not None and len(poly) > MAX_POLY_TERMS:
+        msg = f'{name}: at most {MAX_POLY_TERMS} coefficients, got {len(poly)}'
+        raise ValueError(msg)
+    return poly
+
+
+def _convert(spec: FieldSpec, value: Any) -> Any:
+    """Parameter value -> field value (``from_param``, polynomials bounded)."""
+    if spec.kind in ('poly', 'poly_tuple'):
+        return _poly_value(spec, value)
+    return from_param(spec, value)
 
 
 def _get(config: Any, path: tuple[str, ...]) -> Any:

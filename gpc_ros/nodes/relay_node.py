@@ -31,8 +31,11 @@ Parameters (read-only unless noted):
 ``seed`` (integer)
     Seed of the random generator: one run is reproducible draw for draw.
 ``handshake.subscribers``
-    ``'topic:count'``: subscribe the inputs only once the output of ``topic`` has ``count``
-    readers (see :class:`gpc_ros.nodes.lockstep.ReadyGate`), so nothing is lost at the start.
+    ``'topic:count'``: the **last** topic of ``topics`` is taken as the ack of the others; its
+    output is created only once its input has a publisher and every output named here has
+    ``count`` readers (see :class:`gpc_ros.nodes.lockstep.ReadyGate`). The plant waits for a
+    publisher of every ack, so a run through a relay starts only when the node behind it is
+    ready and nothing is lost at the start.
 
 Every injected fault is reported on ``/diagnostics`` (WARN ``<node>: relay``, keys ``bundle``,
 ``fault`` = ``drop``, ``duplicate`` or ``delay``, ``delay_s``, ``topics``); delays without a
@@ -161,25 +164,36 @@ class RelayNode(Node):
         self.stats = RelayStats()
         self.topics = [parse_topic(entry) for entry in config.topics]
         qos = lockstep_qos()
+        # Every output but the last (the ack) at once; the ack's output only once its input
+        # has a publisher and the others have their readers: the plant, which waits for a
+        # publisher of every ack, then starts only when the node behind the relay is ready.
+        *values, (self._ack, ack_type) = self.topics
         self.pubs = {
             name: self.create_publisher(message_class(msgtype), name, qos)
-            for name, msgtype in self.topics
+            for name, msgtype in values
         }
+        self._ack_type = message_class(ack_type)
         self._queues: dict[str, list[bytes]] = {name: [] for name, _ in self.topics}
         self._diag = self.create_publisher(DiagnosticArray, '/diagnostics', diagnostics_qos())
         self._timers: list[Any] = []
-        handshake = ConfigParameters(self, HandshakeConfig(), prefix='handshake.').config
-        self.gate = ReadyGate(self, handshake.counts(), self.pubs, self._subscribe)
-
-    def _subscribe(self) -> None:
-        qos = lockstep_qos()
-        suffix = self.params.config.input_suffix
+        suffix = config.input_suffix
         self.subs = [
             self.create_subscription(
                 message_class(msgtype), name + suffix, self._receiver(name), qos, raw=True
             )
             for name, msgtype in self.topics
         ]
+        handshake = ConfigParameters(self, HandshakeConfig(), prefix='handshake.').config
+        self.gate = ReadyGate(self, handshake.counts(), self.pubs, self._wait_for_ack_input)
+
+    def _wait_for_ack_input(self) -> None:
+        self._ack_timer = self.create_timer(0.02, self._create_ack_output)
+
+    def _create_ack_output(self) -> None:
+        if not self.count_publishers(self._ack + self.params.config.input_suffix):
+            return
+        self._ack_timer.cancel()
+        self.pubs[self._ack] = self.create_publisher(self._ack_type, self._ack, lockstep_qos())
         self.get_logger().info(f'relaying {", ".join(n for n, _ in self.topics)}')
 
     def _receiver(self, topic: str) -> Any:
@@ -235,11 +249,13 @@ class RelayNode(Node):
 
     def _send(self, bundle: dict[str, bytes]) -> None:
         for name, data in bundle.items():  # the order of `topics`: value before its ack
-            self.pubs[name].publish(data)
+            pub = self.pubs.get(name)
+            if pub is not None:
+                pub.publish(data)
         self.stats.relayed += 1
 
     def _report(self, k: int, fault: str, delay: float) -> None:
-        names = ','.join(self.pubs)
+        names = ','.join(name for name, _ in self.topics)
         status = DiagnosticStatus(
             level=DiagnosticStatus.WARN,
             name=f'{self.get_fully_qualified_name()}: relay',
