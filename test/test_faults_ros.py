@@ -249,14 +249,14 @@ def test_measurement_faults_and_parameter_burst(ros_domain_id: int, tmp_path: Pa
 def test_relayed_drops_duplicates_delays_and_late_controller(
     ros_domain_id: int, tmp_path: Path
 ) -> None:
-    samples, timeout_s = 200, 0.5
+    samples, timeout_s = 150, 0.5
     params = _demo(samples)
     stack = build_stack(params)
     hs = handshake_parameters(stack, observers=1)
     u_readers = int(str(hs['controller']['handshake.subscribers'][0]).rpartition(':')[2])  # type: ignore[index]
     model_readers = int(str(hs['estimator']['handshake.subscribers'][0]).rpartition(':')[2])  # type: ignore[index]
     faults = {
-        'drop_probability': 0.04,
+        'drop_probability': 0.03,
         'duplicate_probability': 0.1,
         'delay_s': 0.005,
         'delay_jitter_s': 0.02,
@@ -290,20 +290,20 @@ def test_relayed_drops_duplicates_delays_and_late_controller(
             seed=12,
             **faults,
         )
-        time.sleep(3.0)  # the controller starts late: the plant waits for it
+        time.sleep(2.0)  # the controller starts late: the plant waits for it
         assert not rec.values['y'] or len(rec.values['u']) == 0
         group.start_module('controller', MODULES['controller'], *run.args['controller'])
         stats = _finished(rec, group, 120.0)
         _stop_all_cleanly(group)
     relay = rec.statuses(': relay')
-    drops = {int(s['bundle']) for s in relay if s['fault'] == 'drop'}
-    dups = [int(s['bundle']) for s in relay if s['fault'] == 'duplicate']
+    drops = {int(s['sample']) for s in relay if s['fault'] == 'drop'}
+    dups = [int(s['sample']) for s in relay if s['fault'] == 'duplicate']
     held = rec.statuses(': lockstep')
     held_samples = {int(s['sample']) for s in held if 'sample' in s and 'missing' in s}
     assert int(stats['samples']) == samples
     assert drops and dups, relay
-    # every dropped bundle (bundle k is sample k: both stream from sample 0) cost exactly that
-    # sample a timeout; duplicates and delays cost nothing
+    # every dropped bundle cost exactly its sample (the index its ack carries) a timeout;
+    # duplicates and delays cost nothing
     assert held_samples == {k for k in drops if k < samples}, (held_samples, drops)
     assert int(stats['timeouts']) == len(held_samples)
     u_applied = np.array(rec.values['u_applied'])

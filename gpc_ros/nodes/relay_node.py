@@ -38,7 +38,8 @@ Parameters (read-only unless noted):
     ready and nothing is lost at the start.
 
 Every injected fault is reported on ``/diagnostics`` (WARN ``<node>: relay``, keys ``bundle``,
-``fault`` = ``drop``, ``duplicate`` or ``delay``, ``delay_s``, ``topics``); delays without a
+``sample`` (the index the bundle's UInt64 ack carries, '' without one), ``fault`` = ``drop``,
+``duplicate`` or ``delay``, ``delay_s``, ``topics``); delays without a
 drop or duplicate are reported only when ``delay_jitter_s`` > 0 or ``delay_s`` > 0, once per
 bundle. Counters (``relayed``, ``dropped``, ``duplicated``) are in :attr:`RelayNode.stats`.
 """
@@ -58,6 +59,8 @@ from diagnostic_msgs.msg import (  # type: ignore[import-untyped]
     KeyValue,
 )
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import UInt64
 
 from gpc_ros.nodes.common import run_node
 from gpc_ros.nodes.lockstep import (
@@ -220,15 +223,15 @@ class RelayNode(Node):
             return
         if drop_draw < cfg.drop_probability:
             self.stats.dropped += 1
-            self._report(k, 'drop', 0.0)
+            self._report(k, 'drop', 0.0, bundle)
             return
         delay = cfg.delay_s + cfg.delay_jitter_s * jitter_draw
         copies = 2 if dup_draw < cfg.duplicate_probability else 1
         if copies == 2:
             self.stats.duplicated += 1
-            self._report(k, 'duplicate', delay)
+            self._report(k, 'duplicate', delay, bundle)
         elif delay > 0.0:
-            self._report(k, 'delay', delay)
+            self._report(k, 'delay', delay, bundle)
         if delay <= 0.0:
             for _ in range(copies):
                 self._send(bundle)
@@ -254,7 +257,13 @@ class RelayNode(Node):
                 pub.publish(data)
         self.stats.relayed += 1
 
-    def _report(self, k: int, fault: str, delay: float) -> None:
+    def _sample_of(self, bundle: dict[str, bytes]) -> str:
+        """The sample index the bundle's ack carries ('' if the last topic is not UInt64)."""
+        if self._ack_type is not UInt64:
+            return ''
+        return str(deserialize_message(bundle[self._ack], UInt64).data)
+
+    def _report(self, k: int, fault: str, delay: float, bundle: dict[str, bytes]) -> None:
         names = ','.join(name for name, _ in self.topics)
         status = DiagnosticStatus(
             level=DiagnosticStatus.WARN,
@@ -262,6 +271,7 @@ class RelayNode(Node):
             message=f'bundle {k} of {names}: {fault}' + (f' ({delay:.3f} s)' if delay else ''),
             values=[
                 KeyValue(key='bundle', value=str(k)),
+                KeyValue(key='sample', value=self._sample_of(bundle)),
                 KeyValue(key='fault', value=fault),
                 KeyValue(key='delay_s', value=repr(delay)),
                 KeyValue(key='topics', value=names),
