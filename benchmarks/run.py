@@ -17,7 +17,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-SUITES = ('benchmarks.bench_control', 'benchmarks.bench_sim', 'benchmarks.bench_stack')
+SUITES = (
+    'benchmarks.bench_control',
+    'benchmarks.bench_sim',
+    'benchmarks.bench_stack',
+    'benchmarks.bench_bag',
+)
 
 
 def main() -> int:

@@ -39,6 +39,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from gpc_ros.bag_mcap import UnfinishedError, Unsupported, read_mcap
 from gpc_ros.contracts import PlantSample
 from gpc_ros.simulator import Record
 
@@ -273,6 +274,85 @@ def parse_snapshots(texts: Iterable[str]) -> dict[str, dict[str, Any]]:
     return params
 
 
+def _mcap_files(path: Path) -> list[Path] | None:
+    """The MCAP files of a bag for the fast reader, or None (other storage, compression)."""
+    if path.is_file():
+        return [path]
+    meta_path = path / 'metadata.yaml'
+    if not meta_path.is_file():
+        return None
+    try:
+        meta = yaml.safe_load(meta_path.read_text(encoding='utf-8'))['rosbag2_bagfile_information']
+        files = [path / str(name) for name in meta['relative_file_paths']]
+        plain = meta.get('storage_identifier') == 'mcap' and not meta.get('compression_mode')
+    except (OSError, yaml.YAMLError, KeyError, TypeError):
+        return None  # rosbags gives the error
+    if not plain or not files or not all(f.suffix == '.mcap' and f.is_file() for f in files):
+        return None
+    return files
+
+
+def _read_messages(  # noqa: PLR0917  (a private helper of read_bag, filling its tables)
+    bag_path: Path,
+    wanted: set[str] | None,
+    stamps: dict[str, Any],
+    raw_values: dict[str, Any],
+    types: dict[str, str],
+    parts: dict[str, tuple[tuple[str, int], ...]],
+) -> dict[str, str]:
+    """Fill the per-topic tables of :func:`read_bag`; returns every topic -> type.
+
+    Finished MCAP files go through :mod:`gpc_ros.bag_mcap` (bulk decoding); anything else
+    through rosbags' AnyReader, one message at a time.
+    """
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    paths = _reader_paths(bag_path)
+    files = _mcap_files(paths[0])
+    if files is not None:
+        try:
+            available, decoded = read_mcap(files, wanted, typestore)
+        except Unsupported:
+            pass
+        else:
+            for topic, data in decoded.items():
+                types[topic] = data.msgtype
+                stamps[topic] = data.stamps_ns
+                raw_values[topic] = data.values
+                if data.parts:
+                    parts[topic] = data.parts
+            return available
+    with AnyReader(paths, default_typestore=typestore) as reader:
+        available = {c.topic: c.msgtype for c in reader.connections}
+        connections = [c for c in reader.connections if wanted is None or c.topic in wanted]
+        for c in connections:
+            types[c.topic] = c.msgtype
+            stamps.setdefault(c.topic, [])
+            raw_values.setdefault(c.topic, [])
+        # (an empty list would mean every connection to rosbags)
+        messages = reader.messages(connections=connections) if connections else iter(())
+        for connection, stamp, raw in messages:
+            topic, msgtype = connection.topic, connection.msgtype
+            value: Any = _float64(raw) if msgtype == FLOAT64 else None
+            if value is None:
+                msg: Any = reader.deserialize(raw, msgtype)
+                if msgtype == FLOAT64:
+                    value = float(msg.data)
+                elif msgtype == MULTI_ARRAY:
+                    value = np.asarray(msg.data, dtype=float)
+                    parts.setdefault(topic, _layout_parts(msg.layout))
+                elif msgtype == UINT64:
+                    value = float(msg.data)
+                elif msgtype == STRING:
+                    value = str(msg.data)
+                elif msgtype == CLOCK_TYPE:
+                    value = msg.clock.sec + msg.clock.nanosec * 1e-9
+                else:
+                    value = msg
+            stamps[topic].append(int(stamp))
+            raw_values[topic].append(value)
+    return available
+
+
 def read_bag(
     path: str | Path,
     *,
@@ -303,43 +383,15 @@ def read_bag(
     types: dict[str, str] = {}
     parts: dict[str, tuple[tuple[str, int], ...]] = {}
     try:
-        with AnyReader(
-            _reader_paths(bag_path), default_typestore=get_typestore(Stores.ROS2_JAZZY)
-        ) as reader:
-            available = {c.topic: c.msgtype for c in reader.connections}
-            connections = [c for c in reader.connections if wanted is None or c.topic in wanted]
-            for c in connections:
-                types[c.topic] = c.msgtype
-                stamps.setdefault(c.topic, [])
-                raw_values.setdefault(c.topic, [])
-            # (an empty list would mean every connection to rosbags)
-            messages = reader.messages(connections=connections) if connections else iter(())
-            for connection, stamp, raw in messages:
-                topic, msgtype = connection.topic, connection.msgtype
-                value: Any = _float64(raw) if msgtype == FLOAT64 else None
-                if value is None:
-                    msg: Any = reader.deserialize(raw, msgtype)
-                    if msgtype == FLOAT64:
-                        value = float(msg.data)
-                    elif msgtype == MULTI_ARRAY:
-                        value = np.asarray(msg.data, dtype=float)
-                        parts.setdefault(topic, _layout_parts(msg.layout))
-                    elif msgtype == UINT64:
-                        value = float(msg.data)
-                    elif msgtype == STRING:
-                        value = str(msg.data)
-                    elif msgtype == CLOCK_TYPE:
-                        value = msg.clock.sec + msg.clock.nanosec * 1e-9
-                    else:
-                        value = msg
-                stamps[topic].append(int(stamp))
-                raw_values[topic].append(value)
+        available = _read_messages(bag_path, wanted, stamps, raw_values, types, parts)
     except BagError:
         raise
     except Exception as exc:  # rosbags raises its own error types for damaged or foreign files
         msg = f'bag {bag_path}: cannot read ({type(exc).__name__}: {exc})'
-        if bag_path.is_dir() and not (bag_path / 'metadata.yaml').exists():
-            msg += f'; no metadata.yaml: was its recorder killed? try gpc-ros bag recover {path}'
+        if isinstance(exc, UnfinishedError) or (
+            bag_path.is_dir() and not (bag_path / 'metadata.yaml').exists()
+        ):
+            msg += f'; was its recorder killed? try gpc-ros bag recover {path}'
         raise BagError(msg) from exc
 
     clock_s = np.asarray(raw_values.get(CLOCK, []), dtype=float)
@@ -358,7 +410,7 @@ def read_bag(
         values: Any = raw_values[topic]
         if msgtype in {FLOAT64, CLOCK_TYPE, UINT64}:
             values = np.asarray(values, dtype=float)
-        elif msgtype == MULTI_ARRAY:
+        elif msgtype == MULTI_ARRAY and not isinstance(values, np.ndarray):
             values = _stack_rows(values)
         count = topic_stamps.size
         numeric = msgtype in {FLOAT64, MULTI_ARRAY, UINT64}

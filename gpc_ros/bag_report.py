@@ -302,35 +302,41 @@ def _decisions(data: BagData, k0: int, k1: int) -> list[dict[str, Any]]:
     ts = data.sample_time_s if math.isfinite(data.sample_time_s) else 1.0
     rows = []
     for k, text in zip(series.samples, series.values, strict=True):
-        sample = decision_sample(str(text), int(k))
+        document = _load_yaml(str(text))
+        sample = decision_sample(str(text), int(k), document)
         if k0 <= sample < k1:
-            rows.append({'sample': sample, 't_s': sample * ts, 'decision': _one_line(str(text))})
+            line = _one_line(str(text), document)
+            rows.append({'sample': sample, 't_s': sample * ts, 'decision': line})
     return rows
 
 
-def decision_sample(text: str, received: int) -> int:
+_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+
+
+def _load_yaml(text: str) -> Any:
+    """The YAML of a decision text (libyaml when available), None if it is not YAML."""
+    try:
+        return yaml.load(text, Loader=_LOADER)  # a safe loader (SafeLoader or its C twin)
+    except yaml.YAMLError:
+        return None
+
+
+def decision_sample(text: str, received: int, document: Any = None) -> int:
     """The sample a decision was taken at: the supervisor node's text starts with it
-    (``'70 servo: ...'``), the in-process bag's YAML has a ``sample`` key; else the sample
-    it was recorded in (``received``: a decision arrives a little after its sample)."""
+    (``'70 servo: ...'``), the in-process bag's YAML (``document``) has a ``sample`` key; else
+    the sample it was recorded in (``received``: a decision arrives a little after its
+    sample)."""
     first = text.split(maxsplit=1)[0] if text.split() else ''
     if first.isdigit():
         return int(first)
-    try:
-        document = yaml.safe_load(text)
-    except yaml.YAMLError:
-        return received
     if isinstance(document, Mapping) and isinstance(document.get('sample'), int):
         return int(document['sample'])
     return received
 
 
-def _one_line(text: str) -> str:
+def _one_line(text: str, document: Any) -> str:
     """A decision on one line: the node stack's text as is, a YAML mapping (the in-process
     bag's tuning changes) in flow style without its ``sample`` key."""
-    try:
-        document = yaml.safe_load(text)
-    except yaml.YAMLError:
-        document = None
     if isinstance(document, Mapping):
         changes = {k: v for k, v in document.items() if k != 'sample'}
         return str(yaml.safe_dump(changes, default_flow_style=True, width=10**6)).strip()
