@@ -319,7 +319,7 @@ def lossless_rate(kind: str, domain_id: int, work: Path) -> float:
 def recorder_rows() -> list[Row]:
     from gpc_ros import launcher
 
-    lease = launcher.lease_domain('free')
+    lease = launcher.lease_domain(None)  # ROS_DOMAIN_ID when set, else a free one
     work = Path(tempfile.mkdtemp(prefix='gpc_bench_rec_'))
     try:
         counter = lossless_rate('counter', lease.domain_id, work)

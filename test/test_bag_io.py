@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -104,3 +105,105 @@ def test_errors(tmp_path: Path) -> None:
         read_bag(tmp_path / 'broken')
     with pytest.raises(BagError, match='exists already'):
         write_record(_record(5), tmp_path / 'broken')
+
+
+def _same_reading(bag: Path, topics: tuple[str, ...] | None = None) -> None:
+    """The bulk MCAP reader and rosbags' AnyReader give the same BagData."""
+    from gpc_ros import bag_io
+    from gpc_ros.bag_export import message_dict
+
+    fast = read_bag(bag, topics=topics)
+    original = bag_io._mcap_files
+    bag_io._mcap_files = lambda _path: None  # force rosbags
+    try:
+        slow = read_bag(bag, topics=topics)
+    finally:
+        bag_io._mcap_files = original
+    assert fast.available == slow.available
+    assert fast.params == slow.params and fast.run_info == slow.run_info
+    assert fast.topics.keys() == slow.topics.keys()
+    for topic, a in fast.topics.items():
+        b = slow.topics[topic]
+        assert (a.msgtype, a.labels, a.parts) == (b.msgtype, b.labels, b.parts), topic
+        np.testing.assert_array_equal(a.stamps_ns, b.stamps_ns, err_msg=topic)
+        np.testing.assert_array_equal(a.samples, b.samples, err_msg=topic)
+        if isinstance(a.values, np.ndarray):
+            np.testing.assert_array_equal(a.values, b.values, err_msg=topic)
+        else:  # str, or messages (of two typestores' classes: compared field by field)
+            assert [message_dict(v) for v in a.values] == [message_dict(v) for v in b.values]
+
+
+@pytest.mark.parametrize('indexes', [True, False], ids=['message-indexes', 'walked'])
+def test_bulk_reader_equals_rosbags(
+    tmp_path: Path, indexes: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from gpc_ros import bag_mcap
+
+    if not indexes:  # chunks read record by record, as for a writer without message indexes
+        monkeypatch.setattr(bag_mcap, '_OP_MESSAGE_INDEX', 0xFF)
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    bag = write_record(_record(), tmp_path / 'run', params=PARAMS, start_ns=10**9)
+    _same_reading(bag)
+    _same_reading(bag, ('y', 'model'))
+    # ragged Float64MultiArray layouts, other message types, several chunks, NaN and negative
+    # clock seconds
+    store = get_typestore(Stores.ROS2_JAZZY)
+    types = store.types
+    other = tmp_path / 'mixed'
+    writer = Writer(other, version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.open()
+    conns = {
+        t: writer.add_connection(t, k, typestore=store)
+        for t, k in (
+            ('/clock', 'rosgraph_msgs/msg/Clock'),
+            ('/model', 'std_msgs/msg/Float64MultiArray'),
+            ('/y', 'std_msgs/msg/Float64'),
+            ('/note', 'std_msgs/msg/String'),
+            ('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray'),
+        )
+    }
+
+    def put(topic: str, stamp: int, msg: object) -> None:
+        writer.write(conns[topic], stamp, store.serialize_cdr(msg, conns[topic].msgtype))
+
+    dim = types['std_msgs/msg/MultiArrayDimension']
+    for t in range(30):
+        stamp = 1000 + 10 * t
+        put(
+            '/clock',
+            stamp,
+            types['rosgraph_msgs/msg/Clock'](types['builtin_interfaces/msg/Time'](t - 5, 7)),
+        )
+        width = 2 + t % 3
+        layout = types['std_msgs/msg/MultiArrayLayout'](
+            dim=[dim(f'p{t % 2}', width, 1)], data_offset=0
+        )
+        put(
+            '/model',
+            stamp,
+            types['std_msgs/msg/Float64MultiArray'](
+                layout=layout, data=np.arange(width) + t * 0.5
+            ),
+        )
+        put('/y', stamp, types['std_msgs/msg/Float64'](data=math.nan if t == 3 else t / 7))
+        if t % 4 == 0:
+            put('/note', stamp, types['std_msgs/msg/String'](data=f'note {t} ü'))
+            status = types['diagnostic_msgs/msg/DiagnosticStatus'](
+                level=1, name='x', message=f'm{t}', hardware_id='', values=[]
+            )
+            header = types['std_msgs/msg/Header'](types['builtin_interfaces/msg/Time'](t, 0), 'f')
+            put(
+                '/diagnostics',
+                stamp,
+                types['diagnostic_msgs/msg/DiagnosticArray'](header=header, status=[status]),
+            )
+        if t % 10 == 9:
+            writer.storage.close_chunk()  # type: ignore[union-attr]
+    writer.close()
+    _same_reading(other)
+    data = read_bag(other)
+    assert data.series('model').values.shape == (30, 4)
+    assert data.series('clock').values[0] == pytest.approx(-5 + 7e-9)
+    assert data.series('note').values[1] == 'note 4 ü'
