@@ -338,16 +338,16 @@ class RestartRun:
 
 @pytest.fixture(scope='module')
 def restart_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RestartRun]:
-    """One run of the demo with the estimator, supervisor, scenario and recorder killed
-    (SIGKILL) one after the other and, except the recorder, started again."""
+    """One run of the demo with the estimator, the supervisor and the scenario killed
+    (SIGKILL) one after the other and started again."""
     from conftest import _domain_ids
 
     domain = next(_domain_ids)
     os.environ['ROS_DOMAIN_ID'] = str(domain)
     tmp_path = tmp_path_factory.mktemp('restarts')
-    samples = 260
+    samples = 190
     params = _demo(samples)
-    order = [('estimator', 50), ('supervisor', 110), ('scenario', 170)]
+    order = [('estimator', 40), ('supervisor', 90), ('scenario', 140)]
     grant = [order[0][1]]
     kills: dict[str, int] = {}
     restarted: dict[str, int] = {}
@@ -372,7 +372,7 @@ def restart_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RestartRun
         run = launch(group, params, tmp_path, extra=extra)
         try:
             for i, (name, at) in enumerate(order):
-                wait_until(lambda at=at: len(rec.values['u']) >= at, 60.0, f'sample {at}')
+                wait_until(lambda at=at: len(rec.values['y']) >= at, 60.0, f'sample {at}')
                 process = next(p for p in group.processes if p.name == name)
                 os.kill(process.pid, signal.SIGKILL)
                 process.popen.wait(timeout=5)
@@ -384,6 +384,9 @@ def restart_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RestartRun
                 group.start_module(f'{name}2', MODULES[name], *run.args[name])
                 restarted[name] = len(rec.values['u_applied'])
             stats = _finished(rec, group, 120.0)
+        except BaseException:
+            print(group.outputs())
+            raise
         finally:
             stop.set()
             pacer.join()

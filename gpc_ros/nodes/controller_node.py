@@ -25,6 +25,7 @@ log).
 
 from __future__ import annotations
 
+import copy
 import sys
 import time
 from collections.abc import Sequence
@@ -93,7 +94,11 @@ class ControllerNode(Node):
         self.settings: ControllerSettings = ConfigParameters(self, ControllerSettings()).config
         default, cls = CONTROLLER_TYPES[self.settings.controller_type]
         self.params = ConfigParameters(
-            self, default, metadata=node_metadata('controller', default), on_change=self._retune
+            self,
+            default,
+            metadata=node_metadata('controller', default),
+            on_change=self._retune,
+            validate=self._trial_retune,
         )
         self.timing = ConfigParameters(self, ControllerTiming(), prefix='timing.').config
         self.controller = cls(self.params.config)
@@ -158,6 +163,20 @@ class ControllerNode(Node):
 
     def _retune(self, config: Any) -> None:
         self.controller.retune(config)
+
+    def _trial_retune(self, config: Any) -> None:
+        """Reject a tuning the controller cannot take: retune a copy first (a valid config
+        can still fail to give a law, for example a PID gain of 1e308 or a GPC design that is
+        singular on the current model), so the real retune after the set cannot raise."""
+        controller = getattr(self, 'controller', None)
+        if controller is None:  # start-up: the constructor builds it from this config
+            return
+        trial = copy.deepcopy(controller)
+        try:
+            trial.retune(config)
+        except (ValueError, ArithmeticError) as exc:
+            msg = f'the controller cannot use this tuning: {exc}'
+            raise ValueError(msg) from None
 
     def _on_sample(self, t: int, values: dict[str, Any]) -> None:
         if not hasattr(self, 'done_pub'):  # not matched yet (a restart): skip the sample
