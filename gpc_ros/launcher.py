@@ -360,9 +360,16 @@ class Progress:
 
 
 class Monitor:
-    """A node following ``/clock`` and ``/diagnostics`` (add ``node`` to an executor)."""
+    """A node following ``/clock`` and ``/diagnostics`` (add ``node`` to an executor).
 
-    def __init__(self) -> None:
+    ``clock_readers``: subscribe to ``/clock`` only once the graph has this many other
+    readers of it. The plant starts when its ``/clock`` writer has the readers its handshake
+    names (``lockstep.wait_for_subscribers``); the monitor must not stand in for one of them
+    (the recorder subscribes ``/clock`` only after its parameter snapshot, which takes long
+    across a network, so the plant would start before the recorder reads ``/clock``).
+    """
+
+    def __init__(self, clock_readers: int = 0) -> None:
         from diagnostic_msgs.msg import (  # type: ignore[import-untyped]
             DiagnosticArray,
             DiagnosticStatus,
@@ -381,11 +388,25 @@ class Monitor:
         self.progress = Progress()
         self.lock = threading.Lock()
         self.node = Node(f'{MONITOR}_{os.getpid()}')
-        # Best effort: the monitor never slows the lock-step loop down.
-        best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-        self.node.create_subscription(Clock, '/clock', self._on_clock, best_effort)
         self.node.create_subscription(
             DiagnosticArray, '/diagnostics', self._on_diagnostics, diagnostics_qos()
+        )
+        self.clock_readers = clock_readers
+        self._clock_sub: Any = None
+        self._clock_type = Clock
+        # Best effort: the monitor never slows the lock-step loop down.
+        self._best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self._clock_timer = self.node.create_timer(0.02, self._subscribe_clock)
+        self._subscribe_clock()
+
+    def _subscribe_clock(self) -> None:
+        if self._clock_sub is not None:
+            return
+        if self.node.count_subscribers('/clock') < self.clock_readers:
+            return
+        self._clock_timer.cancel()
+        self._clock_sub = self.node.create_subscription(
+            self._clock_type, '/clock', self._on_clock, self._best_effort
         )
 
     def _on_clock(self, msg: Any) -> None:
@@ -557,6 +578,16 @@ class RunResult:
 ProgressCallback = Callable[[float], None]
 
 
+def _clock_readers(plan: RunPlan) -> int:
+    """The ``/clock`` readers the plant's handshake waits for (``'/clock:N'``), 0 if none."""
+    entries = plan.overrides.get('plant', {}).get('lockstep.wait_for_subscribers', ())
+    for entry in entries or ():
+        topic, _, count = str(entry).rpartition(':')
+        if topic.rstrip('/') in ('/clock', 'clock') and count.isdigit():
+            return int(count)
+    return 0
+
+
 def _node_classes(nodes: Sequence[str]) -> list[type]:
     """The node class of each node module, in the order given."""
     import importlib
@@ -641,7 +672,7 @@ def run_stack(
         ros_args = []
     with ros_context(domain_id, ros_args):
         executor = SingleThreadedExecutor()
-        monitor = Monitor()
+        monitor = Monitor(clock_readers=_clock_readers(plan))
         executor.add_node(monitor.node)
         if observe is not None:
             observe(monitor.node)

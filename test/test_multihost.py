@@ -1,0 +1,270 @@
+"""The loop across machines (issue 8), on test hosts of the test's own (:mod:`netns_helpers`).
+
+Host ``h1`` runs ``gpc-ros run --nodes plant,recorder``; host ``h2`` runs ``gpc-ros run --nodes
+estimator,controller,supervisor,scenario`` with the same scenario and domain id. DDS crosses the
+veth link between them by UDP only (static peers, no shared memory: see :mod:`netns_helpers`).
+
+* Two loops at once on the same two hosts, in two domains: each reproduces its single-host
+  in-process run (:func:`gpc_ros.stack.run_in_process`) sample for sample, so neither saw a
+  message of the other; the first loop's controller side starts late (the plant waits for it).
+* The link cut for a few seconds mid-run: the plant holds u, reports every held sample on
+  ``/diagnostics`` (in the bag), and the loop runs to its end when the link is back.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+
+pytest.importorskip('rclpy', reason='rclpy (ROS 2 Jazzy wheels) is not installed')
+
+from netns_helpers import (
+    HostProcess,
+    TestHost,
+    TestNetwork,
+    two_hosts,
+    unavailable_reason,
+)
+
+from gpc_ros.bag_io import read_bag
+from gpc_ros.simulator import Record
+from gpc_ros.stack import build_stack, load_params_file, run_in_process
+
+ROOT = Path(__file__).resolve().parents[1]
+PROCESS_A = ROOT / 'test' / 'data' / 'process_a_gpc.yaml'
+DEMO = ROOT / 'params' / 'demo_stirred_tank.yaml'
+GPC_ROS = [sys.executable, '-c', 'import sys; from gpc_ros.cli import main; sys.exit(main())']
+PLANT_SIDE = 'plant,recorder'
+CONTROL_SIDE = 'estimator,controller,supervisor,scenario'
+NO_SUPERVISOR = 'estimator,controller,scenario'
+RUN_TIMEOUT_S = 150.0
+"""Generous: a wait, never a result (2 loaded cores)."""
+
+SAMPLE_WATCH = """
+import itertools
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray
+rclpy.init()
+node = Node('test_sample_watch')
+count = itertools.count()
+qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+node.create_subscription(
+    Float64MultiArray, 'plant/signals', lambda m: print(next(count), flush=True), qos
+)
+try:
+    rclpy.spin(node)
+except (KeyboardInterrupt, ExternalShutdownException):
+    pass
+"""
+"""An observer in h1 printing a count of the plant's samples (the test cuts the link mid-run).
+
+It reads ``plant/signals``, which the plant's start-up handshake does not count: a reader of
+``/clock`` or ``y`` would stand in for the recorder in ``lockstep.wait_for_subscribers``, and
+the plant could start before the recorder has subscribed."""
+
+
+@pytest.fixture
+def network(tmp_path: Path) -> Iterator[TestNetwork]:
+    reason = unavailable_reason()
+    if reason is not None:
+        pytest.skip(reason)
+    with two_hosts(tmp_path / 'net') as net:
+        yield net
+
+
+@pytest.fixture
+def domains() -> tuple[int, int]:
+    """Two domain ids of this helper's block (the hosts are private: no other test sees them)."""
+    base = int(os.environ.get('GPC_TEST_DOMAIN_BASE', '20'))
+    return base + 28, base + 29
+
+
+def scenario(tmp_path: Path, source: Path, name: str, **changes: dict[str, Any]) -> Path:
+    """A copy of ``source`` with ``changes[node]`` merged into its ``ros__parameters``."""
+    doc = yaml.safe_load(source.read_text())
+    for node, values in changes.items():
+        doc.setdefault(node, {}).setdefault('ros__parameters', {}).update(values)
+    path = tmp_path / f'{name}.yaml'
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+@dataclass(frozen=True)
+class Loop:
+    """One control loop: its scenario and domain (both sides of the link use the same)."""
+
+    scenario_file: Path
+    domain: int
+
+
+def start_side(
+    net: TestNetwork, host: TestHost, name: str, loop: Loop, *, nodes: str, out: Path | None = None
+) -> HostProcess:
+    """``gpc-ros run SCENARIO --nodes NODES --domain-id DOMAIN`` in ``host``."""
+    command = [*GPC_ROS, 'run', str(loop.scenario_file), '--nodes', nodes, '--quiet']
+    command += ['--domain-id', str(loop.domain)]
+    if out is not None:
+        command += ['--out', str(out)]
+    return net.start(name, host, command, net.dds_env(host, loop.domain))
+
+
+def wait_all(net: TestNetwork, processes: list[HostProcess]) -> None:
+    deadline = time.monotonic() + RUN_TIMEOUT_S
+    for process in processes:
+        try:
+            process.popen.wait(timeout=max(1.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            pytest.fail(f'{process.name} still running after {RUN_TIMEOUT_S} s\n{net.outputs()}')
+    for process in processes:
+        assert process.popen.returncode == 0, net.outputs()
+
+
+def reference(scenario_file: Path) -> Record:
+    """The single-host run: the in-process loop of the same scenario."""
+    return run_in_process(build_stack(load_params_file(scenario_file)))
+
+
+def assert_same_run(bag: Path, scenario_file: Path) -> int:
+    """The bag's y and u equal the in-process run's, sample for sample; returns the samples."""
+    record = reference(scenario_file)
+    data = read_bag(bag)
+    n = int(record.y.size)
+    for topic, expected in (('y', record.y), ('u', record.u)):
+        values = data.series(topic).values
+        # One message per sample and the plant's sample after its last step: n + 1.
+        assert values.size == n + 1, f'{topic}: {values.size} messages, expected {n + 1}'
+        np.testing.assert_allclose(values[:n], expected, rtol=0, atol=1e-9, err_msg=topic)
+    return n
+
+
+def statuses(bag: Path) -> list[Any]:
+    """Every DiagnosticStatus recorded on /diagnostics."""
+    return [s for array in read_bag(bag).series('/diagnostics').values for s in array.status]
+
+
+def final_report(bag: Path) -> dict[str, str]:
+    reports = [
+        {kv.key: kv.value for kv in s.values}
+        for s in statuses(bag)
+        if s.name.endswith('plant: lockstep') and s.message.startswith('finished')
+    ]
+    assert len(reports) == 1, reports
+    return reports[0]
+
+
+def test_two_loops_across_hosts_equal_single_host_runs_and_do_not_mix(
+    network: TestNetwork, domains: tuple[int, int], tmp_path: Path
+) -> None:
+    h1, h2 = network.hosts
+    # Loop 1: the demo with the supervisor retuning the controller (runtime parameter changes
+    # through services across the link); loop 2: Process A with setpoints of its own.
+    first = scenario(tmp_path, DEMO, 'demo', scenario={'duration_s': 960.0})
+    second = scenario(
+        tmp_path, PROCESS_A, 'process_a',
+        scenario={'duration_s': 150.0, 'setpoint_values': [0.0, -1.0, 0.5]},
+    )  # fmt: skip
+    bags = tmp_path / 'bag1', tmp_path / 'bag2'
+    rx0, tx0 = h1.link_counters()
+    loop_1 = Loop(first, domains[0])
+    loop_2 = Loop(second, domains[1])
+    plant_1 = start_side(network, h1, 'plant1', loop_1, nodes=PLANT_SIDE, out=bags[0])
+    plant_2 = start_side(network, h1, 'plant2', loop_2, nodes=PLANT_SIDE, out=bags[1])
+    control_2 = start_side(network, h2, 'control2', loop_2, nodes=NO_SUPERVISOR)
+    time.sleep(3.0)  # a late joiner: plant 1 waits for its nodes on h2
+    control_1 = start_side(network, h2, 'control1', loop_1, nodes=CONTROL_SIDE)
+    wait_all(network, [plant_1, plant_2, control_1, control_2])
+    rx1, tx1 = h1.link_counters()
+
+    n1 = assert_same_run(bags[0], first)
+    n2 = assert_same_run(bags[1], second)
+    assert (n1, n2) == (120, 150)
+    for bag, n in ((bags[0], n1), (bags[1], n2)):
+        report = final_report(bag)
+        assert report['samples'] == str(n)
+        assert report['timeouts'] == '0', report
+    # The results are printed on the recorder's side only.
+    plant_out, control_out = plant_1.output(), control_1.output()
+    assert 'IAE' in plant_out and f'bag: {bags[0]}' in plant_out
+    assert 'IAE' not in control_out and f'{CONTROL_SIDE} done' in control_out
+    # Each recorder's parameter snapshot holds its own loop's nodes (from across the link).
+    params_1, params_2 = read_bag(bags[0]).params, read_bag(bags[1]).params
+    assert '/supervisor' in params_1 and '/supervisor' not in params_2
+    assert params_2['/scenario']['setpoint_values'] == [0.0, -1.0, 0.5]
+    # The data crossed the link (UDP only): far more than discovery traffic.
+    crossed = (rx1 - rx0) + (tx1 - tx0)
+    assert crossed > 200_000, f'{crossed} bytes on the link'
+    rates = [f'{float(final_report(b)["samples_per_s"]):.0f}' for b in bags]
+    dropped = [host.udp_receive_errors() for host in network.hosts]
+    print(
+        f'lock-step across the veth link: {", ".join(rates)} samples/s; {crossed} bytes on the '
+        f'link; UDP datagrams dropped (receive buffer full) on h1, h2: {dropped}'
+    )
+
+
+def test_link_cut_holds_u_and_the_loop_resumes(
+    network: TestNetwork, domains: tuple[int, int], tmp_path: Path
+) -> None:
+    h1, h2 = network.hosts
+    n = 300
+    timeout_s = 0.5
+    cut_s = 3.0
+    scenario_file = scenario(
+        tmp_path, PROCESS_A, 'cut',
+        scenario={'duration_s': float(n)}, plant={'lockstep': {'timeout_s': timeout_s}},
+    )  # fmt: skip
+    bag = tmp_path / 'bag'
+    domain = domains[0]
+    watch = network.start(
+        'sample_watch', h1, [sys.executable, '-c', SAMPLE_WATCH], network.dds_env(h1, domain)
+    )
+    loop = Loop(scenario_file, domain)
+    control = start_side(network, h2, 'control', loop, nodes=NO_SUPERVISOR)
+    plant = start_side(network, h1, 'plant', loop, nodes=PLANT_SIDE, out=bag)
+
+    def sample() -> int:
+        lines = watch.log_path.read_text().split()
+        return int(lines[-1]) if lines and lines[-1].isdigit() else -1
+
+    deadline = time.monotonic() + RUN_TIMEOUT_S
+    while sample() < 30:
+        if time.monotonic() > deadline or plant.popen.poll() is not None:
+            pytest.fail(f'the run did not reach sample 30\n{network.outputs()}')
+        time.sleep(0.01)
+    with network.link_cut():
+        cut_at = sample()
+        time.sleep(cut_s)
+    wait_all(network, [plant, control])
+
+    report = final_report(bag)
+    assert report['samples'] == str(n), report
+    held = [
+        s for s in statuses(bag) if s.name.endswith('plant: lockstep') and 'holding' in s.message
+    ]
+    samples = sorted(int(next(kv.value for kv in s.values if kv.key == 'sample')) for s in held)
+    # About cut_s / timeout_s samples held; at least two (timing is noisy: no upper bound).
+    assert len(samples) >= 2, (cut_at, samples)
+    assert int(report['timeouts']) == len(samples)
+    assert samples[0] >= cut_at - 1, (cut_at, samples)
+    assert samples[-1] < n - 50, f'the loop did not resume: held samples {samples}'
+    u_applied = read_bag(bag).series('u_applied').values  # index t: u_applied(t - 1)
+    for k in samples:
+        # Sample k stepped the plant with the held u: u_applied(k) == u_applied(k - 1).
+        assert u_applied[k + 1] == u_applied[k], (k, u_applied[k - 2 : k + 3])
+    # After the link came back, the controller's u reached the plant again: u_applied moves.
+    resumed = u_applied[samples[-1] + 2 :]
+    assert np.ptp(resumed) > 0.1, resumed
+    assert 'IAE' in plant.output()
+    print(f'link cut at sample {cut_at} for {cut_s} s: samples held {samples}')
