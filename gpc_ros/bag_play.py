@@ -36,7 +36,7 @@ from typing import Any
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from gpc_ros.bag_io import CLOCK, CLOCK_TYPE, BagError, _reader_paths
+from gpc_ros.bag_io import CLOCK, CLOCK_TYPE, BagError, reader_paths
 
 DURABLE_TOPICS = frozenset({'/diagnostics'})
 """Played transient local (what their publishers offer in the stack)."""
@@ -136,7 +136,7 @@ def load_plan(bag: str | Path, *, topics: Sequence[str] = (), clock: bool = Fals
     wanted = [_absolute(t) for t in topics]
     try:
         with AnyReader(
-            _reader_paths(path), default_typestore=get_typestore(Stores.ROS2_JAZZY)
+            reader_paths(path), default_typestore=get_typestore(Stores.ROS2_JAZZY)
         ) as reader:
             recorded = {c.topic: c.msgtype for c in reader.connections}
             unknown = [t for t in wanted if t not in recorded]

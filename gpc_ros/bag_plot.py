@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,6 +51,13 @@ FIGURES = ('output', 'parameters', 'performance', 'tuning')
 """The standard figures, in the order they are written (``topics`` only with ``--topics``)."""
 
 PARAMETER_EVENTS = '/parameter_events'
+FIGURE_TOPICS: dict[str, tuple[str, ...]] = {
+    'output': ('/y', '/setpoint', '/u'),
+    'parameters': ('/model',),
+    'performance': ('/supervisor/performance',),
+    'tuning': (PARAMETER_EVENTS, '/supervisor/decision'),
+}
+"""The topics each figure reads (a plot reads only these and ``--topics``)."""
 NUMERIC_TYPES = frozenset(
     {'std_msgs/msg/Float64', MULTI_ARRAY, 'std_msgs/msg/UInt64', 'rosgraph_msgs/msg/Clock'}
 )
@@ -91,14 +99,15 @@ def _finish(figure: Figure, axes: Sequence[Axes], title: str, time_label: str) -
     return figure
 
 
-def save_figure(figure: Figure, path: str | Path) -> Path:
-    """Write ``figure`` as PNG; an unwritable path is a :class:`BagError` naming it."""
+def save_figure(figure: Figure, path: str | Path, *, option: str = '--out') -> Path:
+    """Write ``figure`` as PNG; an unwritable path is a :class:`BagError` naming ``option``
+    and the path."""
     out = Path(path)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         figure.savefig(out, format='png')
     except OSError as exc:
-        msg = f'--out: cannot write {out} ({exc.strerror or exc})'
+        msg = f'{option}: cannot write {out} ({exc.strerror or exc})'
         raise BagError(msg) from None
     return out
 
@@ -289,32 +298,67 @@ def _parameter_value(value: Any) -> Any:
     return list(raw) if kind >= 6 else raw
 
 
-def tuning_changes(data: BagData, node: str = '/controller') -> list[tuple[int, str, Any]]:
-    """``(sample, parameter, value)`` of every change of ``node``'s parameters in the run.
+_DECISION = re.compile(r'^(\d+) (\w+): .*\{(.*)\}\s*$', re.DOTALL)
+"""A node-stack decision: ``'<sample> <kind>: <reason> {changes}'`` (supervisor node)."""
 
-    From ``/parameter_events`` (a node-stack bag); without any there, from the YAML decisions
-    on ``/supervisor/decision`` that an in-process bag holds (``{sample: t, name: value}``).
+
+def supervisor_decisions(data: BagData) -> list[tuple[int, dict[str, Any]]]:
+    """``(first sample the change applies to, {parameter: value})`` of each supervisor decision
+    that changed the controller (``/supervisor/decision``).
+
+    An in-process bag stores the YAML of ``{sample: t, name: value}`` with ``t`` the first
+    sample under the new tuning; the supervisor node writes ``'<t> <kind>: <reason> {...}'``
+    with ``t`` the sample it decided in (the change applies from ``t + 1``), values as Python
+    text (only the names are taken from it: the values come from ``/parameter_events``).
     """
-    changes: list[tuple[int, str, Any]] = []
-    if PARAMETER_EVENTS in data:
-        events = data.series(PARAMETER_EVENTS)
-        for sample, msg in zip(events.samples, events.values, strict=True):
-            if getattr(msg, 'node', '') != node:
-                continue
-            for param in msg.changed_parameters:
-                changes.append((int(sample), str(param.name), _parameter_value(param.value)))
-    if changes or 'supervisor/decision' not in data:
-        return changes
-    decisions = data.series('supervisor/decision')
-    for text in decisions.values:
+    if 'supervisor/decision' not in data:
+        return []
+    out: list[tuple[int, dict[str, Any]]] = []
+    for text in data.series('supervisor/decision').values:
+        match = _DECISION.match(text)
+        if match is not None:
+            if match.group(2) != 'rejected':
+                names = re.findall(r"'([^']+)':", match.group(3))
+                out.append((int(match.group(1)) + 1, dict.fromkeys(names)))
+            continue
         try:
             document = yaml.safe_load(text)
         except yaml.YAMLError:
             continue
         if isinstance(document, Mapping) and isinstance(document.get('sample'), int):
-            sample = int(document['sample'])
-            changes += [(sample, str(k), v) for k, v in document.items() if k != 'sample']
-    return changes
+            changes = {str(k): v for k, v in document.items() if k != 'sample'}
+            out.append((int(document['sample']), changes))
+    return out
+
+
+def tuning_changes(data: BagData, node: str = '/controller') -> list[tuple[int, str, Any]]:
+    """``(sample, parameter, value)`` of every change of ``node``'s parameters in the run;
+    ``sample`` is the first sample under the new value.
+
+    From ``/parameter_events`` (a node-stack bag). A change the supervisor made is placed by
+    its decision (:func:`supervisor_decisions`: exact); any other change by the receive stamp
+    of its event (the sample during which the recorder got it, which may lag under load).
+    Without parameter events (an in-process bag): the supervisor decisions themselves.
+    """
+    decisions = supervisor_decisions(data)
+    changes: list[tuple[int, str, Any]] = []
+    if PARAMETER_EVENTS in data:
+        events = data.series(PARAMETER_EVENTS)
+        unmatched = [(sample, set(names)) for sample, names in decisions]
+        for stamp_sample, msg in zip(events.samples, events.values, strict=True):
+            if getattr(msg, 'node', '') != node or not msg.changed_parameters:
+                continue
+            names = {str(p.name) for p in msg.changed_parameters}
+            match = next((d for d in unmatched if d[1] == names), None)
+            sample = int(stamp_sample)
+            if match is not None:
+                unmatched.remove(match)
+                sample = match[0]
+            for param in msg.changed_parameters:
+                changes.append((sample, str(param.name), _parameter_value(param.value)))
+        if changes:
+            return changes
+    return [(sample, name, v) for sample, values in decisions for name, v in values.items()]
 
 
 @dataclass(frozen=True)
@@ -518,10 +562,10 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """``gpc-ros bag plot``; returns the exit code."""
-    data = read_bag(args.bag)
-    if data.n_samples == 0 and not data.topics.keys() - {'/gpc/param_snapshot'}:
-        msg = f'bag {args.bag}: no messages'
-        raise BagError(msg)
+    names = args.figures if args.figures is not None else ([] if args.topics else FIGURES)
+    wanted = [t for name in names for t in FIGURE_TOPICS.get(name, ())]
+    wanted += [parse_topic_spec(spec)[0] for spec in args.topics]
+    data = read_bag(args.bag, topics=wanted)
     figures = bag_figures(data, figures=args.figures, topics=args.topics, samples=args.samples)
     out = args.out if args.out is not None else args.bag.with_name(args.bag.name + '-plots')
     for name, path in figure_paths(list(figures), out).items():

@@ -87,11 +87,12 @@ def test_bad_input_is_a_clear_error(
 
 
 def test_without_rclpy_play_is_a_clear_error_and_the_rest_works(bag: Path, tmp_path: Path) -> None:
+    plot = ['bag', 'plot', str(bag), '--figures', 'output', '--out', str(tmp_path)]
     code = (
         "import sys; sys.modules['rclpy'] = None\n"
         'from gpc_ros.cli import main\n'
         f"print(main(['bag', 'play', {str(bag)!r}]))\n"
-        f"print(main(['bag', 'plot', {str(bag)!r}, '--out', {str(tmp_path)!r}]))\n"
+        f'print(main({plot!r}))\n'
         f"print(main(['bag', 'reestimate', {str(bag)!r}, '--json']))\n"
     )
     done = subprocess.run(

@@ -135,13 +135,13 @@ def test_tuning_figure_from_parameter_events_and_from_in_process_decisions(
         assert n2[0][0] == 0 and n2[0][-1] == data.n_samples - 1
         assert list(n2[1]) == [10.0, 15.0, 15.0]
         assert c_c[1][:2].tolist() == pytest.approx([0.8, 0.64], abs=1e-12)
-    # The same changes in both runs; the sample of a change differs by at most one: the stack's
-    # change is received during the sample it is decided in, the in-process one is stamped
-    # with the first sample it applies to.
-    (ros_n2, ros_cc), (ip_n2, ip_cc) = drawn
-    np.testing.assert_allclose(ros_cc[1], ip_cc[1], rtol=0, atol=1e-12)
-    assert np.abs(ros_n2[0] - ip_n2[0]).max() <= 1
-    assert np.abs(ros_cc[0][:-1] - ip_cc[0][:-1]).max() <= 1
+    # The same changes at the same samples (the first sample under the new tuning): the stack's
+    # parameter events are placed by the supervisor's decisions, not by their receive stamps.
+    # (The last point is the end of the run: the stack's bag has the sample after the last step.)
+    for (ros_x, ros_y), (ip_x, ip_y) in zip(drawn[0], drawn[1], strict=True):
+        np.testing.assert_array_equal(ros_x[:-1], ip_x[:-1])
+        np.testing.assert_allclose(ros_y, ip_y, rtol=0, atol=1e-12)
+    assert list(drawn[0][0][0][:-1]) == [0, 71] and list(drawn[0][1][0][:-1]) == [0, 80]
 
 
 def test_any_topics(stack: BagData) -> None:
@@ -156,17 +156,15 @@ def test_any_topics(stack: BagData) -> None:
 
 
 def test_the_command_writes_every_figure_the_bag_has_data_for(
-    bags: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    bags: tuple[Path, Path], local: BagData, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    for bag, expected in (
-        (bags[1], {'output', 'parameters', 'performance', 'tuning'}),
-        (bags[0], {'output', 'parameters', 'tuning'}),  # no supervisor/performance in-process
-    ):
-        out = tmp_path / bag.name
-        assert gpc_ros_main(['bag', 'plot', str(bag), '--out', str(out)]) == 0
-        assert {p.stem for p in out.glob('*.png')} == expected
-        for png in out.glob('*.png'):
-            assert_not_blank(png)
+    out = tmp_path / 'stack'
+    assert gpc_ros_main(['bag', 'plot', str(bags[1]), '--out', str(out)]) == 0
+    assert {p.stem for p in out.glob('*.png')} == {'output', 'parameters', 'performance', 'tuning'}
+    for png in out.glob('*.png'):
+        assert_not_blank(png)
+    # No supervisor/performance in an in-process bag: that figure is left out.
+    assert set(bag_figures(local)) == {'output', 'parameters', 'tuning'}
     single = tmp_path / 'run.png'
     args = ['bag', 'plot', str(bags[0]), '--out', str(single), '--topics', 'y', 'u']
     assert gpc_ros_main(args) == 0
