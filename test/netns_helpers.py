@@ -279,6 +279,17 @@ def two_hosts(work_dir: Path | None = None) -> Iterator[TestNetwork]:
     try:
         for host in hosts:
             _ip('netns', 'add', host.netns)
+            # IPv4 addresses of ours only: no IPv6 link-local addresses on the link.
+            for scope in ('all', 'default'):
+                _ip(
+                    'netns',
+                    'exec',
+                    host.netns,
+                    'sysctl',
+                    '-q',
+                    '-w',
+                    f'net.ipv6.conf.{scope}.disable_ipv6=1',
+                )
         # The pair is made inside h1 with its peer end in h2: the caller's namespace never
         # holds it.
         first, second = hosts

@@ -36,6 +36,7 @@ from netns_helpers import (
     unavailable_reason,
 )
 
+from gpc_ros import launcher
 from gpc_ros.bag_io import read_bag
 from gpc_ros.simulator import Record
 from gpc_ros.stack import build_stack, load_params_file, run_in_process
@@ -268,3 +269,97 @@ def test_link_cut_holds_u_and_the_loop_resumes(
     assert np.ptp(resumed) > 0.1, resumed
     assert 'IAE' in plant.output()
     print(f'link cut at sample {cut_at} for {cut_s} s: samples held {samples}')
+
+
+# -- the options, without test hosts ---------------------------------------------------------
+def test_a_plan_of_part_of_the_stack_names_every_node(tmp_path: Path) -> None:
+    stack = build_stack(load_params_file(DEMO))
+    bag = tmp_path / 'bag'
+    here = launcher.make_plan(stack, scenario_file=DEMO, bag_path=bag, nodes=' plant, recorder')
+    there = launcher.make_plan(stack, scenario_file=DEMO, bag_path=bag, nodes=CONTROL_SIDE)
+    assert here.started == ('recorder', 'plant') and here.records and here.partial
+    assert there.started == ('estimator', 'controller', 'supervisor', 'scenario')
+    assert not there.records and there.partial
+    run_file = tmp_path / 'run.yaml'
+    assert [name for name, _ in launcher.node_commands(there, run_file)] == list(there.started)
+    # Both machines generate the same run params: the plant waits for every node, the
+    # recorder snapshots every node, wherever they run.
+    existing = load_params_file(DEMO)
+    doc = here.run_params(existing)
+    assert doc == there.run_params(existing)
+    every = ['estimator', 'controller', 'supervisor', 'scenario']
+    lockstep = doc['plant']['ros__parameters']['lockstep']
+    assert set(lockstep['wait_for_nodes']) == {*every, 'recorder'}
+    assert doc['recorder']['ros__parameters']['snapshot_nodes'] == ['plant', *every]
+    whole = launcher.make_plan(
+        stack, scenario_file=DEMO, bag_path=bag, nodes=f'{PLANT_SIDE},{CONTROL_SIDE}'
+    )
+    assert whole.local is None and not whole.partial
+
+
+@pytest.mark.parametrize(
+    ('nodes', 'match'),
+    [
+        ('plant,bogus', "--nodes: 'bogus' is not a node of this scenario"),
+        ('supervisor', "--nodes: 'supervisor' is not a node"),  # Process A has none
+        ('', '--nodes: expected comma-separated node names'),
+        ('plant,,recorder', '--nodes: expected comma-separated node names'),
+    ],
+)
+def test_bad_nodes_are_a_clear_error(tmp_path: Path, nodes: str, match: str) -> None:
+    stack = build_stack(load_params_file(PROCESS_A))
+    with pytest.raises(ValueError, match=match):
+        launcher.make_plan(stack, scenario_file=PROCESS_A, bag_path=tmp_path, nodes=nodes)
+
+
+def test_discovery_settings_pass_through(tmp_path: Path) -> None:
+    env = launcher.ros_environment(7, tmp_path, base={})
+    assert env['ROS_DOMAIN_ID'] == '7'
+    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'  # the default: loopback only
+    assert env['ROS_LOG_DIR'] == str(tmp_path)
+    set_by_user = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET', 'ROS_STATIC_PEERS': '10.0.0.2'}
+    env = launcher.ros_environment(7, tmp_path, base=set_by_user)
+    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SUBNET'
+    assert env['ROS_STATIC_PEERS'] == '10.0.0.2'
+    # Empty is unset (rcl would read it as SUBNET: multicast on every interface).
+    empty = launcher.ros_environment(7, tmp_path, base={'ROS_AUTOMATIC_DISCOVERY_RANGE': ' '})
+    assert empty['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    with pytest.raises(ValueError, match=r"ROS_AUTOMATIC_DISCOVERY_RANGE: .* got 'LAN'"):
+        launcher.ros_environment(7, tmp_path, base={'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LAN'})
+
+
+def test_domain_id_of_a_partial_run(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv('ROS_DOMAIN_ID', raising=False)
+    with pytest.raises(ValueError, match='--domain-id: a run with --nodes'):
+        launcher.lease_domain(None, partial=True)
+    free = launcher.lease_domain(None)  # a whole run on one machine: a free one
+    free.release()
+    assert launcher.DOMAIN_RANGE[0] <= free.domain_id <= launcher.DOMAIN_RANGE[1]
+    domain = int(os.environ.get('GPC_TEST_DOMAIN_BASE', '20')) + 27
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
+    lease = launcher.lease_domain(None, partial=True)
+    lease.release()
+    assert lease.domain_id == domain
+    monkeypatch.setenv('ROS_DOMAIN_ID', 'seven')
+    with pytest.raises(ValueError, match=r"ROS_DOMAIN_ID: expected 0\.\.232 or 'free'"):
+        launcher.lease_domain(None)
+
+
+@pytest.mark.parametrize(
+    ('args', 'match'),
+    [
+        (['--nodes', 'plant,bogus', '--domain-id', '1'], "'bogus' is not a node"),
+        (['--nodes', 'plant,recorder'], '--domain-id: a run with --nodes'),
+        (['--nodes', 'plant', '--in-process'], '--nodes: not with --in-process'),
+    ],
+)
+def test_cli_nodes_usage_errors(tmp_path: Path, args: list[str], match: str) -> None:
+    env = {k: v for k, v in os.environ.items() if k != 'ROS_DOMAIN_ID'}
+    env['ROS_LOG_DIR'] = str(tmp_path)
+    command = [*GPC_ROS, 'run', str(PROCESS_A), '--out', str(tmp_path / 'bag'), *args]
+    done = subprocess.run(
+        command, env=env, capture_output=True, text=True, timeout=120, check=False
+    )
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert match in done.stderr
+    assert 'Traceback' not in done.stderr
