@@ -281,7 +281,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         code, first_sample = _run_stack(args, stack, scenario_file, bag, overrides, n_samples, ts)
         if args.nodes is not None and 'recorder' not in args.nodes.replace(' ', '').split(','):
-            print(f'gpc-ros run: {args.nodes} done (the bag and results are on the recorder side)')
+            if code == 0:
+                print(f'gpc-ros run: {args.nodes} done (the bag and results: recorder side)')
             return code
     if not bag.exists():
         print('gpc-ros run: no bag was written', file=sys.stderr)
