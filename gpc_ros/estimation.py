@@ -190,6 +190,13 @@ class EstimatorConfig:
     gain_check
         What ``gain_sign`` is compared with: ``'static_gain'`` ``B(1)/A(1)`` (default) or
         ``'B1'`` ``B(1)`` alone (for integrating processes).
+    gain_min, gain_max
+        Realistic magnitude of the process gain (thesis 10.1.2.2, L3835: "check if the gain
+        and poles of the discrete-time process model are realistic"; the pre-tune test of
+        10.1.1 gives the gain): reject an estimate whose ``|B(1)/A(1)|`` (``|B(1)|`` with
+        ``gain_check = 'B1'``) lies below ``gain_min`` or above ``gain_max``. An ``A(1)`` of
+        zero is an infinite static gain. None (default): no bound. This catches the collapse
+        of b0 toward 0 under a bursting loop, which the sign check lets through.
     require_stable_A
         The process is declared open-loop stable: reject an estimate whose ``A`` has a root
         with ``|z| >= stable_radius``.
@@ -237,6 +244,8 @@ class EstimatorConfig:
     check_finite: bool = True
     gain_sign: int = 0
     gain_check: GainCheck = 'static_gain'
+    gain_min: float | None = None
+    gain_max: float | None = None
     require_stable_A: bool = False
     stable_radius: float = 1.0
     max_relative_change: float | None = None
@@ -338,6 +347,15 @@ class EstimatorConfig:
             fail('gain_sign', self.gain_sign, 'must be +1, -1 or 0 (unknown)')
         object.__setattr__(self, 'gain_sign', int(self.gain_sign))
         choice('gain_check', ('static_gain', 'B1'))
+        for name in ('gain_min', 'gain_max'):
+            if getattr(self, name) is not None:
+                real(name, 0.0, math.inf, lo_open=True, hi_open=True)
+        if (
+            self.gain_min is not None
+            and self.gain_max is not None
+            and not self.gain_min < self.gain_max
+        ):
+            fail('gain_max', self.gain_max, f'must exceed gain_min = {self.gain_min!r}')
         boolean('require_stable_A')
         real('stable_radius', 0.0, 1.0, lo_open=True, hi_open=False)
         if self.max_relative_change is not None:
@@ -790,6 +808,18 @@ class RecursiveEstimator:
                     f'gain_sign: {what} = {value:.6g} has sign {sign:+d}, configured '
                     f'{cfg.gain_sign:+d}'
                 )
+        if cfg.gain_min is not None or cfg.gain_max is not None:
+            A1 = 1.0 + sum(theta[:na])  # A(1)
+            B1 = sum(theta[na : na + nb + 1])  # B(1)
+            if cfg.gain_check == 'B1':
+                size, what = abs(B1), '|B(1)|'
+            else:
+                size = abs(B1 / A1) if abs(A1) > _A1_ZERO else math.inf
+                what = '|static gain B(1)/A(1)|'
+            lo = cfg.gain_min if cfg.gain_min is not None else 0.0
+            hi = cfg.gain_max if cfg.gain_max is not None else math.inf
+            if not lo <= size <= hi:
+                return f'gain range: {what} = {size:.6g} outside [{lo:g}, {hi:g}]'
         if cfg.require_stable_A and na > 0:
             A = [1.0, *theta[:na]]
             if not schur_stable(A, radius=cfg.stable_radius):

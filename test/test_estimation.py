@@ -189,6 +189,36 @@ def test_gain_check_on_B1_and_negative_sign() -> None:
     assert any('gain_sign: B(1) = -' in e.reason for e in ident.estimates)
 
 
+def test_gain_range_check_keeps_the_gain_realistic() -> None:
+    """10.1.2.2 (L3835): a static gain outside [gain_min, gain_max] is rejected.
+
+    First-order fit of ``y = 0.2/(1 - 0.8q^-1) u(t-1)`` (gain 1): without a range the
+    estimated gain dips to 0.33 on the way from b0 = 1, a1 = 0 to the plant; with a range
+    of [0.5, 2] no published model leaves it and the plant is still reached (the rejected
+    steps are made up by later data); a range that excludes the plant's gain (above 2)
+    rejects updates and says why. (A band too narrow for the path, such as [0.9, 1.1]
+    here, holds the start estimate for good: the check rejects, it does not project.)
+    """
+    u = prbs9(300)
+    y = signal.lfilter([0.0, 0.2], [1.0, -0.8], u)
+    base = EstimatorConfig(na=1, nb=0, trace=1.0)
+    free = identify(u, y, base, u_previous=0.0)
+    gains = [float(e.B.sum() / e.A.sum()) for e in free.estimates]
+    assert free.final.B[0] == pytest.approx(0.2, abs=1e-3)
+    assert min(gains) < 0.5  # the free path leaves the band
+    ident = identify(u, y, dataclasses.replace(base, gain_min=0.5, gain_max=2.0), u_previous=0.0)
+    assert all(0.5 <= e.B.sum() / e.A.sum() <= 2.0 for e in ident.estimates)
+    assert ident.state.rejections > 0
+    assert ident.final.B[0] == pytest.approx(0.2, abs=0.005)  # the plant is inside: reached
+    wrong = identify(u, y, dataclasses.replace(base, gain_min=2.0), u_previous=0.0)
+    reasons = [e.reason for e in wrong.estimates if not e.accepted]
+    assert reasons and 'gain range: |static gain B(1)/A(1)| = ' in reasons[0]
+    assert '[2, inf]' in reasons[0]
+    b1 = identify(u, y, dataclasses.replace(base, gain_check='B1', gain_min=0.3), u_previous=0.0)
+    assert all(abs(e.B.sum()) >= 0.3 for e in b1.estimates)  # the plant's B(1) = 0.2
+    assert any('gain range: |B(1)|' in e.reason for e in b1.estimates)
+
+
 def test_stability_check() -> None:
     """An unstable plant (pole 1.03) declared stable: every unstable estimate is rejected."""
     u = prbs9(200)
@@ -398,6 +428,8 @@ def test_retune_keeps_theta_and_p_and_rejects_structure() -> None:
         ('check_finite', 'yes'),
         ('gain_sign', 2),
         ('gain_check', 'A1'),
+        ('gain_min', 0.0),
+        ('gain_max', math.inf),
         ('require_stable_A', 1),
         ('stable_radius', 1.5),
         ('max_relative_change', 0.0),
@@ -412,6 +444,11 @@ def test_invalid_settings_are_rejected_with_name_and_value(field: str, value: ob
     with pytest.raises(ValueError, match=rf'EstimatorConfig\.{field}: .*got ') as info:
         EstimatorConfig(**{field: value})  # type: ignore[arg-type]
     assert repr(value) in str(info.value)
+
+
+def test_gain_max_must_exceed_gain_min() -> None:
+    with pytest.raises(ValueError, match=r'EstimatorConfig\.gain_max: must exceed gain_min'):
+        EstimatorConfig(gain_min=2.0, gain_max=1.0)
 
 
 def test_els_requires_nc() -> None:

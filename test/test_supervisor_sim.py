@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 from typing import Any
 
 import numpy as np
@@ -87,13 +88,19 @@ def estimator(*, checked: bool = True) -> RecursiveEstimator:
     """Constant-trace RLS of 10.3; ``checked``: the parameter-estimation supervisor's checks.
 
     10.1.2.2 (L3835): "check if the gain and poles of the discrete-time process model are
-    realistic". Process C is open-loop stable with a positive gain, which the pre-tune test
-    of the global supervisor establishes (10.1.1, L3777), so an update to ``B(1)/A(1) <= 0``
-    or to ``|a1| >= 1`` is rejected (``gain_sign = 1``, ``require_stable_A``). Without the
-    checks the first-order estimate drifts through a1 = -1 during the bursts of the adaptive
-    loop (a1 -1.02 .. -3.7 in seed 0), after which the controller sees a negative gain.
+    realistic". Process C is open-loop stable with a gain of 1, which the pre-tune test of the
+    global supervisor establishes (10.1.1, L3777), so an update to ``B(1)/A(1) <= 0``, to a
+    static gain more than a decade away from 1 or to ``|a1| >= 1`` is rejected
+    (``gain_sign = 1``, ``gain_min = 0.1``, ``gain_max = 10``, ``require_stable_A``). Without
+    the checks the first-order estimate drifts through a1 = -1 during the bursts of the
+    adaptive loop (a1 -1.02 .. -3.7 in seed 0), after which the controller sees a negative
+    gain; without the gain range b0 collapses toward 0 in a burst (OH, seed 4 of 10 diverged).
     """
-    extra: dict[str, Any] = {'gain_sign': 1, 'require_stable_A': True} if checked else {}
+    extra: dict[str, Any] = (
+        {'gain_sign': 1, 'gain_min': 0.1, 'gain_max': 10.0, 'require_stable_A': True}
+        if checked
+        else {}
+    )
     return RecursiveEstimator(
         EstimatorConfig(na=1, nb=0, C_e=(1.0, -1.8, 0.81), trace=0.02, **extra)
     )
@@ -187,9 +194,10 @@ def test_initial_settings_diverge_without_supervision(checked: bool) -> None:
 def test_gpc_oh_meets_rise_time_and_variance_targets() -> None:
     """Fig 10.3: from N2 = 5, C_c = 1 - 0.8q^-1 to τ63 = 6 samples and S_u² = 0.01.
 
-    Measured (seed 0): median τ63 5.56 samples, median S_u² 0.0103, median N2 of the servo
-    adjustments of the second half 28, c1 0.78 at the end; the instability monitor detuned
-    the loop 4 times (the first in the oscillation of the initial settings).
+    Measured (seed 0): median τ63 5.54 samples, median S_u² 0.0094, median N2 of the servo
+    adjustments of the second half 31, c1 0.95 at the end; the instability monitor detuned
+    the loop twice (in the oscillation of the initial settings). Seeds 1-9 end alike (median
+    τ63 5.1-5.7, S_u² 0.0086-0.0109, all bounded).
     """
     sup, rec = adaptive('oh', 'rise_time', 0)
     rise, _, var = second_half(sup)
@@ -209,9 +217,10 @@ def test_pp_detunes_beyond_the_model_free_pole() -> None:
     """Fig 10.5: PP from p1 = c1 = 0.8 with τ63 = 6 samples and S_u² = 0.01.
 
     The model-free design would use p1 = e^{-1/6} = 0.846; the tuner detunes beyond it
-    because of the mismatch, as the thesis reports. Measured (seed 0): median τ63 5.65,
-    median S_u² 0.0100, median p1 of the servo adjustments of the second half 0.931 (the
-    thesis 0.87, see below); 2 detunes by the instability monitor.
+    because of the mismatch, as the thesis reports. Measured (seed 0): median τ63 5.56,
+    median S_u² 0.0092, median p1 of the servo adjustments of the second half 0.927 (the
+    thesis 0.87, see below); 7 detunes by the instability monitor. Not every realisation
+    survives the start, see test_pp_initial_settings_survive_the_first_step.
     """
     sup, _ = adaptive('pp', 'rise_time', 0)
     rise, _, var = second_half(sup)
@@ -237,7 +246,7 @@ def test_pp_pole_needed_for_six_samples_matches_thesis() -> None:
     (second-half means of 4 seeds: a1 -0.980 .. -0.989, b0 0.065-0.067) and c1 in 0.8-0.95,
     bisection gives p1 = 0.878-0.895. Tolerance ±0.03: half the gap between 0.87 and e^{-1/6}
     plus the ±0.02 reading accuracy of the figure. With the checks (the runs here) the
-    estimate is a1 -0.953 .. -0.962, b0 0.051-0.055, which needs 0.907-0.911.
+    estimate is a1 -0.957 .. -0.962, b0 0.050-0.054, which needs 0.908-0.913.
     """
     p1 = brentq(lambda p: _pp_tau63(p, 0.9, MODEL_C) - 6.0, 0.8, 0.95)
     assert p1 == pytest.approx(0.87, abs=0.03)
@@ -250,10 +259,10 @@ def test_pp_tuner_finds_the_pole_its_model_needs() -> None:
 
     Per seed: the model is the mean estimate of the second half, c1 the median of the
     regulatory adjustments of the second half, the needed p1 makes τ63 = 6 on the true
-    plant (bisection). Measured (seeds 0-3): tuner 0.931, 0.913, 0.923, 0.929 against
-    needed 0.911, 0.907, 0.907, 0.909. Tolerance: half the gap between the needed pole and
+    plant (bisection). Measured (seeds 0-3): tuner 0.927, 0.924, 0.928, 0.933 against
+    needed 0.908, 0.909, 0.913, 0.912. Tolerance: half the gap between the needed pole and
     the model-free e^{-1/6} = 0.846 (about 0.03), so a pass means the tuner lands closer to
-    what the mismatch requires than to the naive design. (The tuner sits 0.006-0.020 above:
+    what the mismatch requires than to the naive design. (The tuner sits 0.015-0.021 above:
     (10.2.2) is linear in τ63, so it settles where the *mean* τ63 meets the target; the
     windows that miss 63 % count as 20 samples and skew the mean above the median.)
     """
@@ -273,9 +282,9 @@ def test_pp_tuner_finds_the_pole_its_model_needs() -> None:
 
 @pytest.mark.xfail(
     strict=True,
-    reason='estimate, not tuner: pooled median p1 of the second halves 0.92 (seeds 0-3: '
-    '0.913-0.931) because the converged estimate here (a1 -0.953 .. -0.962, b0 0.051-0.055) '
-    'needs 0.907-0.911 for τ63 = 6 on the true plant (previous test); the thesis does not '
+    reason='estimate, not tuner: pooled median p1 of the second halves 0.93 (seeds 0-3: '
+    '0.924-0.933) because the converged estimate here (a1 -0.957 .. -0.962, b0 0.050-0.054) '
+    'needs 0.908-0.913 for τ63 = 6 on the true plant (previous test); the thesis does not '
     'give its estimate, and the one that needs 0.88-0.89 (MODEL_C) comes out only without '
     'the realism checks, and then the PP run of seed 0 diverges (overflow) under the tuner',
 )
@@ -355,10 +364,10 @@ def test_gpc_oh_overshoot_objective() -> None:
     Pooled over seeds 0-3 (the thesis figure is one noisy realisation): the median fitted
     overshoot of the second halves within 0.2 ± 0.05 (the fitted overshoot's noise RMS is
     0.024, test_supervisor: twice that) and the median S_u² within ±25 % of 0.01 (module
-    docstring). Measured: overshoot 0.186 pooled (per seed 0.14-0.21, quartiles 0.06-0.30),
-    S_u² per seed 0.0094-0.0134, median N2 16-20, τ63 4.3-4.6 samples (faster than the 6 of
+    docstring). Measured: overshoot 0.196 pooled (per seed 0.17-0.27, quartiles 0.04-0.32),
+    S_u² per seed 0.0091-0.0116, median N2 17-19, τ63 4.3-4.4 samples (faster than the 6 of
     Fig 10.3, as it should be); 2-5 monitor detunes per run, max |y| of the second halves
-    1.30-1.40.
+    1.31-1.53. Seeds 4-9: per seed 0.12-0.24, pooled 0.18, all bounded.
     """
     over = np.concatenate([second_half(adaptive('oh', 'overshoot', s)[0])[1] for s in SEEDS])
     var = np.concatenate([second_half(adaptive('oh', 'overshoot', s)[0])[2] for s in SEEDS])
@@ -366,3 +375,20 @@ def test_gpc_oh_overshoot_objective() -> None:
     assert np.median(var) == pytest.approx(0.01, rel=0.25)
     for s in SEEDS:
         assert np.abs(adaptive('oh', 'overshoot', s)[1].y[N // 2 :]).max() < 3.0
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason='seeds 5, 6 and 7 of 0-9 diverge at the first setpoint step: from the oscillatory '
+    'p1 = c1 = 0.8 the loop bursts within 40 samples of the step at 150, b0 of the estimate '
+    'falls to 0.005 (gain 0.25, inside the realism range) and PP with that model drives the '
+    'loop unstable faster than the x1.5 detunes slow it; there is no backup PI in the 10.3 '
+    'set-up (tried with a PI K_c = 0.5, τ_I = 8 s: seeds 0-7 all switch to it at samples '
+    '190-222 and none returns to adaptive control within the run)',
+)
+def test_pp_initial_settings_survive_the_first_step() -> None:
+    """The adaptive PP run of Fig 10.5 stays bounded on a realisation outside seeds 0-3."""
+    with warnings.catch_warnings():  # the overflow of the diverging loop is the finding here
+        warnings.simplefilter('ignore', RuntimeWarning)
+        _, rec = run('pp', seed=5)
+    assert np.all(np.isfinite(rec.y)) and np.abs(rec.y).max() < 10.0
