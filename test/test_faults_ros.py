@@ -33,10 +33,12 @@ pytest.importorskip('rclpy')
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from ros_helpers import Observer, ProcessGroup, observer, process_group, wait_until
-from stack_ros import MODULES, StackRecording, write_params
+from stack_ros import MODULES, StackRecording
 from std_msgs.msg import Float64MultiArray, UInt64
 
+from gpc_ros.launcher import params_yaml
 from gpc_ros.nodes.lockstep import array_parts, lockstep_qos
+from gpc_ros.nodes.param_tools import params_document
 from gpc_ros.stack import Stack, build_stack, handshake_parameters, load_params_file
 
 PARAMS = Path(__file__).resolve().parents[1] / 'params'
@@ -80,6 +82,15 @@ class FaultRecording(StackRecording):
             ]
 
 
+def write_quoted_params(params: Mapping[str, Mapping[str, object]], path: Path) -> Path:
+    """A params file with every string quoted (rcl reads a bare ``y`` in a list as a bool)."""
+    document: dict[str, Any] = {}
+    for node, values in params.items():
+        document.update(params_document(node, dict(values)))
+    path.write_text(params_yaml(document), encoding='utf-8')
+    return path
+
+
 @dataclass
 class Launch:
     stack: Stack
@@ -96,16 +107,19 @@ def launch(
     remaps: Mapping[str, Sequence[str]] | None = None,
     skip: Sequence[str] = (),
     observers: int = 1,
+    recorder: bool = False,
 ) -> Launch:
     """Start the stack's nodes with one params file plus ``extra`` values per node and
     ``remaps`` (``-r`` arguments) per node; nodes in ``skip`` are left for the caller."""
     stack = build_stack(params)
     full = {name: dict(values) for name, values in params.items()}
-    for node, values in handshake_parameters(stack, observers=observers).items():
+    for node, values in handshake_parameters(
+        stack, observers=observers, recorder=recorder
+    ).items():
         full.setdefault(node, {}).update(values)
     for node, values in (extra or {}).items():
         full.setdefault(node, {}).update(values)
-    path = write_params(full, workdir / 'run_params.yaml')
+    path = write_quoted_params(full, workdir / 'run_params.yaml')
     args: dict[str, list[str]] = {}
     for name in MODULES:
         if name == 'supervisor' and stack.supervisor is None:
@@ -345,9 +359,9 @@ def restart_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RestartRun
     domain = next(_domain_ids)
     os.environ['ROS_DOMAIN_ID'] = str(domain)
     tmp_path = tmp_path_factory.mktemp('restarts')
-    samples = 190
+    samples = 170
     params = _demo(samples)
-    order = [('estimator', 40), ('supervisor', 90), ('scenario', 140)]
+    order = [('estimator', 35), ('supervisor', 80), ('scenario', 125)]
     grant = [order[0][1]]
     kills: dict[str, int] = {}
     restarted: dict[str, int] = {}
@@ -420,9 +434,9 @@ def test_restarted_estimator_and_supervisor_resume(restart_run: RestartRun) -> N
     run = restart_run
     held = _held_samples(run.rec)
     for name in ('estimator', 'supervisor'):
-        down = range(run.kills[name] - 2, run.restarted_at[name] + 60)
+        down = range(run.kills[name] - 2, run.restarted_at[name] + 30)
         assert any(t in down for t in held), (name, held)
-    later = [t for t in held if run.restarted_at['supervisor'] + 60 < t < run.kills['scenario']]
+    later = [t for t in held if run.restarted_at['supervisor'] + 30 < t < run.kills['scenario']]
     assert later == [], later
 
 
@@ -445,5 +459,5 @@ def test_estimator_restart_keeps_the_model_accepted(restart_run: RestartRun) -> 
 def test_scenario_restart_realigns_the_supervisor(restart_run: RestartRun) -> None:
     run = restart_run
     held = _held_samples(run.rec)
-    after = [t for t in held if t > run.restarted_at['scenario'] + 60]
+    after = [t for t in held if t > run.restarted_at['scenario'] + 30]
     assert after == [], f'{len(after)} samples held after the scenario came back'

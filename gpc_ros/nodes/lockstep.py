@@ -498,6 +498,9 @@ class LockstepPlantDriver:
         self._diag_pub = node.create_publisher(DiagnosticArray, '/diagnostics', diagnostics_qos())
         self.credit = -1
         """The last sample the recorder reported written (credit_topic)."""
+        self.credit_lost = False
+        """True after a credit wait gave up (the recorder is gone or stuck): the plant runs
+        without flow control until the credit moves again."""
         self._waiting_credit: int | None = None
         self._draining: int | None = None
         """The last sample, published, while the end waits for the recorder's credit."""
@@ -586,7 +589,7 @@ class LockstepPlantDriver:
         self.stats.finished_at = time.monotonic()
         if self._tick_timer is not None:
             self._tick_timer.cancel()
-        if not self.config.credit_topic or self.credit >= t:
+        if not self.config.credit_topic or self.credit >= t or self.credit_lost:
             self._finish()
             return
         self._draining = t
@@ -620,8 +623,13 @@ class LockstepPlantDriver:
         self._next(t + 1)
 
     def _next(self, t: int) -> None:
-        """Publish sample ``t`` unless the recorder is more than ``max_ahead`` samples behind."""
-        if self.config.credit_topic and t - self.credit > self.config.max_ahead:
+        """Publish sample ``t`` unless the recorder is more than ``max_ahead`` samples behind
+        (and has not been given up on: see :meth:`_check_timeout`)."""
+        if (
+            self.config.credit_topic
+            and not self.credit_lost
+            and t - self.credit > self.config.max_ahead
+        ):
             if self._waiting_credit is None:
                 self._credit_since = time.monotonic()
             self._waiting_credit = t
@@ -630,6 +638,9 @@ class LockstepPlantDriver:
         self._publish(t)
 
     def _on_credit(self, msg: UInt64) -> None:
+        if self.credit_lost and int(msg.data) > self.credit:
+            self.credit_lost = False
+            self._warn(f'{self.config.credit_topic} moves again (sample {int(msg.data)})')
         self.credit = max(self.credit, int(msg.data))
         if self._draining is not None:
             self._check_drain()
@@ -658,8 +669,11 @@ class LockstepPlantDriver:
             if waited > self.config.startup_timeout_s:  # a recorder may lag: wait long
                 self._warn(
                     f'sample {blocked}: no credit from {self.config.credit_topic} '
-                    f'after {waited:.3f} s (recorder at {self.credit}); going on'
+                    f'after {waited:.3f} s (recorder at {self.credit}); going on without '
+                    'flow control until it moves again',
+                    {'sample': str(blocked), 'credit': str(self.credit)},
                 )
+                self.credit_lost = True
                 self._waiting_credit = None
                 self._publish(blocked)
             return
