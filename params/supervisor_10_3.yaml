@@ -1,10 +1,10 @@
 # Thesis 10.3 (Fig 10.3): the performance supervisor on self-tuning GPC OH, simulated Process C
 # (Table 5.1, Ts = 1 s, output noise sigma 0.05, input steps 0.02 from 40 to 80 samples after
-# each upward setpoint change), first-order model by constant-trace RLS (trace 0.02,
-# C_e = (1 - 0.9q^-1)^2) with the realism checks of 10.1.2.2 (gain sign, stable A); from
-# N2 = 5, C_c = 1 - 0.8q^-1 the tuner (from sample 100, 20-sample servo windows, regulatory
-# knob every 30 samples) seeks a 63 % rise time of 6 samples and var(u) = 0.01. The setpoint
-# square wave and the monitor settings are this project's (test/test_supervisor_sim.py).
+# each upward setpoint change), first-order model by constant-trace RLS (trace 0.02, C_e = (1 -
+# 0.9q^-1)^2) with the realism checks of 10.1.2.2 (gain sign and range, stable A); from N2 = 5,
+# C_c = 1 - 0.8q^-1 the tuner (from sample 100, 20-sample servo windows, regulatory knob every
+# 30 samples) seeks a 63 % rise time of 6 samples and var(u) = 0.01. The setpoint square wave
+# and the monitor settings are this project's (test/test_supervisor_sim.py).
 /**:
   ros__parameters:
     sample_time_s: 1.0
@@ -33,6 +33,8 @@ estimator:
     C_e: '(1 - 0.9q^-1)^2'
     trace: 0.02
     gain_sign: 1
+    gain_min: 0.1
+    gain_max: 10.0
     require_stable_A: true
 supervisor:
   ros__parameters:
