@@ -50,6 +50,7 @@ UDP_ONLY_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
       <type>UDPv4</type>
       <sendBufferSize>4194304</sendBufferSize>
       <receiveBufferSize>4194304</receiveBufferSize>
+      <maxInitialPeersRange>32</maxInitialPeersRange>
     </transport_descriptor>
   </transport_descriptors>
   <participant profile_name="gpc_udp_only_participant" is_default_profile="true">
@@ -63,7 +64,9 @@ UDP_ONLY_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 """Fast DDS participant profile: UDPv4 only (no shared memory between the test hosts), with
 4 MB socket buffers (``net.core.rmem_max`` here): with the 208 kB default the receiving
 sockets overflowed under load (``RcvbufErrors`` in ``/proc/net/snmp``), and a reliable reader
-then holds every later message until the writer's next heartbeat repairs the gap (3 s)."""
+then holds every later message until the writer's next heartbeat repairs the gap (3 s).
+``maxInitialPeersRange`` 32: a static peer is tried at participant ids 0..31 (Fast DDS's default
+is 4; a host here runs up to six participants per domain)."""
 
 
 def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
