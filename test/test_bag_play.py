@@ -184,3 +184,26 @@ def test_play_feeds_a_live_estimator_node(bag: Path, ros_domain_id: int, tmp_pat
     # Not faster than the recorded timing scaled by --rate (199 s of samples at x100).
     span = seen.times['/y'][-1] - seen.times['/y'][0]
     assert span >= 0.8 * (data.clock_s[-1] - data.clock_s[0]) / RATE
+
+
+def test_loop_repeats_the_bag_and_ctrl_c_stops_it(
+    bag: Path, ros_domain_id: int, tmp_path: Path
+) -> None:
+    ros_helpers = pytest.importorskip('ros_helpers')
+    from std_msgs.msg import Float64
+
+    y = read_bag(bag).series('y').values.tolist()
+    with (
+        ros_helpers.process_group(ros_domain_id, tmp_path) as group,
+        ros_helpers.observer(ros_domain_id) as obs,
+    ):
+        seen = Collect(obs.node, {'/y': Float64})
+        player = group.start(
+            'player',
+            [*GPC_ROS, 'bag', 'play', str(bag), '--topics', 'y', '--rate', '1000', '--loop',
+             '--wait-subscribers', '1'],
+        )  # fmt: skip
+        ros_helpers.wait_until(lambda: seen.count('/y') >= 2 * len(y) + 10, 60.0, 'two passes')
+        assert player.stop() == 130, group.outputs()
+        assert 'Traceback' not in player.output()
+    assert seen.values['/y'][: 2 * len(y)] == y + y

@@ -15,7 +15,7 @@ import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.utilities import try_shutdown
+from rclpy.utilities import ok, try_shutdown
 
 from gpc_ros.bag_io import BagError
 from gpc_ros.bag_play import DURABLE_TOPICS, Plan, PlayOptions
@@ -59,6 +59,8 @@ def play(plan: Plan, options: PlayOptions) -> int:
             publishers[topic] = node.create_publisher(cls, topic, qos)
         deadline = time.monotonic() + options.wait_timeout_s
         while missing := _missing(node, publishers, options):
+            if not ok():
+                return 130
             if time.monotonic() > deadline:
                 print(
                     f'gpc-ros bag play: gave up after {options.wait_timeout_s} s waiting for '
@@ -71,7 +73,10 @@ def play(plan: Plan, options: PlayOptions) -> int:
         played = 0
         started = time.monotonic()
         while True:
-            played += _play_once(plan, publishers, options.rate)
+            count = _play_once(plan, publishers, options.rate)
+            played += count
+            if count < len(plan.messages):  # SIGINT/SIGTERM shut the context down
+                return 130
             if not options.loop:
                 break
         for pub in publishers.values():
@@ -90,11 +95,14 @@ def play(plan: Plan, options: PlayOptions) -> int:
 
 
 def _play_once(plan: Plan, publishers: Mapping[str, Any], rate: float) -> int:
+    """Publish the plan once on the wall clock; returns how many messages went out (fewer
+    than all when the context was shut down by a signal)."""
     start = time.monotonic()
-    for message in plan.messages:
+    for index, message in enumerate(plan.messages):
         due = start + message.offset_ns * 1e-9 / rate
-        wait = due - time.monotonic()
-        if wait > 0:
-            time.sleep(wait)
+        while (wait := due - time.monotonic()) > 0 and ok():
+            time.sleep(min(wait, 0.1))
+        if not ok():
+            return index
         publishers[message.topic].publish(message.raw)
     return len(plan.messages)
