@@ -16,7 +16,8 @@ Figures (each only when the bag has its data; PNG through matplotlib's Agg canva
 ``tuning``
     The tuning parameters of the controller over the run: every controller parameter that
     changed (``/parameter_events`` of ``/controller``; an in-process bag's
-    ``/supervisor/decision``), starting from the parameter snapshot. Polynomial knobs
+    ``/supervisor/decision``), held from the parameter snapshot through each change, each
+    drawn from the first sample it applies to (:func:`tuning_changes`). Polynomial knobs
     (``P``, ``C_c``) are drawn as their z-plane roots (``C_c = 1 - c1 q^-1`` shows ``c1``).
 ``topics``
     Any recorded numeric signals (``--topics y u model:b[0] controller/diagnostics``).
