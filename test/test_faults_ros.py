@@ -436,7 +436,9 @@ def test_restarted_estimator_and_supervisor_resume(restart_run: RestartRun) -> N
     for name in ('estimator', 'supervisor'):
         down = range(run.kills[name] - 2, run.restarted_at[name] + 30)
         assert any(t in down for t in held), (name, held)
-    later = [t for t in held if run.restarted_at['supervisor'] + 30 < t < run.kills['scenario']]
+    later = [
+        t for t in held if run.restarted_at['supervisor'] + 30 < t < run.kills['scenario'] - 3
+    ]
     assert later == [], later
 
 

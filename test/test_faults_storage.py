@@ -5,7 +5,7 @@ for "not writable" (we run as root, so file modes would not stop a write), 200 k
 full". When it has exited, the same shell copies what reached the tmpfs to the test's folder,
 so the test can check what is readable (``gpc_ros.bag_recover``). Asserted: the other nodes keep
 controlling (every sample stepped, u identical to the in-process run: the plant's credit wait
-gives up after ``lockstep.startup_timeout_s`` and goes on), the recorder reports the error and
+gives up after ``lockstep.credit_timeout_s`` and goes on), the recorder reports the error and
 exits non-zero, and what reached the disk is recovered as a readable bag.
 """
 
@@ -32,7 +32,7 @@ from gpc_ros.stack import build_stack, run_in_process
 RECORDER = 'gpc_ros.nodes.recorder_node'
 SAMPLES_FULL = 300
 """The 200 kB tmpfs fills at about sample 70; the plant runs max_ahead = 200 samples beyond
-the recorder's last credit before it waits (and gives up after startup_timeout_s)."""
+the recorder's last credit before it waits (and gives up after credit_timeout_s)."""
 
 
 def _mount_namespace_available() -> str:
@@ -89,7 +89,7 @@ def _storage_run(
     params = _demo(samples)
     stack = build_stack(params)
     extra = {
-        'plant': {'lockstep.timeout_s': 5.0, 'lockstep.startup_timeout_s': 3.0},
+        'plant': {'lockstep.timeout_s': 5.0, 'lockstep.credit_timeout_s': 3.0},
         'recorder': {'topics': [*stack.topics, '/diagnostics'], 'flush_period_s': 0.5},
     }
     with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
@@ -99,7 +99,11 @@ def _storage_run(
             group, run.params_file, tmp_path / 'mnt', tmp_path / 'out', options=options
         )
         if kill_at is not None:
-            wait_until(lambda: len(rec.values['y']) >= kill_at, 60.0, f'sample {kill_at}')
+            try:
+                wait_until(lambda: len(rec.values['y']) >= kill_at, 60.0, f'sample {kill_at}')
+            except BaseException:
+                print(group.outputs())
+                raise
             inner = [
                 int(p)
                 for p in Path(f'/proc/{recorder.pid}/task').glob('*/children')

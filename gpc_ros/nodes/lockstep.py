@@ -363,6 +363,12 @@ class LockstepConfig:
     startup_timeout_s: float = field(
         default=30.0, metadata={'doc': 'give up waiting for nodes/inputs after this'}
     )
+    credit_timeout_s: float = field(
+        default=0.0,
+        metadata={
+            'doc': "give up waiting for the recorder's credit after this (0: startup_timeout_s)"
+        },
+    )
     publish_clock: bool = field(
         default=True, metadata={'doc': 'publish /clock (sim time t Ts)', 'read_only': True}
     )
@@ -412,6 +418,9 @@ class LockstepConfig:
             if topic not in self.input_topics or not ack:
                 msg = f"input_stamps: entries are 'input:ack' for an input topic, got {entry!r}"
                 raise ValueError(msg)
+        if not (math.isfinite(self.credit_timeout_s) and self.credit_timeout_s >= 0.0):
+            msg = f'credit_timeout_s: must be finite and >= 0, got {self.credit_timeout_s!r}'
+            raise ValueError(msg)
         if not (math.isfinite(self.settle_s) and self.settle_s >= 0.0):
             msg = f'settle_s: must be finite and >= 0, got {self.settle_s!r}'
             raise ValueError(msg)
@@ -420,6 +429,10 @@ class LockstepConfig:
             if not topic or not count.isdigit():
                 msg = f"wait_for_subscribers: entries are 'topic:count', got {entry!r}"
                 raise ValueError(msg)
+
+    def credit_wait_s(self) -> float:
+        """How long the plant waits for the recorder's credit before it goes on."""
+        return self.credit_timeout_s or self.startup_timeout_s
 
     def stamp_map(self) -> dict[str, str]:
         """``input_stamps`` as input topic -> ack topic."""
@@ -584,7 +597,8 @@ class LockstepPlantDriver:
         """The last sample is out: report the end once the recorder has written it.
 
         Without this a lagging recorder (up to ``max_ahead`` samples behind) would be stopped
-        with samples still in its queue. Waits at most ``startup_timeout_s``.
+        with samples still in its queue. Waits at most ``credit_timeout_s`` (or
+        ``startup_timeout_s``).
         """
         self.stats.finished_at = time.monotonic()
         if self._tick_timer is not None:
@@ -601,7 +615,7 @@ class LockstepPlantDriver:
             self._drain_timer.cancel()
             return
         waited = time.monotonic() - self._credit_since
-        if self.credit >= self.sample or waited > self.config.startup_timeout_s:
+        if self.credit >= self.sample or waited > self.config.credit_wait_s():
             if self.credit < self.sample:
                 self._warn(
                     f'finished, but {self.config.credit_topic} reports only sample '
@@ -666,7 +680,7 @@ class LockstepPlantDriver:
         blocked = self._waiting_credit
         if blocked is not None:
             waited = time.monotonic() - self._credit_since
-            if waited > self.config.startup_timeout_s:  # a recorder may lag: wait long
+            if waited > self.config.credit_wait_s():  # a recorder may lag: wait long
                 self._warn(
                     f'sample {blocked}: no credit from {self.config.credit_topic} '
                     f'after {waited:.3f} s (recorder at {self.credit}); going on without '
