@@ -9,15 +9,18 @@ veth link between them by UDP only (static peers, no shared memory: see :mod:`ne
   message of the other; the first loop's controller side starts late (the plant waits for it).
 * The link cut for a few seconds mid-run: the plant holds u, reports every held sample on
   ``/diagnostics`` (in the bag), and the loop runs to its end when the link is back.
+* Real-time mode across the link until the plant's machine stops its part (Ctrl-C): the other
+  side sees the plant leave without a final report and ends with a failure (exit 1).
 """
 
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -112,13 +115,21 @@ class Loop:
 
 
 def start_side(
-    net: TestNetwork, host: TestHost, name: str, loop: Loop, *, nodes: str, out: Path | None = None
+    net: TestNetwork,
+    host: TestHost,
+    name: str,
+    loop: Loop,
+    *,
+    nodes: str,
+    out: Path | None = None,
+    extra: Sequence[str] = (),
 ) -> HostProcess:
     """``gpc-ros run SCENARIO --nodes NODES --domain-id DOMAIN`` in ``host``."""
     command = [*GPC_ROS, 'run', str(loop.scenario_file), '--nodes', nodes, '--quiet']
     command += ['--domain-id', str(loop.domain)]
     if out is not None:
         command += ['--out', str(out)]
+    command += extra
     return net.start(name, host, command, net.dds_env(host, loop.domain))
 
 
@@ -269,6 +280,37 @@ def test_link_cut_holds_u_and_the_loop_resumes(
     assert np.ptp(resumed) > 0.1, resumed
     assert 'IAE' in plant.output()
     print(f'link cut at sample {cut_at} for {cut_s} s: samples held {samples}')
+
+
+def test_plant_side_stopped_ends_the_control_side_in_realtime_mode(
+    network: TestNetwork, domains: tuple[int, int], tmp_path: Path
+) -> None:
+    # Real-time mode across the link, until the plant's machine stops its part (Ctrl-C): the
+    # other side sees the plant leave the graph without a final report and ends with a failure.
+    h1, h2 = network.hosts
+    scenario_file = scenario(
+        tmp_path, PROCESS_A, 'long',
+        scenario={'duration_s': 100000.0}, plant={'lockstep': {'realtime_scale': 20.0}},
+    )  # fmt: skip
+    loop = Loop(scenario_file, domains[1])
+    bag = tmp_path / 'bag'
+    watch = network.start(
+        'sample_watch', h1, [sys.executable, '-c', SAMPLE_WATCH], network.dds_env(h1, loop.domain)
+    )
+    realtime = ('--realtime',)
+    plant = start_side(network, h1, 'plant', loop, nodes=PLANT_SIDE, out=bag, extra=realtime)
+    control = start_side(network, h2, 'control', loop, nodes=NO_SUPERVISOR, extra=realtime)
+    deadline = time.monotonic() + RUN_TIMEOUT_S
+    while len(watch.log_path.read_text().split()) < 20:
+        if time.monotonic() > deadline or plant.popen.poll() is not None:
+            pytest.fail(f'the run did not reach sample 20\n{network.outputs()}')
+        time.sleep(0.05)
+    os.kill(plant.pid, signal.SIGINT)
+    assert plant.popen.wait(timeout=RUN_TIMEOUT_S) == 130, network.outputs()
+    assert control.popen.wait(timeout=RUN_TIMEOUT_S) == 1, network.outputs()
+    assert 'plant: left the ROS graph before its final report' in control.output()
+    assert 'Traceback' not in control.output()
+    assert read_bag(bag).series('y').values.size >= 20
 
 
 # -- the options, without test hosts ---------------------------------------------------------
