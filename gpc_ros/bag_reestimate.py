@@ -322,25 +322,28 @@ def format_comparison(result: Comparison) -> str:
 
 def comparison_figure(result: Comparison, sample_time_s: float) -> Figure:
     """Parameter trajectories (one axis per polynomial) and prediction errors, recorded
-    (grey, dashed) beside reestimated (black, solid)."""
+    (thick grey) beside reestimated (thin black)."""
     from gpc_ros.bag_plot import new_figure  # noqa: PLC0415
 
     ts = sample_time_s if math.isfinite(sample_time_s) and sample_time_s > 0 else 1.0
     rec = result.recorded
     groups = list(dict.fromkeys(label[0] for label in result.new.labels))
     figure, axes = new_figure(len(groups) + 1)
-    for side, est, style in (('recorded', rec, '--'), ('reestimated', result.new, '-')):
+    # Recorded: thick grey; reestimated: thin black; the parameters of a polynomial by style.
+    styles = ('-', '--', ':', '-.')
+    for side, est, color, width in (
+        ('recorded', rec, '0.6', 2.2),
+        ('reestimated', result.new, 'black', 1.0),
+    ):
         if est is None:
             continue
         x = np.arange(est.n_samples) * ts
-        color = 'grey' if side == 'recorded' else 'black'
         for ax, group in zip(axes, groups, strict=False):
-            for i, label in enumerate(est.labels):
-                if label[0] == group:
-                    ax.plot(x, est.theta[:, i], color=color, linestyle=style, linewidth=1.0,
-                            label=f'{label} {side}')  # fmt: skip
-        axes[-1].plot(x, est.prediction_error, color=color, linestyle=style, linewidth=0.9,
-                      label=f'{side}')  # fmt: skip
+            members = [i for i, label in enumerate(est.labels) if label[0] == group]
+            for k, i in enumerate(members):
+                ax.plot(x, est.theta[:, i], color=color, linestyle=styles[k % len(styles)],
+                        linewidth=width, label=f'{est.labels[i]} {side}')  # fmt: skip
+        axes[-1].plot(x, est.prediction_error, color=color, linewidth=width * 0.9, label=side)
     for ax, group in zip(axes, groups, strict=False):
         ax.set_ylabel(f'{group}_i')
         ax.legend(loc='best', frameon=False, fontsize='x-small', ncol=2)
