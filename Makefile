@@ -44,3 +44,10 @@ demo: $(STAMP)
 
 clean:
 	rm -rf build install log .pytest_cache .mypy_cache .ruff_cache
+
+# `make soak` (issue 7): 2 million in-process samples of self-tuning GPC on every plant (2
+# workers) and 20 minutes of the real-time stack at 10 Hz (RSS of every node sampled); a table,
+# and soak/results.json. Shorter: GPC_SOAK_SAMPLES=20000 GPC_SOAK_REALTIME_S=60 make soak.
+.PHONY: soak
+soak: $(STAMP)
+	bash test/run_isolated.sh $(PY) -m soak.run
