@@ -8,7 +8,8 @@ Two parts, each sized by environment variables so that a short version can be ch
    tanks; :mod:`soak.plants`), in segments of ``GPC_SOAK_SEGMENT`` samples with a new noise seed
    each, spread over worker processes. Every y, u, u_applied and estimate is checked for a
    non-finite value; the table gives per plant the samples, the non-finite count, max |y|,
-   max |u|, the share of accepted estimates and the speed. The time-varying Process C runs in
+   max |u|, the segments whose |y| passed 1e6 (a loop that lost control: finite, but
+   diverging), the share of accepted estimates and the speed. The time-varying Process C runs in
    segments of its Table 5.4 schedule (600 samples, :data:`soak.plants.SEGMENT_CAPS`): its last
    segment is an open-loop unstable process, and the schedule is meant to be run once.
 2. **Real time** (``GPC_SOAK_REALTIME_S``, default 1200 s of wall clock; 0 skips it;
@@ -151,6 +152,7 @@ def in_process_part(total: int, segment: int, workers: int) -> dict[str, Any]:
             'non_finite': sum(r.non_finite for r in rows),
             'max_abs_y': max(r.max_abs_y for r in rows),
             'max_abs_u': max(r.max_abs_u for r in rows),
+            'segments_beyond_1e6': sum(r.max_abs_y > 1e6 for r in rows),
             'accepted_share': sum(r.accepted for r in rows)
             / max(1, sum(r.estimates for r in rows)),
             'samples_per_s': samples / max(1e-9, sum(r.seconds for r in rows)),
