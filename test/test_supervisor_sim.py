@@ -12,11 +12,13 @@ before the first setpoint step: with C_c = 1 - 0.8q^-1 and N2 = 5 the adaptive l
 within 20 samples of a step, see test_initial_settings_diverge_without_supervision), the
 filter constants λ_um = λ_uv = 0.5 ("< 0.9"), the run length 4000 samples, and judging the
 result on the second half of the run. The local supervisor's safety nets, proposed in 10.1.2
-and configured here: the estimator's realism checks (positive gain, stable A; 10.1.2.2, see
-:func:`estimator`), incremental detuning by the instability monitor (``detune_step`` 0.5:
-N2, τ_p and τ_c x1.5 per detection, 10.1.2.1 L3825) and its ``du_floor`` 0.3 (|Δu| of about
-three times the mean |Δu| of u at the variance target, σ_u = 0.1, is noise, not a growing
-oscillation; with the default 0.1 the monitor detuned a steady loop on its noise).
+and configured here: the estimator's realism checks (positive gain within a decade of 1,
+stable A; 10.1.2.2, see :func:`estimator`), incremental detuning by the instability monitor
+(``detune_step`` 0.5: N2, τ_p and τ_c x1.5 per detection, 10.1.2.1 L3825) and its
+``du_floor`` 0.3 (|Δu| of about three times the mean |Δu| of u at the variance target, σ_u =
+0.1, is noise, not a growing oscillation; with the default 0.1 the monitor detuned a steady
+loop on its noise); ``settle_before_level`` as in test_supervisor_sth (fewer detunes of PP
+on slow responses: 2-5 per run instead of 5-15).
 
 Tolerances: servo and variance targets are met when the *median* of the measurements of the
 second half lies within ±25 % of the target. Single measurements scatter by about ±40 %
