@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import sys
+import time
 from collections.abc import Callable, Sequence
 
 import rclpy
@@ -56,6 +57,11 @@ def run_node(
     except RuntimeError:
         # A SIGINT can shut the context down while the executor is inside take_message, which
         # then raises a RuntimeError from the bindings: that is the shutdown, not a failure.
+        # The signal handler may not have finished shutting the context down yet when the
+        # error surfaces ('Unable to convert call argument ...'): give it a moment.
+        deadline = time.monotonic() + 1.0
+        while ok() and time.monotonic() < deadline:
+            time.sleep(0.01)
         if ok():
             raise
     finally:
