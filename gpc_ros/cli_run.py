@@ -194,30 +194,10 @@ def results(
 
 def plot(path: str, signals: Any, title: str) -> None:
     """Output with setpoint (top) and control (bottom) on a shared time axis (thesis style)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: PLC0415
-    from matplotlib.figure import Figure  # noqa: PLC0415
+    from gpc_ros.bag_plot import output_figure, save_figure  # noqa: PLC0415
 
     t, w, y, u = signals
-    figure = Figure(figsize=(7.0, 5.0), dpi=100)
-    FigureCanvasAgg(figure)
-    top, bottom = figure.subplots(2, 1, sharex=True, gridspec_kw={'height_ratios': [3, 2]})
-    top.step(t, w, where='post', color='black', linestyle='--', linewidth=0.9, label='setpoint')
-    top.plot(t, y, color='black', linewidth=1.0, label='output')
-    top.set_ylabel('output y')
-    top.legend(loc='best', frameon=False, fontsize='small')
-    top.set_title(title, fontsize='medium')
-    bottom.step(t, u, where='post', color='black', linewidth=0.9)
-    bottom.set_ylabel('control u')
-    bottom.set_xlabel('time [s]')
-    for ax in (top, bottom):
-        ax.tick_params(direction='in', top=True, right=True)
-        ax.grid(False)
-    figure.tight_layout()
-    try:
-        figure.savefig(path)
-    except OSError as exc:
-        msg = f'--plot: cannot write {path!r} ({exc.strerror or exc})'
-        raise UsageError(msg) from None
+    save_figure(output_figure(t, w, y, u, title=title), path, option='--plot')
 
 
 # -- progress -------------------------------------------------------------------------------
