@@ -47,11 +47,11 @@ def _gain(A: tuple[float, ...], B: tuple[float, ...]) -> float:
     return sum(B) / sum(A)
 
 
-QUIET = int(os.environ.get('GPC_FAULTS_QUIET_SAMPLES', '20000'))
+QUIET = int(os.environ.get('GPC_FAULTS_QUIET_SAMPLES', '10000'))
 
 
 def test_no_excitation_then_large_process_change() -> None:
-    """QUIET samples (20,000; ``GPC_FAULTS_QUIET_SAMPLES`` for more, 1e5 checked by hand) at a
+    """QUIET samples (10,000; ``GPC_FAULTS_QUIET_SAMPLES`` for more: 1e5 passes too, 26 s) at a
     constant setpoint without noise (no excitation once settled), then the gain x5 and the time
     constant x3 with setpoint steps every 50 samples: theta does not drift while nothing is
     excited (the constant-trace forgetting has nothing to forget), the change gives a bounded

@@ -293,10 +293,10 @@ def test_parse_poly_bounds_a_huge_power() -> None:
     code = "from gpc_ros.poly import parse_poly; parse_poly('(1-0.5q^-1)^1000000', name='P')"
     try:
         done = subprocess.run(
-            [sys.executable, '-c', code], check=False, timeout=10, capture_output=True
+            [sys.executable, '-c', code], check=False, timeout=5, capture_output=True
         )
     except subprocess.TimeoutExpired:
-        pytest.fail('parse_poly still busy after 10 s')
+        pytest.fail('parse_poly still busy after 5 s')
     assert done.returncode != 0 and b'P' in done.stderr
 
 

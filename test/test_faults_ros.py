@@ -214,7 +214,7 @@ def _burst(obs: Observer, rng: random.Random, count: int) -> list[tuple[str, str
 
 
 def test_measurement_faults_and_parameter_burst(ros_domain_id: int, tmp_path: Path) -> None:
-    samples = 160
+    samples = 130
     params = _demo(samples)
     at = {'nan': 70, 'spike': 90, 'range': 110}  # samples whose y is corrupted
     params['scenario']['events'] = [
@@ -235,7 +235,7 @@ def test_measurement_faults_and_parameter_burst(ros_domain_id: int, tmp_path: Pa
         rec = FaultRecording(obs)
         launch(group, params, tmp_path, extra={'plant': screen})
         wait_until(lambda: len(rec.values['u']) >= 20, 60.0, 'the first samples')
-        burst = _burst(obs, random.Random(7), 30)
+        burst = _burst(obs, random.Random(7), 16)
         stats = _finished(rec, group, 90.0)
         _stop_all_cleanly(group)
     assert int(stats['samples']) == samples

@@ -30,9 +30,9 @@ from gpc_ros.bag_io import read_bag
 from gpc_ros.stack import build_stack, run_in_process
 
 RECORDER = 'gpc_ros.nodes.recorder_node'
-SAMPLES_FULL = 300
-"""The 200 kB tmpfs fills at about sample 70; the plant runs max_ahead = 200 samples beyond
-the recorder's last credit before it waits (and gives up after credit_timeout_s)."""
+SAMPLES_FULL = 200
+"""The 200 kB tmpfs fills at about sample 70; the plant runs max_ahead (40 here) samples
+beyond the recorder's last credit before it waits (and gives up after credit_timeout_s)."""
 
 
 def _mount_namespace_available() -> str:
@@ -89,7 +89,11 @@ def _storage_run(
     params = _demo(samples)
     stack = build_stack(params)
     extra = {
-        'plant': {'lockstep.timeout_s': 5.0, 'lockstep.credit_timeout_s': 3.0},
+        'plant': {
+            'lockstep.timeout_s': 5.0,
+            'lockstep.credit_timeout_s': 3.0,
+            'lockstep.max_ahead': 40,
+        },
         'recorder': {'topics': [*stack.topics, '/diagnostics'], 'flush_period_s': 0.5},
     }
     with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
