@@ -641,7 +641,8 @@ def run_stack(
         Give up when sample 0 has not appeared after this long (the plant side's own limit is
         the plant's ``lockstep.startup_timeout_s``).
     linger_s
-        After the plant's final report, let in-flight messages reach the recorder this long.
+        After the plant's final report, let in-flight messages reach the recorder this long;
+        at least :data:`REMOTE_LINGER_S` when some nodes run elsewhere.
     observe
         Called with the monitor node before the run starts (to add subscriptions: benchmarks).
     """
@@ -652,6 +653,8 @@ def run_stack(
     log_dir = work_dir / 'roslog'
     log_dir.mkdir(parents=True, exist_ok=True)
     env = ros_environment(domain_id, log_dir)
+    if plan.partial:
+        linger_s = max(linger_s, REMOTE_LINGER_S)
     for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR'):
         os.environ[key] = env[key]  # the monitor in this process, too
     run_file = work_dir / 'run_params.yaml'
@@ -766,6 +769,12 @@ def _watch(  # noqa: PLR0917  (a private helper of run_stack)
             return
         time.sleep(0.05)
 
+
+REMOTE_LINGER_S = 3.5
+"""Across machines a lost datagram of a reliable topic is sent again only at the writer's next
+heartbeat (Fast DDS: every 3 s) and the reader holds every later message until then, so both
+sides keep their nodes this long after the plant's final report: the writers to repair, the
+recorder to receive."""
 
 PLANT_GONE_S = 3.0
 """A side without the plant fails when the plant, once seen, is out of the graph this long."""
