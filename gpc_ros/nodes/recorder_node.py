@@ -384,9 +384,61 @@ class RecorderNode(Node):
         super().destroy_node()
 
 
+def events_executor() -> Any:
+    """rclpy's EventsExecutor (Jazzy, ``rclpy.experimental``), or None where it is missing.
+
+    The recorder takes every message of the run through one callback: the events executor
+    dispatches several times more messages per second than the default executor (measured in
+    ``benchmarks/bench_bag.py``).
+    """
+    try:
+        from rclpy.experimental.events_executor import EventsExecutor  # noqa: PLC0415
+    except ImportError:
+        return None
+    return EventsExecutor()
+
+
 def main(args: Sequence[str] | None = None) -> int:
-    """Console script ``recorder``: ``recorder --ros-args -p bag_path:=bags/run1``."""
-    return run_node(RecorderNode, sys.argv if args is None else args)
+    """Console script ``recorder``: ``recorder --ros-args -p bag_path:=bags/run1``.
+
+    The Jazzy ``main()`` of :func:`gpc_ros.nodes.common.run_node`, on the events executor
+    when there is one (spun in 0.1 s steps until SIGINT/SIGTERM shut the context down; the
+    bag is closed in ``destroy_node``).
+    """
+    import rclpy  # noqa: PLC0415
+    from rclpy.executors import ExternalShutdownException  # noqa: PLC0415
+    from rclpy.utilities import ok, try_shutdown  # noqa: PLC0415
+
+    argv = list(sys.argv if args is None else args)
+    executor = None
+    rclpy.init(args=argv)
+    try:
+        executor = events_executor()
+    except Exception:  # an events executor that cannot start: the default one
+        executor = None
+    if executor is None:
+        try_shutdown()
+        return run_node(RecorderNode, argv)
+    node: RecorderNode | None = None
+    try:
+        try:
+            node = RecorderNode()
+        except Exception as exc:
+            print(f'RecorderNode: error: {exc}', file=sys.stderr)
+            return 1
+        executor.add_node(node)
+        while ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RuntimeError:
+        if ok():  # (a shutdown inside take_message is the shutdown, not a failure)
+            raise
+    finally:
+        if node is not None:
+            node.destroy_node()
+        try_shutdown()
+    return 0
 
 
 if __name__ == '__main__':
