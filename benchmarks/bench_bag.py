@@ -15,7 +15,7 @@ Rows (each beside a baseline measured in the same run):
   messages at a fixed rate for a few seconds to a recorder process; the highest rate of
   :data:`RATES_HZ` at which the closed bag holds every message (goal >= 5,000 messages/s),
   against the same publisher and a plain rclpy subscriber process that only counts
-  (``raw=True``, like the recorder).
+  (``raw=True`` and the events executor, like the recorder).
 
 Run alone: ``python benchmarks/bench_bag.py`` (``--skip-recorder``, ``--skip-report``,
 ``--repeats N``); or in ``make bench``: ``python benchmarks/run.py --only bench_bag``.
@@ -232,13 +232,15 @@ def publisher_main(rate_hz: float, seconds: float, subscribers: int) -> int:
 
 
 def counter_main() -> int:
-    """Role ``count``: a plain subscriber (raw bytes) that prints its count on SIGINT."""
+    """Role ``count``: a plain subscriber (raw bytes, the recorder's executor) that prints
+    its count on SIGINT."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException
-    from rclpy.utilities import try_shutdown
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.utilities import ok, try_shutdown
     from std_msgs.msg import Float64
 
     from gpc_ros.nodes.lockstep import lockstep_qos
+    from gpc_ros.nodes.recorder_node import events_executor
 
     rclpy.init()
     node = rclpy.create_node('bench_counter')
@@ -248,8 +250,11 @@ def counter_main() -> int:
         count[0] += 1
 
     node.create_subscription(Float64, TOPIC, receive, lockstep_qos(), raw=True)
+    executor = events_executor() or SingleThreadedExecutor()
+    executor.add_node(node)
     with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
-        rclpy.spin(node)
+        while ok():
+            executor.spin_once(timeout_sec=0.1)
     print(count[0], flush=True)
     node.destroy_node()
     try_shutdown()
