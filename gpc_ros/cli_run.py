@@ -157,39 +157,27 @@ def default_bag_path(scenario_file: Path) -> Path:
 
 # -- results --------------------------------------------------------------------------------
 def results(
-    bag: Path,
-    setpoint_fallback: np.ndarray | None = None,
-    n_samples: int | None = None,
-    breaks: Sequence[int] = (),
+    bag: Path, n_samples: int | None = None, breaks: Sequence[int] = ()
 ) -> tuple[str, Any]:
     """The results table of a bag and the aligned ``(t, w, y, u)`` arrays for the plot.
 
-    ``n_samples`` cuts the run to the scenario's length (the plant also publishes the sample
-    after its last step), so the stack and the in-process bag give the same table. ``breaks``
-    start regulatory periods (the scenario's disturbances), so a load step is not counted as
-    the overshoot of the setpoint step before it.
+    The cut of ``gpc-ros bag report``: ``n_samples`` cuts the run to the scenario's length (the
+    plant also publishes the sample after its last step), so the stack and the in-process bag
+    give the same table; ``breaks`` start regulatory periods (the scenario's disturbances), so a
+    load step is not counted as the overshoot of the setpoint step before it.
     """
-    from gpc_ros.bag_io import read_bag  # noqa: PLC0415
-    from gpc_ros.metrics import format_table, segment_metrics  # noqa: PLC0415
+    from gpc_ros.bag_io import BagError, read_bag  # noqa: PLC0415
+    from gpc_ros.bag_report import complete_signals, run_metrics  # noqa: PLC0415
+    from gpc_ros.metrics import format_table  # noqa: PLC0415
 
     data = read_bag(bag, topics=('y', 'u', 'setpoint'))
-    if 'y' not in data or 'u' not in data:
-        return f'(no y/u in {bag}: nothing to measure)', None
-    y, u = data.series('y').values, data.series('u').values
-    if 'setpoint' in data:
-        w = data.series('setpoint').values
-    elif setpoint_fallback is not None:
-        w = setpoint_fallback
-    else:
-        return f'(no setpoint in {bag}: nothing to measure)', None
-    n = min(len(y), len(u), len(w), n_samples if n_samples is not None else len(y))
-    if n == 0:
-        return '(the bag holds no complete sample)', None
-    y, u, w = (np.asarray(a[:n], dtype=float) for a in (y, u, w))
+    try:
+        rows, _ = run_metrics(data, n_samples=n_samples, breaks=breaks)
+        y, w, u = complete_signals(data, n_samples)
+    except BagError as exc:
+        return f'({exc})', None
     ts = data.sample_time_s if math.isfinite(data.sample_time_s) else 1.0
-    cuts = sorted({k for k in breaks if 0 < k < n})
-    table = format_table(segment_metrics(y, w, u, ts, breaks=cuts))
-    return table, (np.arange(n) * ts, w, y, u)
+    return format_table(rows), (np.arange(y.size) * ts, w, y, u)
 
 
 def plot(path: str, signals: Any, title: str) -> None:
@@ -256,7 +244,7 @@ def run(args: argparse.Namespace) -> int:
         if args.nodes is not None:
             msg = '--nodes: not with --in-process (the in-process loop has no nodes)'
             raise UsageError(msg)
-        code = _run_in_process(stack, params, bag)
+        code = _run_in_process(stack, params, bag, scenario_file)
         first_sample = None
     else:
         code, first_sample = _run_stack(args, stack, scenario_file, bag, overrides, n_samples, ts)
@@ -268,7 +256,7 @@ def run(args: argparse.Namespace) -> int:
         print('gpc-ros run: no bag was written', file=sys.stderr)
         return code or 1
     disturbances = [ev.sample for ev in stack.schedule.events if ev.target == 'plant']
-    table, signals = results(bag, stack.schedule.setpoint_array(), n_samples, disturbances)
+    table, signals = results(bag, n_samples, disturbances)
     print(table)
     print(f'bag: {bag}')
     if first_sample is not None:
@@ -280,14 +268,17 @@ def run(args: argparse.Namespace) -> int:
     return code
 
 
-def _run_in_process(stack: Any, params: Mapping[str, Mapping[str, Any]], bag: Path) -> int:
-    from gpc_ros.bag_io import write_record  # noqa: PLC0415
+def _run_in_process(
+    stack: Any, params: Mapping[str, Mapping[str, Any]], bag: Path, scenario_file: Path
+) -> int:
+    from gpc_ros.bag_io import run_info_document, write_record  # noqa: PLC0415
     from gpc_ros.stack import run_in_process  # noqa: PLC0415
 
     initial = stack.plant.reset()  # sample 0 as the plant node publishes it
     record = run_in_process(stack)  # resets the plant again: the same run
     bag.parent.mkdir(parents=True, exist_ok=True)
-    write_record(record, bag, params=params, initial=initial, topics=stack.topics)
+    info = run_info_document(source='in-process', scenario_file=scenario_file)
+    write_record(record, bag, params=params, initial=initial, topics=stack.topics, run_info=info)
     return 0
 
 

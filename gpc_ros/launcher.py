@@ -224,6 +224,7 @@ class RunPlan:
         put(RECORDER, 'bag_path', str(self.bag_path))
         put(RECORDER, 'topics', topics)
         put(RECORDER, 'snapshot_nodes', list(self.nodes))
+        put(RECORDER, 'scenario_file', str(self.scenario_file))
         for node, values in self.overrides.items():
             for name, value in values.items():
                 put(node, name, value)

@@ -65,6 +65,9 @@ def test_in_process_run_writes_a_bag_and_a_table(tmp_path: Path) -> None:
     data = read_bag(bag)
     assert data.n_samples == 200
     assert data.params['/controller']['n2'] == 10
+    assert data.run_info['source'] == 'in-process'
+    assert data.run_info['scenario_file'] == str(SCENARIO)
+    assert data.run_info['scenario'] == SCENARIO.read_text()
 
 
 @pytest.mark.parametrize(
@@ -123,6 +126,9 @@ def test_single_process_demo_shortened(ros_domain_id: int, tmp_path: Path) -> No
     )  # fmt: skip
     assert done.returncode == 0, done.stdout + done.stderr
     check_bag(bag, 60)
+    info = read_bag(bag).run_info  # the launcher names the scenario to the recorder
+    assert info['source'] == 'recorder'
+    assert Path(info['scenario_file']).name == 'demo_stirred_tank.yaml'
 
 
 def test_node_failure_gives_a_non_zero_exit(ros_domain_id: int, tmp_path: Path) -> None:

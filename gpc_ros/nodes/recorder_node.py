@@ -212,6 +212,7 @@ class RecorderNode(Node):
         # /clock is subscribed only after the start snapshot: the plant waits for its /clock
         # subscribers before sample 0, so the snapshot always precedes the run.
         self._awaiting: set[str] = set()
+        self._sent_at: dict[str, float] = {}
         self._snapshot_done = False
         self._started = time.monotonic()
         self._discovery = self.create_timer(0.05, self._discover)
@@ -316,16 +317,25 @@ class RecorderNode(Node):
         self._snapshot_timer = self.create_timer(0.05, self._request_snapshots)
 
     def _request_snapshots(self) -> None:
-        if not self._snapshot_done and time.monotonic() - self._snapshot_started > 10.0:
+        now = time.monotonic()
+        if not self._snapshot_done and now - self._snapshot_started > 10.0:
             missing = ', '.join(sorted(self._awaiting))
             self.get_logger().warning(f'no parameter snapshot from {missing} after 10 s')
             self._snapshot_done = True
-        for name, client in list(self._param_clients.items()):
-            if client.services_are_ready():
-                del self._param_clients[name]
-                client.list_parameters(callback=self._listed(name, client))
-        if not self._param_clients:
+        if self._snapshot_done:
             self._snapshot_timer.cancel()
+            return
+        # A request sent while discovery is still matching the service's response writer to
+        # our reader is answered into the void (rmw_fastrtps waits only 100 ms for the match:
+        # "failed to send response (timeout)"), so a request without an answer is sent again.
+        for name, client in list(self._param_clients.items()):
+            if name not in self._awaiting:
+                del self._param_clients[name]
+                continue
+            sent = self._sent_at.get(name)
+            if (sent is None or now - sent > 1.0) and client.services_are_ready():
+                self._sent_at[name] = now
+                client.list_parameters(callback=self._listed(name, client))
 
     def _listed(self, name: str, client: AsyncParameterClient) -> Any:
         def listed(future: Future) -> None:
@@ -336,6 +346,8 @@ class RecorderNode(Node):
 
     def _got(self, name: str, names: Sequence[str]) -> Any:
         def got(future: Future) -> None:
+            if name not in self._awaiting:  # the answer to a repeated request
+                return
             values = {n: to_python(v) for n, v in zip(names, future.result().values, strict=True)}
             text = params_yaml(name, values)
             self.snapshots[name] = text
