@@ -6,7 +6,7 @@ from setuptools import find_packages, setup
 
 package_name = 'gpc_ros'
 
-NODES = ['plant', 'estimator', 'controller', 'supervisor', 'scenario', 'recorder']
+NODES = ['plant', 'estimator', 'controller', 'supervisor', 'scenario', 'recorder', 'relay']
 
 setup(
     name=package_name,

@@ -235,12 +235,12 @@ def counter_main() -> int:
     """Role ``count``: a plain subscriber (raw bytes, the recorder's executor) that prints
     its count on SIGINT."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
     from rclpy.utilities import ok, try_shutdown
     from std_msgs.msg import Float64
 
+    from gpc_ros.nodes.common import make_executor
     from gpc_ros.nodes.lockstep import lockstep_qos
-    from gpc_ros.nodes.recorder_node import events_executor
 
     rclpy.init()
     node = rclpy.create_node('bench_counter')
@@ -250,7 +250,7 @@ def counter_main() -> int:
         count[0] += 1
 
     node.create_subscription(Float64, TOPIC, receive, lockstep_qos(), raw=True)
-    executor = events_executor() or SingleThreadedExecutor()
+    executor = make_executor()
     executor.add_node(node)
     with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
         while ok():

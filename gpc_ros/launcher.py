@@ -54,6 +54,8 @@ MONITOR = 'gpc_run_monitor'
 """The monitor node's name; each launcher adds its pid (two machines each run one)."""
 DISCOVERY_RANGES = ('OFF', 'LOCALHOST', 'SUBNET', 'SYSTEM_DEFAULT')
 """Values of ``ROS_AUTOMATIC_DISCOVERY_RANGE`` that rcl accepts."""
+RUN_SETTLE_S = 0.1
+"""``lockstep.settle_s`` of a launched run unless the scenario file sets it."""
 DOMAIN_RANGE = (100, 200)
 """``--domain-id free`` picks from this range (inclusive)."""
 
@@ -218,6 +220,10 @@ class RunPlan:
             if name != 'plant' and name not in wait:
                 wait.append(name)
         put('plant', 'lockstep.wait_for_nodes', wait)
+        # The handshake already waits until every per-sample writer is matched to its readers;
+        # the settle time only delays sample 0 (1.0 s by default).
+        settle = existing.get('plant', {}).get('lockstep.settle_s')
+        put('plant', 'lockstep.settle_s', RUN_SETTLE_S if settle is None else settle)
         if self.realtime:
             put('plant', 'lockstep.mode', 'realtime')
         topics = list(dict.fromkeys(['/clock', *self.topics, '/diagnostics']))
@@ -465,22 +471,42 @@ def _terminate(signum: int, frame: Any) -> None:
 
 
 class Spinner:
-    """``executor.spin()`` in a thread (``spin_once`` in a loop is throttled); join on stop."""
+    """The executor spinning in a thread; join on stop.
+
+    A ``SingleThreadedExecutor`` runs ``spin()`` (its ``spin_once`` in a loop is throttled);
+    any other (the ``EventsExecutor`` of :func:`gpc_ros.nodes.common.make_executor`) runs
+    ``spin_once`` in a loop until :meth:`stop` (its ``spin()`` does not return on shutdown).
+    """
 
     def __init__(self, executor: Any) -> None:
+        from rclpy.executors import SingleThreadedExecutor
+
         self.executor = executor
         self.error: BaseException | None = None
+        self._loop = not isinstance(executor, SingleThreadedExecutor)
+        self._stop = threading.Event()
         self.thread = threading.Thread(target=self._spin, name='gpc-run-spin', daemon=True)
         self.thread.start()
 
     def _spin(self) -> None:
         try:
-            self.executor.spin()
+            if not self._loop:
+                self.executor.spin()
+                return
+            from rclpy.utilities import ok
+
+            while not self._stop.is_set() and ok():
+                self.executor.spin_once(0.05)
         except BaseException as exc:  # StopNode, shutdown: reported to the caller
             self.error = exc
 
     def stop(self, timeout_s: float = 5.0) -> None:
-        self.executor.shutdown(timeout_sec=timeout_s)
+        self._stop.set()
+        if self._loop:
+            self.thread.join(timeout=timeout_s)
+            self.executor.shutdown()
+        else:
+            self.executor.shutdown(timeout_sec=timeout_s)
         self.thread.join(timeout=timeout_s)
 
 
@@ -647,8 +673,7 @@ def run_stack(
     observe
         Called with the monitor node before the run starts (to add subscriptions: benchmarks).
     """
-    from rclpy.executors import SingleThreadedExecutor
-
+    from gpc_ros.nodes.common import make_executor
     from gpc_ros.stack import load_params_file
 
     log_dir = work_dir / 'roslog'
@@ -675,7 +700,7 @@ def run_stack(
             processes.append(NodeProcess(name, argv, env, work_dir))
         ros_args = []
     with ros_context(domain_id, ros_args):
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         monitor = Monitor(clock_readers=_clock_readers(plan))
         executor.add_node(monitor.node)
         if observe is not None:

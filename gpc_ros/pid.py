@@ -93,6 +93,14 @@ class PIDConfig:
         if not isinstance(self.limits, ActuatorLimits):
             msg = f'limits: must be an ActuatorLimits, got {self.limits!r}'
             raise ValueError(msg)
+        # Each constant finite, yet K_c (1 + T_s/τ_I + τ_D/T_s) may overflow (2.4.5-2.4.8).
+        a, b = self.sample_time_s / self.tau_i_s, self.tau_d_s / self.sample_time_s
+        if not all(math.isfinite(x) for x in (a, b, self.K_c * (1.0 + a + b))):
+            msg = (
+                f'K_c: K_c = {self.K_c!r} with tau_i_s = {self.tau_i_s!r}, '
+                f'tau_d_s = {self.tau_d_s!r} gives a velocity law with non-finite coefficients'
+            )
+            raise ValueError(msg)
 
     @classmethod
     def from_gains(

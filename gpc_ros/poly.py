@@ -178,6 +178,11 @@ def lfilter_ic(b: Poly, a: Poly, x: npt.ArrayLike) -> Poly:
 
 
 # ------------------------------------------------------------------------------------------
+MAX_PARSED_DEGREE = 1000
+"""The highest degree :func:`parse_poly` builds: a bigger power or delay is an error, not
+minutes of arithmetic."""
+
+
 # The scipy boundary: the only two functions that use descending powers of z.
 
 
@@ -396,11 +401,17 @@ class _Parser:
             kind, text = self._take()
             if kind != 'num' or not text.isdigit():
                 raise self._error(f'exponent must be a non-negative integer, got {text!r}')
+            if degree(base) * int(text) > MAX_PARSED_DEGREE:
+                raise self._error(f'degree above {MAX_PARSED_DEGREE} (power {text})')
             base = power(base, int(text))
         return base
 
     def _atom(self) -> Poly:
         kind, text = self._take()
+        nxt = self._peek()
+        delay = text if kind == 'q' else nxt[1] if kind == 'num' and nxt and nxt[0] == 'q' else '0'
+        if int(delay) > MAX_PARSED_DEGREE:
+            raise self._error(f'degree above {MAX_PARSED_DEGREE} (q^-{delay})')
         if kind == 'num':
             coeff = float(text)
             nxt = self._peek()

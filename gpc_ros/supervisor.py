@@ -47,7 +47,6 @@ from typing import Any, Literal, Protocol, get_args
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import least_squares
 
 from gpc_ros.contracts import Plant, PlantSample
 from gpc_ros.poly import Poly, max_abs_root
@@ -554,6 +553,8 @@ def fit_step_response(k: npt.ArrayLike, r: npt.ArrayLike) -> StepFit:
     def residual(x: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         out: npt.NDArray[np.float64] = second_order_step(kk, x[0], x[1], x[2], x[3]) - rr
         return out
+
+    from scipy.optimize import least_squares  # noqa: PLC0415 - lazy: 0.5 s at import, nodes start faster
 
     lo = np.array([0.2, 0.05, 0.02, 0.0])
     hi = np.array([3.0, 3.0, 3.0, max(span / 2.0, 1.0)])

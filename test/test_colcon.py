@@ -17,7 +17,7 @@ import pytest
 from ros_helpers import VENV_BIN, NodeProcess, observer, ros_env, wait_until
 
 ROOT = Path(__file__).resolve().parents[1]
-EXECUTABLES = ('plant', 'estimator', 'controller', 'supervisor', 'scenario', 'recorder')
+EXECUTABLES = ('plant', 'estimator', 'controller', 'supervisor', 'scenario', 'recorder', 'relay')
 COPIED = ('package.xml', 'setup.py', 'setup.cfg', 'resource', 'gpc_ros', 'plant_sim', 'params')
 
 colcon = VENV_BIN / 'colcon'

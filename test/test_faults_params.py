@@ -280,12 +280,6 @@ def test_huge_polynomial_rejected_before_parsing(text: str, ros: int, tmp_path: 
         node.destroy_node()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason='gpc_ros.poly.parse_poly expands (1-0.5q^-1)^1000000 term by term (minutes of CPU); '
-    'it should reject a power above a bound (the nodes check MAX_POLY_TERMS before parsing, '
-    'but build_stack and gpc-ros run --in-process parse params files directly)',
-)
 def test_parse_poly_bounds_a_huge_power() -> None:
     import subprocess
     import sys
@@ -301,29 +295,23 @@ def test_parse_poly_bounds_a_huge_power() -> None:
 
 
 def test_pid_gain_that_overflows_the_law_is_rejected(ros: int, tmp_path: Path) -> None:
-    """K_c = 1e308 with a derivative term passes PIDConfig but gives a law with non-finite
-    coefficients: the controller node tries the retune on a copy first and rejects the set
-    (found by the bursts above: the retune used to raise inside the post-set callback, i.e. in
-    the parameter service, and take the node down)."""
+    """K_c = 1e308 with a derivative term gives a law with non-finite coefficients: the set is
+    rejected naming K_c (found by the bursts above: the retune used to raise inside the
+    post-set callback, i.e. in the parameter service, and take the node down; PIDConfig now
+    rejects it, and the node still tries every retune on a copy first)."""
     node, check = _build('controller_pid', ros, tmp_path)
     try:
         (derivative,) = node.set_parameters([Parameter('tau_d_s', value=2.0)])
         assert derivative.successful, derivative.reason
         (result,) = node.set_parameters([Parameter('K_c', value=1e308)])
         assert not result.successful
-        assert result.reason.startswith('K_c: ') and 'cannot use this tuning' in result.reason
+        assert result.reason.startswith('K_c: ') and 'non-finite coefficients' in result.reason
         assert node.get_parameter('K_c').value != 1e308
         check(node)
     finally:
         node.destroy_node()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason='PIDConfig accepts K_c = 1e308, whose velocity law has non-finite coefficients; the '
-    "error comes later from the law ('R: coefficients must be finite'), naming R, not K_c "
-    '(fix: PIDConfig.__post_init__ checks that the law it implies is finite)',
-)
 def test_pid_config_rejects_a_gain_that_overflows() -> None:
     from gpc_ros.pid import PIDConfig
 

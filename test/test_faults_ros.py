@@ -451,13 +451,6 @@ def test_estimator_restart_keeps_the_model_accepted(restart_run: RestartRun) -> 
     assert np.all(np.isfinite(y[run.restarted_at['estimator'] : end]))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason='supervisor_node indexes setpoint by publication sequence number: after a scenario '
-    'restart every setpoint is taken as an old sample and discarded, so the supervisor never '
-    'acknowledges again and the plant times out every sample to the end (fix: '
-    "stamps={'u': 'controller/done', 'setpoint': 'scenario/done'} in supervisor_node)",
-)
 def test_scenario_restart_realigns_the_supervisor(restart_run: RestartRun) -> None:
     run = restart_run
     held = _held_samples(run.rec)

@@ -144,7 +144,7 @@ def _recovered(bag: Path, tmp_path: Path) -> int:
 
 
 def test_disk_full(ros_domain_id: int, tmp_path: Path) -> None:
-    """A 200 kB tmpfs fills during the run: the recorder fails (non-zero exit, ENOSPC named),
+    """A 200 kB tmpfs fills during the run: the recorder fails (exit 1, ENOSPC named, no traceback),
     the plant gives up waiting for its credit and the loop goes on unchanged; the part of the
     bag that reached the disk is recovered."""
     rec, stats, recorder, bag, params = _storage_run(
@@ -153,6 +153,7 @@ def test_disk_full(ros_domain_id: int, tmp_path: Path) -> None:
     err = recorder.stderr_path.read_text(errors='replace')
     assert recorder.popen.returncode not in (0, 97), recorder.output()
     assert 'No space left on device' in err, err
+    assert 'RecorderNode: error: cannot write the bag' in err and 'Traceback' not in err, err
     _loop_unaffected(rec, stats, params)
     written = _recovered(bag, tmp_path)
     assert 0 < written < SAMPLES_FULL

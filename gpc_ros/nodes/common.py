@@ -4,18 +4,60 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.utilities import ok, try_shutdown
+
+EXECUTOR_ENV = 'GPC_ROS_EXECUTOR'
+"""Environment variable choosing the executor of node processes: ``events`` (default) or
+``single`` (rclpy's ``SingleThreadedExecutor``)."""
+
+
+def make_executor() -> Any:
+    """The executor of a node process: rclpy's C++ ``EventsExecutor`` unless
+    ``GPC_ROS_EXECUTOR=single``.
+
+    The events executor runs callbacks from rmw events instead of rebuilding a wait set of every
+    entity (each node has seven parameter and type-description services) in Python for every
+    message: the lock-step stack runs about twice as fast with it. Drive it with :func:`spin`
+    (its own ``spin()`` does not return on shutdown in rclpy 7.1.6).
+    """
+    choice = os.environ.get(EXECUTOR_ENV, 'events')
+    if choice not in {'events', 'single'}:
+        msg = f"{EXECUTOR_ENV}: expected 'events' or 'single', got {choice!r}"
+        raise ValueError(msg)
+    if choice == 'events':
+        try:
+            from rclpy.experimental.events_executor import EventsExecutor  # noqa: PLC0415
+        except ImportError:  # an rclpy without it
+            pass
+        else:
+            return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
+def spin(executor: Any, period_s: float = 0.1) -> None:
+    """Spin ``executor`` until the context shuts down (SIGINT/SIGTERM) or a callback raises."""
+    if isinstance(executor, SingleThreadedExecutor):
+        executor.spin()
+        return
+    while ok():
+        executor.spin_once(period_s)
 
 
 class StopNode(Exception):  # noqa: N818  (a control-flow signal, not an error)
     """Raise from a callback to leave ``spin`` and exit with code 0."""
+
+
+class NodeFailure(Exception):  # noqa: N818  (the node's own verdict, printed as such)
+    """Raise from a callback to stop the node: ``<node>: error: <message>``, exit code 1."""
 
 
 def run_node(
@@ -40,18 +82,24 @@ def run_node(
     """
     rclpy.init(args=list(args) if args is not None else None)
     node: Node | None = None
+    code = 0
     try:
         try:
+            executor = make_executor()
             node = factory()
         except Exception as exc:
             print(f'{getattr(factory, "__name__", "node")}: error: {exc}', file=sys.stderr)
             return 1
+        executor.add_node(node)
         try:
-            rclpy.spin(node)
+            spin(executor)
+        except NodeFailure as exc:
+            print(f'{type(node).__name__}: error: {exc}', file=sys.stderr)
+            code = 1
         except StopNode:
             end = node.get_clock().now().nanoseconds + int(linger_s * 1e9)
             while ok() and node.get_clock().now().nanoseconds < end:
-                rclpy.spin_once(node, timeout_sec=0.05)
+                executor.spin_once(0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RuntimeError:
@@ -68,4 +116,4 @@ def run_node(
         if node is not None:
             node.destroy_node()
         try_shutdown()
-    return 0
+    return code

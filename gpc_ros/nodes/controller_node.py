@@ -52,6 +52,7 @@ from gpc_ros.nodes.lockstep import (
     diagnostics_qos,
     float_array,
     lockstep_qos,
+    subscribe_with_info,
 )
 from gpc_ros.nodes.params import ConfigParameters
 from gpc_ros.poly import Poly
@@ -134,12 +135,7 @@ class ControllerNode(Node):
         self._timer: Any = None
         self._last_warn = 0.0
         if realtime:
-            self.create_subscription(
-                Float64,
-                'y',
-                self._set_phase,  # type: ignore[arg-type]
-                lockstep_qos(1),
-            )
+            subscribe_with_info(self, Float64, 'y', self._set_phase, lockstep_qos(1))
 
     def _set_phase(self, msg: Float64, info: Any) -> None:
         """Real time: the first ``y`` sets the phase of the timer: it ticks half a period after

@@ -45,6 +45,7 @@ from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64, UInt64
@@ -73,6 +74,30 @@ def lockstep_qos(depth: int = LOCKSTEP_DEPTH, *, durable: bool = False) -> QoSPr
 def diagnostics_qos() -> QoSProfile:
     """``/diagnostics``: transient local, so a late observer still sees the final statistics."""
     return lockstep_qos(100, durable=True)
+
+
+def subscribe_with_info(
+    node: Node,
+    msg_type: type,
+    topic: str,
+    callback: Callable[[Any, Any], None],
+    qos: QoSProfile,
+) -> Any:
+    """``node.create_subscription`` of a ``callback(msg, info)`` (``info``: the message info
+    dict, ``publication_sequence_number``, ``source_timestamp``, ...), under any executor.
+
+    rclpy's Python executors call ``callback(msg, info)``; its ``EventsExecutor`` (rclpy 7.1.6)
+    passes the ``(msg, info)`` tuple as one argument. The wrapper takes both forms.
+    """
+
+    def receive(*args: Any) -> None:
+        msg, info = args if len(args) == 2 else args[0]
+        callback(msg, info)
+
+    sub = node.create_subscription(msg_type, topic, receive, qos)
+    # receive(*args) also binds a single argument, which would make rclpy pass the message only.
+    sub._callback_type = Subscription.CallbackType.WithMessageInfo
+    return sub
 
 
 class IndexedCollector:
@@ -122,12 +147,7 @@ class IndexedCollector:
         for ack in self.stamps.values():
             subscribed.setdefault(ack, UInt64)
         self._subscriptions = [
-            node.create_subscription(
-                msg_type,
-                topic,
-                self._receiver(topic),  # type: ignore[arg-type]
-                qos,
-            )
+            subscribe_with_info(node, msg_type, topic, self._receiver(topic), qos)
             for topic, msg_type in subscribed.items()
         ]
 
@@ -703,8 +723,8 @@ class LockstepPlantDriver:
         self.collector.drain()
 
     def _on_tick(self) -> None:
-        if not self._running():
-            return
+        if not self._running() or self._waiting_credit is not None:
+            return  # blocked on the recorder's credit: the sample is stepped already
         counts = {
             topic: self.collector.arrivals.get(topic, 0) - self._last_counts.get(topic, 0)
             for topic in self.collector.topics

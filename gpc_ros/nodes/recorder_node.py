@@ -65,7 +65,7 @@ from gpc_ros.bag_io import (
     custom_data,
     run_info_document,
 )
-from gpc_ros.nodes.common import run_node
+from gpc_ros.nodes.common import NodeFailure, run_node
 from gpc_ros.nodes.lockstep import lockstep_qos
 from gpc_ros.nodes.param_tools import params_yaml, to_python
 from gpc_ros.nodes.params import ConfigParameters
@@ -266,7 +266,10 @@ class RecorderNode(Node):
 
         def write(data: bytes) -> None:
             if self.writer is not None:
-                self.writer.write(connection, time.time_ns(), data)
+                try:
+                    self.writer.write(connection, time.time_ns(), data)
+                except OSError as exc:
+                    self._storage_failed(exc)
                 self.counts[topic] += 1
                 if clock and self.counts[topic] % self.config.credit_every == 0:
                     self._publish_credit()
@@ -371,8 +374,26 @@ class RecorderNode(Node):
         chunk = getattr(storage, 'chunk', None)
         if storage is None or chunk is None or not getattr(chunk, 'msgs', None):
             return
-        storage.close_chunk()
-        storage.bio.flush()
+        try:
+            storage.close_chunk()
+            storage.bio.flush()
+        except OSError as exc:
+            self._storage_failed(exc)
+
+    def _storage_failed(self, exc: OSError) -> None:
+        """The bag cannot be written (disk full, device gone): stop the recorder, exit 1.
+
+        The other nodes go on (the plant stops waiting for the credit); what reached the disk
+        is read back with ``gpc-ros bag recover``.
+        """
+        path = self.config.bag_path
+        why = exc.strerror or str(exc)
+        self.writer = None  # nothing more is written; close() must not write either
+        msg = (
+            f'cannot write the bag {path}: {why} (gpc-ros bag recover {path} reads what is there)'
+        )
+        self.get_logger().error(msg)
+        raise NodeFailure(msg) from None
 
     def write_end_snapshots(self) -> None:
         """One ``/gpc/param_snapshot_end`` message per node snapshotted at the start."""
@@ -396,61 +417,13 @@ class RecorderNode(Node):
         super().destroy_node()
 
 
-def events_executor() -> Any:
-    """rclpy's EventsExecutor (Jazzy, ``rclpy.experimental``), or None where it is missing.
-
-    The recorder takes every message of the run through one callback: the events executor
-    dispatches several times more messages per second than the default executor (measured in
-    ``benchmarks/bench_bag.py``).
-    """
-    try:
-        from rclpy.experimental.events_executor import EventsExecutor  # noqa: PLC0415
-    except ImportError:
-        return None
-    return EventsExecutor()
-
-
 def main(args: Sequence[str] | None = None) -> int:
     """Console script ``recorder``: ``recorder --ros-args -p bag_path:=bags/run1``.
 
-    The Jazzy ``main()`` of :func:`gpc_ros.nodes.common.run_node`, on the events executor
-    when there is one (spun in 0.1 s steps until SIGINT/SIGTERM shut the context down; the
-    bag is closed in ``destroy_node``).
+    Runs on rclpy's EventsExecutor like every node (:func:`gpc_ros.nodes.common.make_executor`);
+    with the default executor the recorder loses messages above about 2,500 per second.
     """
-    import rclpy  # noqa: PLC0415
-    from rclpy.executors import ExternalShutdownException  # noqa: PLC0415
-    from rclpy.utilities import ok, try_shutdown  # noqa: PLC0415
-
-    argv = list(sys.argv if args is None else args)
-    executor = None
-    rclpy.init(args=argv)
-    try:
-        executor = events_executor()
-    except Exception:  # an events executor that cannot start: the default one
-        executor = None
-    if executor is None:
-        try_shutdown()
-        return run_node(RecorderNode, argv)
-    node: RecorderNode | None = None
-    try:
-        try:
-            node = RecorderNode()
-        except Exception as exc:
-            print(f'RecorderNode: error: {exc}', file=sys.stderr)
-            return 1
-        executor.add_node(node)
-        while ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RuntimeError:
-        if ok():  # (a shutdown inside take_message is the shutdown, not a failure)
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        try_shutdown()
-    return 0
+    return run_node(RecorderNode, sys.argv if args is None else args)
 
 
 if __name__ == '__main__':

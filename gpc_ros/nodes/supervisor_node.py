@@ -122,7 +122,8 @@ class SupervisorNode(Node):
             self,
             {'setpoint': Float64, 'y': Float64, 'u': Float64},
             self._on_sample,
-            stamps={'u': 'controller/done'},
+            # Sample indices from the acks: a restarted controller or scenario stays aligned.
+            stamps={'u': 'controller/done', 'setpoint': 'scenario/done'},
         )
         self.get_logger().info(f'supervising {self.client.remote_node_name}')
 
