@@ -144,7 +144,8 @@ def _recovered(bag: Path, tmp_path: Path) -> int:
 
 
 def test_disk_full(ros_domain_id: int, tmp_path: Path) -> None:
-    """A 200 kB tmpfs fills during the run: the recorder fails (exit 1, ENOSPC named, no traceback),
+    """A 200 kB tmpfs fills during the run: the recorder fails (exit 1, ENOSPC named, no
+    traceback),
     the plant gives up waiting for its credit and the loop goes on unchanged; the part of the
     bag that reached the disk is recovered."""
     rec, stats, recorder, bag, params = _storage_run(
