@@ -737,8 +737,13 @@ def run_stack(
         if code not in (0, -signal.SIGINT) and f'{p.name}:' not in ' '.join(failures):
             failures.append(f'{p.name} exited with code {code}')
     first = None
+    started_unix = float((progress.finished or {}).get('started_unix', 0.0))
     if progress.first_sample_at is not None:
         first = process_uptime_s() - (time.monotonic() - progress.first_sample_at)
+    elif started_unix > 0.0:
+        # A short run can end before the monitor's late /clock reader is matched: the plant's
+        # final report says when sample 0 went out (wall clock, the plant on this host).
+        first = process_uptime_s() - (time.time() - started_unix)
     return RunResult(
         ok=not failures and not interrupted,
         interrupted=interrupted,

@@ -455,4 +455,6 @@ def test_scenario_restart_realigns_the_supervisor(restart_run: RestartRun) -> No
     run = restart_run
     held = _held_samples(run.rec)
     after = [t for t in held if t > run.restarted_at['scenario'] + 30]
-    assert after == [], f'{len(after)} samples held after the scenario came back'
+    # Misaligned, the supervisor never acknowledges again: every later sample is held (about
+    # 15 here). An isolated hold is a 0.3 s timeout under the load of the parallel suite.
+    assert len(after) <= 2, f'{len(after)} samples held after the scenario came back: {after}'

@@ -539,6 +539,7 @@ class LockstepPlantDriver:
         """The last sample, published, while the end waits for the recorder's credit."""
         self._drain_timer: Any = None
         self._credit_since = 0.0
+        self._started_unix = 0.0
         if config.credit_topic:
             node.create_subscription(UInt64, config.credit_topic, self._on_credit, qos)
         self._peers_since: float | None = None
@@ -589,6 +590,7 @@ class LockstepPlantDriver:
             return
         self._startup_timer.cancel()
         self.stats.started_at = time.monotonic()
+        self._started_unix = time.time()  # reported at the end: when sample 0 went out
         self._publish(0)
         if self.config.mode == 'realtime':
             period = self.config.sample_time_s / self.config.realtime_scale
@@ -791,6 +793,7 @@ class LockstepPlantDriver:
                 'held_inputs': str(stats.held_inputs),
                 'dropped_inputs': str(stats.dropped_inputs),
                 'ack_mismatches': str(stats.ack_mismatches),
+                'started_unix': repr(self._started_unix),
                 'discarded': str(self.collector.discarded),
                 **self.extra_stats,
             },
