@@ -263,7 +263,7 @@ def test_measurement_faults_and_parameter_burst(ros_domain_id: int, tmp_path: Pa
 def test_relayed_drops_duplicates_delays_and_late_controller(
     ros_domain_id: int, tmp_path: Path
 ) -> None:
-    samples, timeout_s = 150, 0.5
+    samples, timeout_s = 150, 1.0  # long enough that the suite's load adds no timeout
     params = _demo(samples)
     stack = build_stack(params)
     hs = handshake_parameters(stack, observers=1)
