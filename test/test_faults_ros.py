@@ -264,7 +264,10 @@ def test_relayed_drops_duplicates_delays_and_late_controller(
     ros_domain_id: int, tmp_path: Path
 ) -> None:
     samples, timeout_s = 150, 1.0  # long enough that the suite's load adds no timeout
-    params = _demo(samples)
+    # Without the supervisor: its first retune (decided at sample 70) is a parameter-service
+    # round trip that took longer than timeout_s under the full suite's load, a held sample
+    # that is no transport fault.
+    params = _demo(samples, supervisor=False)
     stack = build_stack(params)
     hs = handshake_parameters(stack, observers=1)
     u_readers = int(str(hs['controller']['handshake.subscribers'][0]).rpartition(':')[2])  # type: ignore[index]
