@@ -27,7 +27,7 @@ types: $(STAMP)
 # cannot leave the machine whatever a test does; elsewhere DDS is held to loopback by
 # ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST.
 unit: $(STAMP)
-	bash test/run_isolated.sh $(PY) -m pytest -q -n 2 test
+	bash test/run_isolated.sh $(PY) -m pytest -q -n 1 test
 
 test: lint types unit
 
