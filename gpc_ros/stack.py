@@ -12,7 +12,8 @@ Node-level parameters (besides the config fields):
 ``plant``
     ``plant`` (read-only): ``A`` .. ``F``, ``C_time_varying``, ``stirred_tank``, ``tanks``.
     Settings with a setter on the plant (inlet flow, disturbances, ...) are dynamic, all other
-    plant settings are read-only.
+    plant settings are read-only. ``fault.*`` and ``screen.*``: injected sensor faults and
+    measurement screening (:mod:`gpc_ros.screen`), applied in-process exactly as by the node.
 ``controller``
     ``controller_type`` (``gpc``, ``pp``, ``pid``), ``adaptive`` (take the estimator's model),
     ``model_A``/``model_B`` (fixed model text when not adaptive), ``model_from_plant`` (the
@@ -34,7 +35,9 @@ This module does not import rclpy.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,6 +52,7 @@ from gpc_ros.gpc import GPCConfig, GPCController
 from gpc_ros.pid import PIDConfig, PIDController
 from gpc_ros.pole_placement import PPConfig, PPController
 from gpc_ros.poly import Poly, parse_poly
+from gpc_ros.screen import Measurement, MeasurementChain, MeasurementConfig
 from gpc_ros.settings import apply_values, field_specs, parse_event
 from gpc_ros.simulator import ClosedLoop, Event, Record, Schedule, StartupSequence
 from gpc_ros.supervisor import Supervisor, SupervisorConfig
@@ -58,7 +62,10 @@ __all__ = [
     'NODE_NAMES',
     'PLANT_NAMES',
     'ControllerSettings',
+    'JournalState',
     'LivePlant',
+    'PlantJournal',
+    'Resume',
     'ScenarioConfig',
     'Stack',
     'StackLoop',
@@ -73,6 +80,8 @@ __all__ = [
     'controller_settings',
     'default_plant',
     'load_params_file',
+    'make_live_plant',
+    'measurement_config',
     'node_metadata',
     'run_in_process',
     'split_values',
@@ -91,6 +100,9 @@ CONTROLLER_TYPES: Mapping[str, tuple[Any, type]] = {
 """``controller_type`` -> (default config, controller class)."""
 
 Params = Mapping[str, object]
+
+_MEASUREMENT_NAMES = frozenset(field_specs(MeasurementConfig())[0])
+"""The plant node's ``fault.*`` and ``screen.*`` parameter names."""
 
 
 # ------------------------------------------------------------------------------------------
@@ -159,9 +171,9 @@ def split_values(
 
 def _check_unknown(values: Params, specs: Mapping[str, Any], node: str) -> None:
     unknown = sorted(k for k in values if k not in specs and k not in SHARED_NAMES)
-    # Node-level run settings (the plant's lock step, the controller's timer) are not config
-    # fields: the nodes declare them themselves.
-    unknown = [k for k in unknown if not k.startswith(('lockstep.', 'timing.'))]
+    # Node-level run settings (the plant's lock step and restart journal, the controller's
+    # timer) are not config fields: the nodes declare them themselves.
+    unknown = [k for k in unknown if not k.startswith(('lockstep.', 'timing.', 'restart.'))]
     if unknown:
         msg = f'{node}: unknown parameters {unknown} (parameters: {sorted(specs)})'
         raise ValueError(msg)
@@ -202,19 +214,35 @@ def live_fields(plant: Any) -> frozenset[str]:
 
 
 class LivePlant:
-    """A plant with ``config``/``retune`` so settings can change while it runs.
+    """A plant with ``config``/``retune`` so settings can change while it runs, and its
+    measurement chain (``fault.*``, ``screen.*``: :mod:`gpc_ros.screen`).
 
     ``retune(config)`` applies the fields that differ from the current settings through the
     plant's setters (inlet flow, deflector, disturbances, ...); any other change is a
     ``ValueError`` naming the field (structure cannot change while running).
+
+    Every reading of :meth:`reset` and :meth:`step` passes the :class:`MeasurementChain`: the
+    returned ``y`` is the one the loop gets (fault applied, NaN when the screen rejects it) and,
+    with the screen on, ``signals`` has ``y_raw``, ``y_rejected`` and ``fault``. The plant node
+    publishes exactly this sample; :attr:`last` and :attr:`events` say what happened.
     """
 
-    def __init__(self, plant: Any, name: str) -> None:
+    def __init__(
+        self, plant: Any, name: str, measurement: MeasurementConfig | None = None
+    ) -> None:
         self.inner = plant
         self.name = name
         self._initial = plant.config
         self._config = plant.config
         self.live = live_fields(plant)
+        self._measurement = measurement or MeasurementConfig()
+        self.chain = MeasurementChain(self._measurement)
+        self.sample = -1
+        """The index of the last reading (-1 before :meth:`reset`)."""
+        self.last: Measurement | None = None
+        """The last reading through the chain."""
+        self.events: list[tuple[int, Measurement]] = []
+        """``(sample, reading)`` of every corrupted or rejected reading since the reset."""
 
     @property
     def sample_time_s(self) -> float:
@@ -225,14 +253,35 @@ class LivePlant:
         """The current settings (the live values included)."""
         return self._config
 
+    @property
+    def measurement(self) -> MeasurementConfig:
+        """The current ``fault.*`` and ``screen.*`` settings."""
+        return self.chain.config
+
+    def _measured(self, sample: PlantSample) -> PlantSample:
+        self.sample += 1
+        m = self.chain.measure(sample.y)
+        self.last = m
+        if m.event:
+            self.events.append((self.sample, m))
+        extra = self.chain.signals(m)
+        if not extra and m.y == sample.y:
+            return sample
+        return PlantSample(y=m.y, u_applied=sample.u_applied, signals={**sample.signals, **extra})
+
     def reset(self) -> PlantSample:
+        """Initial conditions, the initial settings and a new measurement chain; y(0)."""
         self._config = self._initial
-        sample: PlantSample = self.inner.reset()
-        return sample
+        self.chain = MeasurementChain(self._measurement)
+        self.sample = -1
+        self.events = []
+        raw: PlantSample = self.inner.reset()
+        return self._measured(raw)
 
     def step(self, u: float) -> PlantSample:
-        sample: PlantSample = self.inner.step(u)
-        return sample
+        """Apply ``u`` over one sample; the next reading through the chain."""
+        raw: PlantSample = self.inner.step(u)
+        return self._measured(raw)
 
     def retune(self, config: Any) -> None:
         changed = [
@@ -251,6 +300,16 @@ class LivePlant:
             setattr(self.inner, name, getattr(config, name))
         self._config = config
 
+    def apply_changes(self, changes: Mapping[str, object]) -> None:
+        """Parameter values (dotted names, YAML values) as the plant node applies a set:
+        ``fault.*`` and ``screen.*`` go to the measurement chain, the rest to :meth:`retune`."""
+        measured, rest = split_values(changes, _MEASUREMENT_NAMES, node='plant')
+        if measured:
+            self.chain.apply(coerce_event_values(self.chain.config, measured))
+        if rest:
+            config = self._config
+            self.retune(apply_values(config, coerce_event_values(config, rest)))
+
     @property
     def has_true_model(self) -> bool:
         return callable(getattr(self.inner, 'true_model', None))
@@ -262,6 +321,141 @@ class LivePlant:
             raise ValueError(msg)
         model: tuple[Poly, Poly] = self.inner.true_model(sample)
         return model
+
+
+class PlantJournal:
+    """What a plant was given, appended as it happens, so that a restarted plant node rebuilds
+    its exact state (the simulated process keeps going across a restart of its node).
+
+    One JSON object per line: ``{"set": {name: value}}`` for a settings change (plant fields,
+    ``fault.*``, ``screen.*``, parameter values), ``{"u": value}`` for one step, ``{"p": t}``
+    when sample ``t`` has been published. :meth:`replay` applies the lines in order to a fresh
+    plant: the same resets, changes and steps give the same state bit for bit, noise included
+    (the plant's generator is seeded and drawn in the same order). Each line is written with
+    one ``write`` call on an ``O_APPEND`` descriptor, so a killed node leaves at most a partial
+    last line, which :meth:`replay` ignores.
+
+    Parameters
+    ----------
+    path
+        The journal file; created if missing, appended to otherwise.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._fd: int | None = None
+
+    def _write(self, record: Mapping[str, object]) -> None:
+        if self._fd is None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        os.write(self._fd, (json.dumps(record, separators=(',', ':')) + '\n').encode())
+
+    def changed(self, values: Mapping[str, object]) -> None:
+        """Settings changed (parameter names and values, as the node received them)."""
+        self._write({'set': dict(values)})
+
+    def stepped(self, u: float) -> None:
+        """The plant stepped with ``u`` held over the sample."""
+        self._write({'u': float(u)})
+
+    def published(self, sample: int) -> None:
+        """Sample ``sample`` has been published."""
+        self._write({'p': int(sample)})
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+    def resume(self, plant: LivePlant) -> Resume:
+        """Replay the journal into ``plant`` and decide where it continues.
+
+        If the last sample replayed had been published, the dead node may have received its u,
+        which is lost: the plant steps that sample with the last u (as a real actuator holds
+        its output) and journals the step, so it resumes with a sample nobody has seen (no
+        sample is published twice).
+        """
+        state = self.replay(plant)
+        u_held = state.u if state.u is not None else state.last.u_applied
+        if not state.resumed:
+            return Resume(0, state.last, u_held, 0)
+        if state.published < state.steps:
+            return Resume(state.steps, state.last, u_held, state.steps)
+        sample = plant.step(u_held)
+        self.stepped(u_held)
+        return Resume(state.steps + 1, sample, u_held, state.steps, held_sample=state.steps)
+
+    def replay(self, plant: LivePlant) -> JournalState:
+        """Reset ``plant`` and apply the journal to it; where the plant is now.
+
+        Raises
+        ------
+        ValueError
+            For a line (other than a partial last one) that is not a journal record.
+        """
+        state = JournalState(last=plant.reset())
+        if not self.path.exists():
+            return state
+        lines = self.path.read_bytes().split(b'\n')
+        for number, line in enumerate(lines, 1):
+            if not line.strip():
+                continue
+            try:
+                record = json.loads(line)
+            except ValueError:
+                if number == len(lines):  # the partial last line of a killed node
+                    state.partial = True
+                    continue
+                msg = f'{self.path}:{number}: not a journal record: {line[:80]!r}'
+                raise ValueError(msg) from None
+            if 'set' in record:
+                plant.apply_changes(record['set'])
+            elif 'u' in record:
+                state.last = plant.step(float(record['u']))
+                state.steps += 1
+                state.u = float(record['u'])
+            elif 'p' in record:
+                state.published = int(record['p'])
+            state.records += 1
+        return state
+
+
+@dataclass
+class Resume:
+    """Where a plant restarted from its journal continues (:meth:`PlantJournal.resume`)."""
+
+    first_sample: int
+    """The first sample to publish: the first one the dead node had not published."""
+    sample: PlantSample
+    """The plant's outputs at ``first_sample``."""
+    u_held: float
+    """What the actuator holds until the controller answers (the last u applied)."""
+    replayed: int
+    """Steps replayed from the journal (0: a fresh start)."""
+    held_sample: int | None = None
+    """The sample stepped with ``u_held`` because its u went to the dead node, or None."""
+
+
+@dataclass
+class JournalState:
+    """Where a replayed :class:`PlantJournal` left the plant."""
+
+    last: PlantSample
+    """The plant's last sample (its outputs at sample ``steps``)."""
+    steps: int = 0
+    """Steps replayed: the plant is at sample ``steps``."""
+    u: float | None = None
+    """The last u applied (what the actuator holds), None before the first step."""
+    published: int = -1
+    """The last sample published (-1: none)."""
+    records: int = 0
+    partial: bool = False
+    """The last line was partial (the node was killed while writing it)."""
+
+    @property
+    def resumed(self) -> bool:
+        return self.records > 0
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -284,14 +478,23 @@ def node_metadata(node: str, config: Any, *, live: frozenset[str] = frozenset())
     return {name: {'read_only': True} for name in read_only}
 
 
+def measurement_config(p: Params) -> MeasurementConfig:
+    """The ``fault.*`` and ``screen.*`` settings among the ``plant`` node's parameters."""
+    known, _ = split_values(p, _MEASUREMENT_NAMES, node='plant')
+    config: MeasurementConfig = apply_values(MeasurementConfig(), known, strict=True)
+    return config
+
+
 def build_plant(p: Params) -> LivePlant:
-    """The plant of the ``plant`` node's parameters (``plant`` names it, the rest are settings)."""
+    """The plant of the ``plant`` node's parameters: ``plant`` names it, ``fault.*`` and
+    ``screen.*`` set its measurement chain, the rest are the plant's settings."""
     name = str(p.get('plant', 'stirred_tank'))
     base = default_plant(name)
-    values = {k: v for k, v in p.items() if k != 'plant'}
+    measurement = measurement_config(p)
+    values = {k: v for k, v in p.items() if k != 'plant' and k not in _MEASUREMENT_NAMES}
     config = _apply(base.config, values, 'plant')
     plant = type(base)(config) if config is not base.config else base
-    return LivePlant(plant, name)
+    return LivePlant(plant, name, measurement)
 
 
 # ------------------------------------------------------------------------------------------
@@ -620,12 +823,26 @@ class StackLoop(ClosedLoop):
         if block is None:
             msg = f'target: no block {event.target!r} in this loop (blocks: {sorted(self.blocks)})'
             raise ValueError(msg)
+        plant = _live_plant(block)
+        if plant is not None:  # plant settings plus fault.* / screen.*
+            plant.apply_changes(event.changes)
+            return
         config = getattr(block, 'config', None)
         retune = getattr(block, 'retune', None)
         if config is None or retune is None:
             msg = f'target: block {event.target!r} has no settings to change'
             raise ValueError(msg)
         retune(apply_values(config, coerce_event_values(config, event.changes)))
+
+
+def _live_plant(block: Any) -> LivePlant | None:
+    """The :class:`LivePlant` of a loop block, looking through wrappers that keep it as
+    ``plant`` (:class:`gpc_ros.supervisor.ScreenedPlant`)."""
+    for _ in range(4):
+        if isinstance(block, LivePlant):
+            return block
+        block = getattr(block, 'plant', None)
+    return None
 
 
 def coerce_event_values(config: Any, changes: Mapping[str, object]) -> dict[str, object]:
@@ -811,10 +1028,13 @@ def performance_values(supervisor: Supervisor) -> list[float]:
     ]
 
 
-def make_live_plant(name: str, config: Any) -> LivePlant:
-    """The plant ``name`` built with ``config`` (the plant node's parameters)."""
+def make_live_plant(
+    name: str, config: Any, measurement: MeasurementConfig | None = None
+) -> LivePlant:
+    """The plant ``name`` built with ``config`` and ``measurement`` (the plant node's
+    parameters)."""
     base = default_plant(name)
-    return LivePlant(type(base)(config), name)
+    return LivePlant(type(base)(config), name, measurement)
 
 
 def lockstep_parameters(

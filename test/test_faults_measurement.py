@@ -2,12 +2,12 @@
 out-of-range thermocouple readings on the stirred tank heater under self-tuning GPC with the
 performance supervisor (the demo scenario).
 
-The faults are injected and screened by the plant node's own classes
-(:class:`gpc_ros.nodes.plant_node.SensorFaultInjector`, :class:`MeasurementGuard`) through
-:class:`gpc_ros.supervisor.ScreenedPlant`, in the loop of :func:`gpc_ros.stack.run_in_process`.
+The faults are scenario events on the plant's ``fault.*`` parameters and the screen is its
+``screen.*`` parameters, exactly as a params file gives them to the plant node: ``build_stack``
+puts both into the plant's :class:`gpc_ros.screen.MeasurementChain`, the one the node runs.
 Each test asserts what the loop does at the faulted samples: the controller holds u, the
 estimator does not move theta and reports the update as not accepted, the supervisor does not
-retune, and the rejection is recorded (``y_rejected``, the screen's reasons).
+retune, and the rejection is recorded (``y_rejected``, the chain's events with their reasons).
 """
 
 from __future__ import annotations
@@ -15,92 +15,65 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
 
-pytest.importorskip('rclpy')
-
-from gpc_ros.contracts import PlantSample
-from gpc_ros.nodes.plant_node import (
-    MeasurementGuard,
-    ScreenConfig,
-    SensorFault,
-    SensorFaultInjector,
-)
+from gpc_ros.screen import MeasurementConfig, ScreenConfig, SensorFault
+from gpc_ros.settings import current_values
 from gpc_ros.simulator import Record
-from gpc_ros.stack import StackLoop, build_stack, load_params_file
+from gpc_ros.stack import LivePlant, StackLoop, build_stack, load_params_file, run_in_process
 from gpc_ros.supervisor import ScreenedPlant
 
 PARAMS = Path(__file__).resolve().parents[1] / 'params'
 SAMPLES = 260
+TS = 8.0
 SPAN = ScreenConfig(enabled=True, max_rate=6.0, frozen_samples=5, y_min=22.0, y_max=54.0)
 
 
-class FaultyPlant:
-    """A plant whose readings get the faults of ``faults`` (sample of the first corrupted
-    reading -> fault), exactly as the plant node applies ``fault.*``."""
-
-    def __init__(self, plant: Any, faults: Mapping[int, SensorFault]) -> None:
-        self.plant = plant
-        self.faults = dict(faults)
-        self.injector = SensorFaultInjector()
-        self._t = 0
-
-    @property
-    def sample_time_s(self) -> float:
-        return float(self.plant.sample_time_s)
-
-    def _faulty(self, sample: PlantSample) -> PlantSample:
-        if self._t in self.faults:
-            self.injector.set(self.faults[self._t])
-        y, faulty = self.injector.apply(sample.y)
-        self._t += 1
-        signals = {**sample.signals, 'fault': float(faulty)}
-        return PlantSample(y=y, u_applied=sample.u_applied, signals=signals)
-
-    def reset(self) -> PlantSample:
-        self._t = 0
-        self.injector = SensorFaultInjector()
-        return self._faulty(self.plant.reset())
-
-    def step(self, u: float) -> PlantSample:
-        return self._faulty(self.plant.step(u))
+def fault_events(faults: Mapping[int, SensorFault]) -> list[str]:
+    """Scenario events that start each fault at its sample (the first corrupted reading):
+    set one sample earlier, value and duration first, the mode last."""
+    events = []
+    for t, fault in sorted(faults.items()):
+        at = (t - 1) * TS
+        events += [
+            f'{at} plant fault.value {fault.value!r}',
+            f'{at} plant fault.samples {fault.samples}',
+            f'{at} plant fault.mode {fault.mode}',
+        ]
+    return events
 
 
-def _params() -> dict[str, dict[str, object]]:
+def fault_params(
+    faults: Mapping[int, SensorFault], screen: ScreenConfig | None
+) -> dict[str, dict[str, object]]:
+    """The demo scenario with ``faults`` as events and ``screen`` as plant parameters."""
     params = load_params_file(PARAMS / 'demo_stirred_tank.yaml')
-    params['scenario']['duration_s'] = SAMPLES * 8.0
-    params['scenario']['events'] = []
+    params['scenario']['duration_s'] = SAMPLES * TS
+    params['scenario']['events'] = fault_events(faults)
+    if screen is not None:
+        values = current_values(MeasurementConfig(screen=screen))
+        params['plant'].update({k: v for k, v in values.items() if k.startswith('screen.')})
     return params
 
 
 def run(
     faults: Mapping[int, SensorFault], screen: ScreenConfig | None
-) -> tuple[Record, ScreenedPlant | None]:
+) -> tuple[Record, LivePlant]:
     """The demo loop with ``faults`` injected, screened by ``screen`` (None: no screen)."""
-    stack = build_stack(_params())
-    plant: Any = FaultyPlant(stack.plant, faults)
-    screened = ScreenedPlant(plant, MeasurementGuard(screen)) if screen else None
-    if screened is not None:
-        plant = screened
-    first = plant.reset()
-    stack.controller.reset(first.u_applied, first.y)
-    loop = StackLoop(
-        plant,
-        stack.controller,
-        estimator=stack.estimator,
-        model=stack.model,
-        supervisor=stack.supervisor,
-        startup=stack.startup,
-    )
-    return loop.run(stack.schedule), screened
+    stack = build_stack(fault_params(faults, screen))
+    return run_in_process(stack), stack.plant
 
 
 @pytest.fixture(scope='module')
 def baseline() -> Record:
     return run({}, SPAN)[0]
+
+
+def _events(plant: LivePlant) -> list[tuple[int, str]]:
+    """``(sample, reason)`` of every rejected reading."""
+    return [(t, m.reason) for t, m in plant.events if not m.ok]
 
 
 def _assert_held(rec: Record, samples: list[int]) -> None:
@@ -146,8 +119,7 @@ CASES = {
 @pytest.mark.parametrize('name', list(CASES))
 def test_screened_fault(name: str, baseline: Record) -> None:
     faults, expected = CASES[name]
-    rec, screened = run(faults, SPAN)
-    assert screened is not None
+    rec, plant = run(faults, SPAN)
     rejected = _rejected(rec)
     for t in expected:
         assert t in rejected, f'{name}: sample {t} not rejected ({rejected})'
@@ -155,8 +127,11 @@ def test_screened_fault(name: str, baseline: Record) -> None:
     # reading after a long fault) are rejected; each has a recorded reason
     fault_end = max(f.samples for f in faults.values()) + min(faults)
     assert all(min(faults) <= t <= fault_end + 1 for t in rejected), rejected
-    assert [t for t, _ in screened.reasons] == rejected
-    assert all(reason for _, reason in screened.reasons)
+    assert [t for t, _ in _events(plant)] == rejected
+    assert all(reason for _, reason in _events(plant))
+    faulty = [t for t, m in plant.events if m.faulty]
+    first = min(faults)
+    assert faulty == list(range(first, first + max(f.samples for f in faults.values())))
     _assert_held(rec, rejected)
     _finite_and_bounded(rec)
     np.testing.assert_array_equal(rec.u[:100], baseline.u[:100])  # identical up to the fault
@@ -186,13 +161,11 @@ def test_unscreened_absurd_value_is_absorbed() -> None:
 def test_supervisor_screen_logs_decisions() -> None:
     """The operations supervisor's own screen (SupervisorConfig.max_rate/frozen_samples) records
     each transition as a 'measurement' decision, so the event is in its decision log."""
-    params = _params()
+    params = fault_params({100: SensorFault(mode='offset', value=15.0)}, None)
     params['supervisor']['max_rate'] = 6.0
     stack = build_stack(params)
     assert stack.supervisor is not None
-    plant = ScreenedPlant(
-        FaultyPlant(stack.plant, {100: SensorFault(mode='offset', value=15.0)}), stack.supervisor
-    )
+    plant = ScreenedPlant(stack.plant, stack.supervisor)  # the fault events reach stack.plant
     first = plant.reset()
     stack.controller.reset(first.u_applied, first.y)
     rec = StackLoop(

@@ -1,7 +1,8 @@
 """Faults over real DDS: separate node processes on loopback, a domain of their own.
 
 * measurement faults injected at the plant node (``fault.*`` by scenario events) with the
-  plant's screen on, and a burst of random parameter sets from outside while it runs;
+  plant's screen on, and a burst of random parameter sets from outside while it runs; NaN, a
+  spike and a frozen sensor give the in-process run sample for sample;
 * transport: relay nodes (:mod:`gpc_ros.nodes.relay_node`) between the controller and the plant
   and supervisor (``u`` with its stamp ``controller/done``) and between the estimator and the
   controller (``model`` with ``estimator/done``): seeded drops, duplicates, delays; the
@@ -33,13 +34,20 @@ pytest.importorskip('rclpy')
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from ros_helpers import Observer, ProcessGroup, observer, process_group, wait_until
-from stack_ros import MODULES, StackRecording
+from stack_ros import MODULES, StackRecording, start_stack, wait_finished
 from std_msgs.msg import Float64MultiArray, UInt64
 
 from gpc_ros.launcher import params_yaml
 from gpc_ros.nodes.lockstep import array_parts, lockstep_qos
 from gpc_ros.nodes.param_tools import params_document
-from gpc_ros.stack import Stack, build_stack, handshake_parameters, load_params_file
+from gpc_ros.screen import SensorFault
+from gpc_ros.stack import (
+    Stack,
+    build_stack,
+    handshake_parameters,
+    load_params_file,
+    run_in_process,
+)
 
 PARAMS = Path(__file__).resolve().parents[1] / 'params'
 RELAY = 'gpc_ros.nodes.relay_node'
@@ -91,6 +99,15 @@ def write_quoted_params(params: Mapping[str, Mapping[str, object]], path: Path) 
     return path
 
 
+def _merged(*layers: Mapping[str, Mapping[str, object]]) -> dict[str, dict[str, object]]:
+    """``{node: {parameter: value}}`` layers merged, later layers winning."""
+    out: dict[str, dict[str, object]] = {}
+    for layer in layers:
+        for node, values in layer.items():
+            out.setdefault(node, {}).update(values)
+    return out
+
+
 @dataclass
 class Launch:
     stack: Stack
@@ -112,14 +129,10 @@ def launch(
     """Start the stack's nodes with one params file plus ``extra`` values per node and
     ``remaps`` (``-r`` arguments) per node; nodes in ``skip`` are left for the caller."""
     stack = build_stack(params)
-    full = {name: dict(values) for name, values in params.items()}
-    for node, values in handshake_parameters(
-        stack, observers=observers, recorder=recorder
-    ).items():
-        full.setdefault(node, {}).update(values)
-    for node, values in (extra or {}).items():
-        full.setdefault(node, {}).update(values)
-    path = write_quoted_params(full, workdir / 'run_params.yaml')
+    handshake = handshake_parameters(stack, observers=observers, recorder=recorder)
+    path = write_quoted_params(
+        _merged(params, handshake, extra or {}), workdir / 'run_params.yaml'
+    )
     args: dict[str, list[str]] = {}
     for name in MODULES:
         if name == 'supervisor' and stack.supervisor is None:
@@ -259,6 +272,48 @@ def test_measurement_faults_and_parameter_burst(ros_domain_id: int, tmp_path: Pa
     print(f'\nburst: {len(burst) - len(rejected)} accepted, {len(rejected)} rejected')
 
 
+# -- injected faults: the node stack equals the in-process run ------------------------------
+def test_injected_faults_equal_in_process(ros_domain_id: int, tmp_path: Path) -> None:
+    """NaN, a spike and a frozen sensor injected by scenario events, screened by the plant:
+    separate node processes give the in-process run (``build_stack`` applies ``fault.*`` and
+    ``screen.*`` as the plant node does) sample for sample, NaNs included, and the plant
+    reports exactly the in-process chain's corrupted and rejected readings."""
+    from test_faults_measurement import SPAN, fault_params
+
+    samples = 110
+    faults = {
+        50: SensorFault(mode='nan', samples=2),
+        65: SensorFault(mode='offset', value=15.0, samples=1),
+        80: SensorFault(mode='frozen', samples=9),
+    }
+    params = fault_params(faults, SPAN)
+    params['scenario']['duration_s'] = samples * TS
+    with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
+        rec = FaultRecording(obs)
+        start_stack(group, params, tmp_path)
+        stats = wait_finished(rec, samples, group, 90.0)
+        _stop_all_cleanly(group)
+    ref_stack = build_stack(params)
+    ref = run_in_process(ref_stack)
+    assert int(stats['samples']) == samples and stats['timeouts'] == '0', stats
+    y, u = np.array(rec.values['y'][:samples]), np.array(rec.values['u'][:samples])
+    np.testing.assert_allclose(y, ref.y, rtol=0, atol=1e-9)  # NaN where the screen rejected
+    np.testing.assert_allclose(u, ref.u, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(rec.values['u_applied'][1 : samples + 1], ref.u_applied, atol=1e-9)
+    theta = np.array(rec.values['model'][:samples])
+    ref_theta = np.array([(*A[1:], *B) for A, B in ref.theta])
+    np.testing.assert_allclose(theta, ref_theta, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(rec.values['accepted'][:samples], ref.accepted)
+    events = [(t, m) for t, m in ref_stack.plant.events if t < samples]
+    rejected = [t for t, m in events if not m.ok]
+    assert rejected == [int(t) for t in np.flatnonzero(np.isnan(ref.y))]
+    assert {50, 51, 65} <= set(rejected) and set(range(84, 89)) <= set(rejected), rejected
+    reported = [(int(s['sample']), s['rejected'] == 'True') for s in rec.statuses(': measurement')]
+    assert sorted(reported) == [(t, not m.ok) for t, m in events]
+    assert stats['faults_injected'] == str(sum(f.samples for f in faults.values()))
+    assert stats['measurements_rejected'] == str(len(rejected))
+
+
 # -- transport: relays, a late controller ------------------------------------------------------
 def test_relayed_drops_duplicates_delays_and_late_controller(
     ros_domain_id: int, tmp_path: Path
@@ -330,8 +385,6 @@ def test_relayed_drops_duplicates_delays_and_late_controller(
     y, u = np.array(rec.values['y'][:samples]), np.array(rec.values['u'])
     assert np.all(np.isfinite(y)) and np.all(np.isfinite(u))
     # the late start changed nothing: the samples before the first fault are the reference's
-    from gpc_ros.stack import run_in_process
-
     ref = run_in_process(build_stack(params))
     first = min(drops | set(dups) | {samples})
     np.testing.assert_allclose(u[:first], ref.u[:first], rtol=0, atol=1e-9)
@@ -461,3 +514,93 @@ def test_scenario_restart_realigns_the_supervisor(restart_run: RestartRun) -> No
     # Misaligned, the supervisor never acknowledges again: every later sample is held (about
     # 15 here). An isolated hold is a 0.3 s timeout under the load of the parallel suite.
     assert len(after) <= 2, f'{len(after)} samples held after the scenario came back: {after}'
+
+
+# -- the plant killed and restarted ------------------------------------------------------------
+RECORDER = 'gpc_ros.nodes.recorder_node'
+
+
+def test_plant_killed_and_restarted_resumes_from_its_journal(
+    ros_domain_id: int, tmp_path: Path
+) -> None:
+    """SIGKILL to the plant node mid-run, a new one started 1.5 s later on the same journal
+    (``restart.journal``): it replays the journal, so the simulated process continues from the
+    exact state it had (the observed y equals a plant that never stopped, driven by the
+    observed u_applied), resumes at the first sample not yet published (holding u over the one
+    whose u was lost), and the other nodes take its samples at once (``plant/sample``). The bag
+    has every sample once, the down time as a gap between two samples, and the restart on
+    ``/diagnostics``; every node exits cleanly."""
+    lockstep = pytest.importorskip('gpc_ros.nodes.lockstep')
+    if not hasattr(lockstep, 'PLANT_SAMPLE_TOPIC'):
+        pytest.skip('needs IndexedCollector to index the plant by plant/sample (helper F report)')
+    from gpc_ros.bag_io import read_bag
+
+    samples, kill_at, down_s = 150, 60, 1.5
+    params = _demo(samples)
+    stack = build_stack(params)
+    bag = tmp_path / 'bag'
+    extra = {
+        'plant': {'restart.journal': str(tmp_path / 'plant.journal'), 'lockstep.timeout_s': 2.0},
+        'recorder': {'topics': [*stack.topics, '/diagnostics'], 'bag_path': str(bag)},
+    }
+    with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
+        rec = FaultRecording(obs)
+        run = launch(group, params, tmp_path, extra=extra, recorder=True)
+        group.start_module(
+            'recorder', RECORDER, '--ros-args', '--params-file', str(run.params_file)
+        )
+        plant = next(p for p in group.processes if p.name == 'plant')
+        try:
+            wait_until(lambda: len(rec.values['y']) >= kill_at, 60.0, f'sample {kill_at}')
+            os.kill(plant.pid, signal.SIGKILL)
+            plant.popen.wait(timeout=5)
+            plant.killed = True
+            time.sleep(down_s)
+            published = len(rec.values['y'])
+            group.start_module('plant2', MODULES['plant'], *run.args['plant'])
+            stats = _finished(rec, group, 120.0)
+            wait_until(lambda: len(rec.values['u']) >= samples, 10.0, 'the last u')
+        except BaseException:
+            print(group.outputs())
+            raise
+        _stop_all_cleanly(group)
+    restart = rec.statuses(': restart')
+    assert len(restart) == 1, restart
+    resumed = int(restart[0]['sample'])
+    held = int(restart[0]['held_sample']) if 'held_sample' in restart[0] else None
+    assert resumed == published, (resumed, published)  # the first sample never published
+    assert int(stats['samples']) == samples
+    y, u = np.array(rec.values['y']), np.array(rec.values['u'])
+    u_applied = np.array(rec.values['u_applied'])
+    assert len(y) == samples + 1 and len(u_applied) == samples + 1  # each sample once
+    assert np.all(np.isfinite(y)) and np.all(np.isfinite(u))
+    # the process went on from its state: a plant that never stopped, driven by the same
+    # u_applied (u_applied(t) is published with sample t + 1), gives the same y
+    twin = build_stack(params).plant
+    y_twin = [twin.reset().y] + [twin.step(float(v)).y for v in u_applied[1:]]
+    np.testing.assert_allclose(y, y_twin, rtol=0, atol=1e-9)
+    # the actuator: u as commanded, except the sample whose u was lost with the node (held)
+    for t in range(samples):
+        expected = u_applied[t] if t == held else u[t]
+        assert u_applied[t + 1] == pytest.approx(expected, abs=1e-12), t
+    if held is not None:
+        assert held == resumed - 1
+    # the others took the new plant's samples at once: no sample held after the resume
+    # (misaligned, every later sample would be; an isolated one is the suite's load)
+    later = [t for t in _held_samples(rec) if t > resumed]
+    assert len(later) <= 2, later
+    data = read_bag(bag)
+    assert data.n_samples == samples + 1
+    np.testing.assert_allclose(np.diff(data.clock_s), TS)  # every sample once, in order
+    stamps = data.series('/clock').stamps_ns
+    gap_s = (stamps[resumed] - stamps[resumed - 1]) * 1e-9
+    assert gap_s >= down_s, gap_s
+    np.testing.assert_allclose(data.signal('y')[: samples + 1], y, rtol=0, atol=0)
+    bag_restart = [
+        status
+        for msg in data.series('/diagnostics').values
+        for status in msg.status
+        if status.name.endswith(': restart')
+    ]
+    assert len(bag_restart) == 1
+    print(f'\nplant restart: resumed at sample {resumed} (held {held}), gap {gap_s:.2f} s')

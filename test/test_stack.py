@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,8 @@ from gpc_ros.estimation import EstimatorConfig
 from gpc_ros.gpc import GPCConfig
 from gpc_ros.settings import apply_values, current_values, field_specs, parse_event
 from gpc_ros.stack import (
+    LivePlant,
+    PlantJournal,
     build_plant,
     build_stack,
     controller_config,
@@ -113,3 +116,92 @@ def test_event_to_unknown_node_is_rejected() -> None:
     params['scenario']['events'] = ['8.0 estimator trace 1.0']
     with pytest.raises(ValueError, match='estimator'):
         build_stack(params)
+
+
+# -- measurement parameters and the plant journal ----------------------------------------------
+def _tank(**extra: object) -> dict[str, object]:
+    return {'plant': 'stirred_tank', 'seed': 5, **extra}
+
+
+def test_build_plant_takes_fault_and_screen_parameters() -> None:
+    plant = build_plant(_tank(**{'screen.enabled': True, 'screen.y_max': 30.0}))
+    assert plant.measurement.screen.enabled and plant.measurement.screen.y_max == 30.0
+    sample = plant.reset()
+    assert set(sample.signals) >= {'y_raw', 'y_rejected', 'fault'}
+    with pytest.raises(ValueError, match=r'fault\.mode'):
+        build_plant(_tank(**{'fault.mode': 'melted'}))
+    with pytest.raises(ValueError, match=r'screen\.y_min'):
+        build_plant(_tank(**{'screen.y_min': 5.0, 'screen.y_max': 1.0}))
+
+
+def test_plant_events_set_faults_in_process() -> None:
+    """A ``fault.*`` event corrupts the readings from the next sample, as on the node."""
+    params = load_params_file(PARAMS / 'demo_stirred_tank.yaml')
+    params['scenario'].update(
+        duration_s=40 * 8.0, events=['80.0 plant fault.samples 2', '80.0 plant fault.mode nan']
+    )
+    stack = build_stack(params)
+    rec = run_in_process(stack)
+    assert [t for t, m in stack.plant.events] == [11, 12]
+    assert np.isnan(rec.y[11]) and np.isnan(rec.y[12]) and np.all(np.isfinite(rec.y[13:]))
+    assert rec.u[11] == rec.u[10] and rec.u[12] == rec.u[10]  # held on the NaN
+
+
+def _drive(plant: LivePlant, n: int, journal: PlantJournal | None) -> list[float]:
+    """``n`` steps of a fixed input sequence with a settings change and a fault half-way."""
+    ys = []
+    for t in range(n):
+        if t == n // 2:
+            changes = {'inlet_flow_cm3_s': 7.5, 'fault.mode': 'offset', 'fault.value': 3.0}
+            plant.apply_changes(changes)
+            if journal is not None:
+                journal.changed(changes)
+        u = 40.0 + 10.0 * math.sin(0.3 * t)
+        ys.append(plant.step(u).y)
+        if journal is not None:
+            journal.stepped(u)
+            journal.published(t + 1)
+    return ys
+
+
+def test_journal_replay_gives_the_state_bit_for_bit(tmp_path: Path) -> None:
+    """A plant rebuilt from its journal continues exactly as the one that was never stopped
+    (noise, a settings change and an injected fault included)."""
+    journal = PlantJournal(tmp_path / 'j')
+    first = build_plant(_tank())
+    first.reset()
+    ys = _drive(first, 30, journal)
+    journal.close()
+    twin = build_plant(_tank())
+    state = PlantJournal(tmp_path / 'j').replay(twin)
+    assert (state.steps, state.published, state.u) == (30, 30, 40.0 + 10.0 * math.sin(0.3 * 29))
+    assert state.last.y == ys[-1]
+    assert twin.config.inlet_flow_cm3_s == 7.5 and twin.measurement.fault.mode == 'offset'
+    for u in (33.0, 47.0, 52.0):
+        assert twin.step(u).y == first.step(u).y
+
+
+def test_journal_resume_holds_the_sample_whose_u_was_lost(tmp_path: Path) -> None:
+    path = tmp_path / 'j'
+    journal = PlantJournal(path)
+    journal.stepped(42.0)
+    journal.published(1)  # sample 1 is out: the dead node may have had u(1)
+    journal.close()
+    plant = build_plant(_tank())
+    resume = PlantJournal(path).resume(plant)
+    assert (resume.first_sample, resume.held_sample, resume.u_held) == (2, 1, 42.0)
+    assert path.read_text().splitlines()[-1] == '{"u":42.0}'  # the hold is journaled
+    # a node killed between a step and its publication: that sample was never seen
+    with path.open('a') as f:
+        f.write('{"u":41.0}\n{"p":')  # a partial last line
+    resume = PlantJournal(path).resume(build_plant(_tank()))
+    assert (resume.first_sample, resume.held_sample, resume.u_held) == (3, None, 41.0)
+
+
+def test_journal_fresh_and_corrupt(tmp_path: Path) -> None:
+    resume = PlantJournal(tmp_path / 'none').resume(build_plant(_tank()))
+    assert (resume.first_sample, resume.replayed, resume.held_sample) == (0, 0, None)
+    path = tmp_path / 'bad'
+    path.write_text('{"u":1.0}\nnot json\n{"u":2.0}\n')
+    with pytest.raises(ValueError, match=r'bad:2: not a journal record'):
+        PlantJournal(path).replay(build_plant(_tank()))
