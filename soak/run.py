@@ -11,7 +11,14 @@ Two parts, each sized by environment variables so that a short version can be ch
    max |u|, the segments whose |y| passed 1e6 (a loop that lost control: finite, but
    diverging), the share of accepted estimates and the speed. The time-varying Process C runs in
    segments of its Table 5.4 schedule (600 samples, :data:`soak.plants.SEGMENT_CAPS`): its last
-   segment is an open-loop unstable process, and the schedule is meant to be run once.
+   segment (from sample 450) is open-loop unstable (pole e^(1/3) = 1.3956) with a step response
+   that starts the wrong way. Under the |u| <= 20 actuator of the soak, the self-tuner's
+   transient after the switch can push the state out of the set any |u| <= 20 input can hold
+   (:func:`soak.plants.escape_sample`, an exact test); from then on |y| grows as 1.3956^t (up to
+   about 1e22 in the remaining 150 samples, finite: float64 would need about 2,100). The run
+   asserts that every diverged segment had escaped first (``diverged_unexplained`` = 0), and
+   runs the same loop with |u| <= 1e4 (``C_time_varying_wide``), where no segment may diverge;
+   no other plant may pass 1e6.
 2. **Real time** (``GPC_SOAK_REALTIME_S``, default 1200 s of wall clock; 0 skips it;
    ``GPC_SOAK_RATE_HZ``, 10): ``gpc-ros run`` of the demo scenario with ``--realtime`` at
    ``GPC_SOAK_RATE_HZ`` samples per second (``lockstep.realtime_scale = Ts * rate``). While it
@@ -22,7 +29,9 @@ Two parts, each sized by environment variables so that a short version can be ch
    the second half of the run (after the start-up allocations), in kB per minute.
 
 Results go to ``GPC_SOAK_OUT`` (default ``soak/results.json``). The exit code is 1 when a
-non-finite value was seen or a real-time sample was missed, else 0.
+non-finite value was seen, a segment diverged that should not have (any plant but the
+time-varying Process C, or that one without escaping first) or a real-time sample was missed,
+else 0.
 """
 
 from __future__ import annotations
@@ -44,7 +53,19 @@ import numpy as np
 import yaml
 from tqdm import tqdm
 
-from soak.plants import PARAMS, PLANTS, SEGMENT_CAPS, soak_params
+from soak.plants import (
+    PARAMS,
+    PLANTS,
+    SEGMENT_CAPS,
+    U_LIMIT,
+    WIDE,
+    WIDE_U_LIMIT,
+    escape_sample,
+    soak_params,
+)
+
+DIVERGED = 1e6
+"""|y| beyond this: a segment whose loop lost control (finite, but growing)."""
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -77,6 +98,11 @@ class SegmentResult:
     estimates: int
     seconds: float
     first_non_finite: str = ''
+    escaped_at: int = -1
+    """Time-varying Process C: the first sample from which no admissible input could keep y
+    bounded (:func:`soak.plants.escape_sample`); -1: never (or another plant)."""
+    growth_rate: float = math.nan
+    """|y| growth per sample over the last 50 samples of a diverged segment."""
 
 
 def run_segment(job: tuple[str, int, int]) -> SegmentResult:
@@ -97,6 +123,13 @@ def run_segment(job: tuple[str, int, int]) -> SegmentResult:
             index = int(np.argmin(np.isfinite(values).reshape(len(values), -1).all(axis=1)))
             first = f'{name} at sample {index}'
             break
+    escaped = -1
+    if plant in ('C_time_varying', WIDE):
+        limit = WIDE_U_LIMIT if plant == WIDE else U_LIMIT
+        escaped = escape_sample(rec.y, rec.u_applied, limit)
+    growth = math.nan
+    if np.nanmax(np.abs(rec.y)) > DIVERGED and rec.y.size > 51:
+        growth = float((abs(rec.y[-1]) / abs(rec.y[-51])) ** (1 / 50))
     y, u = rec.y[np.isfinite(rec.y)], rec.u[np.isfinite(rec.u)]
     return SegmentResult(
         plant=plant,
@@ -109,6 +142,8 @@ def run_segment(job: tuple[str, int, int]) -> SegmentResult:
         estimates=len(rec.accepted),
         seconds=seconds,
         first_non_finite=first,
+        escaped_at=escaped,
+        growth_rate=growth,
     )
 
 
@@ -152,7 +187,14 @@ def in_process_part(total: int, segment: int, workers: int) -> dict[str, Any]:
             'non_finite': sum(r.non_finite for r in rows),
             'max_abs_y': max(r.max_abs_y for r in rows),
             'max_abs_u': max(r.max_abs_u for r in rows),
-            'segments_beyond_1e6': sum(r.max_abs_y > 1e6 for r in rows),
+            'segments_beyond_1e6': sum(r.max_abs_y > DIVERGED for r in rows),
+            # a diverged segment is explained when its state had left the set an admissible
+            # input can hold (the actuator limit against an unstable process), not otherwise
+            'segments_escaped': sum(r.escaped_at >= 0 for r in rows),
+            'diverged_unexplained': sum(r.max_abs_y > DIVERGED and r.escaped_at < 0 for r in rows),
+            'growth_rate_max': max(
+                (r.growth_rate for r in rows if math.isfinite(r.growth_rate)), default=math.nan
+            ),
             'accepted_share': sum(r.accepted for r in rows)
             / max(1, sum(r.estimates for r in rows)),
             'samples_per_s': samples / max(1e-9, sum(r.seconds for r in rows)),
@@ -162,13 +204,14 @@ def in_process_part(total: int, segment: int, workers: int) -> dict[str, Any]:
         }
     print('\nin-process self-tuning GPC soak')
     print(
-        f'{"plant":<15}{"samples":>10}{"non-finite":>12}{"max|y|":>10}{"max|u|":>10}'
-        f'{"accepted":>10}{"samples/s":>11}'
+        f'{"plant":<21}{"samples":>10}{"non-finite":>12}{"max|y|":>10}{"max|u|":>10}'
+        f'{">1e6":>6}{"unexpl.":>8}{"accepted":>10}{"samples/s":>11}'
     )
     for plant, row in table.items():
         print(
-            f'{plant:<15}{row["samples"]:>10}{row["non_finite"]:>12}{row["max_abs_y"]:>10.3g}'
-            f'{row["max_abs_u"]:>10.3g}{row["accepted_share"]:>10.4f}'
+            f'{plant:<21}{row["samples"]:>10}{row["non_finite"]:>12}{row["max_abs_y"]:>10.3g}'
+            f'{row["max_abs_u"]:>10.3g}{row["segments_beyond_1e6"]:>6}'
+            f'{row["diverged_unexplained"]:>8}{row["accepted_share"]:>10.4f}'
             f'{row["samples_per_s"]:>11.0f}'
         )
     total_samples = sum(r['samples'] for r in table.values())
@@ -177,9 +220,24 @@ def in_process_part(total: int, segment: int, workers: int) -> dict[str, Any]:
         f'total: {total_samples} samples, {non_finite} non-finite values, {wall:.0f} s wall, '
         f'{workers} workers'
     )
+    # Only the time-varying Process C under the |u| <= 20 actuator may diverge, and only after
+    # its state left the recoverable set; with the wide actuator no segment may.
+    bounded_ok = all(
+        row['segments_beyond_1e6'] == 0
+        for plant, row in table.items()
+        if plant != 'C_time_varying'
+    )
+    explained_ok = all(row['diverged_unexplained'] == 0 for row in table.values())
+    print(
+        f'diverged segments: {sum(r["segments_beyond_1e6"] for r in table.values())}, '
+        f'unexplained {sum(r["diverged_unexplained"] for r in table.values())}; '
+        f'every other plant bounded: {bounded_ok}'
+    )
     return {
         'samples': total_samples,
         'non_finite': non_finite,
+        'bounded_ok': bounded_ok,
+        'explained_ok': explained_ok,
         'wall_s': wall,
         'workers': workers,
         'segment': segment,
@@ -367,7 +425,7 @@ def main() -> int:
     if total:
         part = in_process_part(total, segment, workers)
         results['in_process'] = part
-        ok = ok and part['non_finite'] == 0
+        ok = ok and part['non_finite'] == 0 and part['bounded_ok'] and part['explained_ok']
     if wall_s:
         part = realtime_part(wall_s, rate, rss_period, out)
         results['realtime'] = part

@@ -13,6 +13,7 @@ import math
 import os
 
 import numpy as np
+import pytest
 
 from gpc_ros.control_law import ActuatorLimits
 from gpc_ros.estimation import EstimatorConfig, RecursiveEstimator
@@ -181,3 +182,21 @@ def test_gain_sign_change_against_the_configured_sign() -> None:
     assert {'detune', 'backup'} & set(kinds) or 'alarm' in kinds, kinds
     k_plant = abs(_gain(tuple(A1), tuple(B1)))
     assert np.max(np.abs(rec.y)) <= k_plant * LIMITS.u_max * 1.05 + 0.1
+
+
+def test_time_varying_process_c_diverges_only_after_escaping() -> None:
+    """The soak's time-varying Process C (Table 5.4): under |u| <= 20 a segment diverges only
+    once its state has left the set an admissible input can hold after the switch to the
+    unstable process (``soak.plants.escape_sample``), and then at the open-loop rate e^(1/3);
+    the same loop with the wide actuator stays bounded (seed 2 escapes, seed 1 does not)."""
+    from soak.plants import WIDE
+    from soak.run import DIVERGED, run_segment
+
+    escaped = run_segment(('C_time_varying', 600, 2))
+    assert escaped.non_finite == 0 and escaped.max_abs_y > DIVERGED
+    assert 450 < escaped.escaped_at < 470, escaped
+    assert escaped.growth_rate == pytest.approx(math.exp(1 / 3), rel=1e-9)
+    held = run_segment(('C_time_varying', 600, 1))
+    assert held.escaped_at == -1 and held.max_abs_y < 1e3
+    wide = run_segment((WIDE, 600, 2))
+    assert wide.escaped_at == -1 and wide.max_abs_y < DIVERGED and wide.non_finite == 0
