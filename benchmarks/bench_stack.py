@@ -8,8 +8,10 @@ Rows (each beside a baseline measured in the same run):
   under self-tuning GPC) as separate processes and in a single process, against the two-process
   echo loop of :mod:`gpc_ros.nodes.echo_demo` (goal >= 1000 samples/s and >= half the echo);
 - real time at 10 Hz (``lockstep.mode realtime``): the delay from ``y(t)`` to ``u(t)`` seen by
-  an observer process (the same two hops as plant -> controller -> plant; p50, p99, max) and
-  the samples the plant missed (inputs held or dropped); goal p99 < 5 ms, none missed. The
+  an observer process (the same two hops as plant -> controller -> plant; p50, p99, max), the
+  samples the plant missed (stepped without u(t), holding the last u) and, apart, the samples
+  whose acknowledgement (supervisor, estimator, scenario) came after the step; goal p99 < 5 ms,
+  none missed. The
   issue asks for 10 minutes: ``--realtime-s`` (or ``GPC_BENCH_REALTIME_S``), default 600;
 - seconds from starting ``gpc-ros run`` to sample 0 on ``/clock`` (goal < 3 s), against the
   start of a bare ``python -c 'import rclpy'``.
@@ -45,6 +47,77 @@ def _realtime_seconds() -> float:
     return float(os.environ.get('GPC_BENCH_REALTIME_S', '600'))
 
 
+PROFILE_ENV = 'GPC_BENCH_PROFILE_DIR'
+"""Set by ``--profile``/``--cpu``: every Python process started below writes its CPU time (and,
+with ``GPC_BENCH_PROFILE=1``, a cProfile) to this directory at exit (a ``sitecustomize`` put
+first on ``PYTHONPATH``; the node files are not touched)."""
+
+_SITECUSTOMIZE = """
+import atexit, os, sys
+_dir = os.environ.get('GPC_BENCH_PROFILE_DIR')
+if _dir:
+    _prof = None
+    if os.environ.get('GPC_BENCH_PROFILE') == '1':
+        import cProfile
+        _prof = cProfile.Profile()
+        _prof.enable()
+
+    def _gpc_bench_dump():
+        name = os.path.basename(sys.argv[0] if sys.argv and sys.argv[0] else 'python')
+        name = name.removesuffix('.py') + '-' + str(os.getpid())
+        if _prof is not None:
+            _prof.disable()
+            _prof.dump_stats(os.path.join(_dir, name + '.prof'))
+        t = os.times()
+        with open(os.path.join(_dir, name + '.cpu'), 'w') as f:
+            f.write(f'{t.user + t.system}\\n')
+
+    atexit.register(_gpc_bench_dump)
+"""
+
+
+def _profile_into(directory: Path, *, cprofile: bool) -> None:
+    """Make every Python process started from now on report into ``directory``."""
+    site = directory / 'site'
+    site.mkdir(parents=True, exist_ok=True)
+    (site / 'sitecustomize.py').write_text(_SITECUSTOMIZE)
+    os.environ['PYTHONPATH'] = os.pathsep.join(
+        p for p in (str(site), os.environ.get('PYTHONPATH', '')) if p
+    )
+    os.environ[PROFILE_ENV] = str(directory)
+    os.environ['GPC_BENCH_PROFILE'] = '1' if cprofile else '0'
+
+
+def _cpu_seconds(directory: Path) -> dict[str, float]:
+    """CPU seconds per process name (``<module>-<pid>.cpu`` files) in ``directory``."""
+    out: dict[str, float] = {}
+    for path in directory.glob('*.cpu'):
+        name = path.stem.rsplit('-', 1)[0]
+        out[name] = out.get(name, 0.0) + float(path.read_text())
+    return out
+
+
+def cpu_per_sample(short: int = 500, long: int = LOCKSTEP_SAMPLES) -> dict[str, float]:
+    """CPU ms per lock-step sample of each node process (separate processes): the difference
+    of two runs of ``short`` and ``long`` samples, so start-up costs cancel out."""
+    from gpc_ros.stack import build_stack, load_params_file
+
+    ts = build_stack(load_params_file(SCENARIO)).sample_time_s
+    base = Path(tempfile.mkdtemp(prefix='gpc_bench_cpu_'))
+    runs: list[tuple[dict[str, float], float]] = []
+    for n in (short, long):
+        directory = base / str(n)
+        directory.mkdir()
+        os.environ[PROFILE_ENV] = str(directory)
+        finished = _stack_run(single_process=False, duration_s=n * ts)
+        runs.append((_cpu_seconds(directory), float(finished['samples_per_s'])))
+    (a, rate_a), (b, rate_b) = runs
+    per = {name: 1e3 * (b[name] - a.get(name, 0.0)) / (long - short) for name in b}
+    per['total'] = sum(per.values())
+    per['samples_per_s_short'], per['samples_per_s_long'] = rate_a, rate_b
+    return per
+
+
 def _echo_rate(samples: int) -> float:
     """Samples/s of the two-process echo loop (the plant's final report)."""
     import rclpy
@@ -52,7 +125,7 @@ def _echo_rate(samples: int) -> float:
 
     from gpc_ros import launcher
 
-    lease = launcher.lease_domain('free')
+    lease = launcher.lease_domain(None)  # ROS_DOMAIN_ID when set, else a free one
     work = Path(tempfile.mkdtemp(prefix='gpc_bench_echo_'))
     env = launcher.ros_environment(lease.domain_id, work / 'roslog')
     for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR'):
@@ -111,7 +184,7 @@ def _stack_run(
         stack, scenario_file=SCENARIO, bag_path=work / 'bag', overrides=overrides,
         realtime=realtime,
     )  # fmt: skip
-    lease = launcher.lease_domain('free')
+    lease = launcher.lease_domain(None)  # ROS_DOMAIN_ID when set, else a free one
     try:
         result = launcher.run_stack(
             plan,
@@ -129,20 +202,24 @@ def _stack_run(
 
 
 class _Latency:
-    """Observer callbacks: receive times of y(t) and u(t) (Float64 streams, FIFO)."""
+    """Observer callbacks: receive times of y(t) and u(t) (Float64 streams, FIFO) and the
+    WARN statuses on ``/diagnostics`` (which samples were missed, which inputs were late)."""
 
     def __init__(self) -> None:
         self.lock = threading.Lock()
         self.y: list[float] = []
         self.u: list[float] = []
+        self.warnings: list[str] = []
 
     def attach(self, node: Any) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
         from std_msgs.msg import Float64
 
-        from gpc_ros.nodes.lockstep import lockstep_qos
+        from gpc_ros.nodes.lockstep import diagnostics_qos, lockstep_qos
 
         node.create_subscription(Float64, 'y', self._stamp(self.y), lockstep_qos())
         node.create_subscription(Float64, 'u', self._stamp(self.u), lockstep_qos())
+        node.create_subscription(DiagnosticArray, '/diagnostics', self._diag, diagnostics_qos())
 
     def _stamp(self, into: list[float]) -> Any:
         def receive(_msg: Any) -> None:
@@ -150,6 +227,12 @@ class _Latency:
                 into.append(time.perf_counter())
 
         return receive
+
+    def _diag(self, msg: Any) -> None:
+        with self.lock:
+            self.warnings.extend(
+                f'{s.name}: {s.message}' for s in msg.status if s.level == b'\x01'
+            )
 
     def delays_ms(self) -> list[float]:
         with self.lock:
@@ -193,25 +276,40 @@ def _first_sample_s(repeats: int = 3) -> tuple[float, float]:
     return statistics.median(ours), statistics.median(bare)
 
 
-def run(realtime_s: float | None = None) -> list[Row]:
-    """The rows of this suite (see the module docstring)."""
+PARTS = ('lockstep', 'realtime', 'first')
+
+
+def run(realtime_s: float | None = None, only: tuple[str, ...] = PARTS) -> list[Row]:
+    """The rows of this suite (see the module docstring); ``only`` picks parts of it."""
     rows: list[Row] = []
-    echo = _echo_rate(LOCKSTEP_SAMPLES)
     from gpc_ros.stack import build_stack, load_params_file
 
     ts = build_stack(load_params_file(SCENARIO)).sample_time_s
-    duration = LOCKSTEP_SAMPLES * ts
-    for single, label in ((False, 'separate processes'), (True, 'single process')):
-        finished = _stack_run(single_process=single, duration_s=duration)
-        rate = float(finished['samples_per_s'])
+    if 'lockstep' in only:
+        echo = _echo_rate(LOCKSTEP_SAMPLES)
+        duration = LOCKSTEP_SAMPLES * ts
+        for single, label in ((False, 'separate processes'), (True, 'single process')):
+            finished = _stack_run(single_process=single, duration_s=duration)
+            rate = float(finished['samples_per_s'])
+            rows.append({
+                'name': f'stack lock-step, {label} ({LOCKSTEP_SAMPLES} samples)',
+                'value': rate, 'unit': 'samples/s', 'baseline': echo,
+                'baseline_name': 'two-process echo loop, same run',
+                'goal': '>= 1000 samples/s and >= 0.5 x echo',
+                'detail': {'timeouts': finished.get('timeouts'), 'echo_samples_per_s': echo},
+            })  # fmt: skip
+    if 'realtime' in only:
+        rows.extend(_realtime_rows(_realtime_seconds() if realtime_s is None else realtime_s, ts))
+    if 'first' in only:
+        first, bare = _first_sample_s()
         rows.append({
-            'name': f'stack lock-step, {label} ({LOCKSTEP_SAMPLES} samples)',
-            'value': rate, 'unit': 'samples/s', 'baseline': echo,
-            'baseline_name': 'two-process echo loop, same run',
-            'goal': '>= 1000 samples/s and >= 0.5 x echo',
-            'detail': {'timeouts': finished.get('timeouts'), 'echo_samples_per_s': echo},
+            'name': 'gpc-ros run to first sample', 'value': first, 'unit': 's',
+            'baseline': bare, 'baseline_name': "python -c 'import rclpy'", 'goal': '< 3 s',
         })  # fmt: skip
-    seconds = _realtime_seconds() if realtime_s is None else realtime_s
+    return rows
+
+
+def _realtime_rows(seconds: float, ts: float) -> list[Row]:
     latency = _Latency()
     finished = _stack_run(
         single_process=False,
@@ -220,7 +318,12 @@ def run(realtime_s: float | None = None) -> list[Row]:
         observe=latency.attach,
     )
     delays = latency.delays_ms()
-    missed = int(finished.get('held_inputs', '0')) + int(finished.get('dropped_inputs', '0'))
+    # A missed sample: the plant stepped without u(t) and held the last u. Late acknowledgements
+    # (u on time, a supervisor's ack after the step: its retune lands a sample late) are a row
+    # of their own.
+    missed = int(finished.get('held_samples', '0'))
+    late_acks = int(finished.get('late_acks', '0'))
+    rows: list[Row] = []
     for q, name in ((0.5, 'p50'), (0.99, 'p99'), (1.0, 'max')):
         rows.append({
             'name': f'real time 10 Hz, y -> u delay {name} ({seconds:.0f} s)',
@@ -228,15 +331,22 @@ def run(realtime_s: float | None = None) -> list[Row]:
             'baseline_name': 'goal p99', 'goal': 'p99 < 5 ms',
             'detail': {'samples': len(delays)},
         })  # fmt: skip
+    with latency.lock:
+        warnings = list(latency.warnings)
     rows.append({
         'name': f'real time 10 Hz, missed samples ({seconds:.0f} s)', 'value': float(missed),
         'unit': 'samples', 'baseline': 0.0, 'baseline_name': 'none', 'goal': '0',
-        'detail': {'samples': finished.get('samples'), 'timeouts': finished.get('timeouts')},
+        'detail': {
+            'samples': finished.get('samples'), 'timeouts': finished.get('timeouts'),
+            'held_inputs': finished.get('held_inputs'),
+            'dropped_inputs': finished.get('dropped_inputs'),
+            'warnings': warnings[:50], 'n_warnings': len(warnings),
+        },
     })  # fmt: skip
-    first, bare = _first_sample_s()
     rows.append({
-        'name': 'gpc-ros run to first sample', 'value': first, 'unit': 's', 'baseline': bare,
-        'baseline_name': "python -c 'import rclpy'", 'goal': '< 3 s',
+        'name': f'real time 10 Hz, late acknowledgements ({seconds:.0f} s)',
+        'value': float(late_acks), 'unit': 'samples', 'baseline': 0.0, 'baseline_name': 'none',
+        'goal': '-',
     })  # fmt: skip
     return rows
 
@@ -244,12 +354,39 @@ def run(realtime_s: float | None = None) -> list[Row]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument('--realtime-s', type=float, default=_realtime_seconds())
+    parser.add_argument(
+        '--only', action='append', choices=PARTS, help='run only this part (repeatable)'
+    )
+    parser.add_argument('--verbose', action='store_true', help='print the details of each row')
+    parser.add_argument(
+        '--profile',
+        type=Path,
+        metavar='DIR',
+        help='write a cProfile and the CPU time of every node process into DIR',
+    )
+    parser.add_argument(
+        '--cpu',
+        action='store_true',
+        help='only measure the CPU ms per lock-step sample of each node process and exit',
+    )
     args = parser.parse_args()
+    if not args.realtime_s > 0:
+        parser.error(f'--realtime-s: must be positive, got {args.realtime_s!r}')
     sys.path.insert(0, str(ROOT))
-    for row in run(args.realtime_s):
+    if args.cpu:
+        _profile_into(Path(tempfile.mkdtemp(prefix='gpc_bench_cpu_')), cprofile=False)
+        for name, value in sorted(cpu_per_sample().items()):
+            print(f'{name:28} {value:10.3f}')
+        return 0
+    if args.profile is not None:
+        args.profile.mkdir(parents=True, exist_ok=True)
+        _profile_into(args.profile.resolve(), cprofile=True)
+    for row in run(args.realtime_s, tuple(args.only or PARTS)):
         print(f'{row["name"]:58} {float(str(row["value"])):10.4g} {row["unit"]}  '
               f'(baseline {float(str(row["baseline"])):.4g}: {row["baseline_name"]}; '
               f'goal {row["goal"]})')  # fmt: skip
+        if args.verbose and row.get('detail'):
+            print(f'    {row["detail"]}')
     return 0
 
 

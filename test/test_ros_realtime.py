@@ -1,13 +1,18 @@
 """Real-time mode over real DDS (separate processes, loopback, own domain).
 
-The plant advances on the wall clock (``lockstep.mode: realtime``, ``lockstep.realtime_scale``),
-the controller on its own timer (``timing.mode: realtime``) with latest-value semantics. The
-scenario is ``pid_comparison`` (Ts = 8 s, PI K_c = 1.2, tau_I = 60 s) scaled to 20 samples/s.
+The plant advances on the wall clock (``lockstep.mode: realtime``, ``lockstep.realtime_scale``);
+the controller (``timing.mode: realtime``) answers each sample as soon as its inputs are in and
+closes it at a wall-clock deadline (half a period after the plant published it) when an input
+is late: held u, or the latest value of a late setpoint (``timing.late_input``), reported
+either way. The scenario is ``pid_comparison`` (Ts = 8 s, PI K_c = 1.2, tau_I = 60 s) scaled to
+20 samples/s.
 
-The only timing assertion is the wall-clock sample rate, with a generous tolerance: rclpy timers
-do not drift (measured), but on a loaded 2-core machine a callback can be late and rcl then
-skips the missed period, so a run can only get slower; -20 %/+5 % covers that and still fails a
-plant that runs lock step (hundreds of samples/s) or paced by anything other than its timer.
+Timing assertions, both loose: the wall-clock sample rate (-20 %/+5 %: rclpy timers do not
+drift, but on a loaded 2-core machine a callback can be late and rcl then skips the missed
+period, so a run can only get slower; this still fails a plant that runs lock step or is paced
+by anything other than its timer), and the median delay from y(t) to u(t) seen by the observer
+below 30 % of the period (15 ms; measured 1-3 ms; a controller that waits for a timer tick
+half a period after the plant, the previous design, has 25 ms).
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ pytest.importorskip('rclpy')
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from ros_helpers import Observer, ProcessGroup, observer, process_group, wait_until
 from stack_ros import MODULES, StackRecording, write_params
-from std_msgs.msg import Float64
+from std_msgs.msg import Float64, UInt64
 
 from gpc_ros.nodes.lockstep import diagnostics_qos, lockstep_qos
 from gpc_ros.stack import (
@@ -55,7 +60,10 @@ CONTROLLER_RT = {'timing.mode': 'realtime', 'timing.period_s': 1.0 / RATE}
 
 
 def start_realtime(
-    group: ProcessGroup, params: dict[str, dict[str, object]], workdir: Path
+    group: ProcessGroup,
+    params: dict[str, dict[str, object]],
+    workdir: Path,
+    controller_extra: dict[str, object] | None = None,
 ) -> tuple[Stack, list[str]]:
     """Like ``stack_ros.start_stack`` with the plant and the controller in real-time mode
     (``timing.*`` is a node parameter, unknown to ``build_stack``). Returns the stack and the
@@ -65,7 +73,7 @@ def start_realtime(
     for node, values in handshake_parameters(stack, observers=2).items():
         full.setdefault(node, {}).update(values)
     full['plant'].update(PLANT_RT)
-    full['controller'].update(CONTROLLER_RT)
+    full['controller'].update({**CONTROLLER_RT, **(controller_extra or {})})
     args = ['--ros-args', '--params-file', str(write_params(full, workdir / 'run_params.yaml'))]
     for name in NODE_NAMES:
         if (name == 'estimator' and stack.estimator is None) or (
@@ -84,7 +92,9 @@ class Timeline:
         self.y_at: list[float] = []
         self.diag: list[tuple[float, DiagnosticStatus]] = []
         self.u: list[tuple[float, float]] = []
+        self.done: list[int] = []
         obs.node.create_subscription(Float64, 'y', self._on_y, lockstep_qos())
+        obs.node.create_subscription(UInt64, 'controller/done', self._on_done, lockstep_qos())
         obs.node.create_subscription(Float64, 'u', self._on_u, lockstep_qos())
         # a second reader of u_applied too: the plant waits for observers=2 readers of each
         obs.node.create_subscription(Float64, 'u_applied', lambda _msg: None, lockstep_qos())
@@ -99,6 +109,10 @@ class Timeline:
     def _on_u(self, msg: Float64) -> None:
         with self.lock:
             self.u.append((time.monotonic(), msg.data))
+
+    def _on_done(self, msg: UInt64) -> None:
+        with self.lock:
+            self.done.append(int(msg.data))
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         now = time.monotonic()
@@ -147,35 +161,53 @@ def test_realtime_loop_runs_on_the_wall_clock(ros_domain_id: int, tmp_path: Path
         start_realtime(group, params, tmp_path)
         wait_until(lambda: rec.finished() is not None, 30.0, 'the plant to finish')
         wait_until(lambda: len(rec.values['u']) >= samples + 1, 5.0, 'the last u')
+        time.sleep(0.3)  # anything the controller would send after the end
         stats = rec.finished()
         assert stats is not None
         finished = _finished_at(tl)
         controller_warnings = [s for at, s in tl.warnings('controller') if at < finished]
         plant_warnings = tl.warnings('plant')
+        with tl.lock:
+            y_at, u_at, done = list(tl.y_at), [at for at, _ in tl.u], list(tl.done)
     # the wall clock: samples / elapsed, seen by the plant and by the observer (y arrivals)
-    elapsed = tl.y_at[-1] - tl.y_at[0]
-    observed_rate = (len(tl.y_at) - 1) / elapsed
+    elapsed = y_at[-1] - y_at[0]
+    observed_rate = (len(y_at) - 1) / elapsed
     print(f'\nrealtime: {samples} samples in {elapsed:.2f} s = {observed_rate:.2f} samples/s')
     assert int(stats['samples']) == samples
     assert 0.8 * RATE < float(stats['samples_per_s']) < 1.05 * RATE
     assert 0.8 * RATE < observed_rate < 1.05 * RATE
+    # exactly one u per sample (each with its ack, in order), none after the end
+    assert done == sorted(set(done)), done
+    assert len(done) == len(u_at) == samples + 1, (len(done), len(u_at))
+    assert done == list(range(samples + 1))
+    # u(t) goes out as soon as the inputs of t are in, not on a timer tick
+    delays = sorted(u - y for u, y in zip(u_at, y_at, strict=False))
+    median = delays[len(delays) // 2]
+    print(f'y -> u delay: median {1e3 * median:.2f} ms, max {1e3 * delays[-1]:.2f} ms')
+    assert median < 0.3 / RATE, delays
     # no held or missed samples beyond a few: on an idle machine there are none (measured:
     # 0 of 100 in each of 3 runs); with another test's stack starting on the same 2 cores a
-    # delivery can exceed the 25 ms margin, and then it must be reported: every held sample
-    # is a plant WARN, every late controller input a controller WARN
+    # delivery can exceed the deadline, and then it must be reported: every held sample is a
+    # plant WARN, every late controller input a controller WARN
     held = int(stats['timeouts'])
-    print(f'held samples {held}, late controller ticks {len(controller_warnings)}')
-    assert held <= 5, stats
+    print(f'held samples {held}, late controller samples {len(controller_warnings)}')
+    assert held <= 5, (stats, [s.message for _, s in plant_warnings])
     assert len([w for _, w in plant_warnings if _values(w)['missing']]) == held
     assert len(controller_warnings) <= 5
     # the loop controlled: y is within 0.3 degC of the setpoint at the end of the step ...
     y = np.array(rec.values['y'][: samples + 1])
     assert np.max(np.abs(y[90:] - 40.0)) < 0.3, y[90:]
-    # ... and, when every u arrived within its sample, the run equals the lock-step loop
-    if held == 0 and stats['dropped_inputs'] == '0' and not controller_warnings:
-        ref = run_in_process(build_stack(params))
-        np.testing.assert_allclose(y[:samples], ref.y, rtol=0, atol=1e-9)
-        np.testing.assert_allclose(rec.values['u'][:samples], ref.u, rtol=0, atol=1e-9)
+    # ... and u(t) was computed from y(t) of the same sample: up to the first reported late
+    # input (on an idle machine: the whole run) the run equals the lock-step loop
+    late = [int(_values(w)['sample']) for w in controller_warnings]
+    late += [int(_values(w)['sample']) for _, w in plant_warnings]
+    first_late = min([samples, *late])
+    print(f'equal to the lock-step loop over samples 0..{first_late - 1}')
+    ref = run_in_process(build_stack(params))
+    n_y = min(first_late + 1, samples)  # y(t) depends on u up to t - 1 only
+    np.testing.assert_allclose(y[:n_y], ref.y[:n_y], rtol=0, atol=1e-9)
+    u = np.array(rec.values['u'][:first_late])
+    np.testing.assert_allclose(u, ref.u[:first_late], rtol=0, atol=1e-9)
 
 
 def test_realtime_controller_killed_and_restarted(ros_domain_id: int, tmp_path: Path) -> None:
@@ -226,15 +258,18 @@ def test_realtime_controller_killed_and_restarted(ros_domain_id: int, tmp_path: 
     assert np.max(np.abs(y[samples - 10 : samples + 1] - 40.0)) < 0.5, y[-10:]
 
 
-def test_realtime_stale_input_is_reported(ros_domain_id: int, tmp_path: Path) -> None:
-    """The scenario (setpoint) is paused with SIGSTOP: the controller reports ``setpoint`` late
-    on /diagnostics at every tick and holds u instead of computing it from a stale setpoint."""
+@pytest.mark.parametrize('policy', ['latest', 'hold'])
+def test_realtime_stale_input_is_reported(ros_domain_id: int, tmp_path: Path, policy: str) -> None:
+    """The scenario (setpoint) is paused with SIGSTOP: at every sample's deadline the controller
+    reports ``setpoint`` late on /diagnostics and, with ``timing.late_input: latest``, computes u
+    from the fresh y and the last setpoint it has (the loop stays closed), with ``hold`` holds u;
+    never silently. The reported u is the one the plant applied."""
     samples, pause_at = 110, 30
     params = _params(samples)
     with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
         rec = StackRecording(obs, model=False)
         tl = Timeline(obs)
-        start_realtime(group, params, tmp_path)
+        start_realtime(group, params, tmp_path, {'timing.late_input': policy})
         scenario = next(p for p in group.processes if p.name == 'scenario')
         wait_until(lambda: len(rec.values['y']) >= pause_at, 30.0, 'the first samples')
         os.kill(scenario.pid, signal.SIGSTOP)
@@ -248,21 +283,35 @@ def test_realtime_stale_input_is_reported(ros_domain_id: int, tmp_path: Path) ->
         assert stats is not None
         finished = _finished_at(tl)
         reports = [_values(s) for at, s in tl.warnings('controller') if at < finished]
+        plant_held = {
+            int(v['sample'])
+            for v in (_values(s) for _, s in tl.warnings('plant'))
+            if 'u' in v['missing'].split(',')
+        }
     assert int(stats['samples']) == samples
-    ticks = [int(v['tick']) for v in reports]
-    run = max(_runs(ticks), key=len)
-    print(f'\nsetpoint paused: controller reported {len(run)} consecutive late ticks')
-    assert len(run) >= 5  # under load a tick may still see one setpoint of the backlog
+    late = [int(v['sample']) for v in reports]
+    run = max(_runs(late), key=len)
+    print(f'\nsetpoint paused: controller reported {len(run)} consecutive late samples')
+    assert len(run) >= 5  # under load a sample may still see one setpoint of the backlog
     assert len([v for v in reports if 'setpoint' in v['late'].split(',')]) >= 10
-    during = [v for v in reports if int(v['tick']) in run]
-    assert all('setpoint' in v['late'].split(',') for v in during)
-    held = {float(v['held_u']) for v in during}
-    assert len(held) == 1  # u held, not recomputed on the stale setpoint
-    # the plant applied exactly that u over the pause (a run of >= 10 identical samples)
-    u_applied = np.array(rec.values['u_applied'])
-    (held_u,) = held
-    same = [i for i in range(1, len(u_applied)) if u_applied[i] == held_u]
-    assert max(len(r) for r in _runs(same)) >= len(run) - 2
+    during = [v for v in reports if int(v['sample']) in run]
+    assert all(v['late'] == 'setpoint' for v in during), during
+    assert all(v['action'] == ('latest' if policy == 'latest' else 'held') for v in during)
+    # the plant applied the u the controller reported for each of these samples (except where
+    # the plant reported that u came too late for its step: under load, past the deadline)
+    u_applied = np.array(rec.values['u_applied'])  # u_applied[t + 1] = u(t)
+    on_time = [v for v in during if int(v['sample']) not in plant_held]
+    assert len(on_time) >= len(during) - 2, (during, plant_held)
+    reported = np.array([float(v['u']) for v in on_time])
+    applied = np.array([u_applied[int(v['sample']) + 1] for v in on_time])
+    np.testing.assert_array_equal(applied, reported)
+    reported = np.array([float(v['u']) for v in during])
+    if policy == 'hold':
+        assert len(set(reported)) == 1  # u held, not recomputed on the stale setpoint
+    else:
+        # u recomputed at every sample from the fresh y (the PI moves on the error; a held u
+        # would repeat one value)
+        assert len(set(reported)) == len(reported), reported
     # after SIGCONT the loop runs on: the last 10 samples on the setpoint (40 degC)
     y = np.array(rec.values['y'])
     assert np.max(np.abs(y[samples - 10 : samples + 1] - 40.0)) < 0.5, y[-10:]

@@ -6,26 +6,47 @@ Parameters: ``controller_type`` (``gpc``, ``pp``, ``pid``), ``adaptive``, ``mode
 ``model_B``, ``model_from_plant``, ``startup.*`` (all read-only,
 :class:`gpc_ros.stack.ControllerSettings`), the controller config fields (``GPCConfig``,
 ``PPConfig`` or ``PIDConfig``: polynomials as text, ``limits.u_min`` ...; dynamic except
-``sample_time_s``), and ``timing.mode`` (``lockstep`` or ``realtime``), ``timing.period_s``.
+``sample_time_s``), and ``timing.*`` (:class:`ControllerTiming`: ``mode``, ``period_s``,
+``deadline_s``, ``late_input``, ``previous_acks``).
 
 Lock step: per sample ``t`` it takes ``y`` (y(t)), ``u_applied`` (u_applied(t-1)),
 ``setpoint`` (w(t)) and, when adaptive, ``model`` (model(t)) or, with ``model_from_plant``,
-``plant/true_model``; it publishes ``u`` (u(t)), ``controller/diagnostics``
-(:data:`gpc_ros.stack.DIAGNOSTICS_LABELS`) and the ack ``controller/done`` (data = t; it stamps
-``u`` for the plant). The first sample it receives resets the law at ``(u_applied, y)``, so a
-restarted controller continues bumplessly from what the actuator holds.
+``plant/true_model`` (and, with ``timing.previous_acks``, for example ``supervisor/done``, that
+ack of sample t-1: a supervisor's retune after u(t-1) then applies from u(t) without the plant
+waiting for the supervisor); it publishes ``u`` (u(t)) and the ack ``controller/done`` (data =
+t; it stamps ``u`` for the plant), then ``controller/diagnostics``
+(:data:`gpc_ros.stack.DIAGNOSTICS_LABELS`). The first sample it receives resets the law at
+``(u_applied, y)``, so a restarted controller continues bumplessly from what the actuator holds.
 
-Real time: a wall-clock timer of ``timing.period_s``, ticking half a period after the plant
-publishes (phase from the first ``y``); from the first complete set of inputs on, each tick uses
-the newest value of every input; if an input has no new message since the last tick the output
-is held (not computed from stale data: the held u is republished with its ack) and the late
-input is reported on ``/diagnostics`` (WARN, keys ``tick``, ``late``, ``held_u``; a throttled
-log).
+Real time (``timing.mode: realtime``): the controller acts as soon as a sample's inputs are
+in. Sample ``t`` is complete when ``y(t)``, ``u_applied(t-1)``, ``setpoint(t)`` and (adaptive)
+``model(t)`` have arrived, each matched to ``t`` as in lock step; ``u(t)`` then goes out at once
+(with its ack ``controller/done`` = t), so it is computed from the ``y(t)`` of the same sample.
+Its own wall-clock timer is the deadline: a sample still incomplete ``timing.deadline_s``
+(default half of ``timing.period_s``) after the plant published its ``y`` (the message's source
+timestamp) is closed; its late messages are dropped when they come, so there is exactly one
+``u`` per sample, and:
+
+* a late ``u_applied`` (the plant's own sample): ``u`` is held, not computed from stale data:
+  the held ``u`` is republished with its ack;
+* a late ``setpoint`` or ``model`` with ``timing.late_input: latest`` (the default): ``u(t)`` is
+  computed from the fresh ``y(t)`` and the latest value of the late input (the setpoint or model
+  of an earlier sample); with ``timing.late_input: hold`` (or no value yet) ``u`` is held.
+
+Either way the late inputs are reported on ``/diagnostics`` (WARN ``controller: realtime``, keys
+``sample``, ``late``, ``action`` (``held`` or ``latest``), ``u``; a throttled log): the
+controller never acts on stale data silently. A late ``y`` is the plant's own lateness: there is
+nothing to answer until it comes (then at once, or closed at once if its deadline has passed);
+the plant holds u if that is too late for it and reports it; no ``y`` for two periods is
+reported once (``action`` ``waiting``: the plant is late or stopped). The deadline check runs
+every tenth of a period and is anchored on each ``y``, so a lost tick or a plant that skips a
+period under load does not shift it.
 """
 
 from __future__ import annotations
 
 import copy
+import math
 import sys
 import time
 from collections.abc import Sequence
@@ -51,8 +72,7 @@ from gpc_ros.nodes.lockstep import (
     create_sample_publisher,
     diagnostics_qos,
     float_array,
-    lockstep_qos,
-    subscribe_with_info,
+    validate_topics,
 )
 from gpc_ros.nodes.params import ConfigParameters
 from gpc_ros.poly import Poly
@@ -65,6 +85,10 @@ from gpc_ros.stack import (
     node_metadata,
 )
 
+LATE_INPUT_POLICIES = ('latest', 'hold')
+PLANT_INPUTS = ('y', 'u_applied')
+"""Inputs of the plant's own sample: without them ``u`` is held whatever ``late_input`` says."""
+
 
 @dataclass(frozen=True, slots=True)
 class ControllerTiming:
@@ -72,19 +96,62 @@ class ControllerTiming:
 
     mode: str = field(
         default='lockstep',
-        metadata={'doc': 'lockstep: one u per sample; realtime: own timer', 'read_only': True},
+        metadata={
+            'doc': 'lockstep: one u per sample; realtime: u as soon as a sample is complete, '
+            'with a wall-clock deadline',
+            'read_only': True,
+        },
     )
     period_s: float = field(
-        default=1.0, metadata={'doc': 'realtime: timer period, s', 'read_only': True}
+        default=1.0,
+        metadata={'doc': 'realtime: sample period on the wall clock, s', 'read_only': True},
+    )
+    deadline_s: float = field(
+        default=0.0,
+        metadata={
+            'doc': 'realtime: a sample incomplete this long after the plant published it is '
+            'closed (0: half the period)',
+            'read_only': True,
+        },
+    )
+    late_input: str = field(
+        default='latest',
+        metadata={
+            'doc': 'realtime, a setpoint or model late at the deadline: latest (use its latest '
+            'value, reported) or hold (hold u, reported)'
+        },
+    )
+    previous_acks: tuple[str, ...] = field(
+        default=(),
+        metadata={
+            'doc': "lock step: UInt64 acks of sample t-1 that u(t) waits for ('supervisor/done': "
+            'its retune of t-1 applies from u(t), so the plant need not wait for it)',
+            'read_only': True,
+        },
     )
 
     def __post_init__(self) -> None:
         if self.mode not in ('lockstep', 'realtime'):
             msg = f"mode: must be 'lockstep' or 'realtime', got {self.mode!r}"
             raise ValueError(msg)
-        if not self.period_s > 0.0:
-            msg = f'period_s: must be positive, got {self.period_s!r}'
+        if not (self.period_s > 0.0 and math.isfinite(self.period_s)):
+            msg = f'period_s: must be positive and finite, got {self.period_s!r}'
             raise ValueError(msg)
+        if not (0.0 <= self.deadline_s < self.period_s):
+            period = self.period_s
+            msg = f'deadline_s: must be in [0, period_s = {period!r}), got {self.deadline_s!r}'
+            raise ValueError(msg)
+        validate_topics('previous_acks', self.previous_acks)
+        if self.late_input not in LATE_INPUT_POLICIES:
+            msg = (
+                f'late_input: must be one of {", ".join(LATE_INPUT_POLICIES)}, '
+                f'got {self.late_input!r}'
+            )
+            raise ValueError(msg)
+
+    def deadline(self) -> float:
+        """The deadline after the plant publishes a sample, s."""
+        return self.deadline_s or self.period_s / 2.0
 
 
 class ControllerNode(Node):
@@ -101,7 +168,8 @@ class ControllerNode(Node):
             on_change=self._retune,
             validate=self._trial_retune,
         )
-        self.timing = ConfigParameters(self, ControllerTiming(), prefix='timing.').config
+        self.timing_params = ConfigParameters(self, ControllerTiming(), prefix='timing.')
+        self.timing = self.timing_params.config
         self.controller = cls(self.params.config)
         self.fixed_model = self.settings.fixed_model()
         self.model: tuple[Poly, Poly] | None = self.fixed_model
@@ -119,40 +187,123 @@ class ControllerNode(Node):
             self.model_topic = 'plant/true_model'
         if self.model_topic:
             inputs[self.model_topic] = Float64MultiArray
-        realtime = self.timing.mode == 'realtime'
+        self.realtime = self.timing.mode == 'realtime'
         # model and setpoint carry their sample index through the publisher's ack (a restarted
         # estimator or scenario, or a relay in between, stays aligned); y and u_applied come
         # from the plant, which never restarts.
         stamps = {'setpoint': 'scenario/done'}
         if self.model_topic == 'model':
             stamps['model'] = 'estimator/done'
-        self.inputs = IndexedCollector(
-            self, inputs, None if realtime else self._on_sample, stamps=stamps
-        )
-        self.tick = 0
-        self._seen: dict[str, int] = {}
-        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._timer: Any = None
+        on_sample = self._on_complete if self.realtime else self._on_sample
+        # Real time does not wait for another node's previous sample: u(t) goes out at once.
+        previous = () if self.realtime else self.timing.previous_acks
+        inputs.update(dict.fromkeys(previous, UInt64))
+        self.inputs = IndexedCollector(self, inputs, on_sample, stamps=stamps, previous=previous)
+        self.next_sample = -1
+        """Real time: the lowest sample not answered yet (-1 before the first y)."""
+        self.late_samples = 0
+        """Real time: samples closed at their deadline with a late input."""
         self._last_warn = 0.0
-        if realtime:
-            subscribe_with_info(self, Float64, 'y', self._set_phase, lockstep_qos(1))
+        self._silent_since: int | None = None
+        """Real time: the first sample of a run without y (reported once)."""
+        if self.realtime:
+            # The deadline check: a tenth of a period resolution (a late sample is a fault).
+            self._timer = self.create_timer(
+                self.timing.period_s / 10.0,
+                self._on_deadline,
+                clock=Clock(clock_type=ClockType.STEADY_TIME),
+            )
 
-    def _set_phase(self, msg: Float64, info: Any) -> None:
-        """Real time: the first ``y`` sets the phase of the timer: it ticks half a period after
-        the plant publishes (from the message's source timestamp, so a slow first delivery does
-        not shift it), and plant and controller never tick at the same moment (a tick would then
-        see zero or two new samples by chance)."""
-        if self._timer is not None:
+    # -- real time: the deadlines --------------------------------------------------------
+    def _on_deadline(self) -> None:
+        """Close the samples whose deadline has passed: the deadline of sample ``n`` is the
+        source timestamp of ``y(n)`` plus ``deadline_s``. A sample is never closed before its
+        ``y`` came (a late ``y`` is answered when it comes; the plant holds u if that is too
+        late for it), except that the arrival of a newer ``y`` closes every older sample.
+        No ``y`` for two periods after the newest is reported once (the plant is late or
+        stopped)."""
+        newest = self.inputs.newest.get('y', -1)
+        if newest < 0:
+            return  # no y yet: nothing is due
+        if self.next_sample < 0:
+            self.next_sample = newest
+        age_ns = time.time_ns() - self.inputs.newest_stamp_ns['y']
+        last = newest if age_ns >= round(self.timing.deadline() * 1e9) else newest - 1
+        while self.next_sample <= last:
+            self._close(self.next_sample)
+        silent = age_ns >= 2 * round(self.timing.period_s * 1e9)
+        if silent and self._silent_since is None and self.next_sample > newest:
+            self._silent_since = newest + 1
+            msg = f'no y after sample {newest} for two periods: the plant is late or stopped'
+            self._report(newest + 1, PLANT_INPUTS, 'waiting', None, msg)
+
+    def _close(self, t: int) -> None:
+        """Sample ``t`` is at its deadline and incomplete: hold u or use the latest value of a
+        late setpoint or model; report it either way."""
+        values, late = self.inputs.take(t)
+        self.next_sample = t + 1
+        self.late_samples += 1
+        if 'y' not in values:  # an older sample whose y never came: nothing to answer
+            self._report(t, late, 'missed', None, f'sample {t}: no y; skipped')
             return
-        period_ns = round(self.timing.period_s * 1e9)
-        age_ns = time.time_ns() - int(info['source_timestamp'])
-        wait_ns = max((period_ns // 2 - age_ns) % period_ns, 1_000_000)
-        self._timer = self.create_timer(wait_ns * 1e-9, self._start_ticks, clock=self._steady)
+        self._y_back(t)
+        action = 'held'
+        slow = [topic for topic in late if topic not in PLANT_INPUTS]
+        if (
+            len(slow) == len(late)
+            and self.timing_params.config.late_input == 'latest'
+            and all(topic in self.inputs.latest for topic in slow)
+        ):
+            for topic in slow:
+                values[topic] = self.inputs.latest[topic]
+            action = 'latest'
+        if action == 'latest':
+            u = self._compute(t, values)
+            what = 'u computed with the latest value'
+        else:
+            u = self.controller.runtime.u if self.started else values.get('u_applied')
+            if u is not None and hasattr(self, 'done_pub'):
+                # u and its stamp together: the plant pairs the k-th u with the k-th ack
+                self.u_pub.publish(Float64(data=u))
+                self.done_pub.publish(UInt64(data=t))
+            what = f'holding u = {u}'
+        self._report(
+            t, late, action, u, f'sample {t}: no {", ".join(late)} by the deadline; {what}'
+        )
 
-    def _start_ticks(self) -> None:
-        self.destroy_timer(self._timer)
-        self._timer = self.create_timer(self.timing.period_s, self._on_tick, clock=self._steady)
-        self._on_tick()
+    def _report(self, t: int, late: Sequence[str], action: str, u: float | None, msg: str) -> None:
+        now = time.monotonic()
+        if now - self._last_warn > 1.0:  # a throttled log; the diagnostics carry every sample
+            self._last_warn = now
+            self.get_logger().warning(msg)
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.WARN,
+            name=f'{self.get_fully_qualified_name()}: realtime',
+            message=msg,
+            values=[
+                KeyValue(key='sample', value=str(t)),
+                KeyValue(key='late', value=','.join(late)),
+                KeyValue(key='action', value=action),
+                KeyValue(key='u', value=repr(u)),
+            ],
+        )
+        self.alarm_pub.publish(DiagnosticArray(status=[status]))
+
+    def _on_complete(self, t: int, values: dict[str, Any]) -> None:
+        """Real time: every input of sample ``t`` is in: answer it now."""
+        if self.next_sample < 0:
+            self.next_sample = t
+        while self.next_sample < t:  # older samples left incomplete (a lost tick): close them
+            self._close(self.next_sample)
+        self.next_sample = t + 1
+        self._y_back(t)
+        self._compute(t, values)
+
+    def _y_back(self, t: int) -> None:
+        if self._silent_since is not None:
+            gap = t - self._silent_since
+            self._silent_since = None
+            self.get_logger().info(f'sample {t}: y is back after {gap} samples without')
 
     def _ready(self) -> None:
         self.done_pub = create_sample_publisher(self, UInt64, 'controller/done')
@@ -174,9 +325,15 @@ class ControllerNode(Node):
             msg = f'the controller cannot use this tuning: {exc}'
             raise ValueError(msg) from None
 
+    # -- one sample ----------------------------------------------------------------------
     def _on_sample(self, t: int, values: dict[str, Any]) -> None:
+        self._compute(t, values)
+
+    def _compute(self, t: int, values: dict[str, Any]) -> float | None:
+        """u(t) from the inputs of sample ``t``: publish ``u`` and its ack first (the plant
+        and the supervisor wait for them), then the diagnostics."""
         if not hasattr(self, 'done_pub'):  # not matched yet (a restart): skip the sample
-            return
+            return None
         y, u_applied, w = values['y'], values['u_applied'], values['setpoint']
         if not self.started:
             self.started = True
@@ -195,49 +352,13 @@ class ControllerNode(Node):
             self.controller.set_mode('manual', manual)
         elif t == startup.n_samples and t > 0:
             self.controller.set_mode('auto')
-        u = self.controller.step(w, y, u_applied=u_applied)
+        u: float = self.controller.step(w, y, u_applied=u_applied)
         self.u_pub.publish(Float64(data=u))
+        self.done_pub.publish(UInt64(data=t))
         diag = controller_diagnostics(self.controller, self.model, manual=manual is not None)
         parts = [(k, [v]) for k, v in zip(DIAGNOSTICS_LABELS, diag, strict=True)]
         self.diag_pub.publish(float_array(parts))
-        self.done_pub.publish(UInt64(data=t))
-
-    def _on_tick(self) -> None:
-        arrivals = dict(self.inputs.arrivals)
-        late = [
-            topic
-            for topic in self.inputs.topics
-            if arrivals.get(topic, 0) <= self._seen.get(topic, 0)
-        ]
-        self._seen = arrivals
-        self.inputs.take(self.inputs.next_sample + 10**9)  # latest-value semantics: no queue
-        t, self.tick = self.tick, self.tick + 1
-        if late and not self.started:  # waiting for the first complete inputs: nothing to hold
-            return
-        if late:
-            u = self.controller.runtime.u
-            msg = f'tick {t}: no new {", ".join(late)}; holding u = {u}'
-            now = time.monotonic()
-            if now - self._last_warn > 1.0:  # a throttled log; the diagnostics carry every tick
-                self._last_warn = now
-                self.get_logger().warning(msg)
-            status = DiagnosticStatus(
-                level=DiagnosticStatus.WARN,
-                name=f'{self.get_fully_qualified_name()}: realtime',
-                message=msg,
-                values=[
-                    KeyValue(key='tick', value=str(t)),
-                    KeyValue(key='late', value=','.join(late)),
-                    KeyValue(key='held_u', value=repr(u)),
-                ],
-            )
-            self.alarm_pub.publish(DiagnosticArray(status=[status]))
-            if self.started and hasattr(self, 'done_pub'):
-                # u and its stamp together: the plant pairs the k-th u with the k-th ack
-                self.u_pub.publish(Float64(data=u))
-                self.done_pub.publish(UInt64(data=t))
-            return
-        self._on_sample(t, dict(self.inputs.latest))
+        return u
 
 
 def main(args: Sequence[str] | None = None) -> int:

@@ -6,8 +6,9 @@ Parameters: the :class:`gpc_ros.estimation.EstimatorConfig` fields (``na``, ``nb
 ``method``, ``nc`` read-only; ``C_e`` is polynomial text such as ``'(1-0.8q^-1)^2'``).
 
 Per sample ``t`` it takes ``u_applied`` (u_applied(t-1)), ``y`` (y(t)) and ``setpoint`` (w(t))
-and publishes ``model`` (layout :data:`gpc_ros.stack.MODEL_LABELS`), ``prediction_error``,
-``estimator/health`` (:data:`gpc_ros.stack.HEALTH_LABELS`) and the ack ``estimator/done``.
+and publishes ``model`` (layout :data:`gpc_ros.stack.MODEL_LABELS`) and the ack
+``estimator/done`` (what the controller waits for), then ``prediction_error`` and
+``estimator/health`` (:data:`gpc_ros.stack.HEALTH_LABELS`).
 """
 
 from __future__ import annotations
@@ -65,10 +66,10 @@ class EstimatorNode(Node):
             return
         est = self.estimator.update(values['u_applied'], values['y'], setpoint=values['setpoint'])
         self.model_pub.publish(float_array(model_parts(est, self.estimator.config)))
+        self.done_pub.publish(UInt64(data=t))  # the controller waits for model(t) and this
         self.error_pub.publish(Float64(data=float(est.prediction_error)))
         health = zip(HEALTH_LABELS, health_values(est), strict=True)
         self.health_pub.publish(float_array([(k, [v]) for k, v in health]))
-        self.done_pub.publish(UInt64(data=t))
         if not est.accepted:
             self.get_logger().debug(f'sample {t}: estimate rejected: {est.reason}')
 

@@ -19,8 +19,10 @@ If step 3 does not complete within ``timeout_s``, the plant holds the last value
 missing input, publishes a WARN on ``/diagnostics`` and logs a warning, and goes on; the late
 messages of that sample are discarded when they arrive (the FIFO stays aligned). In real-time
 mode a wall-clock timer (period ``sample_time_s / realtime_scale``) replaces step 3: at each tick
-the newest message of each topic is used (latest-value semantics); missing inputs are held, extra
-(late) ones dropped, both reported.
+the plant steps sample ``t`` with the inputs of ``t`` that have arrived (matched to ``t`` as in
+lock step, so a miss is a real miss, not a message counted in the wrong period); a missing input
+is held, and its message is dropped as late when it comes; both are reported (``held_inputs``,
+``dropped_inputs`` in the final statistics).
 
 Responder side (controller, estimator, supervisor): a :class:`SampleCollector` over its input
 topics calls back once per complete sample; the node answers with exactly one message per
@@ -111,7 +113,10 @@ class IndexedCollector:
       publication sequence number; a publisher that restarts begins again at 1);
     * any other topic: the publisher publishes once per sample from sample 0 and never
       restarts (the plant, the scenario, the estimator), so the index is the publication
-      sequence number - 1.
+      sequence number - 1;
+    * a **previous** ack topic (in ``inputs`` and ``previous``): its message for sample t - 1
+      counts for sample t (the controller waits for the supervisor's ack of t - 1, whose
+      retune applies from u(t)); the first sample taken does not wait for it.
 
     ``on_sample(t, values)`` fires for the lowest sample with every topic present; samples
     below it that are incomplete are dropped (counted in ``discarded``), as are messages for
@@ -126,17 +131,25 @@ class IndexedCollector:
         *,
         stamps: Mapping[str, str] | None = None,
         acks: Sequence[str] = (),
+        previous: Sequence[str] = (),
         depth: int = LOCKSTEP_DEPTH,
     ) -> None:
         self.topics = tuple(inputs)
         self.stamps = dict(stamps or {})
-        self.acks = frozenset(acks) | frozenset(self.stamps.values())
+        self.previous = frozenset(previous)
+        self.acks = frozenset(acks) | frozenset(self.stamps.values()) | self.previous
+        self._taken_any = False
         self.on_sample = on_sample
         self.next_sample = 0
         """Samples below this have been taken (or dropped)."""
         self.discarded = 0
         self.latest: dict[str, Any] = {}
         self.arrivals: dict[str, int] = dict.fromkeys(self.topics, 0)
+        self.newest: dict[str, int] = {}
+        """The highest sample index seen per topic."""
+        self.newest_stamp_ns: dict[str, int] = {}
+        """The DDS source timestamp (ns since the epoch) of that message, per topic."""
+        self._stamp_ns = 0
         self._pending: dict[int, dict[str, Any]] = {}
         self._by_seq: dict[str, dict[int, Any]] = {t: {} for t in self.stamps}
         self._ack_seq: dict[str, dict[int, int]] = {a: {} for a in set(self.stamps.values())}
@@ -176,10 +189,11 @@ class IndexedCollector:
     def _receiver(self, topic: str) -> Callable[[Any, Any], None]:
         def receive(msg: Any, info: Any) -> None:
             seq = int(info['publication_sequence_number'])
+            self._stamp_ns = info['source_timestamp']
             self._restart_check(topic, seq)
             value = msg if hasattr(msg, 'layout') else msg.data
             if topic in self.acks:
-                index = int(value)
+                index = int(value) + (topic in self.previous)
                 for stamped, ack in self.stamps.items():
                     if ack == topic:
                         if seq in self._by_seq[stamped]:
@@ -203,13 +217,24 @@ class IndexedCollector:
     def _put(self, index: int, topic: str, value: Any) -> None:
         self.arrivals[topic] = self.arrivals.get(topic, 0) + 1
         self.latest[topic] = value
+        if index > self.newest.get(topic, -1):
+            self.newest[topic] = index
+            self.newest_stamp_ns[topic] = self._stamp_ns
         if index < self.next_sample:
             self.discarded += 1
             return
         self._pending.setdefault(index, {})[topic] = value
 
     def complete(self, index: int) -> bool:
-        return len(self._pending.get(index, ())) == len(self.topics)
+        have = self._pending.get(index, ())
+        if len(have) == len(self.topics):
+            return True
+        # The first sample taken has no previous sample to wait for.
+        return (
+            bool(self.previous)
+            and not self._taken_any
+            and all(t in have for t in self.topics if t not in self.previous)
+        )
 
     def drain(self) -> None:
         """Fire ``on_sample`` for every complete sample, lowest first."""
@@ -222,6 +247,7 @@ class IndexedCollector:
                 self.discarded += len(self._pending.pop(old))
             values = self._pending.pop(index)
             self.next_sample = index + 1
+            self._taken_any = True
             self.on_sample(index, values)
 
     def take(self, index: int) -> tuple[dict[str, Any], list[str]]:
@@ -231,6 +257,7 @@ class IndexedCollector:
             self.discarded += len(self._pending.pop(old))
         values = self._pending.pop(index, {})
         self.next_sample = max(self.next_sample, index + 1)
+        self._taken_any = True
         return values, [t for t in self.topics if t not in values]
 
 
@@ -328,7 +355,8 @@ class SampleCollector:
         return values, counts
 
 
-def _validate_topics(name: str, topics: Sequence[str]) -> None:
+def validate_topics(name: str, topics: Sequence[str]) -> None:
+    """A ValueError naming ``name`` unless every topic name is non-empty without spaces."""
     for topic in topics:
         if not topic or ' ' in topic:
             msg = f'{name}: topic names must be non-empty without spaces, got {topic!r}'
@@ -431,8 +459,8 @@ class LockstepConfig:
         if not self.input_topics:
             msg = 'input_topics: the plant needs at least one input topic, got ()'
             raise ValueError(msg)
-        _validate_topics('input_topics', self.input_topics)
-        _validate_topics('ack_topics', self.ack_topics)
+        validate_topics('input_topics', self.input_topics)
+        validate_topics('ack_topics', self.ack_topics)
         for entry in self.input_stamps:
             topic, _, ack = entry.partition(':')
             if topic not in self.input_topics or not ack:
@@ -472,8 +500,16 @@ class LockstepStats:
 
     samples: int = 0
     timeouts: int = 0
+    """Samples stepped with an input or acknowledgement missing."""
     held_inputs: int = 0
+    """Inputs and acknowledgements missing at their step (each counted)."""
     dropped_inputs: int = 0
+    """Messages that came after their sample was stepped (dropped as late)."""
+    held_samples: int = 0
+    """Samples stepped with an input (``input_topics``: u) held: the real misses."""
+    late_acks: int = 0
+    """Samples stepped with u on time but an acknowledgement missing (its node's effect, a
+    supervisor's retune, lands a sample late)."""
     ack_mismatches: int = 0
     started_at: float = 0.0
     finished_at: float = 0.0
@@ -543,7 +579,7 @@ class LockstepPlantDriver:
         if config.credit_topic:
             node.create_subscription(UInt64, config.credit_topic, self._on_credit, qos)
         self._peers_since: float | None = None
-        self._last_counts: dict[str, int] = {}
+        self._discarded_seen = 0
         self.publishers: dict[str, Any] = {'/clock': self._clock_pub}
         """The plant's per-sample writers by topic (the node adds its own) for the handshake."""
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -654,6 +690,10 @@ class LockstepPlantDriver:
         self.held.update(inputs)
         if missing:
             self.stats.held_inputs += len(missing)
+            if any(topic in self.config.input_topics for topic in missing):
+                self.stats.held_samples += 1
+            else:
+                self.stats.late_acks += 1
         self.apply_inputs(t, dict(self.held))
         self.stats.samples = t + 1
         self._next(t + 1)
@@ -725,24 +765,22 @@ class LockstepPlantDriver:
         self.collector.drain()
 
     def _on_tick(self) -> None:
+        """Real time: step sample ``t`` with its inputs as far as they have arrived (matched to
+        ``t`` as in lock step); a missing one is held, and its message, when it comes, is
+        dropped as late. Both are reported."""
         if not self._running() or self._waiting_credit is not None:
             return  # blocked on the recorder's credit: the sample is stepped already
-        counts = {
-            topic: self.collector.arrivals.get(topic, 0) - self._last_counts.get(topic, 0)
-            for topic in self.collector.topics
-        }
-        self._last_counts = dict(self.collector.arrivals)
-        values = {t: self.collector.latest[t] for t, n in counts.items() if n > 0}
-        self.collector.take(self.sample)
-        missing = [topic for topic, n in counts.items() if n == 0]
-        extra = sum(n - 1 for n in counts.values() if n > 1)
-        self.stats.dropped_inputs += extra
-        if missing or extra:
+        t = self.sample
+        late = self.collector.discarded - self._discarded_seen  # since the last tick
+        values, missing = self.collector.take(t)
+        self._discarded_seen = self.collector.discarded
+        self.stats.dropped_inputs += late
+        if missing or late:
             self.stats.timeouts += bool(missing)
             self._warn(
-                f'sample {self.sample}: late/missing {", ".join(missing) or "none"}, '
-                f'{extra} extra dropped',
-                {'sample': str(self.sample), 'missing': ','.join(missing), 'dropped': str(extra)},
+                f'sample {t}: late/missing {", ".join(missing) or "none"}, '
+                f'{late} late message(s) of earlier samples dropped',
+                {'sample': str(t), 'missing': ','.join(missing), 'dropped': str(late)},
             )
         self._advance(values, missing)
 
@@ -792,6 +830,8 @@ class LockstepPlantDriver:
                 'timeouts': str(stats.timeouts),
                 'held_inputs': str(stats.held_inputs),
                 'dropped_inputs': str(stats.dropped_inputs),
+                'held_samples': str(stats.held_samples),
+                'late_acks': str(stats.late_acks),
                 'ack_mismatches': str(stats.ack_mismatches),
                 'started_unix': repr(self._started_unix),
                 'discarded': str(self.collector.discarded),

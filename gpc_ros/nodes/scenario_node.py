@@ -10,6 +10,15 @@ On ``/clock`` = t Ts from the plant it first applies the events due at sample t,
 other, through the target node's SetParameters service, waiting for each response (a rejected
 event is logged with the node's reason and the run goes on), then publishes ``setpoint``
 (w(t)) and the ack ``scenario/done`` (data = t).
+
+Publishing ahead (``publish_ahead``, read-only, 0 or 1, default 1): right after w(t) it also
+publishes w(t+1) and its ack when no event is due at t+1 (an event's changes must not reach
+its target before sample t+1) and t+1 is a sample of the schedule; /clock of t+1 then finds
+it out already. The setpoint is then off the critical path of every sample without an event:
+the estimator and controller find w(t) waiting when y(t) comes. The receivers match each
+setpoint to its sample by the ack's index, so nothing else changes; one sample at most, so a
+run stopped early has at most one setpoint more than ``/clock`` (the bag's alignment rule,
+:data:`gpc_ros.bag_io.PER_SAMPLE_SLACK`).
 """
 
 from __future__ import annotations
@@ -17,6 +26,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -51,6 +61,20 @@ class ScenarioNode(Node):
             self.events.setdefault(event.sample, []).append(event)
         self.param_clients: dict[str, AsyncParameterClient] = {}
         self.sample_time_s = self.params.config.sample_time_s
+        self.ahead = int(
+            self.declare_parameter(
+                'publish_ahead',
+                1,
+                ParameterDescriptor(
+                    description='publish w(t+1) right after w(t) when no event is due at t+1 '
+                    '(0: only on /clock of t+1)',
+                    read_only=True,
+                    integer_range=[IntegerRange(from_value=0, to_value=1, step=1)],
+                ),
+            ).value
+        )
+        self.published = -1
+        """The highest sample whose setpoint is out."""
         self.setpoint_pub = create_sample_publisher(self, Float64, 'setpoint')
         self.applied: list[tuple[int, str, str, bool, str]] = []
         for event in self.schedule.events:
@@ -81,13 +105,28 @@ class ScenarioNode(Node):
     def _on_clock(self, msg: ClockMsg) -> None:
         ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
         t = round(ns * 1e-9 / self.sample_time_s)
+        if t <= self.published:  # published ahead: nothing is due at t
+            self._ahead(t)
+            return
         self._apply(t, list(self.events.get(t, ())))
+
+    def _publish(self, t: int) -> None:
+        w = float(self.setpoints[min(t, self.setpoints.size - 1)])
+        self.setpoint_pub.publish(Float64(data=w))
+        self.done_pub.publish(UInt64(data=t))
+        self.published = t
+
+    def _ahead(self, t: int) -> None:
+        """w(t+1) now, if allowed (see the module docstring)."""
+        nxt = t + 1
+        allowed = self.ahead and nxt <= self.schedule.n_samples and nxt not in self.events
+        if allowed and nxt > self.published:
+            self._publish(nxt)
 
     def _apply(self, t: int, pending: list[Event]) -> None:
         if not pending:
-            w = float(self.setpoints[min(t, self.setpoints.size - 1)])
-            self.setpoint_pub.publish(Float64(data=w))
-            self.done_pub.publish(UInt64(data=t))
+            self._publish(t)
+            self._ahead(t)
             return
         event, rest = pending[0], pending[1:]
         client = self._client(event.target)
