@@ -23,7 +23,6 @@ from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
-from scipy.linalg import lapack as _lapack
 
 from gpc_ros.control_law import (
     ActuatorLimits,
@@ -33,6 +32,7 @@ from gpc_ros.control_law import (
     RSTLaw,
     validate_prefilter,
 )
+from gpc_ros.lazy import lazy_module
 from gpc_ros.poly import (
     DELTA,
     Poly,
@@ -45,6 +45,8 @@ from gpc_ros.poly import (
     require_monic_stable,
     trim,
 )
+
+_lapack = lazy_module('scipy.linalg.lapack', globals(), '_lapack')  # 0.2-0.5 s: at first use
 
 Configuration = Literal['oh', 'lw', 'dmf']
 

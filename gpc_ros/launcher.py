@@ -159,6 +159,67 @@ def ros_environment(
     return env
 
 
+PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+"""Environment variables naming a Fast DDS XML profile: one set by the caller is left alone."""
+
+DISCOVERY_PROFILE = """\
+<?xml version="1.0" encoding="UTF-8" ?>
+<!-- gpc-ros run: faster participant discovery of the node processes on one host.
+     Only the announcement timing; rmw_fastrtps applies ROS_AUTOMATIC_DISCOVERY_RANGE (no
+     multicast, 127.0.0.1 as the initial peer for LOCALHOST) on top of this profile. -->
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <participant profile_name="gpc_ros_run_discovery" is_default_profile="true">
+    <rtps>
+      <builtin>
+        <discovery_config>
+          <initialAnnouncements>
+            <count>20</count>
+            <period><sec>0</sec><nanosec>50000000</nanosec></period>
+          </initialAnnouncements>
+          <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
+        </discovery_config>
+      </builtin>
+    </rtps>
+  </participant>
+</profiles>
+"""
+"""The Fast DDS profile :func:`discovery_profile` gives a launched run.
+
+Six node processes and the launcher start their DDS participants within about a second of each
+other. With Fast DDS's defaults (5 initial announcements 100 ms apart, then one every 3 s) a pair
+of participants that misses each other's initial announcements meets only at the next periodic
+one: measured, in about half of the runs some pair took 2.9-3.8 s to discover each other, and
+the start-up handshake waits for every pair. With 20 initial announcements 50 ms apart and one
+every 0.5 s after, no pair took longer than 1.2 s in the same test (15 runs of 7 bare rclpy
+processes each). The periodic announcements cost about 14 small loopback datagrams per second
+per participant. The lease duration (20 s: when a silent participant counts as gone) stays.
+"""
+
+
+def discovery_profile(env: dict[str, str], work_dir: Path) -> Path | None:
+    """Write :data:`DISCOVERY_PROFILE` into ``work_dir`` and name it in ``env``
+    (``FASTRTPS_DEFAULT_PROFILES_FILE``); returns its path, or None when it is not used.
+
+    Not used (Fast DDS defaults, or the caller's own settings) when the caller names a profile
+    (:data:`PROFILE_VARIABLES`), when ``DEFAULT_FASTRTPS_PROFILES.xml`` in the current directory
+    would be loaded instead, when ``RMW_IMPLEMENTATION`` is not Fast DDS, or when the discovery
+    range is not ``LOCALHOST`` (on a LAN the defaults stay).
+    """
+    if any(env.get(name, '').strip() for name in PROFILE_VARIABLES):
+        return None
+    if (Path.cwd() / 'DEFAULT_FASTRTPS_PROFILES.xml').exists():
+        return None
+    rmw = env.get('RMW_IMPLEMENTATION', '').strip()
+    if rmw not in ('', 'rmw_fastrtps_cpp', 'rmw_fastrtps_dynamic_cpp'):
+        return None
+    if env.get('ROS_AUTOMATIC_DISCOVERY_RANGE') != 'LOCALHOST':
+        return None
+    path = work_dir / 'fastdds_discovery.xml'
+    path.write_text(DISCOVERY_PROFILE)
+    env[PROFILE_VARIABLES[0]] = str(path)
+    return path
+
+
 def process_uptime_s() -> float:
     """Seconds since this process was started (``/proc``), to time ``gpc-ros run`` itself."""
     try:
@@ -679,10 +740,14 @@ def run_stack(
     log_dir = work_dir / 'roslog'
     log_dir.mkdir(parents=True, exist_ok=True)
     env = ros_environment(domain_id, log_dir)
+    profile = discovery_profile(env, work_dir)
     if plan.partial:
         linger_s = max(linger_s, REMOTE_LINGER_S)
     for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR'):
         os.environ[key] = env[key]  # the monitor in this process, too
+    if profile is not None:
+        # Fast DDS reads it once per process, at the first participant (the monitor's).
+        os.environ[PROFILE_VARIABLES[0]] = str(profile)
     run_file = work_dir / 'run_params.yaml'
     existing = load_params_file(plan.scenario_file)
     run_file.write_text(params_yaml(plan.run_params(existing)))
@@ -729,6 +794,8 @@ def run_stack(
                 with contextlib.suppress(Exception):
                     node.destroy_node()
             monitor.node.destroy_node()
+    if profile is not None:
+        os.environ.pop(PROFILE_VARIABLES[0], None)  # the work folder may go; the caller's env
     progress = monitor.snapshot()
     exit_codes: dict[str, int | None] = {p.name: p.poll() for p in processes}
     for p in processes:

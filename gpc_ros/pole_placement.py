@@ -37,7 +37,6 @@ from functools import lru_cache
 
 import numpy as np
 import numpy.typing as npt
-from scipy.linalg import lapack
 
 from gpc_ros.control_law import (
     ActuatorLimits,
@@ -48,6 +47,7 @@ from gpc_ros.control_law import (
     validate_prefilter,
 )
 from gpc_ros.gpc import PIDGains, pid_equivalent
+from gpc_ros.lazy import lazy_module
 from gpc_ros.poly import (
     Poly,
     as_poly,
@@ -58,6 +58,8 @@ from gpc_ros.poly import (
     mul,
     require_monic_stable,
 )
+
+lapack = lazy_module('scipy.linalg.lapack', globals(), 'lapack')  # 0.2-0.5 s: at first use
 
 _EPS = float(np.finfo(float).eps)
 _SINGULAR = 1.0 / _EPS
