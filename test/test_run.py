@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
 import time
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +16,10 @@ import pytest
 import yaml
 from ros_helpers import ros_env, shm_clean
 
+from gpc_ros import launcher
 from gpc_ros.bag_io import read_bag
+from gpc_ros.cli_run import find_scenario
+from gpc_ros.stack import build_stack, load_params_file
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / 'test' / 'data' / 'process_a_gpc.yaml'
@@ -116,6 +121,13 @@ def test_multi_process_run_equals_in_process(
     for topic in ('y', 'u', 'u_applied'):
         a, b = ros.series(topic).values[:samples], local.series(topic).values[:samples]
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-9, err_msg=topic)
+    # The recorder has every sample from 0 on /clock, and the start snapshot of every node.
+    stack = build_stack(load_params_file(find_scenario(scenario)))
+    ts = stack.sample_time_s
+    np.testing.assert_allclose(ros.clock_s[:samples], np.arange(samples) * ts, atol=1e-9)
+    nodes = launcher.make_plan(stack, scenario_file=SCENARIO, bag_path=bag).nodes
+    assert set(ros.params) == {f'/{node}' for node in nodes}
+    assert all(ros.params[f'/{node}'] for node in nodes)
 
 
 def test_single_process_demo_shortened(ros_domain_id: int, tmp_path: Path) -> None:
@@ -192,3 +204,92 @@ def test_sigint_leaves_a_complete_bag(ros_domain_id: int, tmp_path: Path) -> Non
     assert proc.returncode == 130, err.decode()
     check_bag(bag, 10)
     assert b'IAE' in out
+
+
+def test_discovery_profile_only_times_announcements(tmp_path: Path) -> None:
+    env = launcher.ros_environment(7, tmp_path, base={})
+    path = launcher.discovery_profile(env, tmp_path)
+    assert path is not None and env['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(path)
+    root = ET.parse(path).getroot()
+    ns = {'f': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+    (participant,) = root.findall('f:participant', ns)
+    assert participant.get('is_default_profile') == 'true'
+    config = participant.find('f:rtps/f:builtin/f:discovery_config', ns)
+    assert config is not None
+    assert {child.tag.split('}')[1] for child in config} == {
+        'initialAnnouncements',
+        'leaseAnnouncement',
+    }
+    # No locators, peers or transports: rmw_fastrtps's LOCALHOST settings apply unchanged.
+    tags = {element.tag.split('}')[1] for element in root.iter()}
+    assert tags == {
+        'profiles', 'participant', 'rtps', 'builtin', 'discovery_config',
+        'initialAnnouncements', 'count', 'period', 'sec', 'nanosec', 'leaseAnnouncement',
+    }  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    'base',
+    [
+        {'FASTRTPS_DEFAULT_PROFILES_FILE': '/etc/mine.xml'},
+        {'FASTDDS_DEFAULT_PROFILES_FILE': '/etc/mine.xml'},
+        {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'},
+        {'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'},
+    ],
+    ids=['fastrtps_profile', 'fastdds_profile', 'subnet', 'other_rmw'],
+)
+def test_discovery_profile_leaves_the_callers_settings(
+    tmp_path: Path, base: dict[str, str]
+) -> None:
+    env = launcher.ros_environment(7, tmp_path, base=base)
+    assert launcher.discovery_profile(env, tmp_path) is None
+    assert env.get('FASTRTPS_DEFAULT_PROFILES_FILE') == base.get('FASTRTPS_DEFAULT_PROFILES_FILE')
+    assert not (tmp_path / 'fastdds_discovery.xml').exists()
+
+
+_OUTSIDE_LINK = """
+set -e
+ip link set lo up
+ip link add gpcout0 type veth peer name gpcout1
+for dev in gpcout0 gpcout1; do
+  sysctl -qw net.ipv6.conf.$dev.disable_ipv6=1 2>/dev/null || true
+  ip link set $dev up
+done
+ip addr add 10.213.99.1/24 dev gpcout0
+ip route add default dev gpcout0
+sent() { awk '/gpcout0:/ {print $11}' /proc/net/dev; }
+before=$(sent)
+for name in a b; do
+  "$PYTHON" -c "import rclpy, time; rclpy.init(); n = rclpy.create_node('lo_$name'); \
+time.sleep(2.0)" &
+done
+wait
+echo "sent $(( $(sent) - before ))"
+"""
+
+
+@pytest.mark.skipif(
+    not (hasattr(os, 'geteuid') and os.geteuid() == 0 and shutil.which('unshare')),
+    reason='needs root, unshare and ip to make a namespace with an outside link',
+)
+@pytest.mark.parametrize(('discovery', 'outside'), [('LOCALHOST', False), ('SUBNET', True)])
+def test_run_profile_keeps_discovery_on_loopback(
+    discovery: str, outside: bool, ros_domain_id: int, tmp_path: Path
+) -> None:
+    # Two participants with the run's profile, in a namespace of their own with a second
+    # link and a default route through it; packets sent on that link are counted. SUBNET is
+    # the control: its multicast discovery goes out there, so the count can see a leak.
+    env = ros_env(ros_domain_id, tmp_path / 'roslog')
+    env['PYTHON'] = sys.executable
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    profile = launcher.discovery_profile(env, tmp_path)
+    assert profile is not None
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = discovery
+    command = ['unshare', '-n', 'bash', '-c', _OUTSIDE_LINK]
+    done = subprocess.run(
+        command, env=env, capture_output=True, text=True, timeout=60, check=False
+    )
+    if done.returncode != 0 and 'sent' not in done.stdout:
+        pytest.skip(f'no namespace with a veth link here: {done.stderr.strip()[-200:]}')
+    sent = int(done.stdout.split('sent')[-1])
+    assert (sent > 0) == outside, done.stdout + done.stderr

@@ -72,6 +72,14 @@ from gpc_ros.nodes.params import ConfigParameters
 
 PARAMETER_EVENTS = '/parameter_events'
 PARAMETER_EVENT_TYPE = 'rcl_interfaces/msg/ParameterEvent'
+DISCOVERY_POLL_S = 0.02
+"""How often the graph is looked at for the topics still to subscribe and the snapshot
+nodes' parameter services (until all are found)."""
+LATE_DISCOVERY_POLL_S = 0.1
+"""The same once ``/clock`` is subscribed (the run has started)."""
+SNAPSHOT_RETRY_S = 0.3
+"""A snapshot request without an answer is sent again after this long (see
+:meth:`RecorderNode._request_snapshots`)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -215,8 +223,11 @@ class RecorderNode(Node):
         self._sent_at: dict[str, float] = {}
         self._snapshot_done = False
         self._started = time.monotonic()
-        self._discovery = self.create_timer(0.05, self._discover)
+        # Polled fast: every responder waits for these readers before its first answer.
+        self._discovery = self.create_timer(DISCOVERY_POLL_S, self._discover)
         self._snapshot_timer = self.create_timer(0.1, self._snapshot)
+        if config.snapshot_nodes:
+            self._snapshot()  # named nodes: ask as soon as each one's services are up
         if config.flush_period_s > 0:
             self.create_timer(config.flush_period_s, self.flush)
         if self.credit_pub is not None:
@@ -298,6 +309,10 @@ class RecorderNode(Node):
                 continue
             del self.pending[topic]
             self._subscribe(topic, known, self._qos_for(topic))
+            if topic == '/clock' and self.pending:
+                # The run starts: topics still missing are looked for less often.
+                self._discovery.cancel()
+                self._discovery = self.create_timer(LATE_DISCOVERY_POLL_S, self._discover)
 
     # -- parameter snapshot -----------------------------------------------------------------
     def _snapshot(self) -> None:
@@ -317,7 +332,7 @@ class RecorderNode(Node):
                 self._awaiting.add(full)
         self._snapshot_started = time.monotonic()
         self._snapshot_done = not self._awaiting
-        self._snapshot_timer = self.create_timer(0.05, self._request_snapshots)
+        self._snapshot_timer = self.create_timer(DISCOVERY_POLL_S, self._request_snapshots)
 
     def _request_snapshots(self) -> None:
         now = time.monotonic()
@@ -336,7 +351,7 @@ class RecorderNode(Node):
                 del self._param_clients[name]
                 continue
             sent = self._sent_at.get(name)
-            if (sent is None or now - sent > 1.0) and client.services_are_ready():
+            if (sent is None or now - sent > SNAPSHOT_RETRY_S) and client.services_are_ready():
                 self._sent_at[name] = now
                 client.list_parameters(callback=self._listed(name, client))
 
@@ -361,6 +376,7 @@ class RecorderNode(Node):
             self._awaiting.discard(name)
             if not self._awaiting:
                 self._snapshot_done = True
+                self._discover()  # /clock now, not at the next poll: the plant waits for it
 
         return got
 
