@@ -4,19 +4,25 @@
 
 Rows (each beside a baseline measured in the same run):
 
-- lock-step samples/s of the stack (plant, estimator, controller, scenario, recorder; Process A
-  under self-tuning GPC) as separate processes and in a single process, against the two-process
-  echo loop of :mod:`gpc_ros.nodes.echo_demo` (goal >= 1000 samples/s and >= half the echo);
+- lock-step samples/s of the stack (the demo: plant, estimator, controller, supervisor,
+  scenario, recorder) as separate processes, in a single process and as separate processes with
+  :data:`PROPOSED_HANDSHAKE`, against the two-process echo loop of
+  :mod:`gpc_ros.nodes.echo_demo` (goal >= 1000 samples/s and >= half the echo); ``--cpu``
+  measures the CPU milliseconds per sample of each node process instead (why the goal is out of
+  reach on 2 cores);
 - real time at 10 Hz (``lockstep.mode realtime``): the delay from ``y(t)`` to ``u(t)`` seen by
   an observer process (the same two hops as plant -> controller -> plant; p50, p99, max), the
   samples the plant missed (stepped without u(t), holding the last u) and, apart, the samples
   whose acknowledgement (supervisor, estimator, scenario) came after the step; goal p99 < 5 ms,
-  none missed. The
-  issue asks for 10 minutes: ``--realtime-s`` (or ``GPC_BENCH_REALTIME_S``), default 600;
+  none missed. The issue asks for 10 minutes: ``--realtime-s`` (or ``GPC_BENCH_REALTIME_S``),
+  default 600;
 - seconds from starting ``gpc-ros run`` to sample 0 on ``/clock`` (goal < 3 s), against the
   start of a bare ``python -c 'import rclpy'``.
 
-Run alone: ``python benchmarks/bench_stack.py --realtime-s 20``.
+Run alone: ``python benchmarks/bench_stack.py --realtime-s 20`` (``--only`` ``lockstep``,
+``realtime`` or ``first``, repeatable; ``--verbose`` prints the details, such as which samples
+were missed; ``--profile DIR`` writes a cProfile of every node process; ``--cpu``). The ROS
+domain is ``ROS_DOMAIN_ID`` when set, else a free one.
 """
 
 from __future__ import annotations
@@ -165,8 +171,23 @@ def _echo_rate(samples: int) -> float:
     return float(finished['samples_per_s'])
 
 
+PROPOSED_HANDSHAKE: dict[str, dict[str, Any]] = {
+    'plant': {'lockstep.ack_topics': ['scenario/done']},
+    'controller': {'timing.previous_acks': ['supervisor/done']},
+}
+"""The shorter lock-step chain (tested in test/test_ros_lockstep.py to equal the in-process run):
+u(t) waits for the supervisor's ack of t-1, so the supervisor runs beside the plant's step and
+the estimator of the next sample; the plant waits only for u(t) (which implies model(t)) and
+the scenario's ack."""
+
+
 def _stack_run(
-    *, single_process: bool, duration_s: float, realtime: bool = False, observe: Any = None
+    *,
+    single_process: bool,
+    duration_s: float,
+    realtime: bool = False,
+    observe: Any = None,
+    extra: dict[str, dict[str, Any]] | None = None,
 ) -> dict[str, str]:
     """One run of the stack through the launcher; returns the plant's final report."""
     from gpc_ros import launcher
@@ -175,6 +196,8 @@ def _stack_run(
     params = load_params_file(SCENARIO)
     params.setdefault('scenario', {})['duration_s'] = duration_s
     overrides: dict[str, dict[str, Any]] = {'scenario': {'duration_s': duration_s}}
+    for node, values in (extra or {}).items():
+        overrides.setdefault(node, {}).update(values)
     if realtime:
         ts = float(str(params['plant'].get('sample_time_s', 1.0)))
         overrides['plant'] = {'lockstep.realtime_scale': ts * REALTIME_HZ}
@@ -288,8 +311,13 @@ def run(realtime_s: float | None = None, only: tuple[str, ...] = PARTS) -> list[
     if 'lockstep' in only:
         echo = _echo_rate(LOCKSTEP_SAMPLES)
         duration = LOCKSTEP_SAMPLES * ts
-        for single, label in ((False, 'separate processes'), (True, 'single process')):
-            finished = _stack_run(single_process=single, duration_s=duration)
+        variants = (
+            (False, 'separate processes', None),
+            (True, 'single process', None),
+            (False, 'separate, proposed handshake', PROPOSED_HANDSHAKE),
+        )
+        for single, label, extra in variants:
+            finished = _stack_run(single_process=single, duration_s=duration, extra=extra)
             rate = float(finished['samples_per_s'])
             rows.append({
                 'name': f'stack lock-step, {label} ({LOCKSTEP_SAMPLES} samples)',

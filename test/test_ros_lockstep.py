@@ -1,16 +1,26 @@
-"""Lock-step protocol over real DDS: a two-process echo loop equals the in-process loop."""
+"""Lock-step protocol over real DDS: a two-process echo loop equals the in-process loop; the
+whole stack with the supervisor off the plant's critical path equals the in-process run."""
 
 from __future__ import annotations
 
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from ros_helpers import Recording, observer, process_group, wait_until
+from stack_ros import MODULES, StackRecording, wait_finished, write_params
 from std_msgs.msg import Float64, UInt64
 
 from gpc_ros.nodes.echo_demo import EchoControllerConfig, EchoPlantConfig, simulate
 from gpc_ros.nodes.lockstep import lockstep_qos
+from gpc_ros.stack import (
+    NODE_NAMES,
+    build_stack,
+    handshake_parameters,
+    load_params_file,
+    run_in_process,
+)
 
 ECHO = 'gpc_ros.nodes.echo_demo'
 
@@ -154,3 +164,51 @@ def test_the_end_waits_for_the_recorders_credit(ros_domain_id: int, tmp_path: Pa
         wait_until(lambda: rec.finished() is not None, 5.0, 'the final report')
         assert len(rec.values['y']) == samples + 1  # nothing was published past the end
         assert not rec.warnings()
+
+
+PARAMS = Path(__file__).resolve().parents[1] / 'params'
+SUPERVISOR_OFF_THE_PATH = {
+    # The plant waits for u(t) and the scenario's ack only: estimator/done is implied by u(t)
+    # (the controller waits for model(t)); the supervisor's ack of t-1 gates u(t) instead.
+    'plant': {'lockstep.ack_topics': ['scenario/done']},
+    'controller': {'timing.previous_acks': ['supervisor/done']},
+}
+
+
+def test_supervisor_ack_to_the_controller_equals_in_process(
+    ros_domain_id: int, tmp_path: Path
+) -> None:
+    """The shorter chain (``timing.previous_acks``, benchmarks/bench_stack.py's proposed
+    handshake): u(t) waits for the supervisor's ack of t-1, the plant no longer for the
+    supervisor or the estimator; the supervisor's retunes (n2 at samples 70 and 145) still apply
+    from the next sample, so the run equals the in-process one sample for sample."""
+    samples = 160
+    params = load_params_file(PARAMS / 'demo_stirred_tank.yaml')
+    params['scenario']['duration_s'] = samples * build_stack(params).sample_time_s
+    stack = build_stack(params)
+    full = {name: dict(values) for name, values in params.items()}
+    for node, values in handshake_parameters(stack, observers=1).items():
+        full.setdefault(node, {}).update(values)
+    for node, values in SUPERVISOR_OFF_THE_PATH.items():
+        full[node].update(values)
+    full['plant']['lockstep.timeout_s'] = 5.0
+    path = write_params(full, tmp_path / 'run_params.yaml')
+    with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
+        rec = StackRecording(obs, model=True)
+        for name in NODE_NAMES:
+            group.start_module(name, MODULES[name], '--ros-args', '--params-file', str(path))
+        stats = wait_finished(rec, samples, group, 90.0)
+        print(f'\nsupervisor off the path: {float(stats["samples_per_s"]):.0f} samples/s')
+        assert stats['timeouts'] == '0', group.outputs()
+    reference = build_stack(params)
+    ref = run_in_process(reference)
+    assert reference.supervisor is not None
+    retunes = [d.sample for d in reference.supervisor.decisions if 'n2' in d.changes]
+    assert len(retunes) >= 2, reference.supervisor.decisions  # retunes inside the run
+    assert len(rec.values['y']) == samples + 1
+    np.testing.assert_allclose(rec.values['y'][:samples], ref.y, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(rec.values['u'][:samples], ref.u, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(rec.values['u_applied'][1 : samples + 1], ref.u_applied, atol=1e-9)
+    theta = [(*a, *b) for a, b in rec.values['model'][:samples]]
+    ref_theta = [(*A[1:], *B) for A, B in ref.theta]
+    np.testing.assert_allclose(np.array(theta), np.array(ref_theta), rtol=0, atol=1e-9)

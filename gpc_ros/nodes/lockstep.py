@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 import time
+from array import array
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -847,17 +848,33 @@ def create_sample_publisher(node: Node, msg_type: type, topic: str) -> Any:
     return node.create_publisher(msg_type, topic, lockstep_qos())
 
 
+_LAYOUTS: dict[tuple[tuple[str, int], ...], Any] = {}
+"""float_array's layouts by ``((label, size), ...)``: built once, shared by the messages (a
+message is serialized at publish; nobody changes a published layout)."""
+
+
 def float_array(parts: Sequence[tuple[str, Sequence[float]]]) -> Any:
     """A ``Float64MultiArray`` of labelled parts: one dimension per part (label, size), the
     data concatenated in order."""
-    from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: PLC0415
+    from std_msgs.msg import (  # noqa: PLC0415
+        Float64MultiArray,
+        MultiArrayDimension,
+        MultiArrayLayout,
+    )
 
+    data = array('d')
+    for _, values in parts:
+        data.extend(map(float, values))
+    key = tuple((label, len(values)) for label, values in parts)
+    layout = _LAYOUTS.get(key)
+    if layout is None:
+        layout = MultiArrayLayout(
+            dim=[MultiArrayDimension(label=label, size=size, stride=1) for label, size in key]
+        )
+        if len(_LAYOUTS) < 256:  # a handful per node; bounded in any case
+            _LAYOUTS[key] = layout
     msg = Float64MultiArray()
-    data: list[float] = []
-    for label, values in parts:
-        values = [float(v) for v in values]
-        msg.layout.dim.append(MultiArrayDimension(label=label, size=len(values), stride=1))
-        data.extend(values)
+    msg.layout = layout
     msg.data = data
     return msg
 
