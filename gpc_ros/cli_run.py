@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib.util
 import math
 import os
 import sys
@@ -42,6 +43,7 @@ _HELP = 'run a scenario on the node stack, record a bag and print the results'
 DEFAULT_SCENARIO = 'demo_stirred_tank'
 _BAR_FORMAT = '{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]'
 _PACKAGE_ROOT = Path(__file__).resolve().parents[1]
+_NO_RCLPY = 'rclpy is not installed (pip install .[ros]); use --in-process to run without ROS'
 
 
 def register(subparsers: Any) -> None:
@@ -293,11 +295,9 @@ def _run_stack(  # noqa: PLR0917  (a private helper of run)
 ) -> tuple[int, float | None]:
     from gpc_ros import launcher  # noqa: PLC0415
 
-    try:
-        import rclpy  # noqa: F401, PLC0415
-    except ImportError:
-        msg = 'rclpy is not installed (pip install .[ros]); use --in-process to run without ROS'
-        raise UsageError(msg) from None
+    # Only looked up here: the launcher imports rclpy once the node processes are started.
+    if importlib.util.find_spec('rclpy') is None:
+        raise UsageError(_NO_RCLPY)
     plan = launcher.make_plan(
         stack, scenario_file=scenario_file, bag_path=bag.resolve(), overrides=overrides,
         realtime=args.realtime, nodes=args.nodes,
@@ -313,6 +313,9 @@ def _run_stack(  # noqa: PLR0917  (a private helper of run)
                 single_process=args.single_process,
                 on_progress=update,
             )
+    except ImportError as exc:  # rclpy found but broken (the [fastrtps] extra missing, ...)
+        msg = f'{_NO_RCLPY} ({exc})'
+        raise UsageError(msg) from None
     finally:
         lease.release()
     if result.interrupted:

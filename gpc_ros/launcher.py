@@ -734,7 +734,6 @@ def run_stack(
     observe
         Called with the monitor node before the run starts (to add subscriptions: benchmarks).
     """
-    from gpc_ros.nodes.common import make_executor
     from gpc_ros.stack import load_params_file
 
     log_dir = work_dir / 'roslog'
@@ -764,6 +763,12 @@ def run_stack(
         for name, argv in node_commands(plan, run_file):
             processes.append(NodeProcess(name, argv, env, work_dir))
         ros_args = []
+    try:
+        # rclpy only now: its import (0.1 s) would delay every node's start.
+        from gpc_ros.nodes.common import make_executor
+    except ImportError:
+        stop_processes(processes, grace_s=1.0)
+        raise
     with ros_context(domain_id, ros_args):
         executor = make_executor()
         monitor = Monitor(clock_readers=_clock_readers(plan))

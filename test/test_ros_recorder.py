@@ -155,3 +155,43 @@ def test_sigterm_closes_the_bag_and_existing_path_is_an_error(
     assert result.returncode == 1
     assert str(bag) in result.stderr
     assert 'exists' in result.stderr
+
+
+RECORDED_TYPES = (
+    'std_msgs/msg/Float64',
+    'std_msgs/msg/Float64MultiArray',
+    'std_msgs/msg/UInt64',
+    'std_msgs/msg/String',
+    'rosgraph_msgs/msg/Clock',
+    'diagnostic_msgs/msg/DiagnosticArray',
+    'rcl_interfaces/msg/ParameterEvent',
+)
+"""Every type the stack's bags hold (the per-sample topics, diagnostics, parameter events)."""
+
+
+def test_message_definitions_equal_the_jazzy_store() -> None:
+    # The recorder's connections (msgdef and RIHS01 type hash in the MCAP schema and in
+    # metadata.yaml) from the installed .msg files are those of rosbags' Jazzy store.
+    from rosbags.typesys import Stores, get_typestore
+
+    from gpc_ros.nodes.recorder_node import MessageDefinitions
+
+    definitions, jazzy = MessageDefinitions(), get_typestore(Stores.ROS2_JAZZY)
+    for msgtype in RECORDED_TYPES:
+        store = definitions.store_for(msgtype)
+        assert store is definitions.local, f'{msgtype}: no .msg file found'
+        assert store.generate_msgdef(msgtype, ros_version=2) == jazzy.generate_msgdef(
+            msgtype, ros_version=2
+        ), msgtype
+        assert store.hash_rihs01(msgtype) == jazzy.hash_rihs01(msgtype), msgtype
+
+
+def test_message_definitions_without_a_msg_file_come_from_the_jazzy_store(
+    tmp_path: Path,
+) -> None:
+    from gpc_ros.nodes.recorder_node import MessageDefinitions
+
+    definitions = MessageDefinitions()
+    definitions.share_dirs = [tmp_path]  # no .msg files at all
+    store = definitions.store_for('std_msgs/msg/Float64')
+    assert store is definitions.jazzy() and 'std_msgs/msg/Float64' in store.fielddefs

@@ -41,6 +41,7 @@ bag cleanly.
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -54,8 +55,10 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.task import Future
+from rosbags.interfaces import Nodetype
 from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
 from std_msgs.msg import String, UInt64
 
 from gpc_ros.bag_io import (
@@ -72,6 +75,7 @@ from gpc_ros.nodes.params import ConfigParameters
 
 PARAMETER_EVENTS = '/parameter_events'
 PARAMETER_EVENT_TYPE = 'rcl_interfaces/msg/ParameterEvent'
+STRING = 'std_msgs/msg/String'
 DISCOVERY_POLL_S = 0.02
 """How often the graph is looked at for the topics still to subscribe and the snapshot
 nodes' parameter services (until all are found)."""
@@ -149,6 +153,67 @@ def message_class(msgtype: str) -> Any:
     return getattr(importlib.import_module(f'{package}.{kind}'), name)
 
 
+def _referenced_types(field_type: Any) -> list[str]:
+    """The message types a rosbags field type refers to (itself, or its elements)."""
+    kind, rest = field_type
+    if kind == Nodetype.NAME:
+        return [rest]
+    if kind in (Nodetype.ARRAY, Nodetype.SEQUENCE):
+        return _referenced_types(rest[0])
+    return []
+
+
+class MessageDefinitions:
+    """The rosbags typestore of the recorded types, read from their installed ``.msg`` files.
+
+    rosbags' whole Jazzy store takes 0.2 s of CPU to build (hundreds of dataclasses), while the
+    recorder starts with six node processes on two cores; a bag needs the definition and the
+    type hash of the few types it records. Each type, with the types it uses, is read from
+    ``share/<package>/msg/<Type>.msg`` under ``sys.prefix`` and every ``AMENT_PREFIX_PATH``
+    entry (the same text the Jazzy store was generated from: the test compares definitions
+    and hashes); a type without a ``.msg`` there (or one that does not parse) comes from the
+    Jazzy store, built on first need.
+    """
+
+    def __init__(self) -> None:
+        self.local: Typestore = get_typestore(Stores.EMPTY)
+        self._jazzy: Typestore | None = None
+        prefixes = [sys.prefix, *os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)]
+        self.share_dirs = [Path(p) / 'share' for p in dict.fromkeys(prefixes) if p]
+
+    def jazzy(self) -> Typestore:
+        """rosbags' ROS 2 Jazzy store (built once)."""
+        if self._jazzy is None:
+            self._jazzy = get_typestore(Stores.ROS2_JAZZY)
+        return self._jazzy
+
+    def store_for(self, msgtype: str) -> Typestore:
+        """A typestore that knows ``msgtype`` (``pkg/msg/Type``) and every type it uses."""
+        try:
+            self._register(msgtype)
+        except (OSError, ValueError, LookupError, TypeError):
+            return self.jazzy()
+        return self.local
+
+    def _register(self, msgtype: str) -> None:
+        if msgtype in self.local.fielddefs:
+            return
+        package, kind, name = msgtype.split('/')
+        for share in self.share_dirs:
+            path = share / package / kind / f'{name}.msg'
+            if path.is_file():
+                break
+        else:
+            msg = f'no {package}/{kind}/{name}.msg under {self.share_dirs}'
+            raise LookupError(msg)
+        types = get_types_from_msg(path.read_text(), msgtype)
+        for _, fields in types.values():
+            for _, field_type in fields:
+                for used in _referenced_types(field_type):
+                    self._register(used)
+        self.local.register(types)
+
+
 class RecorderNode(Node):
     """Record topics (raw CDR) and parameter snapshots into a new bag."""
 
@@ -164,7 +229,7 @@ class RecorderNode(Node):
         if path.exists():
             msg = f'bag path {path} exists already; not overwriting (choose a new bag_path)'
             raise FileExistsError(msg)
-        self.typestore = get_typestore(Stores.ROS2_JAZZY)
+        self.definitions = MessageDefinitions()
         files = params_files(sys.argv)
         scenario = config.scenario_file or (files[0] if files else None)
         self.run_info = run_info_document(source='recorder', scenario_file=scenario)
@@ -186,7 +251,7 @@ class RecorderNode(Node):
         self.live_params: dict[str, dict[str, Any]] = {}
         try:
             info = writer.add_connection(
-                RUN_INFO_TOPIC, 'std_msgs/msg/String', typestore=self.typestore
+                RUN_INFO_TOPIC, STRING, typestore=self.definitions.store_for(STRING)
             )
             text = yaml.safe_dump(self.run_info, sort_keys=False)
             writer.write(info, time.time_ns(), serialize_message(String(data=text)))
@@ -210,10 +275,10 @@ class RecorderNode(Node):
         self.pending.pop(PARAMETER_EVENTS, None)
         self._subscribe(PARAMETER_EVENTS, PARAMETER_EVENT_TYPE, QoSProfile(depth=1000))
         self.snapshot_conn = writer.add_connection(
-            SNAPSHOT_TOPIC, 'std_msgs/msg/String', typestore=self.typestore
+            SNAPSHOT_TOPIC, STRING, typestore=self.definitions.store_for(STRING)
         )
         self.snapshot_end_conn = writer.add_connection(
-            SNAPSHOT_END_TOPIC, 'std_msgs/msg/String', typestore=self.typestore
+            SNAPSHOT_END_TOPIC, STRING, typestore=self.definitions.store_for(STRING)
         )
         self.snapshots: dict[str, str] = {}
         self._param_clients: dict[str, AsyncParameterClient] = {}
@@ -264,7 +329,8 @@ class RecorderNode(Node):
         if self.writer is None:
             return
         try:
-            connection = self.writer.add_connection(topic, msgtype, typestore=self.typestore)
+            store = self.definitions.store_for(msgtype)
+            connection = self.writer.add_connection(topic, msgtype, typestore=store)
             cls = message_class(msgtype)
         except Exception as exc:
             self.get_logger().error(f'cannot record {topic} ({msgtype}): {exc}')
