@@ -302,7 +302,9 @@ def _decisions(data: BagData, k0: int, k1: int) -> list[dict[str, Any]]:
     ts = data.sample_time_s if math.isfinite(data.sample_time_s) else 1.0
     rows = []
     for k, text in zip(series.samples, series.values, strict=True):
-        document = _load_yaml(str(text))
+        # the node stack's '720 instability: reason {...}' is text, not YAML (it would parse
+        # as a one-key mapping); only the in-process bag's mappings are read as YAML
+        document = None if _node_sample(str(text)) is not None else _load_yaml(str(text))
         sample = decision_sample(str(text), int(k), document)
         if k0 <= sample < k1:
             line = _one_line(str(text), document)
@@ -326,12 +328,18 @@ def decision_sample(text: str, received: int, document: Any = None) -> int:
     (``'70 servo: ...'``), the in-process bag's YAML (``document``) has a ``sample`` key; else
     the sample it was recorded in (``received``: a decision arrives a little after its
     sample)."""
-    first = text.split(maxsplit=1)[0] if text.split() else ''
-    if first.isdigit():
-        return int(first)
+    node_sample = _node_sample(text)
+    if node_sample is not None:
+        return node_sample
     if isinstance(document, Mapping) and isinstance(document.get('sample'), int):
         return int(document['sample'])
     return received
+
+
+def _node_sample(text: str) -> int | None:
+    """The sample a node stack's decision text starts with (``'70 servo: ...'``), else None."""
+    first = text.split(maxsplit=1)[0] if text.split() else ''
+    return int(first) if first.isdigit() else None
 
 
 def _one_line(text: str, document: Any) -> str:
@@ -399,12 +407,21 @@ def _tuning(data: BagData, k0: int, k1: int) -> list[dict[str, Any]]:
     return rows
 
 
+def _same_value(a: Any, b: Any) -> bool:
+    """Parameter values equal, NaN equal to NaN (a NaN parameter is not a change)."""
+    if isinstance(a, float) and isinstance(b, float):
+        return a == b or (math.isnan(a) and math.isnan(b))
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same_value(x, y) for x, y in zip(a, b, strict=True))
+    return bool(a == b)
+
+
 def _snapshot_changes(data: BagData) -> list[dict[str, Any]]:
     rows = []
     for node in sorted(data.params_end):
         start, end = data.params.get(node, {}), data.params_end[node]
         for name in sorted(set(start) | set(end)):
-            if start.get(name) != end.get(name):
+            if not _same_value(start.get(name), end.get(name)):
                 rows.append(
                     {
                         'node': node,

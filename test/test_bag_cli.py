@@ -315,3 +315,38 @@ def test_recover_a_truncated_bag(
     assert (
         custom['rosbag2_bagfile_information']['custom_data']['gpc_ros.package_version'] == '0.1.0'
     )
+
+
+def test_node_decision_text_is_not_read_as_yaml() -> None:
+    """A node stack decision ('720 instability: reason {...}') stays text: as YAML it would be
+    a one-key mapping rendered as '{720 instability: ...}'."""
+    from gpc_ros.bag_io import BagData, TopicSeries
+    from gpc_ros.bag_report import _decisions
+
+    text = "720 instability: filtered |e| grows 3.1x {'n2': 20}"
+    series = TopicSeries(
+        topic='/supervisor/decision',
+        msgtype='std_msgs/msg/String',
+        samples=np.array([721]),
+        stamps_ns=np.array([0]),
+        values=[text],
+    )
+    data = BagData(
+        path=Path('x'),
+        topics={'/supervisor/decision': series},
+        clock_s=np.arange(800.0),
+        sample_time_s=1.0,
+    )
+    assert _decisions(data, 0, 800) == [{'sample': 720, 't_s': 720.0, 'decision': text}]
+
+
+def test_a_nan_parameter_is_not_a_change() -> None:
+    from gpc_ros.bag_io import BagData
+    from gpc_ros.bag_report import _snapshot_changes
+
+    start = {'controller': {'limits.du_max': math.nan, 'n2': 10, 'p': [1.0, math.nan]}}
+    end = {'controller': {'limits.du_max': math.nan, 'n2': 20, 'p': [1.0, math.nan]}}
+    data = BagData(Path('x'), {}, np.arange(3.0), 1.0, params=start, params_end=end)
+    assert _snapshot_changes(data) == [
+        {'node': 'controller', 'parameter': 'n2', 'start': 10, 'end': 20}
+    ]
