@@ -328,12 +328,13 @@ class PlantJournal:
     its exact state (the simulated process keeps going across a restart of its node).
 
     One JSON object per line: ``{"set": {name: value}}`` for a settings change (plant fields,
-    ``fault.*``, ``screen.*``, parameter values), ``{"u": value}`` for one step, ``{"p": t}``
-    when sample ``t`` has been published. :meth:`replay` applies the lines in order to a fresh
-    plant: the same resets, changes and steps give the same state bit for bit, noise included
-    (the plant's generator is seeded and drawn in the same order). Each line is written with
-    one ``write`` call on an ``O_APPEND`` descriptor, so a killed node leaves at most a partial
-    last line, which :meth:`replay` ignores.
+    ``fault.*``, ``screen.*``, parameter values), ``{"u": value}`` for one step, ``{"p": t}`` just
+    before the first message of sample ``t`` goes out (so a sample whose publication had begun
+    counts as published and is never published twice). :meth:`replay` applies the lines in order to
+    a fresh plant: the same resets, changes and steps give the same state bit for bit, noise
+    included (the plant's generator is seeded and drawn in the same order). Each line is written
+    with one ``write`` call on an ``O_APPEND`` descriptor, so a killed node leaves at most a
+    partial last line, which :meth:`replay` ignores.
 
     Parameters
     ----------
@@ -360,7 +361,7 @@ class PlantJournal:
         self._write({'u': float(u)})
 
     def published(self, sample: int) -> None:
-        """Sample ``sample`` has been published."""
+        """Sample ``sample`` is being published (written before its first message)."""
         self._write({'p': int(sample)})
 
     def close(self) -> None:
@@ -426,7 +427,7 @@ class Resume:
     """Where a plant restarted from its journal continues (:meth:`PlantJournal.resume`)."""
 
     first_sample: int
-    """The first sample to publish: the first one the dead node had not published."""
+    """The first sample to publish: the first one the dead node had not begun to publish."""
     sample: PlantSample
     """The plant's outputs at ``first_sample``."""
     u_held: float

@@ -526,10 +526,13 @@ def test_plant_killed_and_restarted_resumes_from_its_journal(
     """SIGKILL to the plant node mid-run, a new one started 1.5 s later on the same journal
     (``restart.journal``): it replays the journal, so the simulated process continues from the
     exact state it had (the observed y equals a plant that never stopped, driven by the
-    observed u_applied), resumes at the first sample not yet published (holding u over the one
-    whose u was lost), and the other nodes take its samples at once (``plant/sample``). The bag
-    has every sample once, the down time as a gap between two samples, and the restart on
-    ``/diagnostics``; every node exits cleanly."""
+    observed u_applied); the sample it had published is held (its u went to the dead node) and
+    it resumes with the next, and the other nodes take its samples at once (``plant/sample``).
+    The bag has every sample once, the down time as a gap between two samples, and the restart
+    on ``/diagnostics``; every node exits cleanly. The controller is stopped (SIGSTOP) while
+    the plant is killed, so the plant is waiting for u, not in the middle of a publication
+    (the journal's other case, a node killed between a step and the next sample, is in
+    test_stack)."""
     lockstep = pytest.importorskip('gpc_ros.nodes.lockstep')
     if not hasattr(lockstep, 'PLANT_SAMPLE_TOPIC'):
         pytest.skip('needs IndexedCollector to index the plant by plant/sample (helper F report)')
@@ -546,21 +549,28 @@ def test_plant_killed_and_restarted_resumes_from_its_journal(
     with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
         rec = FaultRecording(obs)
         run = launch(group, params, tmp_path, extra=extra, recorder=True)
-        group.start_module(
-            'recorder', RECORDER, '--ros-args', '--params-file', str(run.params_file)
-        )
+        argv = ['--ros-args', '--params-file', str(run.params_file)]
+        group.start_module('recorder', RECORDER, *argv)
         plant = next(p for p in group.processes if p.name == 'plant')
+        controller = next(p for p in group.processes if p.name == 'controller')
         try:
             wait_until(lambda: len(rec.values['y']) >= kill_at, 60.0, f'sample {kill_at}')
+            os.kill(controller.pid, signal.SIGSTOP)
+            n = -1
+            while n != len(rec.values['y']):  # the plant has published and waits for u
+                n = len(rec.values['y'])
+                time.sleep(0.3)
             os.kill(plant.pid, signal.SIGKILL)
             plant.popen.wait(timeout=5)
             plant.killed = True
+            os.kill(controller.pid, signal.SIGCONT)
             time.sleep(down_s)
             published = len(rec.values['y'])
             group.start_module('plant2', MODULES['plant'], *run.args['plant'])
             stats = _finished(rec, group, 120.0)
             wait_until(lambda: len(rec.values['u']) >= samples, 10.0, 'the last u')
         except BaseException:
+            os.kill(controller.pid, signal.SIGCONT)
             print(group.outputs())
             raise
         _stop_all_cleanly(group)
@@ -568,7 +578,7 @@ def test_plant_killed_and_restarted_resumes_from_its_journal(
     assert len(restart) == 1, restart
     resumed = int(restart[0]['sample'])
     held = int(restart[0]['held_sample']) if 'held_sample' in restart[0] else None
-    assert resumed == published, (resumed, published)  # the first sample never published
+    assert resumed == published and held == resumed - 1, (resumed, published, held)
     assert int(stats['samples']) == samples
     y, u = np.array(rec.values['y']), np.array(rec.values['u'])
     u_applied = np.array(rec.values['u_applied'])
@@ -583,8 +593,6 @@ def test_plant_killed_and_restarted_resumes_from_its_journal(
     for t in range(samples):
         expected = u_applied[t] if t == held else u[t]
         assert u_applied[t + 1] == pytest.approx(expected, abs=1e-12), t
-    if held is not None:
-        assert held == resumed - 1
     # the others took the new plant's samples at once: no sample held after the resume
     # (misaligned, every later sample would be; an isolated one is the suite's load)
     later = [t for t in _held_samples(rec) if t > resumed]

@@ -15,15 +15,16 @@ signal name), ``plant/true_model`` (linear plants: the exact model of the step f
 reported on ``/diagnostics``.
 
 A restart (``restart.journal``, :class:`PlantRestart`): the node appends what the plant is given
-(each step's u, each settings change, each published sample) to a journal
+(each step's u, each settings change, each sample before it is published) to a journal
 (:class:`gpc_ros.stack.PlantJournal`). Started with an existing journal, it replays it, so the
-simulated process continues from the exact state it had, and resumes with the first sample it
-had not yet published (one sample later if that one was out: its u went to the dead node and is
-lost, so the actuator holds the last u over it, as a real one would). Each per-sample output is
-followed by ``plant/sample`` (UInt64, data = t), from which the other nodes learn the sample
-index of a restarted plant's messages (DDS sequence numbers begin again at 1). The resume and
-the held sample are reported on ``/diagnostics`` (WARN ``plant: restart``, keys ``sample``,
-``replayed``, ``held_u``). In lock step the simulated time stands still while the node is down.
+simulated process continues from the exact state it had, and resumes with the first sample it had
+not begun to publish (if that one was out, its u went to the dead node and is lost: the actuator
+holds the last u over it, as a real one would, and the plant goes on with the next). Each
+per-sample output is followed by ``plant/sample`` (UInt64, data = t), from which the other nodes
+learn the sample index of a restarted plant's messages (DDS sequence numbers begin again at 1). The
+resume and the held sample are reported on ``/diagnostics`` (WARN ``plant: restart``, keys
+``sample``, ``replayed``, ``held_u``). In lock step the simulated time stands still while the node
+is down.
 
 Measurement faults and screening (thesis 10.1.2.1): ``fault.*``
 (:class:`gpc_ros.screen.SensorFault`) and ``screen.*`` (:class:`gpc_ros.screen.ScreenConfig`),
@@ -88,12 +89,18 @@ class PlantRestart:
 
 
 class ResumingDriver(LockstepPlantDriver):
-    """The lock-step driver, starting at ``first_sample`` instead of 0 (a resumed plant)."""
+    """The lock-step driver, starting at ``first_sample`` instead of 0 (a resumed plant), and
+    journaling each sample before any of its messages goes out (``/clock`` first): a node
+    killed while publishing sample t resumes after t, so no sample is published twice."""
 
     first_sample = 0
+    journal: PlantJournal | None = None
 
     def _publish(self, t: int) -> None:
-        super()._publish(t if self.sample >= 0 else self.first_sample)
+        t = t if self.sample >= 0 else self.first_sample
+        if self.journal is not None:
+            self.journal.published(t)
+        super()._publish(t)
 
 
 class PlantNode(Node):
@@ -168,9 +175,12 @@ class PlantNode(Node):
             initial_inputs={'u': held_u},
         )
         self.driver.first_sample = first
+        self.driver.journal = self.journal
         if replayed:
             self._report_resume(first, held_u, replayed)
-        self.driver.publishers.update({'y': self.y_pub, 'u_applied': self.u_pub})
+        self.driver.publishers.update(
+            {'y': self.y_pub, 'u_applied': self.u_pub, PLANT_SAMPLE_TOPIC: self.sample_pub}
+        )
         if self.model_pub is not None:
             self.driver.publishers['plant/true_model'] = self.model_pub
 
@@ -272,8 +282,6 @@ class PlantNode(Node):
         for key, pub in self.disturbance_pubs.items():
             pub.publish(Float64(data=float(sample.signals.get(key, 0.0))))
         self.sample_pub.publish(UInt64(data=t))
-        if self.journal is not None:
-            self.journal.published(t)
 
     def _apply(self, t: int, inputs: Mapping[str, float]) -> None:
         self.sample = self.plant.step(inputs['u'])
