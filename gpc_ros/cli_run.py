@@ -193,20 +193,30 @@ def plot(path: str, signals: Any, title: str) -> None:
 # -- progress -------------------------------------------------------------------------------
 @contextlib.contextmanager
 def progress_bar(total_s: float, *, quiet: bool) -> Iterator[Any]:
-    """A tqdm bar of simulated time on stderr (off with ``quiet`` or when not a TTY)."""
-    from tqdm import tqdm  # noqa: PLC0415
+    """A tqdm bar of simulated time on stderr (off with ``quiet`` or when not a TTY).
 
+    tqdm is imported at the first update (the launcher calls it once the node processes are
+    started), and not at all when the bar is off: its import would delay every node's start.
+    """
+    bars: list[Any] = []
     disable = quiet or not sys.stderr.isatty()
-    bar = tqdm(
-        total=round(total_s, 6),
-        unit='s',
-        desc='simulated',
-        file=sys.stderr,
-        disable=disable,
-        bar_format=_BAR_FORMAT,
-    )
 
     def update(sim_time_s: float) -> None:
+        if disable:
+            return
+        if not bars:
+            from tqdm import tqdm  # noqa: PLC0415
+
+            bars.append(
+                tqdm(
+                    total=round(total_s, 6),
+                    unit='s',
+                    desc='simulated',
+                    file=sys.stderr,
+                    bar_format=_BAR_FORMAT,
+                )
+            )
+        bar = bars[0]
         value = min(sim_time_s, total_s)
         if value > bar.n:
             bar.update(value - bar.n)
@@ -214,7 +224,8 @@ def progress_bar(total_s: float, *, quiet: bool) -> Iterator[Any]:
     try:
         yield update
     finally:
-        bar.close()
+        for bar in bars:
+            bar.close()
 
 
 # -- the command ----------------------------------------------------------------------------

@@ -22,3 +22,26 @@ def test_usage_error_without_traceback(entry: list[str]) -> None:
     assert done.stderr.strip() == (
         "gpc-ros: error: --plant: unknown process 'Z'; choose one of A, B, C, D, E, F"
     )
+
+
+def test_run_progress_bar_on_a_terminal_only() -> None:
+    # On a terminal the bar ends at the scenario's length; with --quiet (or no terminal) it
+    # writes nothing and tqdm is never imported (gpc-ros run starts its nodes without it).
+    code = (
+        'import io, sys\n'
+        'class Terminal(io.StringIO):\n'
+        '    def isatty(self): return True\n'
+        'from gpc_ros.cli_run import progress_bar\n'
+        'for quiet in (True, False):\n'
+        '    sys.stderr = Terminal()\n'
+        '    with progress_bar(10.0, quiet=quiet) as update:\n'
+        '        update(4.0); update(20.0)\n'
+        '    text, sys.stderr = sys.stderr.getvalue(), sys.__stderr__\n'
+        '    print(quiet, "tqdm" in sys.modules, repr(text))\n'
+    )
+    done = subprocess.run(
+        [sys.executable, '-c', code], capture_output=True, text=True, check=True, timeout=60
+    )
+    quiet, shown = done.stdout.splitlines()
+    assert quiet == "True False ''"
+    assert shown.startswith('False True') and '10.0/10.0 s' in shown
