@@ -21,8 +21,10 @@ messages of that sample are discarded when they arrive (the FIFO stays aligned).
 mode a wall-clock timer (period ``sample_time_s / realtime_scale``) replaces step 3: at each tick
 the plant steps sample ``t`` with the inputs of ``t`` that have arrived (matched to ``t`` as in
 lock step, so a miss is a real miss, not a message counted in the wrong period); a missing input
-is held, and its message is dropped as late when it comes; both are reported (``held_inputs``,
-``dropped_inputs`` in the final statistics).
+is held, and its message is dropped as late when it comes; both are reported (final statistics:
+``held_samples``, the samples stepped with u held, the real misses; ``late_acks``, samples whose
+u was on time but an acknowledgement was not; ``held_inputs`` and ``dropped_inputs`` count the
+messages).
 
 Responder side (controller, estimator, supervisor): a :class:`SampleCollector` over its input
 topics calls back once per complete sample; the node answers with exactly one message per
@@ -149,7 +151,8 @@ class IndexedCollector:
         self.newest: dict[str, int] = {}
         """The highest sample index seen per topic."""
         self.newest_stamp_ns: dict[str, int] = {}
-        """The DDS source timestamp (ns since the epoch) of that message, per topic."""
+        """The DDS source timestamp (ns since the epoch) of the message that completed that
+        entry (the value itself, or for a stamped topic whichever of value and ack came last)."""
         self._stamp_ns = 0
         self._pending: dict[int, dict[str, Any]] = {}
         self._by_seq: dict[str, dict[int, Any]] = {t: {} for t in self.stamps}
