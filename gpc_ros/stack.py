@@ -18,7 +18,9 @@ Node-level parameters (besides the config fields):
     ``model_A``/``model_B`` (fixed model text when not adaptive), ``model_from_plant`` (the
     plant's exact model of each sample, thesis 5.2.4; in ROS the plant publishes it on
     ``plant/true_model``), ``startup.levels``/``startup.period``/``startup.n_samples`` (open-loop
-    start-up, 7.2.3). All read-only.
+    start-up, 7.2.3), ``backup.*`` (the operations supervisor's backup PI,
+    :class:`gpc_ros.backup.BackupSettings`; with ``backup.enabled`` the dynamic ``active``,
+    ``adaptive`` or ``backup``, selects the controller in use). All read-only but ``active``.
 ``supervisor``
     ``enabled`` plus the :class:`gpc_ros.supervisor.SupervisorConfig` fields.
 ``scenario``
@@ -43,6 +45,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from gpc_ros.backup import BackupSettings, supervised_controller, supervised_default
 from gpc_ros.contracts import PlantSample
 from gpc_ros.estimation import EstimatorConfig, RecursiveEstimator
 from gpc_ros.gpc import GPCConfig, GPCController
@@ -51,7 +54,7 @@ from gpc_ros.pole_placement import PPConfig, PPController
 from gpc_ros.poly import Poly, parse_poly
 from gpc_ros.settings import apply_values, field_specs, parse_event
 from gpc_ros.simulator import ClosedLoop, Event, Record, Schedule, StartupSequence
-from gpc_ros.supervisor import Supervisor, SupervisorConfig
+from gpc_ros.supervisor import SupervisedController, Supervisor, SupervisorConfig
 
 __all__ = [
     'CONTROLLER_TYPES',
@@ -331,8 +334,12 @@ class ControllerSettings:
         },
     )
     startup: StartupSequence = field(default_factory=StartupSequence)
+    backup: BackupSettings = field(default_factory=BackupSettings)
 
     def __post_init__(self) -> None:
+        if self.backup.enabled and self.controller_type == 'pid':
+            msg = "backup.enabled: the backup PI is for gpc or pp, got controller_type 'pid'"
+            raise ValueError(msg)
         if self.controller_type not in CONTROLLER_TYPES:
             msg = (
                 f'controller_type: must be one of {", ".join(CONTROLLER_TYPES)}, '
@@ -380,6 +387,7 @@ def controller_config(p: Params, *, ignore_unknown: bool = False) -> Any:
     """
     settings = controller_settings(p)
     default, _ = CONTROLLER_TYPES[settings.controller_type]
+    default = supervised_default(default, settings.backup)  # + 'active' with the backup PI
     rest = {k: v for k, v in p.items() if k not in SETTINGS_NAMES}
     if ignore_unknown:
         specs, _ = field_specs(default)
@@ -392,7 +400,7 @@ def build_controller(p: Params) -> Any:
     the first ``u_applied``, ``y`` it sees)."""
     settings = controller_settings(p)
     _, cls = CONTROLLER_TYPES[settings.controller_type]
-    return cls(controller_config(p))
+    return supervised_controller(cls, controller_config(p), settings.backup)
 
 
 @dataclass(frozen=True, slots=True)
@@ -426,8 +434,11 @@ def build_supervisor(p: Params, controller_config: Any) -> Supervisor | None:
     config = supervisor_config(p)
     if not enabled:
         return None
-    if config.backup:
-        msg = 'backup: the backup PI (SupervisedController) is not supported by the node stack'
+    if config.backup and not hasattr(controller_config, 'active'):
+        msg = (
+            'backup: true needs the backup PI on the controller (controller parameters '
+            'backup.enabled: true and backup.K_c, backup.tau_i_s, ...)'
+        )
         raise ValueError(msg)
     return Supervisor(config, controller_config)
 
@@ -563,6 +574,8 @@ def build_stack(params: Mapping[str, Params]) -> Stack:
     controller = build_controller(_section(params, 'controller'))
     estimator = build_estimator(_section(params, 'estimator')) if settings.adaptive else None
     supervisor = build_supervisor(_section(params, 'supervisor'), controller.config)
+    if supervisor is not None and isinstance(controller, SupervisedController):
+        controller.supervisor = supervisor  # set_model tells it the model (the return)
     schedule = build_schedule({'sample_time_s': ts, **_section(params, 'scenario')})
     for node, config in (
         ('controller', controller.config),
@@ -894,6 +907,8 @@ def handshake_parameters(
         nodes['estimator'] = {'model': 1 + observers + rec}
     if sup:
         nodes['supervisor'] = {'supervisor/performance': rec}
+    if sup and stack.settings.backup.enabled:
+        nodes['controller']['controller/supervised'] = 1  # the supervisor's model report
     out: dict[str, dict[str, object]] = {
         node: {'handshake.subscribers': [f'{t}:{n}' for t, n in counts.items()]}
         for node, counts in nodes.items()

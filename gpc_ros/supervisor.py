@@ -54,6 +54,7 @@ from gpc_ros.poly import Poly, max_abs_root
 __all__ = [
     'Decision',
     'MeasurementScreen',
+    'ModelObserver',
     'RegulatoryObjective',
     'Screen',
     'ScreenedPlant',
@@ -65,11 +66,13 @@ __all__ = [
     'Supervisor',
     'SupervisorConfig',
     'SupervisorState',
+    'adaptive_config',
     'decay_ratio',
     'fit_step_response',
     'knobs_from_config',
     'raw_step_measures',
     'second_order_step',
+    'supervised_config',
 ]
 
 ServoKnob = Literal['n2', 'lam_rel', 'tau_p']
@@ -1521,10 +1524,13 @@ class Supervisor:
 
 
 _SUPERVISED_TYPES: dict[type, type] = {}
+_BASE_TYPES: dict[type, type] = {}
 
 
 def _supervised_type(base: type) -> type:
     """``base`` extended by the field ``active`` ('adaptive' or 'backup')."""
+    if base in _BASE_TYPES:
+        return base
     cached = _SUPERVISED_TYPES.get(base)
     if cached is not None:
         return cached
@@ -1537,15 +1543,43 @@ def _supervised_type(base: type) -> type:
             msg = f"active: must be 'adaptive' or 'backup', got {self.active!r}"
             raise ValueError(msg)
 
+    doc = "controller in use: 'adaptive' or 'backup' (the backup PI; switched bumplessly)"
     cls = make_dataclass(
         f'Supervised{base.__name__}',
-        [('active', str, field(default='adaptive'))],
+        [('active', 'str', field(default='adaptive', metadata={'doc': doc}))],
         bases=(base,),
         frozen=True,
         namespace={'__post_init__': post_init},
     )
     _SUPERVISED_TYPES[base] = cls
+    _BASE_TYPES[cls] = base
     return cls
+
+
+def supervised_config(config: Any, active: Active | None = None) -> Any:
+    """``config`` extended by the field ``active`` (the config of a
+    :class:`SupervisedController`); an extended config keeps its ``active`` unless given."""
+    cls = _supervised_type(type(config))
+    values = {f.name: getattr(config, f.name) for f in fields(config) if f.init}
+    if active is not None or 'active' not in values:
+        values['active'] = active or 'adaptive'
+    return cls(**values)
+
+
+def adaptive_config(config: Any) -> Any:
+    """The adaptive controller's own config of a :func:`supervised_config` (``active``
+    dropped); any other config unchanged."""
+    base = _BASE_TYPES.get(type(config))
+    if base is None:
+        return config
+    return base(**{f.name: getattr(config, f.name) for f in fields(base) if f.init})
+
+
+class ModelObserver(Protocol):
+    """What :class:`SupervisedController` tells on each ``set_model`` (a :class:`Supervisor`,
+    or the controller node's report of it, :class:`gpc_ros.backup.ModelReport`)."""
+
+    def observe_model(self, A: Poly, B: Poly, *, design_stable: bool = True) -> None: ...
 
 
 def _closed_loop_stable(law: Any, A: Poly, B: Poly) -> bool:
@@ -1590,7 +1624,7 @@ class SupervisedController:
         adaptive: Any,
         backup: Any,
         *,
-        supervisor: Supervisor | None = None,
+        supervisor: ModelObserver | None = None,
         active: Active = 'adaptive',
         start_from: Literal['current', 'mean'] = 'current',
         mean_forgetting: float = 0.9,
@@ -1602,7 +1636,6 @@ class SupervisedController:
         self.backup = backup
         self.supervisor = supervisor
         self._base_type: type[Any] = type(adaptive.config)
-        self._type = _supervised_type(self._base_type)
         if active not in get_args(Active):
             msg = f"active: must be 'adaptive' or 'backup', got {active!r}"
             raise ValueError(msg)
@@ -1628,9 +1661,12 @@ class SupervisedController:
 
     @property
     def config(self) -> Any:
-        base = self.adaptive.config
-        values = {f.name: getattr(base, f.name) for f in fields(base) if f.init}
-        return self._type(**values, active=self._active)
+        return supervised_config(self.adaptive.config, self._active)
+
+    @property
+    def diagnostics(self) -> Any:
+        """The active controller's diagnostics."""
+        return (self.backup if self._active == 'backup' else self.adaptive).diagnostics
 
     @property
     def runtime(self) -> Any:

@@ -7,6 +7,9 @@ Parameters: ``controller_type`` (``gpc``, ``pp``, ``pid``), ``adaptive``, ``mode
 :class:`gpc_ros.stack.ControllerSettings`), the controller config fields (``GPCConfig``,
 ``PPConfig`` or ``PIDConfig``: polynomials as text, ``limits.u_min`` ...; dynamic except
 ``sample_time_s``), and ``timing.mode`` (``lockstep`` or ``realtime``), ``timing.period_s``.
+With ``backup.enabled`` (read-only ``backup.*``) it hosts the operations supervisor's backup PI
+and the dynamic ``active`` (``adaptive``/``backup``) switches bumplessly
+(:mod:`gpc_ros.nodes.backup_link`, which also publishes ``controller/supervised``).
 
 Lock step: per sample ``t`` it takes ``y`` (y(t)), ``u_applied`` (u_applied(t-1)),
 ``setpoint`` (w(t)) and, when adaptive, ``model`` (model(t)) or, with ``model_from_plant``,
@@ -42,6 +45,8 @@ from rclpy.clock_type import ClockType
 from rclpy.node import Node
 from std_msgs.msg import Float64, Float64MultiArray, UInt64
 
+from gpc_ros.backup import supervised_controller, supervised_default
+from gpc_ros.nodes.backup_link import backup_link
 from gpc_ros.nodes.common import run_node
 from gpc_ros.nodes.lockstep import (
     HandshakeConfig,
@@ -94,6 +99,7 @@ class ControllerNode(Node):
         super().__init__('controller')
         self.settings: ControllerSettings = ConfigParameters(self, ControllerSettings()).config
         default, cls = CONTROLLER_TYPES[self.settings.controller_type]
+        default = supervised_default(default, self.settings.backup)  # + active (backup PI)
         self.params = ConfigParameters(
             self,
             default,
@@ -102,14 +108,16 @@ class ControllerNode(Node):
             validate=self._trial_retune,
         )
         self.timing = ConfigParameters(self, ControllerTiming(), prefix='timing.').config
-        self.controller = cls(self.params.config)
+        self.controller = supervised_controller(cls, self.params.config, self.settings.backup)
         self.fixed_model = self.settings.fixed_model()
         self.model: tuple[Poly, Poly] | None = self.fixed_model
         self.started = False
         self.u_pub = create_sample_publisher(self, Float64, 'u')
         self.diag_pub = create_sample_publisher(self, Float64MultiArray, 'controller/diagnostics')
         handshake = ConfigParameters(self, HandshakeConfig(), prefix='handshake.').config
-        self.gate = ReadyGate(self, handshake.counts(), {'u': self.u_pub}, self._ready)
+        self.backup = backup_link(self, self.controller, self.settings.backup.enabled)
+        publishers = {'u': self.u_pub, **(self.backup.publishers if self.backup else {})}
+        self.gate = ReadyGate(self, handshake.counts(), publishers, self._ready)
         self.alarm_pub = self.create_publisher(DiagnosticArray, '/diagnostics', diagnostics_qos())
         inputs: dict[str, type] = {'y': Float64, 'u_applied': Float64, 'setpoint': Float64}
         self.model_topic = ''
@@ -200,6 +208,8 @@ class ControllerNode(Node):
         diag = controller_diagnostics(self.controller, self.model, manual=manual is not None)
         parts = [(k, [v]) for k, v in zip(DIAGNOSTICS_LABELS, diag, strict=True)]
         self.diag_pub.publish(float_array(parts))
+        if self.backup:
+            self.backup.publish(t)
         self.done_pub.publish(UInt64(data=t))
 
     def _on_tick(self) -> None:
@@ -235,6 +245,8 @@ class ControllerNode(Node):
             if self.started and hasattr(self, 'done_pub'):
                 # u and its stamp together: the plant pairs the k-th u with the k-th ack
                 self.u_pub.publish(Float64(data=u))
+                if self.backup:
+                    self.backup.publish(t)
                 self.done_pub.publish(UInt64(data=t))
             return
         self._on_sample(t, dict(self.inputs.latest))

@@ -139,7 +139,8 @@ class IndexedCollector:
         self.arrivals: dict[str, int] = dict.fromkeys(self.topics, 0)
         self._pending: dict[int, dict[str, Any]] = {}
         self._by_seq: dict[str, dict[int, Any]] = {t: {} for t in self.stamps}
-        self._ack_seq: dict[str, dict[int, int]] = {a: {} for a in set(self.stamps.values())}
+        # per stamped topic: two topics stamped by one ack each pair with its messages
+        self._ack_seq: dict[str, dict[int, int]] = {t: {} for t in self.stamps}
         self._last_seq: dict[str, int] = {}
         self._started = on_sample is not None
         qos = lockstep_qos(depth)
@@ -171,7 +172,7 @@ class IndexedCollector:
             for stamped, ack in self.stamps.items():
                 if topic in (stamped, ack):
                     self._by_seq[stamped].clear()
-                    self._ack_seq[ack].clear()
+                    self._ack_seq[stamped].clear()
 
     def _receiver(self, topic: str) -> Callable[[Any, Any], None]:
         def receive(msg: Any, info: Any) -> None:
@@ -185,13 +186,12 @@ class IndexedCollector:
                         if seq in self._by_seq[stamped]:
                             self._put(index, stamped, self._by_seq[stamped].pop(seq))
                         else:
-                            self._ack_seq[ack][seq] = index
+                            self._ack_seq[stamped][seq] = index
                 if topic in self.topics:
                     self._put(index, topic, value)
             elif topic in self.stamps:
-                ack = self.stamps[topic]
-                if seq in self._ack_seq[ack]:
-                    self._put(self._ack_seq[ack].pop(seq), topic, value)
+                if seq in self._ack_seq[topic]:
+                    self._put(self._ack_seq[topic].pop(seq), topic, value)
                 else:
                     self._by_seq[topic][seq] = value
             else:

@@ -15,13 +15,20 @@ so every change is a real parameter change on ``/parameter_events``), and only a
 response does it publish ``supervisor/performance`` (:data:`gpc_ros.stack.PERFORMANCE_LABELS`),
 ``supervisor/decision`` (std_msgs/String, one message per new decision:
 ``'<sample> <kind>: <reason> {changes}'``) and the ack ``supervisor/done`` (data = t).
+
+With the backup PI (``backup: true``; the controller must have ``backup.enabled``), the
+decision to switch is the change ``active: backup`` on the controller, and the node also takes
+``controller/supervised`` (stamped by ``controller/done``): the model the adaptive controller
+was given and whether its design is stable, handed to ``Supervisor.observe_model`` before
+``observe`` as the in-process :class:`gpc_ros.supervisor.SupervisedController` does; the
+return to adaptive control (``active: adaptive``) is decided from it.
 """
 
 from __future__ import annotations
 
 import sys
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from rclpy.node import Node
@@ -30,11 +37,14 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.task import Future
 from std_msgs.msg import Float64, Float64MultiArray, String, UInt64
 
+from gpc_ros.backup import apply_report
+from gpc_ros.nodes.backup_link import TOPIC as SUPERVISED_TOPIC
 from gpc_ros.nodes.common import run_node
 from gpc_ros.nodes.lockstep import (
     HandshakeConfig,
     IndexedCollector,
     ReadyGate,
+    array_parts,
     create_sample_publisher,
     float_array,
 )
@@ -111,20 +121,28 @@ class SupervisorNode(Node):
         values = {n: to_python(v) for n, v in zip(names, future.result().values, strict=True)}
         values = {k: v for k, v in values.items() if v is not None}
         config = controller_config(values, ignore_unknown=True)
-        self.controller_specs, _ = field_specs(config)
-        self.supervisor = Supervisor(self.params.config, config)
+        self.controller_specs, _ = field_specs(config)  # with 'active' if it hosts the backup
+        hosted = values.get('backup.enabled') is True
+        settings = self.params.config
+        if settings.backup and not hosted:
+            self.get_logger().error(
+                f'backup: true, but {self.client.remote_node_name} has no backup PI '
+                '(backup.enabled: false): a failed recovery raises an alarm only'
+            )
+            settings = replace(settings, backup=False)
+        self.supervisor = Supervisor(settings, config)
         self.perf_pub = create_sample_publisher(self, Float64MultiArray, 'supervisor/performance')
         self.decision_pub = create_sample_publisher(self, String, 'supervisor/decision')
         self.gate = ReadyGate(
             self, self.handshake.counts(), {'supervisor/performance': self.perf_pub}, self._ready
         )
-        self.inputs = IndexedCollector(
-            self,
-            {'setpoint': Float64, 'y': Float64, 'u': Float64},
-            self._on_sample,
-            # Sample indices from the acks: a restarted controller or scenario stays aligned.
-            stamps={'u': 'controller/done', 'setpoint': 'scenario/done'},
-        )
+        inputs: dict[str, type] = {'setpoint': Float64, 'y': Float64, 'u': Float64}
+        # Sample indices from the acks: a restarted controller or scenario stays aligned.
+        stamps = {'u': 'controller/done', 'setpoint': 'scenario/done'}
+        if hosted:
+            inputs[SUPERVISED_TOPIC] = Float64MultiArray
+            stamps[SUPERVISED_TOPIC] = 'controller/done'
+        self.inputs = IndexedCollector(self, inputs, self._on_sample, stamps=stamps)
         self.get_logger().info(f'supervising {self.client.remote_node_name}')
 
     # -- one sample -------------------------------------------------------------------------
@@ -133,6 +151,9 @@ class SupervisorNode(Node):
             return
         if self.supervisor is None:  # the subscriptions exist only after it
             return
+        report = values.get(SUPERVISED_TOPIC)
+        if report is not None:  # the model of this sample's set_model (the return)
+            apply_report(self.supervisor, array_parts(report))
         changes = self.supervisor.observe(values['setpoint'], values['y'], values['u'])
         if not changes:
             self._finish(t)
