@@ -282,13 +282,42 @@ def test_pp_tuner_finds_the_pole_its_model_needs() -> None:
         assert np.median(_servo_p1(sup)) == pytest.approx(needed, abs=tolerance), seed
 
 
+# the thesis' own first-order estimate of Process C, open loop, C_e = (1 - .9q^-1)^2 (Table 5.6)
+MODEL_TABLE_5_6 = (np.array([1.0, -0.94]), np.array([0.080]))
+
+
+def test_pp_tuner_reaches_the_thesis_pole_on_the_thesis_estimate() -> None:
+    """10.3.2 with the model fixed at the thesis' own first-order estimate of Process C
+    (Table 5.6: a1 -0.94, b0 0.080, RLS with the C_e of 10.3): the tuner ends at the thesis'
+    p1 = 0.87 (±0.03 as in the next test) and meets both targets. On the true plant this model
+    needs p1 0.860-0.878 for τ63 = 6 (c1 0.95-0.8). Measured (seeds 0-3): median p1 of the
+    servo adjustments of the second half 0.882-0.884, τ63 5.85-6.05, S_u² 0.0087-0.0104, no
+    monitor detune. The tuner and the PP settings (first-order P and C_c, the τ_p knob,
+    H = P(1)C_c/B(1)) thus reproduce the thesis; what moves p1 to 0.93 in the adaptive runs is
+    the closed-loop estimate (next test)."""
+    for seed in SEEDS:
+        sup, _ = run('pp', seed=seed, model=MODEL_TABLE_5_6)
+        rise, _, var = second_half(sup)
+        assert np.median(_servo_p1(sup)) == pytest.approx(0.87, abs=0.03), seed
+        assert np.median(rise) == pytest.approx(6.0, rel=0.25), seed
+        assert np.median(var) == pytest.approx(0.01, rel=0.25), seed
+
+
 @pytest.mark.xfail(
     strict=True,
     reason='estimate, not tuner: pooled median p1 of the second halves 0.93 (seeds 0-3: '
-    '0.924-0.933) because the converged estimate here (a1 -0.957 .. -0.962, b0 0.050-0.054) '
-    'needs 0.908-0.913 for τ63 = 6 on the true plant (previous test); the thesis does not '
-    'give its estimate, and the one that needs 0.88-0.89 (MODEL_C) comes out only without '
-    'the realism checks, and then the PP run of seed 0 diverges (overflow) under the tuner',
+    '0.924-0.933) because the closed-loop estimate here (a1 -0.957 .. -0.962, b0 0.050-0.054) '
+    "needs 0.908-0.913 for τ63 = 6 on the true plant; with the thesis' open-loop estimate "
+    '(Table 5.6) fixed the tuner ends at 0.883 (previous test). Checked as the thesis states '
+    'them, no PP setting differs: first-order P and C_c = (1 - c1 q^-1)^na with na = 1, their '
+    'continuous-time roots as knobs, H = P(1)C_c/B(1), T_s = 1, na = 1 and nb = 0, C_e = (1 - '
+    '.9q^-1)^2. Alternatives tried (seeds 0-9, median p1): nb = 1 0.83 (below e^{-1/6}); raw '
+    'first-crossing rise time 0.92-0.93; no covariance inflation after setpoint changes (7.2.3 '
+    'states it for the experimental runs only) 0.91-0.92; none at start-up 0.92-0.93. The one '
+    'lever is the estimator memory: trace 0.005 gives 0.89-0.90, 0.002 gives 0.883-0.894 (20 '
+    'seeds, 18 bounded; estimate a1 -0.98, b0 0.07); 0.02 here means a memory of about 90 '
+    'samples, but the thesis prints no RLS equations (digest 1.10, [RECON]) and so not the '
+    'scaling of its trace 0.02, which therefore stays as the text gives it',
 )
 def test_pp_final_pole_matches_thesis() -> None:
     """Final p1 near 0.87, the pooled median of seeds 0-3 (the thesis figure is one noisy
@@ -381,12 +410,15 @@ def test_gpc_oh_overshoot_objective() -> None:
 
 @pytest.mark.xfail(
     strict=True,
-    reason='seeds 5, 6 and 7 of 0-9 diverge at the first setpoint step: from the oscillatory '
-    'p1 = c1 = 0.8 the loop bursts within 40 samples of the step at 150, b0 of the estimate '
-    'falls to 0.005 (gain 0.25, inside the realism range) and PP with that model drives the '
-    'loop unstable faster than the x1.5 detunes slow it; there is no backup PI in the 10.3 '
-    'set-up (tried with a PI K_c = 0.5, τ_I = 8 s: seeds 0-7 all switch to it at samples '
-    '190-222 and none returns to adaptive control within the run)',
+    reason='at the first setpoint step (sample 150) the oscillatory p1 = c1 = 0.8 burst past '
+    '|y| = 10 in seeds 4, 5, 6, 7 and 9 of 0-9 (samples 181-206); 4, 7 and 9 recover under the '
+    'x1.5 detunes, 5 and 6 diverge: b0 of the estimate falls to 0.005 (gain 0.25, inside the '
+    'realism range) and PP with that model destabilises the loop faster than the detunes '
+    'slow it. Checked: without the start-up covariance inflation more runs burst; with a '
+    'slower estimator (trace 0.002, see test_pp_final_pole_matches_thesis) 2 of 20 seeds '
+    'still do. There is no backup PI in the 10.3 set-up (tried with a PI K_c = 0.5, '
+    'τ_I = 8 s: seeds 0-7 all switch to it at samples 190-222 and none returns to adaptive '
+    'control within the run)',
 )
 def test_pp_initial_settings_survive_the_first_step() -> None:
     """The adaptive PP run of Fig 10.5 stays bounded on a realisation outside seeds 0-3."""

@@ -200,7 +200,13 @@ def test_pp_is_detuned_from_its_unstable_start() -> None:
     '30 ± 9 s (median S_u² 0.29 is within 0.25 ± 30 %); single windows scatter 2-96 s and 14 '
     'of 47 miss 63 % within the 96 s window, because the first-order estimate wanders (last '
     'third, 5-95 %: b0 0.01-0.46, a1 -0.99 .. -0.20; fixed-model reference 0.14, -0.87) and PP '
-    'places the closed-loop pole through it; the tuner (k = 1) follows each window',
+    'places the closed-loop pole through it; the tuner (k = 1) follows each window. Checked '
+    '(medians, seeds 0-5): the settings are the ones 10.4 and 7.1 state (T/C #1, T_s = 8 s, '
+    'first-order model, tr 0.1, C_e = (1 - .8q^-1)^2, first-order P and C_c); a slower '
+    'estimator settles the rise time but not both targets (trace 0.03 / 0.01 / 0.003: '
+    '31.5 / 27.9 / 26.1 s, S_u² 0.37 / 0.41 / 0.38 with c1 at its bound 0.95), nor do nb = 1 '
+    '(33.4 s, 0.38), no setpoint inflation (34.2 s, 0.36) or no start-up inflation (44.2 s, '
+    '0.57); the trace 0.1 stays as the text gives it (its scaling is not given, digest 1.10)',
 )
 def test_pp_meets_rise_time_and_variance_targets() -> None:
     """Fig 10.9: both specifications met, medians of the last third within ±30 %."""
@@ -215,7 +221,10 @@ def test_pp_meets_rise_time_and_variance_targets() -> None:
     reason='median p1 of the last third 0.61, not 0.88 ± 0.05: the windows that miss 63 % '
     '(previous test) drive p1 down; on this surrogate even a perfect tuner would end near '
     '0.73-0.77 (fixed-model reference in the module docstring): the mismatch behind the '
-    'thesis value is not in the model',
+    'thesis value is not in the model (the unmodelled mixing of the tank without deflector, '
+    'whose form the thesis does not give, digest 3.1). Checked: with a slower estimator the '
+    'tuner moves toward that reference, not toward 0.88 (trace 0.03 / 0.01 / 0.003: p1 0.67 '
+    '/ 0.72 / 0.74); nb = 1: 0.56; no setpoint or start-up inflation: 0.64, 0.66',
 )
 def test_pp_final_pole_matches_thesis() -> None:
     """Final p1 ≈ 0.88 (thesis, Fig 10.9). ±0.05: half the gap between 0.88 and the
