@@ -205,7 +205,9 @@ class SupervisorConfig:
         block mean at detection (or below ``error_floor``).
     backup
         The loop controller is a :class:`SupervisedController`: the supervisor may emit
-        ``{'active': ...}``. False: a failed recovery raises an alarm decision only.
+        ``{'active': ...}`` (in the node stack the controller's parameter ``active``, with
+        ``backup.enabled`` on the controller, :mod:`gpc_ros.backup`). False: a failed recovery
+        raises an alarm decision only.
     return_samples
         Samples of good model and stable design needed before returning to adaptive control;
         also the least probation time after a return (probation lasts until a setpoint
