@@ -54,7 +54,8 @@ def test_two_topics_stamped_by_one_ack_both_pair_with_it() -> None:
     )
 
     def send(topic: str, seq: int, value: Any) -> None:
-        node.callbacks[topic](value, {'publication_sequence_number': seq})
+        info = {'publication_sequence_number': seq, 'source_timestamp': seq}
+        node.callbacks[topic](value, info)
 
     for seq, t in ((1, 0), (2, 1)):
         send('controller/done', seq, UInt64(data=t))
