@@ -172,8 +172,9 @@ def results(
     from gpc_ros.bag_report import complete_signals, run_metrics  # noqa: PLC0415
     from gpc_ros.metrics import format_table  # noqa: PLC0415
 
-    data = read_bag(bag, topics=('y', 'u', 'setpoint'))
     try:
+        # A run that failed before sample 0 leaves a bag that may not read as one.
+        data = read_bag(bag, topics=('y', 'u', 'setpoint'))
         rows, _ = run_metrics(data, n_samples=n_samples, breaks=breaks)
         y, w, u = complete_signals(data, n_samples)
     except BagError as exc:

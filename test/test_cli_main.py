@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -45,3 +46,24 @@ def test_run_progress_bar_on_a_terminal_only() -> None:
     quiet, shown = done.stdout.splitlines()
     assert quiet == "True False ''"
     assert shown.startswith('False True') and '10.0/10.0 s' in shown
+
+
+def test_run_results_of_a_bag_without_samples_is_a_note(tmp_path: Path) -> None:
+    # A stack that failed before sample 0 (the plant gave up waiting) leaves connections but no
+    # messages; gpc-ros run then reports the node failure (exit 1), not a bad bag (exit 2).
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from gpc_ros.cli_run import results
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    bag = tmp_path / 'bag'
+    writer = Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.open()
+    writer.add_connection('/clock', 'rosgraph_msgs/msg/Clock', typestore=store)
+    for topic in ('/y', '/u', '/setpoint'):
+        writer.add_connection(topic, 'std_msgs/msg/Float64', typestore=store)
+    writer.close()
+    table, signals = results(bag, 20)
+    assert signals is None
+    assert table.startswith(f'(bag {bag}: cannot read')
