@@ -67,3 +67,28 @@ def test_run_results_of_a_bag_without_samples_is_a_note(tmp_path: Path) -> None:
     table, signals = results(bag, 20)
     assert signals is None
     assert table.startswith(f'(bag {bag}: cannot read')
+
+
+def test_a_subcommand_imports_only_its_own_module() -> None:
+    """``gpc-ros run`` builds only its own parser (the others' modules, and the SciPy of
+    ``analyze``, stay unloaded); ``gpc-ros --help`` and a misspelt command see all five."""
+    code = (
+        'import sys; from gpc_ros.cli import build_parser; build_parser("run"); '
+        'print(sorted(m for m in sys.modules if m.startswith("gpc_ros.cli_")), '
+        '"scipy.optimize" in sys.modules)'
+    )
+    done = subprocess.run(
+        [sys.executable, '-c', code], capture_output=True, text=True, check=True, timeout=60
+    )
+    assert done.stdout.split() == ["['gpc_ros.cli_run']", 'False']
+    for args in (['--help'], ['rn']):
+        out = subprocess.run(
+            [sys.executable, '-m', 'gpc_ros', *args],
+            capture_output=True,
+            text=True,
+            check=False,
+            timeout=60,
+        )
+        assert out.returncode == (0 if args == ['--help'] else 2)
+        for command in ('analyze', 'bag', 'identify', 'param', 'run'):
+            assert command in out.stdout + out.stderr
