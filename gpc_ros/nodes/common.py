@@ -4,8 +4,10 @@
 
 from __future__ import annotations
 
+import importlib
 import os
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -50,6 +52,21 @@ def spin(executor: Any, period_s: float = 0.1) -> None:
         return
     while ok():
         executor.spin_once(period_s)
+
+
+def preload(*modules: str) -> threading.Thread:
+    """Import ``modules`` in a daemon thread: the heavy imports the cores defer to their first
+    use (``scipy.linalg.lapack`` of the first GPC/PP design, 0.2-0.5 s; ``scipy.optimize`` of
+    the supervisor's first curve fit, 0.5 s) are then done while the plant still waits for the
+    other nodes, not inside a sample's answer (in real time that sample would be late)."""
+
+    def load() -> None:
+        for name in modules:
+            importlib.import_module(name)
+
+    thread = threading.Thread(target=load, name='preload', daemon=True)
+    thread.start()
+    return thread
 
 
 class StopNode(Exception):  # noqa: N818  (a control-flow signal, not an error)

@@ -68,7 +68,7 @@ from std_msgs.msg import Float64, Float64MultiArray, UInt64
 
 from gpc_ros.backup import supervised_controller, supervised_default
 from gpc_ros.nodes.backup_link import backup_link
-from gpc_ros.nodes.common import run_node
+from gpc_ros.nodes.common import preload, run_node
 from gpc_ros.nodes.lockstep import (
     HandshakeConfig,
     IndexedCollector,
@@ -317,6 +317,8 @@ class ControllerNode(Node):
 
     def _ready(self) -> None:
         self.done_pub = create_sample_publisher(self, UInt64, 'controller/done')
+        if self.settings.controller_type in ('gpc', 'pp'):
+            preload('scipy.linalg.lapack')  # the first design's LAPACK, not inside sample 0
 
     def _retune(self, config: Any) -> None:
         self.controller.retune(config)

@@ -39,7 +39,7 @@ from std_msgs.msg import Float64, Float64MultiArray, String, UInt64
 
 from gpc_ros.backup import apply_report
 from gpc_ros.nodes.backup_link import TOPIC as SUPERVISED_TOPIC
-from gpc_ros.nodes.common import run_node
+from gpc_ros.nodes.common import preload, run_node
 from gpc_ros.nodes.lockstep import (
     HandshakeConfig,
     IndexedCollector,
@@ -101,6 +101,7 @@ class SupervisorNode(Node):
 
     def _ready(self) -> None:
         self.done_pub = create_sample_publisher(self, UInt64, 'supervisor/done')
+        preload('scipy.optimize')  # the first curve fit's 0.5 s import, not at its sample
 
     def _retune(self, config: SupervisorConfig) -> None:
         if self.supervisor is not None:
