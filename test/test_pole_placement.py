@@ -302,6 +302,10 @@ def test_property_servo_response_and_cc_invariance(
     # u = P(1) A w/(P B(1)) for any C_c (3.1.15-3.1.16): checked through the runtime and a
     # true-process simulation, independently of the polynomial algebra above.
     A, B, P, C_c = problem
+    # The separation of A Δ and B in problems() does not bound the Sylvester condition: a
+    # design above cond_limit is refused by set_model by design (tested apart), so the
+    # property is about the designs the controller takes.
+    assume(design_pp(A, B, PPConfig(P=P, C_c=C_c)).well_conditioned)
     ctrl = PPController(PPConfig(P=P, C_c=C_c))
     assert ctrl.set_model(A, B)
     n = 80
