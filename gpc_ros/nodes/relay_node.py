@@ -201,6 +201,8 @@ class RelayNode(Node):
 
     def _receiver(self, topic: str) -> Any:
         def receive(data: bytes) -> None:
+            if not self.context.ok():  # SIGINT is shutting rclpy down: publishing would raise
+                return
             self._queues[topic].append(data)
             while all(self._queues.values()):
                 bundle = {name: queue.pop(0) for name, queue in self._queues.items()}
