@@ -99,6 +99,17 @@ def _as_array(name: str, values: npt.ArrayLike) -> FloatArray:
     return array
 
 
+def _hold_rejected(y: FloatArray) -> FloatArray:
+    """``y`` with each NaN (a reading the plant's screen rejected, :mod:`gpc_ros.screen`) held
+    at the last finite reading before it, as the loop held on it; a leading NaN stays."""
+    nan = np.isnan(y)
+    if not nan.any():
+        return y
+    last = np.where(nan, 0, np.arange(y.size))
+    np.maximum.accumulate(last, out=last)
+    return y[last]
+
+
 def segments(w: npt.ArrayLike, *, breaks: Iterable[int] = ()) -> list[Segment]:
     """Cut a run into segments of constant setpoint.
 
@@ -235,10 +246,11 @@ def segment_metrics(
     Raises
     ------
     ValueError
-        Unequal lengths, non-finite values, a non-positive sample time or fractions outside
-        (0, 1).
+        Unequal lengths, non-finite values (a NaN in ``y`` after a finite one is a reading
+        the plant's screen rejected: it is held at the last finite reading, as the loop held
+        on it), a non-positive sample time or fractions outside (0, 1).
     """
-    y_arr, w_arr, u_arr = _as_array('y', y), _as_array('w', w), _as_array('u', u)
+    y_arr, w_arr, u_arr = _hold_rejected(_as_array('y', y)), _as_array('w', w), _as_array('u', u)
     if not y_arr.size == w_arr.size == u_arr.size:
         msg = f'y, w, u: need equal lengths, got {y_arr.size}, {w_arr.size}, {u_arr.size}'
         raise ValueError(msg)

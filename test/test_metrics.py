@@ -145,3 +145,19 @@ def test_window_clips_the_segments_of_the_whole_run() -> None:
     assert cut.u_total_variation == pytest.approx(np.abs(np.diff(u[24:])).sum())
     with pytest.raises(ValueError, match='window'):
         segment_metrics(y, w, u, ts, window=(30, 30))
+
+
+def test_a_rejected_reading_is_measured_as_held() -> None:
+    """NaN in y after a finite reading (the screen's rejection) counts as the last finite
+    reading, as the loop held on it; a NaN before any reading stays an error."""
+    ts, n = 1.0, 60
+    w = np.where(np.arange(n) >= 20, 2.0, 0.0)
+    y = _first_order(n, 20, 5, 0.0, 2.0)
+    u = np.sin(np.arange(n))
+    rejected, held = y.copy(), y.copy()
+    rejected[[25, 26, 40]] = math.nan
+    held[[25, 26]], held[40] = y[24], y[39]
+    assert segment_metrics(rejected, w, u, ts) == segment_metrics(held, w, u, ts)
+    rejected[0] = math.nan
+    with pytest.raises(ValueError, match='y: contains'):
+        segment_metrics(rejected, w, u, ts)
