@@ -172,7 +172,12 @@ def _echo_rate(samples: int) -> float:
 
 
 PROPOSED_HANDSHAKE: dict[str, dict[str, Any]] = {
-    'plant': {'lockstep.ack_topics': ['scenario/done']},
+    # Sample 0 still waits until the estimator and the supervisor are ready (their ack
+    # writers exist): a node not ready at sample 0 would skip it.
+    'plant': {
+        'lockstep.ack_topics': ['scenario/done'],
+        'lockstep.wait_for_publishers': ['estimator/done', 'supervisor/done'],
+    },
     'controller': {'timing.previous_acks': ['supervisor/done']},
 }
 """The shorter lock-step chain (tested in test/test_ros_lockstep.py to equal the in-process run):

@@ -16,6 +16,7 @@ import json
 import math
 import tempfile
 import threading
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -91,7 +92,7 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Tap, Any]:
     for values in overrides.values():
         for key in ('lockstep.wait_for_subscribers', 'handshake.subscribers'):
             if key in values:
-                values[key] = [_one_more(entry) for entry in values[key]]
+                values[key] = [_one_more(entry, plan.topics) for entry in values[key]]
     plan = dataclasses.replace(plan, overrides=overrides)
     types = {
         '/clock': 'rosgraph_msgs/msg/Clock',
@@ -127,8 +128,11 @@ def _stamp(data: bytes, msgtype: str) -> int:
     return int(stamp.sec) * 10**9 + int(stamp.nanosec)
 
 
-def _one_more(entry: str) -> str:
+def _one_more(entry: str, observed: Sequence[str]) -> str:
+    """The count of a topic the observer reads (the recorded ones and the acks) plus one."""
     topic, _, count = str(entry).rpartition(':')
+    if topic == 'plant/sample' and topic not in observed:  # read by the nodes only
+        return str(entry)
     return f'{topic}:{int(count) + 1}'
 
 

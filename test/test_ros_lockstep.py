@@ -170,7 +170,12 @@ PARAMS = Path(__file__).resolve().parents[1] / 'params'
 SUPERVISOR_OFF_THE_PATH = {
     # The plant waits for u(t) and the scenario's ack only: estimator/done is implied by u(t)
     # (the controller waits for model(t)); the supervisor's ack of t-1 gates u(t) instead.
-    'plant': {'lockstep.ack_topics': ['scenario/done']},
+    # Sample 0 still waits until the estimator and the supervisor are ready (their ack
+    # writers exist): a node not ready at sample 0 would skip it.
+    'plant': {
+        'lockstep.ack_topics': ['scenario/done'],
+        'lockstep.wait_for_publishers': ['estimator/done', 'supervisor/done'],
+    },
     'controller': {'timing.previous_acks': ['supervisor/done']},
 }
 

@@ -470,6 +470,14 @@ class LockstepConfig:
             'read_only': True,
         },
     )
+    wait_for_publishers: tuple[str, ...] = field(
+        default=(),
+        metadata={
+            'doc': 'topics that need a publisher before sample 0: the acks of nodes the plant '
+            'does not wait for per sample (their ack writer exists once they are ready)',
+            'read_only': True,
+        },
+    )
     startup_timeout_s: float = field(
         default=30.0, metadata={'doc': 'give up waiting for nodes/inputs after this'}
     )
@@ -661,6 +669,9 @@ class LockstepPlantDriver:
         missing = [n for n in self.config.wait_for_nodes if '/' + n.lstrip('/') not in names]
         for topic in self.collector.topics:
             if self.collector.matched_publishers(topic) == 0:
+                missing.append(f'a publisher of {topic}')
+        for topic in self.config.wait_for_publishers:
+            if self.node.count_publishers(topic) == 0:
                 missing.append(f'a publisher of {topic}')
         for topic, count in self.config.subscriber_counts().items():
             # Our own writers: matched readers (what delivery needs); others: the graph.
