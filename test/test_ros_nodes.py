@@ -163,3 +163,40 @@ def test_controller_killed_and_restarted(ros_domain_id: int, tmp_path: Path) -> 
     k_c, ts, tau_i = 1.2, 8.0, 60.0
     assert abs(first_new - held) <= abs(k_c) * (1.0 + ts / tau_i) * error + 1e-9
     print(f'\nrestart: held u = {held:.4f}, first new u = {first_new:.4f}')
+
+
+STUCK_NODE = """
+import sys, time
+from rclpy.node import Node
+from gpc_ros.nodes.common import run_node
+
+class Stuck(Node):
+    def __init__(self):
+        super().__init__('stuck')
+        self.create_timer(0.05, self.hang)
+
+    def hang(self):
+        print('in the callback', flush=True)
+        while True:  # a callback that never returns, SIGINT or not: the executor cannot stop
+            try:
+                time.sleep(1000)
+            except KeyboardInterrupt:
+                pass
+
+sys.exit(run_node(Stuck, sys.argv, stop_grace_s=1.0))
+"""
+
+
+def test_a_node_stuck_after_sigint_still_exits(ros_domain_id: int, tmp_path: Path) -> None:
+    """SIGINT shuts the context down; a node that does not get out of its executor is ended by
+    the stop watchdog after its grace time, exit code 0, with a message."""
+    script = tmp_path / 'stuck.py'
+    script.write_text(STUCK_NODE, encoding='utf-8')
+    with process_group(ros_domain_id, tmp_path) as group:
+        import sys
+
+        stuck = group.start('stuck', [sys.executable, str(script)])
+        wait_until(lambda: 'in the callback' in stuck.output(), 30.0, 'the stuck callback')
+        os.kill(stuck.pid, signal.SIGINT)
+        assert stuck.popen.wait(timeout=15) == 0, stuck.output()
+    assert 'stuck in the executor' in stuck.output()

@@ -69,6 +69,33 @@ def preload(*modules: str) -> threading.Thread:
     return thread
 
 
+STOP_GRACE_S = 5.0
+"""Seconds a node process may take to return from its executor and clean up after the context
+shut down (SIGINT/SIGTERM) before :func:`run_node`'s watchdog ends it."""
+
+
+def _stop_watchdog(name: str, grace_s: float) -> None:
+    """End the process ``grace_s`` after the context shut down, if it is still here.
+
+    Seen about once in 50 runs of the suite: a node (the scenario) did not return from the
+    events executor after SIGINT and hung until SIGKILL. The cause is not found; the watchdog
+    makes a stop request always end the process, and says so.
+    """
+
+    def watch() -> None:
+        while ok():
+            time.sleep(0.2)
+        time.sleep(grace_s)
+        print(
+            f'{name}: still running {grace_s} s after shutdown (stuck in the executor); exiting',
+            file=sys.stderr,
+            flush=True,
+        )
+        os._exit(0)
+
+    threading.Thread(target=watch, name='stop-watchdog', daemon=True).start()
+
+
 class StopNode(Exception):  # noqa: N818  (a control-flow signal, not an error)
     """Raise from a callback to leave ``spin`` and exit with code 0."""
 
@@ -82,6 +109,7 @@ def run_node(
     args: Sequence[str] | None = None,
     *,
     linger_s: float = 0.3,
+    stop_grace_s: float = STOP_GRACE_S,
 ) -> int:
     """Init rclpy, build the node, spin until SIGINT/SIGTERM/:class:`StopNode`, clean up.
 
@@ -96,6 +124,9 @@ def run_node(
         Command-line arguments for ``rclpy.init`` (``--ros-args ...``).
     linger_s
         After :class:`StopNode`, keep spinning this long so reliable messages get delivered.
+    stop_grace_s
+        After the context shut down, end the process if it is still here this much later
+        (see :func:`_stop_watchdog`; the recorder gives its bag's close longer).
     """
     rclpy.init(args=list(args) if args is not None else None)
     node: Node | None = None
@@ -108,6 +139,7 @@ def run_node(
             print(f'{getattr(factory, "__name__", "node")}: error: {exc}', file=sys.stderr)
             return 1
         executor.add_node(node)
+        _stop_watchdog(node.get_name(), stop_grace_s)
         try:
             spin(executor)
         except NodeFailure as exc:

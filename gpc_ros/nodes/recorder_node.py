@@ -505,7 +505,8 @@ def main(args: Sequence[str] | None = None) -> int:
     Runs on rclpy's EventsExecutor like every node (:func:`gpc_ros.nodes.common.make_executor`);
     with the default executor the recorder loses messages above about 2,500 per second.
     """
-    return run_node(RecorderNode, sys.argv if args is None else args)
+    # closing a large bag may take a while: a long grace before the stop watchdog
+    return run_node(RecorderNode, sys.argv if args is None else args, stop_grace_s=60.0)
 
 
 if __name__ == '__main__':
