@@ -141,7 +141,13 @@ def _estimator_check(node: Any) -> None:
 
 def _plant_check(node: Any) -> None:
     sample = node.plant.step(float(node.sample.u_applied))
-    assert math.isfinite(sample.y), f'y = {sample.y!r} after an accepted set'
+    # An injected fault.mode nan/inf corrupts the reading by design (its handling is asserted
+    # in test_faults_measurement): then the process behind it must still be finite.
+    corrupting = node.get_parameter('fault.mode').value in {'nan', 'inf'}
+    if not corrupting:
+        assert math.isfinite(sample.y), f'y = {sample.y!r} after an accepted set'
+    process = {k: v for k, v in sample.signals.items() if k not in {'y_raw', 'y_rejected'}}
+    assert all(math.isfinite(v) for v in process.values()), process
     node.sample = sample
 
 
