@@ -84,7 +84,13 @@ def test_bag_folder_not_writable(ros_domain_id: int, tmp_path: Path) -> None:
 
 
 def _storage_run(
-    ros_domain_id: int, tmp_path: Path, *, samples: int, options: str, kill_at: int | None
+    ros_domain_id: int,
+    tmp_path: Path,
+    *,
+    samples: int,
+    options: str,
+    kill_at: int | None,
+    flush_period_s: float = 0.5,
 ) -> tuple[FaultRecording, dict[str, str], NodeProcess, Path, dict[str, dict[str, object]]]:
     params = _demo(samples)
     stack = build_stack(params)
@@ -94,7 +100,7 @@ def _storage_run(
             'lockstep.credit_timeout_s': 3.0,
             'lockstep.max_ahead': 40,
         },
-        'recorder': {'topics': [*stack.topics, '/diagnostics'], 'flush_period_s': 0.5},
+        'recorder': {'topics': [*stack.topics, '/diagnostics'], 'flush_period_s': flush_period_s},
     }
     with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
         rec = FaultRecording(obs)
@@ -163,9 +169,10 @@ def test_disk_full(ros_domain_id: int, tmp_path: Path) -> None:
 
 def test_recorder_killed(ros_domain_id: int, tmp_path: Path) -> None:
     """SIGKILL to the recorder at sample 80: the loop goes on unchanged; ``bag recover`` gets
-    the samples up to about the last flush before the kill (flush_period_s 0.5)."""
+    the samples up to about the last flush before the kill. flush_period_s 0.05: the stack runs
+    80 samples in about 0.3 s, so with 0.5 s the last flush could come before sample 20."""
     rec, stats, recorder, bag, params = _storage_run(
-        ros_domain_id, tmp_path, samples=160, options='size=64m', kill_at=80
+        ros_domain_id, tmp_path, samples=160, options='size=64m', kill_at=80, flush_period_s=0.05
     )
     assert recorder.popen.returncode != 0
     _loop_unaffected(rec, stats, params)

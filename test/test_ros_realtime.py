@@ -246,10 +246,11 @@ def test_realtime_controller_killed_and_restarted(ros_domain_id: int, tmp_path: 
     np.testing.assert_array_equal(u_applied[gap[0] + 1 : gap[-1] + 2], np.full(len(gap), held))
     # bumpless: the restarted controller starts from (u_applied, y); its first move is one PI
     # step on the current error, no jump back to 0 or to a stale u
-    first_new = u_applied[gap[-1] + 2]
-    # Latest-value semantics: the first tick of the new controller sees y of the sample before
-    # it or (a tick landing just after the plant's step) of that very sample.
-    error = max(abs(40.0 - y[gap[-1] + 1]), abs(40.0 - y[gap[-1] + 2]))
+    # The first u of the new controller is the first applied value after the gap that differs
+    # from the held one: u(t) applied over sample t (u_applied[t + 1]), computed from y(t).
+    k = next(i for i in range(gap[-1] + 1, len(u_applied)) if u_applied[i] != held)
+    first_new = u_applied[k]
+    error = abs(40.0 - y[k - 1])
     k_c, tau_i = 1.2, 60.0
     assert abs(first_new - held) <= k_c * (1.0 + TS / tau_i) * error + 1e-9
     print(f'held u = {held:.3f}, first new u = {first_new:.3f} (error {error:.3f} degC)')
