@@ -208,8 +208,8 @@ def _fixed(
     dtype: str,
 ) -> npt.NDArray[Any] | None:
     """The values after the CDR header of fixed-size messages; None if any message differs."""
-    if lengths.size == 0:
-        return np.zeros((0, 1), dtype=dtype)
+    if lengths.size == 0:  # a channel without messages (a recovered bag): no rows, all columns
+        return np.zeros((0, (size - 4) // np.dtype(dtype).itemsize), dtype=dtype)
     if np.any(lengths != size):
         return None
     head = _gather(buffer, offsets, 4)

@@ -207,3 +207,13 @@ def test_bulk_reader_equals_rosbags(
     assert data.series('model').values.shape == (30, 4)
     assert data.series('clock').values[0] == pytest.approx(-5 + 7e-9)
     assert data.series('note').values[1] == 'note 4 ü'
+
+
+def test_a_fixed_size_channel_without_messages_has_all_its_columns() -> None:
+    """A recovered bag can hold a /clock channel with no message: zero rows, two columns."""
+    from gpc_ros.bag_mcap import _fixed
+
+    empty = np.zeros(0, dtype=np.int64)
+    buffer = np.zeros(0, dtype=np.uint8)
+    assert _fixed(buffer, empty, empty, 12, '<u4').shape == (0, 2)
+    assert _fixed(buffer, empty, empty, 12, '<f8').shape == (0, 1)

@@ -128,6 +128,15 @@ def _stamp(data: bytes, msgtype: str) -> int:
     return int(stamp.sec) * 10**9 + int(stamp.nanosec)
 
 
+def _writer(data: bytes, msgtype: str) -> str:
+    """The node that sent an event: ``node`` of a ParameterEvent, the node named before the
+    ':' of a DiagnosticArray's first status."""
+    msg: Any = get_typestore(Stores.ROS2_JAZZY).deserialize_cdr(data, msgtype)
+    if hasattr(msg, 'node'):
+        return str(msg.node)
+    return str(msg.status[0].name).split(':', 1)[0] if msg.status else ''
+
+
 def _one_more(entry: str, observed: Sequence[str]) -> str:
     """The count of a topic the observer reads (the recorded ones and the acks) plus one."""
     topic, _, count = str(entry).rpartition(':')
@@ -180,10 +189,14 @@ def test_bag_holds_the_published_bytes_and_opens_with_mcap(
             # events: what the observer saw from sample 0 on (every node and the recorder
             # matched by then) is in the bag, in the same order; a node's declarations at
             # its start can go out before any subscriber matched it
+            # (DDS orders each writer's messages, not those of different writers)
             later = [m for m in published if _stamp(m, types[topic]) >= run_start_ns]
             assert later, topic
-            positions = [recorded_raw.index(m) for m in later]
-            assert positions == sorted(positions), topic
+            for writer in {_writer(m, types[topic]) for m in later}:
+                positions = [
+                    recorded_raw.index(m) for m in later if _writer(m, types[topic]) == writer
+                ]
+                assert positions == sorted(positions), (topic, writer)
         elif topic in waited:
             assert recorded_raw == published, topic
         else:

@@ -155,7 +155,12 @@ def test_disk_full(ros_domain_id: int, tmp_path: Path) -> None:
     the plant gives up waiting for its credit and the loop goes on unchanged; the part of the
     bag that reached the disk is recovered."""
     rec, stats, recorder, bag, params = _storage_run(
-        ros_domain_id, tmp_path, samples=SAMPLES_FULL, options='size=200k', kill_at=None
+        ros_domain_id,
+        tmp_path,
+        samples=SAMPLES_FULL,
+        options='size=200k',
+        kill_at=None,
+        flush_period_s=0.05,  # 0.5 s of the stack fill 200 kB before the first flush
     )
     err = recorder.stderr_path.read_text(errors='replace')
     assert recorder.popen.returncode not in (0, 97), recorder.output()

@@ -250,9 +250,12 @@ def test_realtime_controller_killed_and_restarted(ros_domain_id: int, tmp_path: 
     # from the held one: u(t) applied over sample t (u_applied[t + 1]), computed from y(t).
     k = next(i for i in range(gap[-1] + 1, len(u_applied)) if u_applied[i] != held)
     first_new = u_applied[k]
-    error = abs(40.0 - y[k - 1])
+    # One PI step from the reset: K_c[(1 + Ts/tau_i) e(t) - e(t-1)], with e(t-1) of the sample
+    # before (under load the first u the plant applies can be the second one computed, whose
+    # e(t-1) is then not e(t)); a jump back to 0 or to a stale u is far outside.
+    error, previous = abs(40.0 - y[k - 1]), abs(40.0 - y[k - 2])
     k_c, tau_i = 1.2, 60.0
-    assert abs(first_new - held) <= k_c * (1.0 + TS / tau_i) * error + 1e-9
+    assert abs(first_new - held) <= k_c * ((1.0 + TS / tau_i) * error + previous) + 1e-9
     print(f'held u = {held:.3f}, first new u = {first_new:.3f} (error {error:.3f} degC)')
     # the loop goes on: few held samples after the restart (none when idle; load, see test 1)
     assert len([i for i in held_at if i > gap[-1] + 2]) <= 5
