@@ -1085,9 +1085,6 @@ def lockstep_parameters(
         for topic, count in subscribers.items()
     ]
     entries += [f'{topic}:1' for topic in acks]
-    # every node indexing the plant's outputs reads plant/sample too (a restarted plant's
-    # sample index; the recorder aligns on /clock instead)
-    entries.append(f'plant/sample:{subscribers["y"]}')
     return {
         'lockstep.max_samples': stack.schedule.n_samples,
         'lockstep.input_topics': ['u'],

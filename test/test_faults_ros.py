@@ -589,20 +589,14 @@ def test_plant_killed_and_restarted_resumes_from_its_journal(
     twin = build_stack(params).plant
     y_twin = [twin.reset().y] + [twin.step(float(v)).y for v in u_applied[1:]]
     np.testing.assert_allclose(y, y_twin, rtol=0, atol=1e-9)
+    # the actuator: u as commanded, except the sample whose u was lost with the node (held)
+    for t in range(samples):
+        expected = u_applied[t] if t == held else u[t]
+        assert u_applied[t + 1] == pytest.approx(expected, abs=1e-12), t
     # the others took the new plant's samples at once: no sample held after the resume
     # (misaligned, every later sample would be; an isolated one is the suite's load)
     later = [t for t in _held_samples(rec) if t > resumed]
     assert len(later) <= 2, later
-    reported = {
-        int(s['sample'])
-        for s in rec.statuses(': lockstep')
-        if 'u' in s.get('missing', '').split(',')
-    }
-    # the actuator: u as commanded, except the sample whose u was lost with the node and the
-    # samples the plant reported held (it held u_applied over them)
-    for t in range(samples):
-        expected = u_applied[t] if t == held or t in reported else u[t]
-        assert u_applied[t + 1] == pytest.approx(expected, abs=1e-12), t
     data = read_bag(bag)
     assert data.n_samples == samples + 1
     np.testing.assert_allclose(np.diff(data.clock_s), TS)  # every sample once, in order

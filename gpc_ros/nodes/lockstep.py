@@ -60,10 +60,6 @@ LOCKSTEP_DEPTH = 1000
 
 MODES = ('lockstep', 'realtime')
 
-PLANT_SAMPLE_TOPIC = 'plant/sample'
-"""UInt64, data = t, published by the plant after its other outputs of sample t: the sample
-index base of its unstamped topics (see :class:`IndexedCollector`)."""
-
 
 def lockstep_qos(depth: int = LOCKSTEP_DEPTH, *, durable: bool = False) -> QoSProfile:
     """Reliable, keep-last ``depth``, volatile: the QoS of every per-sample topic.
@@ -118,13 +114,9 @@ class IndexedCollector:
     * a **stamped** topic (``topic -> ack``): the k-th message of a publisher's incarnation
       belongs to the sample in the k-th message of its ack topic (paired by the DDS
       publication sequence number; a publisher that restarts begins again at 1);
-    * any other topic (the plant's ``y``, ``u_applied``, ``plant/true_model``): the publisher
-      publishes once per sample, so the index is ``base + sequence number - 1``. The base is 0
-      for a plant that started at sample 0; a restarted plant (its writers begin again at
-      sequence number 1) resumes at another sample, which its :data:`PLANT_SAMPLE_TOPIC`
-      messages (UInt64, data = t, one per sample) give: after a restart, or when the first
-      message is not the writer's first, these topics wait for one of them (unless nobody
-      publishes it: a bag played back, the echo demo);
+    * any other topic: the publisher publishes once per sample from sample 0 and never
+      restarts (the plant, the scenario, the estimator), so the index is the publication
+      sequence number - 1;
     * a **previous** ack topic (in ``inputs`` and ``previous``): its message for sample t - 1
       counts for sample t (the controller waits for the supervisor's ack of t - 1, whose
       retune applies from u(t)); the first sample taken does not wait for it.
@@ -168,20 +160,10 @@ class IndexedCollector:
         self._ack_seq: dict[str, dict[int, int]] = {t: {} for t in self.stamps}
         self._last_seq: dict[str, int] = {}
         self._started = on_sample is not None
-        self._plain = tuple(t for t in self.topics if t not in self.stamps and t not in self.acks)
-        self.sample_topic = PLANT_SAMPLE_TOPIC if self._plain else ''
-        self._gen: dict[str, int] = {}
-        """Writer incarnations seen per plain topic and for sample_topic (0: the first)."""
-        self._bases: dict[int, int] = {}
-        """Sample index of sequence number 1 of each sample_topic incarnation."""
-        self._unplaced: list[tuple[str, int, int, Any]] = []
-        """Plain messages ``(topic, incarnation, seq, value)`` waiting for their base."""
         qos = lockstep_qos(depth)
         subscribed = dict(inputs)
         for ack in self.stamps.values():
             subscribed.setdefault(ack, UInt64)
-        if self.sample_topic:
-            subscribed.setdefault(self.sample_topic, UInt64)
         self._subscriptions = [
             subscribe_with_info(node, msg_type, topic, self._receiver(topic), qos)
             for topic, msg_type in subscribed.items()
@@ -200,8 +182,7 @@ class IndexedCollector:
         self._started = True
         self.drain()
 
-    def _restart_check(self, topic: str, seq: int) -> bool:
-        """True for the first message of a new incarnation (or the first one received)."""
+    def _restart_check(self, topic: str, seq: int) -> None:
         last = self._last_seq.get(topic, 0)
         self._last_seq[topic] = seq
         if seq <= last:  # a new incarnation of the publisher
@@ -209,55 +190,14 @@ class IndexedCollector:
                 if topic in (stamped, ack):
                     self._by_seq[stamped].clear()
                     self._ack_seq[stamped].clear()
-        return seq <= last or last == 0
-
-    def _sample_publishers(self) -> int:
-        for sub in self._subscriptions:
-            if sub.topic_name.rstrip('/').endswith(self.sample_topic):
-                return int(sub.get_publisher_count())
-        return 0
-
-    def _put_plain(self, topic: str, seq: int, value: Any, first: bool) -> None:
-        """A plain message: index ``base + seq - 1`` once its writer's base is known."""
-        if first:
-            self._gen[topic] = self._gen.get(topic, -1) + 1
-        gen = self._gen[topic]
-        if gen in self._bases:
-            self._put(self._bases[gen] + seq - 1, topic, value)
-        elif gen == 0 and (seq == 1 or self._sample_publishers() == 0):
-            # the plant's first writers from sample 0, or no plant/sample at all (a bag played
-            # back, the echo demo): the index is the sequence number - 1
-            self._put(seq - 1, topic, value)
-        else:  # a restarted plant, or we started late: wait for its plant/sample
-            self._unplaced.append((topic, gen, seq, value))
-
-    def _on_sample_index(self, seq: int, index: int, first: bool) -> None:
-        """A sample_topic message: the base of the plant's current writers."""
-        topic = self.sample_topic
-        if first:
-            self._gen[topic] = self._gen.get(topic, -1) + 1
-        gen = self._gen[topic]
-        if gen in self._bases:
-            return
-        self._bases[gen] = index - (seq - 1)
-        waiting, self._unplaced = self._unplaced, []
-        for plain, g, s, value in waiting:
-            if g in self._bases:
-                self._put(self._bases[g] + s - 1, plain, value)
-            else:
-                self._unplaced.append((plain, g, s, value))
 
     def _receiver(self, topic: str) -> Callable[[Any, Any], None]:
         def receive(msg: Any, info: Any) -> None:
             seq = int(info['publication_sequence_number'])
             self._stamp_ns = info['source_timestamp']
-            first = self._restart_check(topic, seq)
+            self._restart_check(topic, seq)
             value = msg if hasattr(msg, 'layout') else msg.data
-            if topic == self.sample_topic and topic not in self.topics:
-                self._on_sample_index(seq, int(value), first)
-            elif topic in self._plain:
-                self._put_plain(topic, seq, value, first)
-            elif topic in self.acks:
+            if topic in self.acks:
                 index = int(value) + (topic in self.previous)
                 for stamped, ack in self.stamps.items():
                     if ack == topic:
@@ -272,6 +212,8 @@ class IndexedCollector:
                     self._put(self._ack_seq[topic].pop(seq), topic, value)
                 else:
                     self._by_seq[topic][seq] = value
+            else:
+                self._put(seq - 1, topic, value)
             self.drain()
 
         return receive
