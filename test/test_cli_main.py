@@ -66,7 +66,7 @@ def test_run_results_of_a_bag_without_samples_is_a_note(tmp_path: Path) -> None:
     writer.close()
     table, signals = results(bag, 20)
     assert signals is None
-    assert table.startswith(f'(bag {bag}: cannot read')
+    assert table == f'(bag {bag}: no complete sample (y, u and setpoint))'
 
 
 def test_a_subcommand_imports_only_its_own_module() -> None:
