@@ -16,7 +16,6 @@ import json
 import math
 import tempfile
 import threading
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -92,7 +91,7 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Tap, Any]:
     for values in overrides.values():
         for key in ('lockstep.wait_for_subscribers', 'handshake.subscribers'):
             if key in values:
-                values[key] = [_one_more(entry, plan.topics) for entry in values[key]]
+                values[key] = [_one_more(entry) for entry in values[key]]
     plan = dataclasses.replace(plan, overrides=overrides)
     types = {
         '/clock': 'rosgraph_msgs/msg/Clock',
@@ -137,11 +136,8 @@ def _writer(data: bytes, msgtype: str) -> str:
     return str(msg.status[0].name).split(':', 1)[0] if msg.status else ''
 
 
-def _one_more(entry: str, observed: Sequence[str]) -> str:
-    """The count of a topic the observer reads (the recorded ones and the acks) plus one."""
+def _one_more(entry: str) -> str:
     topic, _, count = str(entry).rpartition(':')
-    if topic == 'plant/sample' and topic not in observed:  # read by the nodes only
-        return str(entry)
     return f'{topic}:{int(count) + 1}'
 
 
