@@ -224,3 +224,17 @@ class Recording:
 
         with self.lock:
             return [s for s in self.diagnostics if s.level == DiagnosticStatus.WARN]
+
+
+class FakeNode:
+    """Just enough of a node for :class:`gpc_ros.nodes.lockstep.IndexedCollector`: it keeps
+    the callbacks (``callbacks[topic](msg, info)`` delivers a message)."""
+
+    def __init__(self) -> None:
+        self.callbacks: dict[str, Any] = {}
+
+    def create_subscription(self, _type: type, topic: str, callback: Any, _qos: Any) -> Any:
+        from types import SimpleNamespace
+
+        self.callbacks[topic] = callback
+        return SimpleNamespace(topic_name=topic, get_publisher_count=lambda: 1)

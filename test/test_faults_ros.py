@@ -533,9 +533,6 @@ def test_plant_killed_and_restarted_resumes_from_its_journal(
     the plant is killed, so the plant is waiting for u, not in the middle of a publication
     (the journal's other case, a node killed between a step and the next sample, is in
     test_stack)."""
-    lockstep = pytest.importorskip('gpc_ros.nodes.lockstep')
-    if not hasattr(lockstep, 'PLANT_SAMPLE_TOPIC'):
-        pytest.skip('needs IndexedCollector to index the plant by plant/sample (helper F report)')
     from gpc_ros.bag_io import read_bag
 
     samples, kill_at, down_s = 150, 60, 1.5
@@ -556,9 +553,15 @@ def test_plant_killed_and_restarted_resumes_from_its_journal(
         try:
             wait_until(lambda: len(rec.values['y']) >= kill_at, 60.0, f'sample {kill_at}')
             os.kill(controller.pid, signal.SIGSTOP)
-            n = -1
-            while n != len(rec.values['y']):  # the plant has published and waits for u
-                n = len(rec.values['y'])
+            # the plant has published its sample and waits for u: the observer has every
+            # message of it (a message still in flight when the node dies can be lost)
+            deadline = time.monotonic() + 30.0
+            seen = (-1, -1)
+            while True:
+                now = len(rec.values['y']), len(rec.values['u_applied'])
+                if now == seen and (now[0] == now[1] or time.monotonic() > deadline):
+                    break
+                seen = now
                 time.sleep(0.3)
             os.kill(plant.pid, signal.SIGKILL)
             plant.popen.wait(timeout=5)
@@ -589,14 +592,21 @@ def test_plant_killed_and_restarted_resumes_from_its_journal(
     twin = build_stack(params).plant
     y_twin = [twin.reset().y] + [twin.step(float(v)).y for v in u_applied[1:]]
     np.testing.assert_allclose(y, y_twin, rtol=0, atol=1e-9)
-    # the actuator: u as commanded, except the sample whose u was lost with the node (held)
-    for t in range(samples):
-        expected = u_applied[t] if t == held else u[t]
-        assert u_applied[t + 1] == pytest.approx(expected, abs=1e-12), t
     # the others took the new plant's samples at once: no sample held after the resume
     # (misaligned, every later sample would be; an isolated one is the suite's load)
     later = [t for t in _held_samples(rec) if t > resumed]
     assert len(later) <= 2, later
+    reported = {
+        int(s['sample'])
+        for s in rec.statuses(': lockstep')
+        if 'u' in s.get('missing', '').split(',')
+    }
+    # the actuator: u as commanded, except the sample whose u was lost with the node and the
+    # samples the plant reported held (it held u_applied over them)
+    for t in range(samples):
+        expected = u_applied[t] if t == held or t in reported else u[t]
+        context = (t, resumed, held, sorted(reported), u[t - 2 : t + 3], u_applied[t - 1 : t + 4])
+        assert u_applied[t + 1] == pytest.approx(expected, abs=1e-12), context
     data = read_bag(bag)
     assert data.n_samples == samples + 1
     np.testing.assert_allclose(np.diff(data.clock_s), TS)  # every sample once, in order

@@ -12,7 +12,6 @@ import os
 import signal
 import threading
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -21,7 +20,7 @@ import pytest
 pytest.importorskip('rclpy')
 
 from rcl_interfaces.msg import ParameterEvent
-from ros_helpers import observer, process_group
+from ros_helpers import FakeNode, observer, process_group
 from stack_ros import StackRecording, start_stack, wait_finished
 from std_msgs.msg import Float64, Float64MultiArray, String, UInt64
 from test_supervisor_backup import ROHRS, _stable_params
@@ -30,21 +29,10 @@ from gpc_ros.nodes.lockstep import IndexedCollector, array_parts, lockstep_qos
 from gpc_ros.stack import PERFORMANCE_LABELS, build_stack, load_params_file, run_in_process
 
 
-class _FakeNode:
-    """Just enough of a node for :class:`IndexedCollector`: it keeps the callbacks."""
-
-    def __init__(self) -> None:
-        self.callbacks: dict[str, Any] = {}
-
-    def create_subscription(self, _type: type, topic: str, callback: Any, _qos: Any) -> Any:
-        self.callbacks[topic] = callback
-        return SimpleNamespace(topic_name=topic)
-
-
 def test_two_topics_stamped_by_one_ack_both_pair_with_it() -> None:
     """``u`` and ``controller/supervised`` are both stamped by ``controller/done``; each must
     pair with the ack whatever the arrival order (the ack first, then both)."""
-    node = _FakeNode()
+    node = FakeNode()
     got: list[tuple[int, dict[str, Any]]] = []
     IndexedCollector(
         node,  # type: ignore[arg-type]

@@ -185,7 +185,6 @@ class ControllerNode(Node):
         handshake = ConfigParameters(self, HandshakeConfig(), prefix='handshake.').config
         self.backup = backup_link(self, self.controller, self.settings.backup.enabled)
         publishers = {'u': self.u_pub, **(self.backup.publishers if self.backup else {})}
-        self.gate = ReadyGate(self, handshake.counts(), publishers, self._ready)
         self.alarm_pub = self.create_publisher(DiagnosticArray, '/diagnostics', diagnostics_qos())
         inputs: dict[str, type] = {'y': Float64, 'u_applied': Float64, 'setpoint': Float64}
         self.model_topic = ''
@@ -207,6 +206,13 @@ class ControllerNode(Node):
         previous = () if self.realtime else self.timing.previous_acks
         inputs.update(dict.fromkeys(previous, UInt64))
         self.inputs = IndexedCollector(self, inputs, on_sample, stamps=stamps, previous=previous)
+        self.gate = ReadyGate(
+            self,
+            handshake.counts(),
+            publishers,
+            self._ready,
+            unmatched=self.inputs.unmatched_inputs,
+        )
         self.next_sample = -1
         """Real time: the lowest sample not answered yet (-1 before the first y)."""
         self.late_samples = 0

@@ -47,12 +47,18 @@ class EstimatorNode(Node):
         self.error_pub = create_sample_publisher(self, Float64, 'prediction_error')
         self.health_pub = create_sample_publisher(self, Float64MultiArray, 'estimator/health')
         handshake = ConfigParameters(self, HandshakeConfig(), prefix='handshake.').config
-        self.gate = ReadyGate(self, handshake.counts(), {'model': self.model_pub}, self._ready)
         self.inputs = IndexedCollector(
             self,
             {'u_applied': Float64, 'y': Float64, 'setpoint': Float64},
             self._on_sample,
             stamps={'setpoint': 'scenario/done'},  # a restarted scenario stays aligned
+        )
+        self.gate = ReadyGate(
+            self,
+            handshake.counts(),
+            {'model': self.model_pub},
+            self._ready,
+            unmatched=self.inputs.unmatched_inputs,
         )
 
     def _ready(self) -> None:

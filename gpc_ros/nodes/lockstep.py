@@ -60,6 +60,16 @@ LOCKSTEP_DEPTH = 1000
 
 MODES = ('lockstep', 'realtime')
 
+PLANT_SAMPLE_TOPIC = 'plant/sample'
+"""UInt64, data = t0: published once by each plant incarnation, with its first sample t0
+(sequence number 1 of its other writers), transient local, so a node that joins later gets it
+too: the index base of the plant's unstamped topics (see :class:`IndexedCollector`)."""
+
+
+def plant_sample_qos() -> QoSProfile:
+    """:data:`PLANT_SAMPLE_TOPIC`'s QoS: reliable, transient local, the last message only."""
+    return lockstep_qos(1, durable=True)
+
 
 def lockstep_qos(depth: int = LOCKSTEP_DEPTH, *, durable: bool = False) -> QoSProfile:
     """Reliable, keep-last ``depth``, volatile: the QoS of every per-sample topic.
@@ -114,9 +124,13 @@ class IndexedCollector:
     * a **stamped** topic (``topic -> ack``): the k-th message of a publisher's incarnation
       belongs to the sample in the k-th message of its ack topic (paired by the DDS
       publication sequence number; a publisher that restarts begins again at 1);
-    * any other topic: the publisher publishes once per sample from sample 0 and never
-      restarts (the plant, the scenario, the estimator), so the index is the publication
-      sequence number - 1;
+    * any other topic (the plant's ``y``, ``u_applied``, ``plant/true_model``): the publisher
+      publishes once per sample, so the index is ``base + sequence number - 1``. The base is 0
+      for a plant that started at sample 0; a restarted plant (its writers begin again at
+      sequence number 1) resumes at another sample, which its one :data:`PLANT_SAMPLE_TOPIC`
+      message gives (transient local: a node that joins later gets it too). The first
+      writers' messages from sequence number 1 on are placed at once; after a restart, or when
+      the first message received is not the writer's first (we joined late), they wait for it;
     * a **previous** ack topic (in ``inputs`` and ``previous``): its message for sample t - 1
       counts for sample t (the controller waits for the supervisor's ack of t - 1, whose
       retune applies from u(t)); the first sample taken does not wait for it.
@@ -160,6 +174,14 @@ class IndexedCollector:
         self._ack_seq: dict[str, dict[int, int]] = {t: {} for t in self.stamps}
         self._last_seq: dict[str, int] = {}
         self._started = on_sample is not None
+        self._plain = tuple(t for t in self.topics if t not in self.stamps and t not in self.acks)
+        self.sample_topic = PLANT_SAMPLE_TOPIC if self._plain else ''
+        self._gen: dict[str, int] = {}
+        """Writer incarnations seen per plain topic and for sample_topic (0: the first)."""
+        self._bases: dict[int, int] = {}
+        """Sample index of sequence number 1 of the plant's writers, per incarnation."""
+        self._unplaced: list[tuple[str, int, int, Any]] = []
+        """Plain messages ``(topic, incarnation, seq, value)`` waiting for their base."""
         qos = lockstep_qos(depth)
         subscribed = dict(inputs)
         for ack in self.stamps.values():
@@ -168,6 +190,12 @@ class IndexedCollector:
             subscribe_with_info(node, msg_type, topic, self._receiver(topic), qos)
             for topic, msg_type in subscribed.items()
         ]
+        if self.sample_topic:
+            receive = self._receiver(self.sample_topic)
+            sample_qos = plant_sample_qos()
+            self._subscriptions.append(
+                subscribe_with_info(node, UInt64, self.sample_topic, receive, sample_qos)
+            )
 
     def matched_publishers(self, topic: str) -> int:
         """Writers matched to our reader of ``topic`` (0 if we do not read it)."""
@@ -176,13 +204,18 @@ class IndexedCollector:
                 return int(sub.get_publisher_count())
         return 0
 
+    def unmatched_inputs(self) -> list[str]:
+        """The data topics (not the acks) whose reader has matched no writer yet."""
+        return [t for t in self.topics if t not in self.acks and not self.matched_publishers(t)]
+
     def start(self, on_sample: Callable[[int, dict[str, Any]], None] | None = None) -> None:
         if on_sample is not None:
             self.on_sample = on_sample
         self._started = True
         self.drain()
 
-    def _restart_check(self, topic: str, seq: int) -> None:
+    def _restart_check(self, topic: str, seq: int) -> bool:
+        """True for the first message of a new incarnation (or the first one received)."""
         last = self._last_seq.get(topic, 0)
         self._last_seq[topic] = seq
         if seq <= last:  # a new incarnation of the publisher
@@ -190,14 +223,46 @@ class IndexedCollector:
                 if topic in (stamped, ack):
                     self._by_seq[stamped].clear()
                     self._ack_seq[stamped].clear()
+        return seq <= last or last == 0
+
+    def _put_plain(self, topic: str, seq: int, value: Any, first: bool) -> None:
+        """A plain message: index ``base + seq - 1`` once its writer's base is known."""
+        if first:
+            self._gen[topic] = self._gen.get(topic, -1) + 1
+        gen = self._gen[topic]
+        if gen in self._bases:
+            self._put(self._bases[gen] + seq - 1, topic, value)
+        elif gen == 0 and seq == 1:
+            # the first writers we see, from their first message: a plant from sample 0 (or a
+            # bag played back): the index is the sequence number - 1
+            self._bases[0] = 0
+            self._put(seq - 1, topic, value)
+        else:  # a restarted plant, or we joined late: wait for its plant/sample
+            self._unplaced.append((topic, gen, seq, value))
+
+    def _on_sample_index(self, index: int) -> None:
+        """A sample_topic message (one per plant incarnation): the base of its writers."""
+        topic = self.sample_topic
+        gen = self._gen[topic] = self._gen.get(topic, -1) + 1
+        self._bases.setdefault(gen, index)
+        waiting, self._unplaced = self._unplaced, []
+        for plain, g, seq, value in waiting:
+            if g in self._bases:
+                self._put(self._bases[g] + seq - 1, plain, value)
+            else:
+                self._unplaced.append((plain, g, seq, value))
 
     def _receiver(self, topic: str) -> Callable[[Any, Any], None]:
         def receive(msg: Any, info: Any) -> None:
             seq = int(info['publication_sequence_number'])
             self._stamp_ns = info['source_timestamp']
-            self._restart_check(topic, seq)
+            first = self._restart_check(topic, seq)
             value = msg if hasattr(msg, 'layout') else msg.data
-            if topic in self.acks:
+            if topic == self.sample_topic and topic not in self.topics:
+                self._on_sample_index(int(value))
+            elif topic in self._plain:
+                self._put_plain(topic, seq, value, first)
+            elif topic in self.acks:
                 index = int(value) + (topic in self.previous)
                 for stamped, ack in self.stamps.items():
                     if ack == topic:
@@ -212,8 +277,6 @@ class IndexedCollector:
                     self._put(self._ack_seq[topic].pop(seq), topic, value)
                 else:
                     self._by_seq[topic][seq] = value
-            else:
-                self._put(seq - 1, topic, value)
             self.drain()
 
         return receive
@@ -929,10 +992,19 @@ class HandshakeConfig:
 
 
 class ReadyGate:
-    """Call ``on_ready`` once every writer in ``publishers`` has its ``counts`` of readers.
+    """Call ``on_ready`` once every writer in ``publishers`` has its ``counts`` of readers and
+    every reader of the node has matched a writer (``unmatched``).
 
     A responder creates its ack publisher in ``on_ready``: the plant waits for a publisher of
-    every ack topic, so the run starts only when every writer is matched to its readers.
+    every ack topic, so the run starts only when every writer is matched to its readers, and
+    every reader to its writer. Both sides count: DDS matches a pair on each side on its own,
+    and a volatile reader that matches a writer only after the writer's first message does not
+    get that message, although the writer counted the reader as matched when it sent it (seen
+    as a scenario that missed ``/clock`` of sample 0).
+
+    ``unmatched`` returns the topics the node reads that have no matched writer yet (the
+    data topics, whose writers exist from their node's start, not the acks, which are created
+    by each node's own gate).
     """
 
     def __init__(
@@ -941,14 +1013,19 @@ class ReadyGate:
         counts: Mapping[str, int],
         publishers: Mapping[str, Any],
         on_ready: Callable[[], None],
+        *,
+        unmatched: Callable[[], Sequence[str]] = tuple,
     ) -> None:
         self.node = node
         self.counts = dict(counts)
         self.publishers = publishers
         self.on_ready = on_ready
+        self.unmatched = unmatched
         self._timer = node.create_timer(0.02, self._check)
 
     def _check(self) -> None:
+        if self.unmatched():
+            return
         for topic, count in self.counts.items():
             pub = self.publishers.get(topic)
             have = pub.get_subscription_count() if pub else self.node.count_subscribers(topic)

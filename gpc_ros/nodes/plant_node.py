@@ -19,9 +19,10 @@ A restart (``restart.journal``, :class:`PlantRestart`): the node appends what th
 (:class:`gpc_ros.stack.PlantJournal`). Started with an existing journal, it replays it, so the
 simulated process continues from the exact state it had, and resumes with the first sample it had
 not begun to publish (if that one was out, its u went to the dead node and is lost: the actuator
-holds the last u over it, as a real one would, and the plant goes on with the next). Each
-per-sample output is followed by ``plant/sample`` (UInt64, data = t), from which the other nodes
-learn the sample index of a restarted plant's messages (DDS sequence numbers begin again at 1). The
+holds the last u over it, as a real one would, and the plant goes on with the next). Each node
+incarnation publishes ``plant/sample`` (UInt64, data = its first sample t0; transient local) once,
+before its first outputs, from which the other nodes learn the sample index of a restarted
+plant's messages (DDS sequence numbers begin again at 1; a node that joins later gets it too). The
 resume and the held sample are reported on ``/diagnostics`` (WARN ``plant: restart``, keys
 ``sample``, ``replayed``, ``held_u``). In lock step the simulated time stands still while the node
 is down.
@@ -53,10 +54,12 @@ from std_msgs.msg import Float64, Float64MultiArray, UInt64
 
 from gpc_ros.nodes.common import run_node
 from gpc_ros.nodes.lockstep import (
+    PLANT_SAMPLE_TOPIC,
     LockstepConfig,
     LockstepPlantDriver,
     create_sample_publisher,
     float_array,
+    plant_sample_qos,
 )
 from gpc_ros.nodes.params import ConfigParameters
 from gpc_ros.screen import MeasurementConfig, ScreenConfig, SensorFault
@@ -70,9 +73,6 @@ from gpc_ros.stack import (
     node_metadata,
     true_model_parts,
 )
-
-PLANT_SAMPLE_TOPIC = 'plant/sample'
-"""UInt64 (data = t) after the plant's other outputs of sample t."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -166,7 +166,9 @@ class PlantNode(Node):
             if 'input_disturbance' in self.plant.live
             else {}
         )
-        self.sample_pub = create_sample_publisher(self, UInt64, PLANT_SAMPLE_TOPIC)
+        # once, with this node's first sample: the index base of its writers (restarts)
+        self.sample_pub = self.create_publisher(UInt64, PLANT_SAMPLE_TOPIC, plant_sample_qos())
+        self.sample_sent = False
         self.driver = ResumingDriver(
             self,
             self.lockstep.config,
@@ -178,9 +180,7 @@ class PlantNode(Node):
         self.driver.journal = self.journal
         if replayed:
             self._report_resume(first, held_u, replayed)
-        self.driver.publishers.update(
-            {'y': self.y_pub, 'u_applied': self.u_pub, PLANT_SAMPLE_TOPIC: self.sample_pub}
-        )
+        self.driver.publishers.update({'y': self.y_pub, 'u_applied': self.u_pub})
         if self.model_pub is not None:
             self.driver.publishers['plant/true_model'] = self.model_pub
 
@@ -274,6 +274,9 @@ class PlantNode(Node):
     def _publish(self, t: int) -> None:
         sample = self.sample  # measured: the fault applied, NaN if the screen rejected it
         self._report_measurement(t)
+        if not self.sample_sent:
+            self.sample_pub.publish(UInt64(data=t))
+            self.sample_sent = True
         self.y_pub.publish(Float64(data=sample.y))
         self.u_pub.publish(Float64(data=sample.u_applied))
         self.signals_pub.publish(float_array([(k, [v]) for k, v in sample.signals.items()]))
@@ -281,7 +284,6 @@ class PlantNode(Node):
             self.model_pub.publish(float_array(true_model_parts(*self.plant.true_model(t))))
         for key, pub in self.disturbance_pubs.items():
             pub.publish(Float64(data=float(sample.signals.get(key, 0.0))))
-        self.sample_pub.publish(UInt64(data=t))
 
     def _apply(self, t: int, inputs: Mapping[str, float]) -> None:
         self.sample = self.plant.step(inputs['u'])

@@ -82,6 +82,11 @@ class ScenarioNode(Node):
         # The ack publisher is the plant's sign that the scenario is ready: it is created once
         # every event target's parameter services are up (a request sent earlier may be lost).
         self.handshake = ConfigParameters(self, HandshakeConfig(), prefix='handshake.').config
+        # Read /clock from the start: the gate waits until this reader has matched the plant's
+        # writer (see ReadyGate), so /clock of the first sample after our ack exists reaches us.
+        self.clock_sub = self.create_subscription(
+            ClockMsg, '/clock', self._on_clock, lockstep_qos()
+        )
         self._ready_timer = self.create_timer(0.05, self._when_ready)
 
     def _when_ready(self) -> None:
@@ -89,12 +94,15 @@ class ScenarioNode(Node):
             return
         self._ready_timer.cancel()
         self.gate = ReadyGate(
-            self, self.handshake.counts(), {'setpoint': self.setpoint_pub}, self._ready
+            self,
+            self.handshake.counts(),
+            {'setpoint': self.setpoint_pub},
+            self._ready,
+            unmatched=lambda: [] if self.clock_sub.get_publisher_count() else ['/clock'],
         )
 
     def _ready(self) -> None:
         self.done_pub = create_sample_publisher(self, UInt64, 'scenario/done')
-        self.create_subscription(ClockMsg, '/clock', self._on_clock, lockstep_qos())
 
     def _client(self, target: str) -> AsyncParameterClient:
         if target not in self.param_clients:
@@ -103,6 +111,8 @@ class ScenarioNode(Node):
         return self.param_clients[target]
 
     def _on_clock(self, msg: ClockMsg) -> None:
+        if not hasattr(self, 'done_pub'):  # not ready yet (a restart mid-run): skip it
+            return
         ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
         t = round(ns * 1e-9 / self.sample_time_s)
         if t <= self.published:  # published ahead: nothing is due at t

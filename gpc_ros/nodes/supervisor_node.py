@@ -134,9 +134,6 @@ class SupervisorNode(Node):
         self.supervisor = Supervisor(settings, config)
         self.perf_pub = create_sample_publisher(self, Float64MultiArray, 'supervisor/performance')
         self.decision_pub = create_sample_publisher(self, String, 'supervisor/decision')
-        self.gate = ReadyGate(
-            self, self.handshake.counts(), {'supervisor/performance': self.perf_pub}, self._ready
-        )
         inputs: dict[str, type] = {'setpoint': Float64, 'y': Float64, 'u': Float64}
         # Sample indices from the acks: a restarted controller or scenario stays aligned.
         stamps = {'u': 'controller/done', 'setpoint': 'scenario/done'}
@@ -144,6 +141,13 @@ class SupervisorNode(Node):
             inputs[SUPERVISED_TOPIC] = Float64MultiArray
             stamps[SUPERVISED_TOPIC] = 'controller/done'
         self.inputs = IndexedCollector(self, inputs, self._on_sample, stamps=stamps)
+        self.gate = ReadyGate(
+            self,
+            self.handshake.counts(),
+            {'supervisor/performance': self.perf_pub},
+            self._ready,
+            unmatched=self.inputs.unmatched_inputs,
+        )
         self.get_logger().info(f'supervising {self.client.remote_node_name}')
 
     # -- one sample -------------------------------------------------------------------------

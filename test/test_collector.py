@@ -1,0 +1,87 @@
+"""How :class:`gpc_ros.nodes.lockstep.IndexedCollector` indexes the plant's unstamped topics
+(``y``, ``u_applied``): by the writer's sequence number from the base its ``plant/sample``
+message gives, across a plant restart and for a node that joins late, whatever the order in
+which the topics' messages interleave (DDS orders each writer's messages only)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+pytest.importorskip('rclpy', reason='rclpy (ROS 2 Jazzy wheels) is not installed')
+
+from ros_helpers import FakeNode
+from std_msgs.msg import Float64, UInt64
+
+from gpc_ros.nodes.lockstep import PLANT_SAMPLE_TOPIC, IndexedCollector
+
+Message = tuple[str, int, Any]
+"""(topic, publication sequence number, message)"""
+
+
+def incarnation(first: int, last: int) -> list[list[Message]]:
+    """One plant node's writers from sample ``first`` to ``last``: per writer, its messages in
+    order (sequence numbers from 1); ``plant/sample`` once, with ``first``."""
+    samples = range(first, last + 1)
+    return [
+        [(PLANT_SAMPLE_TOPIC, 1, UInt64(data=first))],
+        [('y', k + 1, Float64(data=float(t))) for k, t in enumerate(samples)],
+        [('u_applied', k + 1, Float64(data=-float(t))) for k, t in enumerate(samples)],
+    ]
+
+
+@st.composite
+def interleaved(draw: st.DrawFn, writers: list[list[Message]]) -> list[Message]:
+    """The writers' messages merged in an order drawn at random, each writer's kept."""
+    queues = [list(w) for w in writers if w]
+    out: list[Message] = []
+    while queues:
+        queue = queues[draw(st.integers(0, len(queues) - 1))]
+        out.append(queue.pop(0))
+        queues = [q for q in queues if q]
+    return out
+
+
+def collect(messages: list[Message]) -> list[tuple[int, float, float]]:
+    node = FakeNode()
+    got: list[tuple[int, float, float]] = []
+    IndexedCollector(
+        node,  # type: ignore[arg-type]
+        {'y': Float64, 'u_applied': Float64},
+        lambda t, v: got.append((t, v['y'], v['u_applied'])),
+    )
+    for topic, seq, msg in messages:
+        node.callbacks[topic](msg, {'publication_sequence_number': seq, 'source_timestamp': 0})
+    return got
+
+
+@settings(max_examples=200, deadline=None)
+@given(data=st.data(), stop=st.integers(1, 8), lost=st.integers(0, 2), more=st.integers(1, 8))
+def test_a_restarted_plant_is_indexed_from_its_first_sample(
+    data: st.DataObject, stop: int, lost: int, more: int
+) -> None:
+    # the first node publishes samples 0..stop-1, the restarted one resumes at stop + lost
+    # (a sample it had published is lost with the dead node; the journal resumes after it)
+    resume = stop + lost
+    first = data.draw(interleaved(incarnation(0, stop - 1)))
+    second = data.draw(interleaved(incarnation(resume, resume + more - 1)))
+    got = collect(first + second)
+    expected = [*range(stop), *range(resume, resume + more)]
+    assert got == [(t, float(t), -float(t)) for t in expected]
+
+
+@settings(max_examples=200, deadline=None)
+@given(data=st.data(), start=st.integers(0, 5), missed=st.integers(1, 6), more=st.integers(1, 6))
+def test_a_node_that_joins_late_takes_the_samples_it_sees(
+    data: st.DataObject, start: int, missed: int, more: int
+) -> None:
+    # a plant from sample ``start`` (0, or a restarted one); the node joins after ``missed`` of
+    # its samples and gets plant/sample from the writer's history (transient local)
+    plant_sample, y, u = incarnation(start, start + missed + more - 1)
+    writers = [plant_sample, y[missed:], u[missed:]]
+    got = collect(data.draw(interleaved(writers)))
+    expected = range(start + missed, start + missed + more)
+    assert got == [(t, float(t), -float(t)) for t in expected]
