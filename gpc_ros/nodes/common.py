@@ -4,8 +4,10 @@
 
 from __future__ import annotations
 
+import faulthandler
 import importlib
 import os
+import signal
 import sys
 import threading
 import time
@@ -75,22 +77,41 @@ shut down (SIGINT/SIGTERM) before :func:`run_node`'s watchdog ends it."""
 
 
 def _stop_watchdog(name: str, grace_s: float) -> None:
-    """End the process ``grace_s`` after the context shut down, if it is still here.
+    """End the process ``grace_s`` after a stop request, if it is still here.
 
-    Seen about once in 50 runs of the suite: a node (the scenario) did not return from the
-    events executor after SIGINT and hung until SIGKILL. The cause is not found; the watchdog
-    makes a stop request always end the process, and says so.
+    A stop request is the context shutting down (SIGINT, SIGTERM) or a SIGINT reaching the
+    process (seen through :func:`signal.set_wakeup_fd`, so also when rclpy's own handling of
+    the signal never shuts the context down). Seen about once in 50 runs of the suite, and
+    once in 7 runs of a test that stops and continues the controller (SIGSTOP/SIGCONT): a
+    node did not return from the events executor after SIGINT and hung until SIGKILL, the
+    second time without its context shutting down. The cause is not found; the watchdog makes
+    a stop request always end the process, says so, and prints every thread's stack (where
+    it hung) to stderr.
     """
+    stop = threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        read_fd, write_fd = os.pipe()
+        os.set_blocking(write_fd, False)
+        # rclpy's handler calls Python's (SIGINT's default), which writes the wakeup byte
+        signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
+
+        def on_signal() -> None:
+            while signal.SIGINT not in os.read(read_fd, 64):
+                pass
+            stop.set()
+
+        threading.Thread(target=on_signal, name='stop-signal', daemon=True).start()
 
     def watch() -> None:
-        while ok():
-            time.sleep(0.2)
+        while ok() and not stop.wait(0.2):
+            pass
         time.sleep(grace_s)
         print(
             f'{name}: still running {grace_s} s after shutdown (stuck in the executor); exiting',
             file=sys.stderr,
             flush=True,
         )
+        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
         os._exit(0)
 
     threading.Thread(target=watch, name='stop-watchdog', daemon=True).start()
@@ -164,5 +185,15 @@ def run_node(
     finally:
         if node is not None:
             node.destroy_node()
-        try_shutdown()
+        shutdown_context()
     return code
+
+
+def shutdown_context() -> None:
+    """``try_shutdown``, but a SIGINT that shuts the context down between its check and its
+    shutdown (rclpy's signal handling runs in a thread of its own) is not a failure."""
+    try:
+        try_shutdown()
+    except RuntimeError:  # RCLError: 'rcl_shutdown already called on the given context'
+        if ok():
+            raise

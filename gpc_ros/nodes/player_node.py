@@ -15,10 +15,11 @@ import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.utilities import ok, try_shutdown
+from rclpy.utilities import ok
 
 from gpc_ros.bag_io import BagError
 from gpc_ros.bag_play import DURABLE_TOPICS, Plan, PlayOptions
+from gpc_ros.nodes.common import shutdown_context
 from gpc_ros.nodes.lockstep import diagnostics_qos, lockstep_qos
 
 
@@ -91,7 +92,7 @@ def play(plan: Plan, options: PlayOptions) -> int:
         return 130
     finally:
         node.destroy_node()
-        try_shutdown()
+        shutdown_context()
 
 
 def _play_once(plan: Plan, publishers: Mapping[str, Any], rate: float) -> int:
