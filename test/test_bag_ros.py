@@ -14,6 +14,10 @@ import csv
 import dataclasses
 import json
 import math
+import os
+import pickle
+import subprocess
+import sys
 import tempfile
 import threading
 from pathlib import Path
@@ -75,9 +79,9 @@ class Tap:
         return keep
 
 
-@pytest.fixture(scope='module')
-def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Tap, Any]:
-    work = tmp_path_factory.mktemp('stack')
+def run_tapped(work: Path) -> tuple[Path, dict[str, list[bytes]], str]:
+    """The demo through :func:`gpc_ros.launcher.run_stack` with a :class:`Tap` on the
+    monitor's node: ``(bag, the tap's raw bytes per topic, the failures and node logs)``."""
     bag = work / 'bag'
     stack = _stack()
     plan = launcher.make_plan(
@@ -117,8 +121,42 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Tap, Any]:
     finally:
         lease.release()
     logs = '\n'.join(f'--- {p.name}\n{p.read_text()}' for p in sorted(run_dir.glob('*.log')))
-    assert result.ok, f'{result.failures}\n{logs}'
-    return bag, taps[0], stack
+    failures = '' if result.ok else f'{result.failures}\n{logs}'
+    return bag, dict(taps[0].raw), failures
+
+
+TAPPED_RUN = """
+import pickle, sys
+from pathlib import Path
+sys.path.insert(0, sys.argv[1])
+from test_bag_ros import run_tapped
+bag, raw, failures = run_tapped(Path(sys.argv[2]))
+Path(sys.argv[3]).write_bytes(pickle.dumps((str(bag), raw, failures)))
+"""
+"""The tapped run in a process of its own: the observer shares no ROS state (contexts,
+participants, executors) with the tests that ran before in the pytest process."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Tapped:
+    raw: dict[str, list[bytes]]
+    """What the observer received, per topic, in arrival order."""
+
+
+@pytest.fixture(scope='module')
+def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Tapped, Any]:
+    work = tmp_path_factory.mktemp('stack')
+    out = work / 'tapped.pickle'
+    env = {**os.environ, 'ROS_LOG_DIR': str(work / 'roslog')}
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    command = [sys.executable, '-c', TAPPED_RUN, str(Path(__file__).parent), str(work), str(out)]
+    done = subprocess.run(
+        command, env=env, capture_output=True, text=True, timeout=600, check=False
+    )
+    assert done.returncode == 0 and out.exists(), done.stdout + done.stderr
+    bag, raw, failures = pickle.loads(out.read_bytes())  # our own file
+    assert not failures, failures
+    return Path(bag), Tapped(raw), _stack()
 
 
 def _stamp(data: bytes, msgtype: str) -> int:
@@ -134,6 +172,19 @@ def _writer(data: bytes, msgtype: str) -> str:
     if hasattr(msg, 'node'):
         return str(msg.node)
     return str(msg.status[0].name).split(':', 1)[0] if msg.status else ''
+
+
+def _difference(topic: str, recorded: list[bytes], published: list[bytes]) -> str:
+    """Where the bag and the observer part: counts and the first index that differs."""
+    first = next(
+        (i for i, (a, b) in enumerate(zip(recorded, published, strict=False)) if a != b),
+        min(len(recorded), len(published)),
+    )
+    return (
+        f'{topic}: {len(recorded)} recorded, {len(published)} seen by the observer; first '
+        f'difference at {first}: recorded {recorded[first : first + 1]!r}, seen '
+        f'{published[first : first + 1]!r}'
+    )
 
 
 def _one_more(entry: str) -> str:
@@ -165,7 +216,7 @@ def _bag_raw(bag: Path) -> tuple[dict[str, list[bytes]], dict[str, str]]:
 
 
 def test_bag_holds_the_published_bytes_and_opens_with_mcap(
-    recorded: tuple[Path, Tap, Any],
+    recorded: tuple[Path, Tapped, Any],
 ) -> None:
     from mcap.reader import make_reader
 
@@ -194,7 +245,7 @@ def test_bag_holds_the_published_bytes_and_opens_with_mcap(
                 ]
                 assert positions == sorted(positions), (topic, writer)
         elif topic in waited:
-            assert recorded_raw == published, topic
+            assert recorded_raw == published, _difference(topic, recorded_raw, published)
         else:
             # not in the start handshake: the observer may have joined after sample 0
             if types[topic] != 'std_msgs/msg/String':
@@ -215,7 +266,7 @@ def test_bag_holds_the_published_bytes_and_opens_with_mcap(
 
 
 def test_export_reads_back_what_the_nodes_published(
-    recorded: tuple[Path, Tap, Any], tmp_path: Path
+    recorded: tuple[Path, Tapped, Any], tmp_path: Path
 ) -> None:
     """Export against the bag's bytes decoded by rclpy (not rosbags, which export uses); the
     test above shows those bytes are the ones the publishers sent."""
@@ -285,7 +336,7 @@ def test_export_reads_back_what_the_nodes_published(
     assert len(checked) == 6, checked
 
 
-def test_report_equals_the_in_process_run(recorded: tuple[Path, Tap, Any]) -> None:
+def test_report_equals_the_in_process_run(recorded: tuple[Path, Tapped, Any]) -> None:
     bag = recorded[0]
     report = report_bag(bag)
     reference = _stack()

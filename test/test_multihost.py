@@ -65,9 +65,18 @@ rclpy.init()
 node = Node('test_sample_watch')
 count = itertools.count()
 qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-node.create_subscription(
+sub = node.create_subscription(
     Float64MultiArray, 'plant/signals', lambda m: print(next(count), flush=True), qos
 )
+
+
+def matched():
+    if sub.get_publisher_count() > 0:
+        print('matched', flush=True)
+        timer.cancel()
+
+
+timer = node.create_timer(0.05, matched)
 try:
     rclpy.spin(node)
 except (KeyboardInterrupt, ExternalShutdownException):
@@ -77,7 +86,9 @@ except (KeyboardInterrupt, ExternalShutdownException):
 
 It reads ``plant/signals``, which the plant's start-up handshake does not count: a reader of
 ``/clock`` or ``y`` would stand in for the recorder in ``lockstep.wait_for_subscribers``, and
-the plant could start before the recorder has subscribed."""
+the plant could start before the recorder has subscribed. It prints ``matched`` once it has
+matched the plant's writer (:func:`start_watched_plant`): the plant does not wait for it, so a
+watcher still in discovery would see no sample of a short run."""
 
 
 @pytest.fixture
@@ -131,6 +142,23 @@ def start_side(
         command += ['--out', str(out)]
     command += extra
     return net.start(name, host, command, net.dds_env(host, loop.domain))
+
+
+def start_watched_plant(
+    net: TestNetwork, host: TestHost, loop: Loop, bag: Path, extra: Sequence[str] = ()
+) -> tuple[HostProcess, HostProcess]:
+    """The sample watcher and the plant side in ``host``; returns once the watcher has matched
+    the plant's ``plant/signals`` writer (the plant waits for the control side, started next)."""
+    watch = net.start(
+        'sample_watch', host, [sys.executable, '-c', SAMPLE_WATCH], net.dds_env(host, loop.domain)
+    )
+    plant = start_side(net, host, 'plant', loop, nodes=PLANT_SIDE, out=bag, extra=extra)
+    deadline = time.monotonic() + RUN_TIMEOUT_S
+    while 'matched' not in watch.log_path.read_text().split():
+        if time.monotonic() > deadline or plant.popen.poll() is not None:
+            pytest.fail(f"the watcher did not match the plant's writer\n{net.outputs()}")
+        time.sleep(0.05)
+    return watch, plant
 
 
 def wait_all(net: TestNetwork, processes: list[HostProcess]) -> None:
@@ -239,12 +267,9 @@ def test_link_cut_holds_u_and_the_loop_resumes(
     )  # fmt: skip
     bag = tmp_path / 'bag'
     domain = domains[0]
-    watch = network.start(
-        'sample_watch', h1, [sys.executable, '-c', SAMPLE_WATCH], network.dds_env(h1, domain)
-    )
     loop = Loop(scenario_file, domain)
+    watch, plant = start_watched_plant(network, h1, loop, bag)
     control = start_side(network, h2, 'control', loop, nodes=NO_SUPERVISOR)
-    plant = start_side(network, h1, 'plant', loop, nodes=PLANT_SIDE, out=bag)
 
     def sample() -> int:
         lines = watch.log_path.read_text().split()
@@ -301,14 +326,11 @@ def test_plant_side_stopped_ends_the_control_side_in_realtime_mode(
     )  # fmt: skip
     loop = Loop(scenario_file, domains[1])
     bag = tmp_path / 'bag'
-    watch = network.start(
-        'sample_watch', h1, [sys.executable, '-c', SAMPLE_WATCH], network.dds_env(h1, loop.domain)
-    )
     realtime = ('--realtime',)
-    plant = start_side(network, h1, 'plant', loop, nodes=PLANT_SIDE, out=bag, extra=realtime)
+    watch, plant = start_watched_plant(network, h1, loop, bag, extra=realtime)
     control = start_side(network, h2, 'control', loop, nodes=NO_SUPERVISOR, extra=realtime)
     deadline = time.monotonic() + RUN_TIMEOUT_S
-    while len(watch.log_path.read_text().split()) < 20:
+    while sum(w.isdigit() for w in watch.log_path.read_text().split()) < 20:
         if time.monotonic() > deadline or plant.popen.poll() is not None:
             pytest.fail(f'the run did not reach sample 20\n{network.outputs()}')
         time.sleep(0.05)
