@@ -24,8 +24,11 @@ Two parts, each sized by environment variables so that a short version can be ch
    ``GPC_SOAK_RATE_HZ`` samples per second (``lockstep.realtime_scale = Ts * rate``). While it
    runs, the resident set size (``VmRSS`` of ``/proc/PID/status``) of every node process is
    sampled every ``GPC_SOAK_RSS_PERIOD_S`` (5 s); afterwards the bag gives the samples on the
-   clock and the plant's final statistics (timeouts, held and dropped inputs) and the
-   controller's late-input warnings. The RSS slope of each node is a least-squares line over
+   clock and the plant's final statistics and the controller's late-input warnings. A sample
+   is **missed** when it is not on the clock or the plant stepped it with u held
+   (``held_samples``); samples whose u came in time but an acknowledgement (estimator,
+   scenario, supervisor) after the step are counted apart (``late_acks``), as are the late
+   messages dropped (``dropped_inputs``). The RSS slope of each node is a least-squares line over
    the second half of the run (after the start-up allocations), in kB per minute.
 
 Results go to ``GPC_SOAK_OUT`` (default ``soak/results.json``). The exit code is 1 when a
@@ -376,8 +379,10 @@ def realtime_part(wall_s: float, rate_hz: float, rss_period_s: float, out: Path)
         )
     print(
         f'exit {proc.returncode}; clock samples in the bag {result.get("clock_samples")}, '
-        f'missed {result.get("missed_samples")}, plant timeouts {result.get("timeouts")}, '
-        f'controller late ticks {result.get("controller_late_ticks")}'
+        f'missed {result.get("missed_samples")} (u held {result.get("held_samples")}), '
+        f'late acknowledgements {result.get("late_acks")}, late messages dropped '
+        f'{result.get("dropped_inputs")}, controller late ticks '
+        f'{result.get("controller_late_ticks")}'
     )
     return result
 
@@ -404,9 +409,15 @@ def _bag_figures(bag: Path, n_samples: int) -> dict[str, Any]:
     figures['final_statistics'] = dict(final)
     figures['timeouts'] = int(final.get('timeouts', -1)) if final else None
     figures['controller_late_ticks'] = late
+    # Missed: a sample not stepped (a gap on the clock) or stepped with u held (the plant's
+    # held_samples). A sample whose u was on time but an acknowledgement (estimator,
+    # scenario, supervisor) came after the step is counted apart (late_acks); without the
+    # final report every sample is missed.
     missed = n_samples + 1 - data.n_samples
-    if final:
-        missed += int(final.get('timeouts', 0)) + int(final.get('dropped_inputs', 0))
+    missed += int(final['held_samples']) if final else n_samples
+    figures['held_samples'] = int(final['held_samples']) if final else None
+    figures['late_acks'] = int(final['late_acks']) if final else None
+    figures['dropped_inputs'] = int(final['dropped_inputs']) if final else None
     figures['missed_samples'] = missed
     return figures
 
