@@ -1127,7 +1127,8 @@ def handshake_parameters(
     if adaptive:
         nodes['estimator'] = {'model': 1 + observers + rec}
     if sup:
-        nodes['supervisor'] = {'supervisor/performance': rec}
+        # the decisions are rare: a reader matched late would miss one for good
+        nodes['supervisor'] = {'supervisor/performance': rec, 'supervisor/decision': rec}
     if sup and stack.settings.backup.enabled:
         nodes['controller']['controller/supervised'] = 1  # the supervisor's model report
     out: dict[str, dict[str, object]] = {

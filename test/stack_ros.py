@@ -52,14 +52,27 @@ def start_stack(
     observers: int = 1,
     recorder: bool = False,
     plant_extra: Mapping[str, object] | None = None,
+    observed: Mapping[str, str] | None = None,
 ) -> Stack:
-    """Start every node of the stack with one params file; returns the (unrun) in-process stack."""
+    """Start every node of the stack with one params file; returns the (unrun) in-process stack.
+
+    ``observed``: more topics the test's observer reads, by topic -> writing node: that node's
+    start-up handshake waits for one more reader of each (so the observer misses nothing);
+    a node the stack does not have is left out."""
     stack = build_stack(params)
     full = {name: dict(values) for name, values in params.items()}
     for node, values in handshake_parameters(
         stack, observers=observers, recorder=recorder
     ).items():
         full.setdefault(node, {}).update(values)
+    for topic, node in (observed or {}).items():
+        if node not in full:  # not in this stack
+            continue
+        entries = dict(
+            str(e).rpartition(':')[::2] for e in full[node].get('handshake.subscribers', [])
+        )
+        entries[topic] = str(int(entries.get(topic, '0')) + 1)
+        full[node]['handshake.subscribers'] = [f'{t}:{n}' for t, n in entries.items()]
     full['plant'].update({'lockstep.timeout_s': 5.0, **(plant_extra or {})})
     path = write_params(full, workdir / 'run_params.yaml')
     for name in NODE_NAMES:

@@ -101,7 +101,12 @@ def _run(
     with observer(domain) as obs, process_group(domain, tmp_path) as group:
         rec = StackRecording(obs, model=False)
         topics = _Topics(obs)
-        stack = start_stack(group, params, tmp_path)
+        observed = {
+            'supervisor/decision': 'supervisor',
+            'supervisor/performance': 'supervisor',
+            'controller/supervised': 'controller',
+        }
+        stack = start_stack(group, params, tmp_path, observed=observed)
         stats = wait_finished(rec, samples, group, 120.0)
         assert stats['timeouts'] == '0', group.outputs()
         for process in group.processes:  # SIGINT: every node exits cleanly

@@ -144,7 +144,7 @@ class SupervisorNode(Node):
         self.gate = ReadyGate(
             self,
             self.handshake.counts(),
-            {'supervisor/performance': self.perf_pub},
+            {'supervisor/performance': self.perf_pub, 'supervisor/decision': self.decision_pub},
             self._ready,
             unmatched=self.inputs.unmatched_inputs,
         )
