@@ -318,17 +318,26 @@ def exact_condition(design: GPCDesign, config: GPCConfig) -> float:
 def minimum_horizon(A: Poly, B: Poly, *, n_max: int = 200) -> int | None:
     """N_min of (4.2.6): the smallest N2 with ``sign(Σ_{j=1..N2} g_{j-1}) = sign(K_p)``.
 
-    Uses the step response of ``B/A``; None when the model has no finite non-zero gain or the
-    condition is not met up to ``n_max``.
+    ``g_j`` is the step response of ``B/A`` (the g̃ of 2.1.6 with P = C = 1), run sample by
+    sample and stopped at the first N2 that meets the condition (the controller reports N_min
+    every sample). None when the model has no finite non-zero gain or the condition is not met
+    up to ``n_max``.
     """
     a1, b1 = at_one(A), at_one(B)
     if abs(a1) < 1e-12 or abs(b1) < 1e-15:
         return None
     sign_kp = math.copysign(1.0, b1 / a1)
-    g, _, _ = _diophantine(_conv(A.tolist(), [1.0, -1.0]), B.tolist(), [1.0], [1.0], n2=n_max)
-    total = 0.0
-    for n, gj in enumerate(g, start=1):
-        total += gj
+    a = [float(v) for v in A[1:]]
+    b = [float(v) for v in B]
+    past = [0.0] * len(a)  # impulse responses h_{k-1}, h_{k-2}, ... of B/A
+    step = total = 0.0
+    for n in range(1, n_max + 1):
+        k = n - 1
+        h = (b[k] if k < len(b) else 0.0) - sum(ai * hi for ai, hi in zip(a, past, strict=True))
+        if past:
+            past = [h, *past[:-1]]
+        step += h  # g_k = Σ_{i<=k} h_i
+        total += step
         if total * sign_kp > 0:
             return n
     return None

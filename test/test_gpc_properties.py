@@ -13,12 +13,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
-from hypothesis import assume, given
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from gpc_ros import analysis
+from gpc_ros import gpc as gpc_module
 from gpc_ros.control_law import DesignError, IncrementalController, RSTLaw
-from gpc_ros.gpc import GPCConfig, GPCDesign, design_gpc, exact_condition
+from gpc_ros.gpc import GPCConfig, GPCDesign, design_gpc, exact_condition, minimum_horizon
 from gpc_ros.poly import DELTA, Poly, add, at_one, from_roots, mul, pad, shift
 
 # ------------------------------------------------------------------------------------------
@@ -387,3 +388,26 @@ def test_exact_model_following_contains_the_roots_of_p(
     for z in np.roots(P):
         value = abs(np.polyval(phi, z))  # ascending q^-1 array = descending z array
         assert value <= 1e-7 * float(np.sum(np.abs(phi))), (z, value)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    a=st.lists(st.floats(-1.5, 1.5), min_size=0, max_size=3),
+    b=st.lists(st.floats(-2.0, 2.0), min_size=1, max_size=4),
+)
+def test_minimum_horizon_is_the_first_n2_whose_step_response_sum_has_the_gain_sign(
+    a: list[float], b: list[float]
+) -> None:
+    # The reference: g̃ of the Diophantine recursion (2.1.6, P = C = 1) for all 60 horizons,
+    # then the first N2 meeting (4.2.6); minimum_horizon runs the step response and stops early.
+    A, B = np.array([1.0, *a]), np.array(b)
+    n_max = 60
+    expected = None
+    a1, b1 = float(A.sum()), float(B.sum())
+    if abs(a1) >= 1e-12 and abs(b1) >= 1e-15:
+        delta_a = np.convolve(A, [1.0, -1.0]).tolist()
+        g, _, _ = gpc_module._diophantine(delta_a, B.tolist(), [1.0], [1.0], n2=n_max)
+        partial = np.cumsum(g)
+        hits = np.flatnonzero(partial * np.sign(b1 / a1) > 0)
+        expected = int(hits[0]) + 1 if hits.size else None
+    assert minimum_horizon(A, B, n_max=n_max) == expected
