@@ -85,3 +85,50 @@ def test_a_node_that_joins_late_takes_the_samples_it_sees(
     got = collect(data.draw(interleaved(writers)))
     expected = range(start + missed, start + missed + more)
     assert got == [(t, float(t), -float(t)) for t in expected]
+
+
+def test_messages_waiting_for_a_base_that_does_not_come_are_bounded() -> None:
+    # A node joins late (sequence numbers from 6) and plant/sample does not come for a while:
+    # it keeps the newest ``depth`` messages per topic, counts the rest as discarded, and
+    # places what it kept once plant/sample arrives.
+    node = FakeNode()
+    got: list[int] = []
+    depth, n = 10, 25
+    collector = IndexedCollector(
+        node,  # type: ignore[arg-type]
+        {'y': Float64, 'u_applied': Float64},
+        lambda t, v: got.append(t),
+        depth=depth,
+    )
+    info = {'source_timestamp': 0}
+    for k in range(6, 6 + n):
+        for topic in ('y', 'u_applied'):
+            msg = Float64(data=float(k))
+            node.callbacks[topic](msg, {**info, 'publication_sequence_number': k})
+    assert len(collector._unplaced) == 2 * depth
+    assert collector.discarded == 2 * (n - depth)
+    assert got == []
+    plant_sample = node.callbacks[PLANT_SAMPLE_TOPIC]
+    plant_sample(UInt64(data=100), {**info, 'publication_sequence_number': 1})
+    # base 100 at sequence number 1: the kept sequence numbers 21..30 are samples 120..129
+    assert got == list(range(100 + 6 + n - depth - 1, 100 + 6 + n - 1))
+
+
+def test_stamped_values_whose_ack_does_not_come_are_bounded() -> None:
+    node = FakeNode()
+    got: list[int] = []
+    collector = IndexedCollector(
+        node,  # type: ignore[arg-type]
+        {'setpoint': Float64},
+        lambda t, v: got.append(t),
+        stamps={'setpoint': 'scenario/done'},
+        depth=10,
+    )
+    info = {'source_timestamp': 0}
+    for k in range(1, 31):  # the ack writer died: its acks never come
+        node.callbacks['setpoint'](Float64(data=1.0), {**info, 'publication_sequence_number': k})
+    assert len(collector._by_seq['setpoint']) == 10
+    assert collector.discarded == 20
+    # the ack of the newest kept value still pairs with it
+    node.callbacks['scenario/done'](UInt64(data=7), {**info, 'publication_sequence_number': 30})
+    assert got == [7]

@@ -138,6 +138,9 @@ class IndexedCollector:
     ``on_sample(t, values)`` fires for the lowest sample with every topic present; samples
     below it that are incomplete are dropped (counted in ``discarded``), as are messages for
     samples already taken. With ``on_sample=None`` samples are taken by hand (:meth:`take`).
+    Messages waiting for their index (a base that does not come, for example a node that joins
+    a played bag without ``plant/sample``, or an ack whose writer died) are kept up to ``depth``
+    per topic; beyond that the oldest are dropped and counted in ``discarded``.
     """
 
     def __init__(
@@ -155,6 +158,7 @@ class IndexedCollector:
         self.stamps = dict(stamps or {})
         self.previous = frozenset(previous)
         self.acks = frozenset(acks) | frozenset(self.stamps.values()) | self.previous
+        self.depth = depth
         self._taken_any = False
         self.on_sample = on_sample
         self.next_sample = 0
@@ -180,8 +184,9 @@ class IndexedCollector:
         """Writer incarnations seen per plain topic and for sample_topic (0: the first)."""
         self._bases: dict[int, int] = {}
         """Sample index of sequence number 1 of the plant's writers, per incarnation."""
-        self._unplaced: list[tuple[str, int, int, Any]] = []
-        """Plain messages ``(topic, incarnation, seq, value)`` waiting for their base."""
+        self._unplaced: deque[tuple[str, int, int, Any]] = deque()
+        """Plain messages ``(topic, incarnation, seq, value)`` waiting for their base (at most
+        ``depth`` per plain topic)."""
         qos = lockstep_qos(depth)
         subscribed = dict(inputs)
         for ack in self.stamps.values():
@@ -238,6 +243,9 @@ class IndexedCollector:
             self._bases[0] = 0
             self._put(seq - 1, topic, value)
         else:  # a restarted plant, or we joined late: wait for its plant/sample
+            if len(self._unplaced) >= self.depth * len(self._plain):
+                self._unplaced.popleft()
+                self.discarded += 1
             self._unplaced.append((topic, gen, seq, value))
 
     def _on_sample_index(self, index: int) -> None:
@@ -245,7 +253,7 @@ class IndexedCollector:
         topic = self.sample_topic
         gen = self._gen[topic] = self._gen.get(topic, -1) + 1
         self._bases.setdefault(gen, index)
-        waiting, self._unplaced = self._unplaced, []
+        waiting, self._unplaced = self._unplaced, deque()
         for plain, g, seq, value in waiting:
             if g in self._bases:
                 self._put(self._bases[g] + seq - 1, plain, value)
@@ -269,17 +277,25 @@ class IndexedCollector:
                         if seq in self._by_seq[stamped]:
                             self._put(index, stamped, self._by_seq[stamped].pop(seq))
                         else:
-                            self._ack_seq[stamped][seq] = index
+                            self._keep(self._ack_seq[stamped], seq, index)
                 if topic in self.topics:
                     self._put(index, topic, value)
             elif topic in self.stamps:
                 if seq in self._ack_seq[topic]:
                     self._put(self._ack_seq[topic].pop(seq), topic, value)
                 else:
-                    self._by_seq[topic][seq] = value
+                    self._keep(self._by_seq[topic], seq, value)
             self.drain()
 
         return receive
+
+    def _keep(self, waiting: dict[int, Any], seq: int, value: Any) -> None:
+        """Keep an unpaired stamped value or ack by sequence number; the oldest of more than
+        ``depth`` is dropped (its partner is not coming)."""
+        if len(waiting) >= self.depth:
+            del waiting[next(iter(waiting))]
+            self.discarded += 1
+        waiting[seq] = value
 
     def _put(self, index: int, topic: str, value: Any) -> None:
         self.arrivals[topic] = self.arrivals.get(topic, 0) + 1
