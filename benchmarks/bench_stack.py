@@ -9,7 +9,9 @@ Rows (each beside a baseline measured in the same run):
   :data:`PROPOSED_HANDSHAKE`, against the two-process echo loop of
   :mod:`gpc_ros.nodes.echo_demo` (goal >= 1000 samples/s and >= half the echo); ``--cpu``
   measures the CPU milliseconds per sample of each node process instead (why the goal is out of
-  reach on 2 cores);
+  reach on 2 cores); beside them the message floor of the stack's topic graph and of the
+  issue's own topic set (:mod:`benchmarks.graph_floor`: the same messages, readers, QoS and
+  processes with no computation), the most any implementation of those graphs gets here;
 - real time at 10 Hz (``lockstep.mode realtime``): the delay from ``y(t)`` to ``u(t)`` seen by
   an observer process (the same two hops as plant -> controller -> plant; p50, p99, max), the
   samples the plant missed (stepped without u(t), holding the last u) and, apart, the samples
@@ -331,6 +333,7 @@ def run(realtime_s: float | None = None, only: tuple[str, ...] = PARTS) -> list[
                 'goal': '>= 1000 samples/s and >= 0.5 x echo',
                 'detail': {'timeouts': finished.get('timeouts'), 'echo_samples_per_s': echo},
             })  # fmt: skip
+        rows.extend(_floor_rows(echo))
     if 'realtime' in only:
         rows.extend(_realtime_rows(_realtime_seconds() if realtime_s is None else realtime_s, ts))
     if 'first' in only:
@@ -339,6 +342,26 @@ def run(realtime_s: float | None = None, only: tuple[str, ...] = PARTS) -> list[
             'name': 'gpc-ros run to first sample', 'value': first, 'unit': 's',
             'baseline': bare, 'baseline_name': "python -c 'import rclpy'", 'goal': '< 3 s',
         })  # fmt: skip
+    return rows
+
+
+def _floor_rows(echo: float) -> list[Row]:
+    """The message floor (:mod:`benchmarks.graph_floor`) of the stack's topic graph and of the
+    issue's own topic set: the lock-step rate of those graphs with no computation, an upper
+    bound for the stack on this machine."""
+    from benchmarks.graph_floor import measure
+
+    rows: list[Row] = []
+    for graph, what in (('stack', "the stack's topics"), ('issue', "the issue's topics")):
+        for single in (False, True):
+            rate = measure(graph, single_process=single, samples=LOCKSTEP_SAMPLES)
+            label = 'single process' if single else 'separate processes'
+            rows.append({
+                'name': f'message floor, {what}, {label}',
+                'value': rate, 'unit': 'samples/s', 'baseline': echo,
+                'baseline_name': 'two-process echo loop, same run',
+                'goal': '- (bound: >= 1000 and >= 0.5 x echo reachable only below it)',
+            })  # fmt: skip
     return rows
 
 
