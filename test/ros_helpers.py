@@ -184,7 +184,7 @@ class Recording:
     """Float64 values per topic and the ``/diagnostics`` statuses, collected by an observer."""
 
     def __init__(self, obs: Observer, topics: Sequence[str]) -> None:
-        from diagnostic_msgs.msg import DiagnosticArray
+        from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
         from std_msgs.msg import Float64
 
         from gpc_ros.nodes.lockstep import diagnostics_qos, lockstep_qos

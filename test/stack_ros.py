@@ -68,9 +68,9 @@ def start_stack(
     for topic, node in (observed or {}).items():
         if node not in full:  # not in this stack
             continue
-        entries = dict(
-            str(e).rpartition(':')[::2] for e in full[node].get('handshake.subscribers', [])
-        )
+        current = full[node].get('handshake.subscribers', [])
+        assert isinstance(current, list | tuple), current
+        entries = dict(str(e).rpartition(':')[::2] for e in current)
         entries[topic] = str(int(entries.get(topic, '0')) + 1)
         full[node]['handshake.subscribers'] = [f'{t}:{n}' for t, n in entries.items()]
     full['plant'].update({'lockstep.timeout_s': 5.0, **(plant_extra or {})})

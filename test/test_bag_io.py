@@ -113,8 +113,12 @@ def _same_reading(bag: Path, topics: tuple[str, ...] | None = None) -> None:
     from gpc_ros.bag_export import message_dict
 
     fast = read_bag(bag, topics=topics)
+
+    def no_mcap_files(path: Path) -> list[Path] | None:
+        return None  # force rosbags
+
     original = bag_io._mcap_files
-    bag_io._mcap_files = lambda _path: None  # force rosbags
+    bag_io._mcap_files = no_mcap_files
     try:
         slow = read_bag(bag, topics=topics)
     finally:
@@ -215,5 +219,7 @@ def test_a_fixed_size_channel_without_messages_has_all_its_columns() -> None:
 
     empty = np.zeros(0, dtype=np.int64)
     buffer = np.zeros(0, dtype=np.uint8)
-    assert _fixed(buffer, empty, empty, 12, '<u4').shape == (0, 2)
-    assert _fixed(buffer, empty, empty, 12, '<f8').shape == (0, 1)
+    clock = _fixed(buffer, empty, empty, 12, '<u4')
+    assert clock is not None and clock.shape == (0, 2)
+    wide = _fixed(buffer, empty, empty, 12, '<f8')
+    assert wide is not None and wide.shape == (0, 1)

@@ -54,13 +54,18 @@ def test_plan_keeps_bag_order_and_offsets(bag: Path) -> None:
 
 def test_clock_is_synthesized_from_log_stamps_when_not_recorded(tmp_path: Path) -> None:
     from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys.stores.ros2_jazzy import rosgraph_msgs__msg__Clock as Clock
 
     store = get_typestore(Stores.ROS2_JAZZY)
     stamps = [5_000_000_000, 5_500_000_000, 7_000_000_000]
     path = foreign_bag(tmp_path / 'noclock', '/y', 'std_msgs/msg/Float64', [0.0, 1.0, 2.0], stamps)
     plan = load_plan(path, clock=True)
     clocks = [m for m in plan.messages if m.topic == '/clock']
-    decoded = [store.deserialize_cdr(m.raw, 'rosgraph_msgs/msg/Clock').clock for m in clocks]
+    decoded = []
+    for m in clocks:
+        msg = store.deserialize_cdr(m.raw, 'rosgraph_msgs/msg/Clock')
+        assert isinstance(msg, Clock)
+        decoded.append(msg.clock)
     assert [(c.sec, c.nanosec) for c in decoded] == [(5, 0), (5, 500_000_000), (7, 0)]
     assert [m.offset_ns for m in clocks] == [0, 500_000_000, 2_000_000_000]
     assert [m.topic for m in plan.messages] == ['/clock', '/y'] * 3

@@ -8,6 +8,7 @@ import json
 import os
 import subprocess
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -59,7 +60,11 @@ def demo_bags(base: Path) -> tuple[Path, Path]:
 
 
 def foreign_bag(
-    path: Path, topic: str, msgtype: str, values: list[object], stamps_ns: list[int] | None = None
+    path: Path,
+    topic: str,
+    msgtype: str,
+    values: Sequence[float | str],
+    stamps_ns: list[int] | None = None,
 ) -> Path:
     """A bag of another program: messages of one topic (``data`` = each value), stamped
     ``stamps_ns`` (default 1 ms apart)."""

@@ -305,8 +305,8 @@ def test_export_reads_back_what_the_nodes_published(
                 for d in msgs[0].layout.dim
                 for i in range(d.size)
             ]
-            got = [[cell(r[n]) for n in names] for r in rows[: len(msgs)]]
-            np.testing.assert_array_equal(got, [list(m.data) for m in msgs], err_msg=topic)
+            got_rows = [[cell(r[n]) for n in names] for r in rows[: len(msgs)]]
+            np.testing.assert_array_equal(got_rows, [list(m.data) for m in msgs], err_msg=topic)
         elif msgtype == 'std_msgs/msg/String':
             cells = [json.loads(r[topic]) for r in rows if r[topic]]
             assert [s for c in cells for s in c] == [m.data for m in decoded(topic)], topic
@@ -319,8 +319,8 @@ def test_export_reads_back_what_the_nodes_published(
             assert exported == expected, topic
             # and rclpy's decoding agrees on the fields the report uses
             if msgtype == 'rcl_interfaces/msg/ParameterEvent':
-                names = [[p.name for p in e.changed_parameters] for e in decoded(topic)]
-                assert [[p['name'] for p in e['changed_parameters']] for e in exported] == names
+                changed = [[p.name for p in e.changed_parameters] for e in decoded(topic)]
+                assert [[p['name'] for p in e['changed_parameters']] for e in exported] == changed
             else:
                 statuses = [[s.message for s in a.status] for a in decoded(topic)]
                 assert [[s['message'] for s in a['status']] for a in exported] == statuses

@@ -42,7 +42,7 @@ def arx_data(n: int = 600) -> tuple[np.ndarray, np.ndarray]:
 
 
 def rohrs() -> tuple[np.ndarray, np.ndarray]:
-    return zoh_discretize([458.0], np.convolve([1.0, 1.0], [1.0, 30.0, 229.0]), 0.1)
+    return zoh_discretize([458.0], np.convolve([1.0, 1.0], [1.0, 30.0, 229.0]).tolist(), 0.1)
 
 
 # -- contract and boundary ------------------------------------------------------------------

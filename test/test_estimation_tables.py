@@ -46,10 +46,10 @@ def prbs9(n: int = 511) -> np.ndarray:
 def plant(name: str) -> tuple[np.ndarray, np.ndarray, float]:
     """(A, B, static gain) of Process F (Rohrs, T_s = 0.1) or Process C (T_s = 1)."""
     if name == 'F':
-        A, B = zoh_discretize([458.0], np.convolve([1.0, 1.0], [1.0, 30.0, 229.0]), 0.1)
+        A, B = zoh_discretize([458.0], np.convolve([1.0, 1.0], [1.0, 30.0, 229.0]).tolist(), 0.1)
         return A, B, 2.0
     den = np.convolve(np.convolve([1.0, 1.0], [3.0, 1.0]), [5.0, 1.0])
-    A, B = zoh_discretize([1.0], den, 1.0)
+    A, B = zoh_discretize([1.0], den.tolist(), 1.0)
     return A, B, 1.0
 
 

@@ -15,6 +15,7 @@ import os
 import numpy as np
 import pytest
 
+from gpc_ros.contracts import ModelEstimate
 from gpc_ros.control_law import ActuatorLimits
 from gpc_ros.estimation import EstimatorConfig, RecursiveEstimator
 from gpc_ros.gpc import GPCController, preset
@@ -116,14 +117,16 @@ def test_pp_adaptive_with_overparametrised_model_stays_bounded() -> None:
     assert np.median(err) < 0.1, np.median(err)
 
 
-def _sign_change_run(gain_sign: int) -> tuple[Record, Supervisor, SupervisedController, list]:
+def _sign_change_run(
+    gain_sign: int,
+) -> tuple[Record, Supervisor, SupervisedController, list[tuple[int, str]]]:
     flip, n = 300, 1500
     plant = _plant((0, A1, B1), (flip, A1, -B1), noise=0.005)
     estimator = RecursiveEstimator(EstimatorConfig(na=1, nb=0, trace=1.0, gain_sign=gain_sign))
     reasons: list[tuple[int, str]] = []
     base_update = estimator.update
 
-    def update(u: float, y: float, *, setpoint: float | None = None):  # type: ignore[no-untyped-def]
+    def update(u: float, y: float, *, setpoint: float | None = None) -> ModelEstimate:
         est = base_update(u, y, setpoint=setpoint)
         if not est.accepted:
             reasons.append((len(reasons), est.reason))

@@ -32,6 +32,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.utilities import try_shutdown
 
 RCLPY_TYPE_CHECK = 'Wrong parameter type'
 
@@ -183,7 +184,7 @@ NODES: dict[str, tuple[str, str, list[str], Callable[[Any], None]]] = {
 @pytest.fixture
 def ros(ros_domain_id: int) -> Iterator[int]:
     yield ros_domain_id
-    rclpy.try_shutdown()
+    try_shutdown()
 
 
 def _build(key: str, domain: int, tmp_path: Path) -> tuple[Node, Callable[[Any], None]]:

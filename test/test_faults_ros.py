@@ -334,7 +334,7 @@ def test_relayed_drops_duplicates_delays_and_late_controller(
         'delay_jitter_s': 0.02,
         'faults_from': 30,
     }
-    extra = {
+    extra: dict[str, dict[str, object]] = {
         'plant': {'lockstep.timeout_s': timeout_s},
         'controller': {'handshake.subscribers': ['u:1']},
         'estimator': {'handshake.subscribers': ['model:1']},
@@ -442,7 +442,11 @@ def restart_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RestartRun
         run = launch(group, params, tmp_path, extra=extra)
         try:
             for i, (name, at) in enumerate(order):
-                wait_until(lambda at=at: len(rec.values['y']) >= at, 60.0, f'sample {at}')
+
+                def reached(at: int = at) -> bool:
+                    return len(rec.values['y']) >= at
+
+                wait_until(reached, 60.0, f'sample {at}')
                 process = next(p for p in group.processes if p.name == name)
                 os.kill(process.pid, signal.SIGKILL)
                 process.popen.wait(timeout=5)
@@ -450,7 +454,11 @@ def restart_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RestartRun
                 kills[name] = len(rec.values['u_applied'])
                 grant[0] = order[i + 1][1] if i + 1 < len(order) else samples
                 n = len(rec.warnings())
-                wait_until(lambda n=n: len(rec.warnings()) >= n + 3, 20.0, 'the plant to hold')
+
+                def held(n: int = n) -> bool:
+                    return len(rec.warnings()) >= n + 3
+
+                wait_until(held, 20.0, 'the plant to hold')
                 group.start_module(f'{name}2', MODULES[name], *run.args[name])
                 restarted[name] = len(rec.values['u_applied'])
             stats = _finished(rec, group, 120.0)
@@ -539,7 +547,7 @@ def test_plant_killed_and_restarted_resumes_from_its_journal(
     params = _demo(samples)
     stack = build_stack(params)
     bag = tmp_path / 'bag'
-    extra = {
+    extra: dict[str, dict[str, object]] = {
         'plant': {'restart.journal': str(tmp_path / 'plant.journal'), 'lockstep.timeout_s': 2.0},
         'recorder': {'topics': [*stack.topics, '/diagnostics'], 'bag_path': str(bag)},
     }

@@ -94,7 +94,7 @@ def _storage_run(
 ) -> tuple[FaultRecording, dict[str, str], NodeProcess, Path, dict[str, dict[str, object]]]:
     params = _demo(samples)
     stack = build_stack(params)
-    extra = {
+    extra: dict[str, dict[str, object]] = {
         'plant': {
             'lockstep.timeout_s': 5.0,
             'lockstep.credit_timeout_s': 3.0,
@@ -115,9 +115,9 @@ def _storage_run(
                 print(group.outputs())
                 raise
             inner = [
-                int(p)
-                for p in Path(f'/proc/{recorder.pid}/task').glob('*/children')
-                for p in p.read_text().split()
+                int(pid)
+                for children in Path(f'/proc/{recorder.pid}/task').glob('*/children')
+                for pid in children.read_text().split()
             ]
             for pid in inner:
                 os.kill(pid, signal.SIGKILL)
@@ -127,7 +127,9 @@ def _storage_run(
     return rec, stats, recorder, tmp_path / 'out' / 'bag', params
 
 
-def _loop_unaffected(rec: FaultRecording, stats: dict[str, str], params: dict) -> None:
+def _loop_unaffected(
+    rec: FaultRecording, stats: dict[str, str], params: dict[str, dict[str, object]]
+) -> None:
     samples = round(float(str(params['scenario']['duration_s'])) / 8.0)
     assert int(stats['samples']) == samples
     assert stats['timeouts'] == '0'

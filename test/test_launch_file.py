@@ -46,7 +46,7 @@ class _Configuration:
 
 
 def _load_launch_file(monkeypatch: pytest.MonkeyPatch) -> types.ModuleType:
-    stand_ins = {
+    stand_ins: dict[str, dict[str, type]] = {
         'launch': {'LaunchDescription': _Action},
         'launch.actions': {'DeclareLaunchArgument': _Action, 'OpaqueFunction': _Action},
         'launch.substitutions': {'LaunchConfiguration': _Configuration},
@@ -106,9 +106,11 @@ def test_the_launch_file_starts_the_nodes_of_the_scenario(
         assert files[0] == str((ROOT / 'params' / f'{scenario}.yaml').resolve())
     run = load_params_file(nodes[0].kwargs['parameters'][1])
     others = [name for name in expected if name != 'plant']
-    assert sorted(run['plant']['lockstep.wait_for_nodes']) == sorted(others)
+    waits, snapshots = run['plant']['lockstep.wait_for_nodes'], run['recorder']['snapshot_nodes']
+    assert isinstance(waits, list) and isinstance(snapshots, list), (waits, snapshots)
+    assert sorted(waits) == sorted(others)
     assert run['recorder']['bag_path'] == str((tmp_path / 'bag').resolve())
-    assert sorted(run['recorder']['snapshot_nodes']) == sorted(expected[1:])  # not itself
+    assert sorted(snapshots) == sorted(expected[1:])  # not itself
 
 
 def test_a_launched_run_equals_the_in_process_run(

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-import importlib
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -11,17 +12,23 @@ pytest.importorskip('rclpy')
 
 import rclpy
 from rclpy.context import Context
+from rclpy.node import Node
 
+from gpc_ros.nodes.controller_node import ControllerNode
+from gpc_ros.nodes.estimator_node import EstimatorNode
+from gpc_ros.nodes.plant_node import PlantNode
+from gpc_ros.nodes.scenario_node import ScenarioNode
+from gpc_ros.nodes.supervisor_node import SupervisorNode
 from gpc_ros.settings import current_values
 from gpc_ros.stack import NODE_NAMES, build_stack, load_params_file
 
 PARAMS = Path(__file__).resolve().parents[1] / 'params'
-CLASSES = {
-    'plant': 'PlantNode',
-    'estimator': 'EstimatorNode',
-    'controller': 'ControllerNode',
-    'supervisor': 'SupervisorNode',
-    'scenario': 'ScenarioNode',
+CLASSES: dict[str, Callable[[], Node]] = {
+    'plant': PlantNode,
+    'estimator': EstimatorNode,
+    'controller': ControllerNode,
+    'supervisor': SupervisorNode,
+    'scenario': ScenarioNode,
 }
 
 
@@ -39,22 +46,24 @@ def test_params_file_loads_into_each_node(path: Path, ros_domain_id: int) -> Non
         for name in NODE_NAMES:
             if name not in params:
                 continue
-            module = importlib.import_module(f'gpc_ros.nodes.{name}_node')
-            cls = getattr(module, CLASSES[name])
-            node = _build(cls, context)
+            node = _build(CLASSES[name], context)
             try:
                 if name == 'controller':
+                    assert isinstance(node, ControllerNode)
                     assert current_values(node.params.config) == current_values(
                         stack.controller.config
                     )
                 elif name == 'estimator':
+                    assert isinstance(node, EstimatorNode)
                     assert stack.estimator is not None
                     assert current_values(node.params.config) == current_values(
                         stack.estimator.config
                     )
                 elif name == 'plant':
+                    assert isinstance(node, PlantNode)
                     assert current_values(node.plant.config) == current_values(stack.plant.config)
                 elif name == 'scenario':
+                    assert isinstance(node, ScenarioNode)
                     assert node.schedule.n_samples == stack.schedule.n_samples
             finally:
                 node.destroy_node()
@@ -62,15 +71,15 @@ def test_params_file_loads_into_each_node(path: Path, ros_domain_id: int) -> Non
         context.try_shutdown()
 
 
-def _build(cls: type, context: Context) -> rclpy.node.Node:
+def _build(cls: Callable[[], Node], context: Context) -> Node:
     """Instantiate a node class in ``context`` (the classes call ``Node.__init__(name)``)."""
-    init = rclpy.node.Node.__init__
+    init = Node.__init__
 
-    def patched(self: rclpy.node.Node, name: str, **kwargs: object) -> None:
-        init(self, name, context=context, **kwargs)  # type: ignore[arg-type]
+    def patched(self: Node, node_name: str, **kwargs: Any) -> None:
+        init(self, node_name, context=context, **kwargs)
 
-    rclpy.node.Node.__init__ = patched  # type: ignore[method-assign]
+    Node.__init__ = patched  # type: ignore[method-assign]
     try:
-        return cls()  # type: ignore[no-any-return]
+        return cls()
     finally:
-        rclpy.node.Node.__init__ = init  # type: ignore[method-assign]
+        Node.__init__ = init  # type: ignore[method-assign]

@@ -10,6 +10,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 from numpy.testing import assert_allclose
 
@@ -21,6 +22,7 @@ from gpc_ros.poly import Poly, from_roots
 A2 = from_roots([0.8, 0.5])  # 1 - 1.3q^-1 + 0.4q^-2
 B0 = np.array([0.25])
 TS = 2.0
+Signal = Sequence[float] | npt.NDArray[np.float64]  # a list or an array of samples
 
 
 class Plant:
@@ -31,7 +33,7 @@ class Plant:
         self.y: list[float] = []
         self.u: list[float] = []
 
-    def output(self, d_u_hist: Sequence[float]) -> float:
+    def output(self, d_u_hist: Signal) -> float:
         t = len(self.y)
         acc = 0.0
         for i in range(1, self.A.size):
@@ -48,18 +50,18 @@ def simulate(
     ctrl: PIDController | GPCController,
     A: Poly,
     B: Poly,
-    w: Sequence[float],
+    w: Signal,
     *,
-    d_u: Sequence[float] | None = None,
-    d_y: Sequence[float] | None = None,
+    d_u: Signal | None = None,
+    d_y: Signal | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     n = len(w)
-    d_u = np.zeros(n) if d_u is None else np.asarray(d_u, dtype=float)
-    d_y = np.zeros(n) if d_y is None else np.asarray(d_y, dtype=float)
+    d_u_arr = np.zeros(n) if d_u is None else np.asarray(d_u, dtype=float)
+    d_y_arr = np.zeros(n) if d_y is None else np.asarray(d_y, dtype=float)
     plant = Plant(A, B)
     ys = np.zeros(n)
     for t in range(n):
-        y = plant.output(d_u) + d_y[t]
+        y = plant.output(d_u_arr) + d_y_arr[t]
         ys[t] = y
         plant.u.append(ctrl.step(float(w[t]), y))
     return np.array(plant.u), ys

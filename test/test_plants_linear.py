@@ -266,7 +266,7 @@ def test_prbs_clock_period_and_validation() -> None:
     assert set(np.unique(seq)) == {49.0, 51.0}
     for field_name, value in (('seed', 0), ('seed', 512), ('clock_period_samples', 0)):
         with pytest.raises(ValueError, match=field_name):
-            PrbsConfig(**{field_name: value})  # type: ignore[arg-type]
+            PrbsConfig(**{field_name: value})
     with pytest.raises(ValueError, match='amplitude'):
         PrbsConfig(amplitude=math.nan)
 

@@ -10,6 +10,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
@@ -43,6 +44,8 @@ from gpc_ros.poly import (
 # ------------------------------------------------------------------------------------------
 # Helpers
 
+Signal = Sequence[float] | npt.NDArray[np.float64]  # a list or an array of samples
+
 
 def poly(*c: float) -> Poly:
     return np.array(c, dtype=float)
@@ -52,15 +55,15 @@ def simulate(
     ctrl: PPController | PIDController,
     A: Poly,
     B: Poly,
-    w: Sequence[float],
+    w: Signal,
     *,
-    d_u: Sequence[float] | None = None,
+    d_u: Signal | None = None,
     D: Poly | None = None,
-    v: Sequence[float] | None = None,
+    v: Signal | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Closed loop on the true process ``A y(t) = B (u + d_u)(t-1) + D v(t-1)`` from rest."""
     n = len(w)
-    d_u = np.zeros(n) if d_u is None else np.asarray(d_u, dtype=float)
+    d_u_arr = np.zeros(n) if d_u is None else np.asarray(d_u, dtype=float)
     v_arr = np.zeros(n) if v is None else np.asarray(v, dtype=float)
     D = np.zeros(1) if D is None else D
     y = np.zeros(n)
@@ -72,7 +75,7 @@ def simulate(
                 acc -= A[i] * y[t - i]
         for j in range(B.size):
             if t - 1 - j >= 0:
-                acc += B[j] * (u[t - 1 - j] + d_u[t - 1 - j])
+                acc += B[j] * (u[t - 1 - j] + d_u_arr[t - 1 - j])
         for j in range(D.size):
             if t - 1 - j >= 0:
                 acc += D[j] * v_arr[t - 1 - j]
@@ -99,8 +102,8 @@ def match_roots(found: np.ndarray, expected: np.ndarray, atol: float) -> None:
 
 
 # Thesis processes (Table 5.1) as the one tested converter gives them.
-A_C, B_C = zoh_discretize([1.0], np.polymul(np.polymul([1, 1], [3, 1]), [5, 1]), 1.0)
-A_F, B_F = zoh_discretize([458.0], np.polymul([1, 1], [1, 30, 229]), 0.1)
+A_C, B_C = zoh_discretize([1.0], np.polymul(np.polymul([1, 1], [3, 1]), [5, 1]).tolist(), 1.0)
+A_F, B_F = zoh_discretize([458.0], np.polymul([1, 1], [1, 30, 229]).tolist(), 0.1)
 C2 = mul(poly(1, -0.9), poly(1, -0.9))
 
 

@@ -167,7 +167,7 @@ def test_the_end_waits_for_the_recorders_credit(ros_domain_id: int, tmp_path: Pa
 
 
 PARAMS = Path(__file__).resolve().parents[1] / 'params'
-SUPERVISOR_OFF_THE_PATH = {
+SUPERVISOR_OFF_THE_PATH: dict[str, dict[str, object]] = {
     # The plant waits for u(t) and the scenario's ack only: estimator/done is implied by u(t)
     # (the controller waits for model(t)); the supervisor's ack of t-1 gates u(t) instead.
     # Sample 0 still waits until the estimator and the supervisor are ready (their ack

@@ -17,6 +17,7 @@ from rcl_interfaces.msg import ParameterType
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.utilities import try_shutdown
 
 from gpc_ros.nodes.params import ConfigParameters
 from gpc_ros.poly import Poly, parse_poly
@@ -65,7 +66,7 @@ def node(ros_domain_id: int) -> Iterator[Node]:
         yield toy
     finally:
         toy.destroy_node()
-        rclpy.try_shutdown(context=context)
+        try_shutdown(context=context)
 
 
 def test_declares_every_field_with_type_descriptor_and_overrides(node: Node) -> None:
@@ -164,7 +165,7 @@ def test_invalid_startup_override_raises_value_error(ros_domain_id: int) -> None
             ConfigParameters(node=toy, default=ToyConfig())
     finally:
         toy.destroy_node()
-        rclpy.try_shutdown(context=context)
+        try_shutdown(context=context)
 
 
 def test_extra_validate_hook_rejects(node: Node) -> None:

@@ -28,7 +28,7 @@ import pytest
 
 pytest.importorskip('rclpy')
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # type: ignore[import-untyped]
 from ros_helpers import Observer, ProcessGroup, observer, process_group, wait_until
 from stack_ros import MODULES, StackRecording, write_params
 from std_msgs.msg import Float64, UInt64

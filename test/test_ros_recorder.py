@@ -6,6 +6,7 @@ import signal
 import subprocess
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 import yaml
@@ -22,10 +23,11 @@ mcap_reader = pytest.importorskip('mcap.reader')
 mcap_ros2_decoder = pytest.importorskip('mcap_ros2.decoder')
 
 
-def _read_bag(bag: Path) -> dict[str, list[object]]:
+def _read_bag(bag: Path) -> dict[str, list[Any]]:
+    """The messages of a bag by topic (rosbags' classes, of several types: read by attribute)."""
     from rosbags.typesys import Stores, get_typestore
 
-    messages: dict[str, list[object]] = {}
+    messages: dict[str, list[Any]] = {}
     with rosbags_highlevel.AnyReader(
         [bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)
     ) as reader:

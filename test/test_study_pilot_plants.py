@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -198,7 +199,7 @@ TANK_SAMPLES = 400
 
 @functools.cache
 def run_tanks(controller: str, nb: int = 1) -> Record:
-    kwargs: dict[str, object] = {'C_c': C_08, 'limits': VALVE, 'sample_time_s': 8.0}
+    kwargs: dict[str, Any] = {'C_c': C_08, 'limits': VALVE, 'sample_time_s': 8.0}
     ctrl: GPCController | PPController | PIDController
     if controller == 'oh':  # N2 not stated (AMBIG): 10
         ctrl = GPCController(preset('oh', na=2, nb=nb, n2=10, **kwargs), u0=52.0)

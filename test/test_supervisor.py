@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Mapping
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -34,6 +36,13 @@ from gpc_ros.supervisor import (
 )
 
 OH = preset('oh', na=1, nb=0, n2=10, C_c=np.array([1.0, -0.8]))
+
+
+def coefficients(change: Mapping[str, object], key: str) -> np.ndarray:
+    """The polynomial ``change[key]`` of a supervisor change (``P`` or ``C_c``)."""
+    value = change[key]
+    assert isinstance(value, np.ndarray), (key, value)
+    return value
 
 
 class LinearPlant:
@@ -82,8 +91,8 @@ class LinearPlant:
         ({'settle_before_level': 1}, 'settle_before_level'),
     ],
 )
-def test_config_rejects_bad_values_naming_the_field(changes: dict, name: str) -> None:
-    base = {'rise_time_target_s': 6.0, 'variance_target': 0.01}
+def test_config_rejects_bad_values_naming_the_field(changes: dict[str, Any], name: str) -> None:
+    base: dict[str, Any] = {'rise_time_target_s': 6.0, 'variance_target': 0.01}
     with pytest.raises(ValueError, match=f'SupervisorConfig.{name}:'):
         SupervisorConfig(**{**base, **changes})
 
@@ -144,7 +153,7 @@ def test_raw_measures_and_decay_ratio_closed_forms() -> None:
 # -- adjustment directions and clamps ------------------------------------------------------
 
 
-def drive_step(sup: Supervisor, response: np.ndarray, *, start: int = 5) -> list[dict]:
+def drive_step(sup: Supervisor, response: np.ndarray, *, start: int = 5) -> list[dict[str, Any]]:
     """Hold w = 0, step to 1 at ``start`` with y = response(k); return the changes."""
     out = []
     for t in range(start + response.size + 2):
@@ -157,8 +166,8 @@ def drive_step(sup: Supervisor, response: np.ndarray, *, start: int = 5) -> list
     return out
 
 
-def servo_cfg(**kw: object) -> SupervisorConfig:
-    base: dict[str, object] = {
+def servo_cfg(**kw: Any) -> SupervisorConfig:
+    base: dict[str, Any] = {
         'rise_time_target_s': 6.0,
         'regulatory_objective': 'none',
         'start_sample': 0,
@@ -222,7 +231,7 @@ def test_variance_target_direction(sigma_u: float, up: bool) -> None:
     rng = np.random.default_rng(0)
     changes = [sup.observe(0.0, 0.0, sigma_u * rng.standard_normal()) for _ in range(31)]
     (ch,) = [c for c in changes if c]
-    c1 = -ch['C_c'][1]
+    c1 = -coefficients(ch, 'C_c')[1]
     assert (c1 > 0.8) if up else (c1 < 0.8)
     assert 0.5 <= c1 <= 0.95
 
@@ -238,7 +247,7 @@ def test_clamps_hold_for_extreme_measurements() -> None:
     for t in range(400):
         ch = sup.observe(0.0, 0.0, 100.0 * (-1) ** t)
         if ch:
-            assert -ch['C_c'][1] == pytest.approx(0.95)
+            assert -coefficients(ch, 'C_c')[1] == pytest.approx(0.95)
 
 
 def test_no_adjustment_before_start_sample_and_decisions_logged() -> None:
@@ -301,11 +310,11 @@ def test_commands_stay_within_bounds(
             if key == 'n2':
                 assert isinstance(value, int) and 3 <= value <= 30
             elif key == 'lam_rel':
-                assert 0.1 - 1e-12 <= value <= 100.0 + 1e-9
+                assert isinstance(value, float) and 0.1 - 1e-12 <= value <= 100.0 + 1e-9
             elif key == 'P':
-                assert 0.6 - 1e-12 <= -value[1] <= 0.95 + 1e-12
+                assert isinstance(value, np.ndarray) and 0.6 - 1e-12 <= -value[1] <= 0.95 + 1e-12
             elif key == 'C_c':
-                assert 0.5 - 1e-12 <= -value[1] <= 0.95 + 1e-12
+                assert isinstance(value, np.ndarray) and 0.5 - 1e-12 <= -value[1] <= 0.95 + 1e-12
             else:
                 assert key == 'active' and value in ('adaptive', 'backup')
 
@@ -405,7 +414,7 @@ def test_random_measurements_exercise_every_adjustment() -> None:
     kinds: set[str] = set()
     for knob in ('n2', 'tau_p'):
         cfg = SupervisorConfig(
-            servo_knob=knob,  # type: ignore[arg-type]
+            servo_knob=knob,
             rise_time_target_s=6.0,
             variance_target=0.01,
             start_sample=0,
@@ -549,7 +558,7 @@ def test_supervised_controller_switches_bumplessly_through_config_changes() -> N
     assert cfg.active == 'adaptive' and cfg.n2 == 10
     plant = LinearPlant(A, B)
     y = plant.reset().y
-    us = []
+    us: list[float] = []
     for t in range(120):
         if t == 40:
             ctrl.retune(apply_changes(ctrl.config, {'active': 'backup', 'n2': 20}))
@@ -569,7 +578,7 @@ def test_supervised_controller_switches_bumplessly_through_config_changes() -> N
 
 # -- operations supervisor on Rohrs' process F (thesis 5.19) --------------------------------
 
-A_F, B_F = zoh_discretize([458.0], np.convolve([1.0, 1.0], [1.0, 30.0, 229.0]), 0.1)
+A_F, B_F = zoh_discretize([458.0], np.convolve([1.0, 1.0], [1.0, 30.0, 229.0]).tolist(), 0.1)
 ROM_F = (np.array([1.0, -0.93]), np.array([0.145]))
 
 

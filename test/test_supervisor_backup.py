@@ -155,8 +155,8 @@ def test_the_node_path_of_the_model_report_gives_the_same_decisions() -> None:
     ref = run_in_process(linked)
     assert linked.supervisor is not None
     stack = build_stack(rohrs_params())
-    sup = stack.supervisor
-    assert sup is not None
+    assert stack.supervisor is not None
+    sup: Supervisor = stack.supervisor  # typed: the narrowing does not reach the class below
     ctrl = stack.controller
     report = ModelReport()
     ctrl.supervisor = report
@@ -179,8 +179,8 @@ def test_the_node_path_of_the_model_report_gives_the_same_decisions() -> None:
     rec = ClosedLoop(
         stack.plant,
         ctrl,
-        model=stack.model,  # type: ignore[arg-type]
-        supervisor=Remote(),  # type: ignore[arg-type]
+        model=stack.model,
+        supervisor=Remote(),  # type: ignore[arg-type]  # a stand-in: ClosedLoop takes a Supervisor
     ).run(stack.schedule)
     np.testing.assert_array_equal(rec.u, ref.u)
     assert sup.decisions == linked.supervisor.decisions
@@ -190,7 +190,9 @@ def test_apply_report_skips_a_report_without_a_model() -> None:
     report = ModelReport()
     parts = dict(report_parts(report, 'adaptive'))
     assert parts == {'a': [], 'b': [], 'design_stable': [1.0], 'backup': [0.0]}
-    sup = Supervisor(build_stack(rohrs_params()).supervisor.config, GPCConfig())  # type: ignore[union-attr]
+    linked = build_stack(rohrs_params()).supervisor
+    assert linked is not None
+    sup = Supervisor(linked.config, GPCConfig())
     assert not apply_report(sup, parts)
     report.observe_model(np.array([1.0, -0.9]), np.array([0.1]), design_stable=False)
     parts = dict(report_parts(report, 'backup'))

@@ -159,7 +159,7 @@ def run(
 @functools.cache
 def adaptive(controller: str, objective: str, seed: int) -> tuple[Supervisor, Record]:
     """A self-tuning run of :func:`run` (cached: several tests read the same runs)."""
-    extra = {'overshoot_gain': 0.25} if objective == 'overshoot' else {}
+    extra: dict[str, Any] = {'overshoot_gain': 0.25} if objective == 'overshoot' else {}
     return run(controller, objective=objective, seed=seed, **extra)
 
 
@@ -211,7 +211,9 @@ def test_gpc_oh_meets_rise_time_and_variance_targets() -> None:
 
 def _servo_p1(sup: Supervisor) -> np.ndarray:
     """p1 of the tuner's servo adjustments of the second half of the run."""
-    p1 = np.array([-d.changes['P'][1] for d in sup.decisions if d.kind == 'servo'])
+    polys = [d.changes['P'] for d in sup.decisions if d.kind == 'servo']
+    assert all(isinstance(P, np.ndarray) for P in polys)
+    p1 = np.array([-P[1] for P in polys if isinstance(P, np.ndarray)])
     return p1[len(p1) // 2 :]
 
 
