@@ -132,3 +132,34 @@ def test_stamped_values_whose_ack_does_not_come_are_bounded() -> None:
     # the ack of the newest kept value still pairs with it
     node.callbacks['scenario/done'](UInt64(data=7), {**info, 'publication_sequence_number': 30})
     assert got == [7]
+
+
+@pytest.mark.parametrize('ack_first', [True, False])
+def test_a_restarted_stamped_writer_pairs_its_first_value_with_its_first_ack(
+    ack_first: bool,
+) -> None:
+    # The controller (u, stamped by controller/done) answers samples 0..4, dies with the ack of
+    # sample 5 unpaired, restarts and answers sample 8 first: whichever of its two writers'
+    # first messages comes first, sample 8 is taken; the stale ack does not pair.
+    node = FakeNode()
+    got: list[tuple[int, float]] = []
+    IndexedCollector(
+        node,  # type: ignore[arg-type]
+        {'u': Float64},
+        lambda t, v: got.append((t, v['u'])),
+        stamps={'u': 'controller/done'},
+    )
+
+    def send(topic: str, seq: int, msg: Any) -> None:
+        node.callbacks[topic](msg, {'publication_sequence_number': seq, 'source_timestamp': 0})
+
+    for t in range(5):
+        send('controller/done', t + 1, UInt64(data=t))
+        send('u', t + 1, Float64(data=float(t)))
+    send('controller/done', 6, UInt64(data=5))  # its u was lost with the node
+    first = [('controller/done', 1, UInt64(data=8)), ('u', 1, Float64(data=80.0))]
+    for message in first if ack_first else first[::-1]:
+        send(*message)
+    send('controller/done', 2, UInt64(data=9))
+    send('u', 2, Float64(data=90.0))
+    assert got == [(t, float(t)) for t in range(5)] + [(8, 80.0), (9, 90.0)]

@@ -153,8 +153,13 @@ class IndexedCollector:
         acks: Sequence[str] = (),
         previous: Sequence[str] = (),
         depth: int = LOCKSTEP_DEPTH,
+        on_restart: Callable[[str], None] | None = None,
     ) -> None:
         self.topics = tuple(inputs)
+        self.on_restart = on_restart
+        """``on_restart(topic)``: a new incarnation of the writer of ``topic`` (its sequence
+        numbers began again: the publishing node restarted), called before its first message
+        is placed."""
         self.stamps = dict(stamps or {})
         self.previous = frozenset(previous)
         self.acks = frozenset(acks) | frozenset(self.stamps.values()) | self.previous
@@ -177,6 +182,8 @@ class IndexedCollector:
         # per stamped topic: two topics stamped by one ack each pair with its messages
         self._ack_seq: dict[str, dict[int, int]] = {t: {} for t in self.stamps}
         self._last_seq: dict[str, int] = {}
+        self._incarnation: dict[str, int] = {}
+        """Restarts seen per topic's writer (0: the first incarnation received)."""
         self._started = on_sample is not None
         self._plain = tuple(t for t in self.topics if t not in self.stamps and t not in self.acks)
         self.sample_topic = PLANT_SAMPLE_TOPIC if self._plain else ''
@@ -220,14 +227,29 @@ class IndexedCollector:
         self.drain()
 
     def _restart_check(self, topic: str, seq: int) -> bool:
-        """True for the first message of a new incarnation (or the first one received)."""
+        """True for the first message of a new incarnation (or the first one received).
+
+        A new incarnation's sequence numbers begin again, so the unpaired values and acks of
+        the old one can no longer pair: the writer's own are dropped, and so are its partner's
+        (the ack writer of a stamped topic, or the stamped writers of an ack) unless the
+        partner has restarted to the same incarnation already (one node restarted, and its
+        other writer's first message came first: those are new, and pair with this one's).
+        """
         last = self._last_seq.get(topic, 0)
         self._last_seq[topic] = seq
         if seq <= last:  # a new incarnation of the publisher
+            gen = self._incarnation[topic] = self._incarnation.get(topic, 0) + 1
             for stamped, ack in self.stamps.items():
-                if topic in (stamped, ack):
+                if topic not in (stamped, ack):
+                    continue
+                partner = ack if topic == stamped else stamped
+                partner_new = self._incarnation.get(partner, 0) >= gen
+                if topic == stamped or not partner_new:
                     self._by_seq[stamped].clear()
+                if topic == ack or not partner_new:
                     self._ack_seq[stamped].clear()
+            if self.on_restart is not None:
+                self.on_restart(topic)
         return seq <= last or last == 0
 
     def _put_plain(self, topic: str, seq: int, value: Any, first: bool) -> None:
