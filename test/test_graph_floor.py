@@ -35,10 +35,14 @@ def test_stack_graph_reader_counts_are_the_handshake_counts() -> None:
     _, params = _demo_handshake()
     graph = GRAPHS['stack']
     plant = params['plant']
-    acks = set(plant['lockstep.ack_topics']) | {'controller/done'}  # type: ignore[arg-type]
-    entries = list(plant['lockstep.wait_for_subscribers'])  # type: ignore[call-overload]
+    ack_topics, waits = plant['lockstep.ack_topics'], plant['lockstep.wait_for_subscribers']
+    assert isinstance(ack_topics, list) and isinstance(waits, list)
+    acks = {str(t) for t in ack_topics} | {'controller/done'}
+    entries = [str(e) for e in waits]
     for node in ('controller', 'estimator', 'scenario'):
-        entries += params[node]['handshake.subscribers']  # type: ignore[operator]
+        counts = params[node]['handshake.subscribers']
+        assert isinstance(counts, list)
+        entries += [str(e) for e in counts]
     checked = 0
     for entry in entries:
         topic, _, count = entry.rpartition(':')

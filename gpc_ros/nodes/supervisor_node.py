@@ -22,11 +22,19 @@ decision to switch is the change ``active: backup`` on the controller, and the n
 was given and whether its design is stable, handed to ``Supervisor.observe_model`` before
 ``observe`` as the in-process :class:`gpc_ros.supervisor.SupervisedController` does; the
 return to adaptive control (``active: adaptive``) is decided from it.
+
+A restarted controller comes up with its configured parameters, not with what the supervisor
+had set (``active: backup``, a detuned ``n2``, ...), while the supervisor still acts on its
+own state. So the node keeps every setting it has applied, and when the writer of ``u``
+restarts (its sequence numbers begin again) it sets them all again, together with that
+sample's own changes: they apply from the sample after the first one the new controller
+answered. It publishes the decision ``'<sample> reassert: ...'`` and logs a warning.
 """
 
 from __future__ import annotations
 
 import sys
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -61,6 +69,10 @@ from gpc_ros.stack import (
 )
 from gpc_ros.supervisor import Supervisor, SupervisorConfig
 
+SERVICE_WAIT_S = 5.0
+"""How long a change waits for the controller's parameter services (a restarted controller's
+may be discovered after its first ``u``)."""
+
 
 @dataclass(frozen=True, slots=True)
 class SupervisorLink:
@@ -89,6 +101,10 @@ class SupervisorNode(Node):
         self.supervisor: Supervisor | None = None
         self.controller_specs: dict[str, Any] = {}
         self._decisions = 0
+        self.imposed: dict[str, object] = {}
+        """Every controller setting this supervisor applied, the latest value of each."""
+        self._controller_restarted = False
+        self._unsent: tuple[int, Mapping[str, object], float] | None = None
         if not self.settings.enabled:
             self.get_logger().info('supervisor disabled (enabled: false)')
             return
@@ -140,7 +156,9 @@ class SupervisorNode(Node):
         if hosted:
             inputs[SUPERVISED_TOPIC] = Float64MultiArray
             stamps[SUPERVISED_TOPIC] = 'controller/done'
-        self.inputs = IndexedCollector(self, inputs, self._on_sample, stamps=stamps)
+        self.inputs = IndexedCollector(
+            self, inputs, self._on_sample, stamps=stamps, on_restart=self._on_restart
+        )
         self.gate = ReadyGate(
             self,
             self.handshake.counts(),
@@ -148,6 +166,7 @@ class SupervisorNode(Node):
             self._ready,
             unmatched=self.inputs.unmatched_inputs,
         )
+        self._unsent_timer = self.create_timer(0.02, self._send_unsent)
         self.get_logger().info(f'supervising {self.client.remote_node_name}')
 
     # -- one sample -------------------------------------------------------------------------
@@ -160,13 +179,58 @@ class SupervisorNode(Node):
         if report is not None:  # the model of this sample's set_model (the return)
             apply_report(self.supervisor, array_parts(report))
         changes = self.supervisor.observe(values['setpoint'], values['y'], values['u'])
+        if self._controller_restarted:
+            changes = self._reassert(t, changes or {})
         if not changes:
             self._finish(t)
             return
+        if self.client.services_are_ready():
+            self._set(t, changes)
+        else:  # a restarted controller's services not matched yet: a request now would be lost
+            self._unsent = (t, changes, time.monotonic())
+
+    def _set(self, t: int, changes: Mapping[str, object]) -> None:
         parameters = self._changes_to_parameters(changes)
         self.client.set_parameters_atomically(
             parameters, callback=lambda f: self._applied(t, changes, f)
         )
+
+    def _send_unsent(self) -> None:
+        """Send the changes held back until the controller's parameter services are matched
+        (at most :data:`SERVICE_WAIT_S`; then the sample ends without them, reported)."""
+        if self._unsent is None:
+            return
+        t, changes, since = self._unsent
+        if self.client.services_are_ready():
+            self._unsent = None
+            self._set(t, changes)
+        elif time.monotonic() - since > SERVICE_WAIT_S:
+            self._unsent = None
+            msg = (
+                f'{t} not applied: no parameter service of {self.client.remote_node_name} '
+                f'after {SERVICE_WAIT_S} s: {dict(changes)}'
+            )
+            self.get_logger().error(msg)
+            self.decision_pub.publish(String(data=msg))
+            self._finish(t)
+
+    def _on_restart(self, topic: str) -> None:
+        if topic in ('u', 'controller/done'):
+            self._controller_restarted = True
+
+    def _reassert(self, t: int, changes: Mapping[str, object]) -> dict[str, object]:
+        """The settings applied before the controller restarted, with this sample's changes
+        (which win)."""
+        self._controller_restarted = False
+        again = {k: v for k, v in self.imposed.items() if k not in changes}
+        if again:
+            msg = (
+                f'{t} reassert: the controller restarted with its configured parameters; '
+                f'setting again what this supervisor had applied {again}'
+            )
+            self.get_logger().warning(msg)
+            self.decision_pub.publish(String(data=msg))
+        return {**again, **changes}
 
     def _changes_to_parameters(self, changes: Mapping[str, object]) -> list[Parameter]:
         parameters = []
@@ -180,7 +244,9 @@ class SupervisorNode(Node):
 
     def _applied(self, t: int, changes: Mapping[str, object], future: Future) -> None:
         result = future.result().result
-        if not result.successful:
+        if result.successful:
+            self.imposed.update(changes)
+        else:
             msg = f'{t} rejected: the controller refused {dict(changes)}: {result.reason}'
             self.get_logger().error(msg)
             self.decision_pub.publish(String(data=msg))
