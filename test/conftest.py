@@ -4,11 +4,8 @@ from __future__ import annotations
 
 import itertools
 import os
-import subprocess
-import sys
 import tempfile
 from collections.abc import Iterator
-from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, settings
@@ -44,11 +41,3 @@ def ros_domain_id() -> Iterator[int]:
             os.environ.pop('ROS_DOMAIN_ID', None)
         else:
             os.environ['ROS_DOMAIN_ID'] = old
-
-
-def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
-    """Remove the Fast DDS shared-memory files of the nodes the tests killed (a SIGKILL leaves
-    them in /dev/shm; ``fastdds shm clean`` removes only those no live process holds)."""
-    tool = Path(sys.executable).with_name('fastdds')
-    if tool.exists():
-        subprocess.run([str(tool), 'shm', 'clean'], capture_output=True, timeout=60, check=False)

@@ -27,6 +27,7 @@ rclpy = pytest.importorskip('rclpy', reason='rclpy (ROS 2 Jazzy wheels) is not i
 from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
+from std_msgs.msg import UInt64  # noqa: E402
 
 VENV_BIN = Path(sys.executable).parent
 
@@ -169,6 +170,33 @@ def observer(domain_id: int, name: str = 'test_observer') -> Iterator[Observer]:
         yield obs
     finally:
         obs.close()
+
+
+@contextlib.contextmanager
+def paced(obs: Observer, topic: str, first: int, group: ProcessGroup) -> Iterator[list[int]]:
+    """Pace a lock-step plant from the observer: ``grant[0]`` (first ``first``) is published on
+    the plant's credit ``topic`` every 50 ms from a thread (a timer added while spinning may
+    never fire); the caller moves ``grant[0]``. On an error the nodes' outputs are printed."""
+    from gpc_ros.nodes.lockstep import lockstep_qos
+
+    grant = [first]
+    credit = obs.node.create_publisher(UInt64, topic, lockstep_qos())
+    stop = threading.Event()
+
+    def pace() -> None:
+        while not stop.wait(0.05):
+            credit.publish(UInt64(data=grant[0]))
+
+    pacer = threading.Thread(target=pace, daemon=True)
+    pacer.start()
+    try:
+        yield grant
+    except BaseException:
+        print(group.outputs())
+        raise
+    finally:
+        stop.set()
+        pacer.join()
 
 
 def wait_until(predicate: Callable[[], Any], timeout_s: float, what: str) -> None:

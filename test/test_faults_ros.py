@@ -19,7 +19,6 @@ import math
 import os
 import random
 import signal
-import threading
 import time
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -33,9 +32,9 @@ pytest.importorskip('rclpy')
 
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from ros_helpers import Observer, ProcessGroup, observer, process_group, wait_until
+from ros_helpers import Observer, ProcessGroup, observer, paced, process_group, wait_until
 from stack_ros import MODULES, StackRecording, start_stack, wait_finished
-from std_msgs.msg import Float64MultiArray, UInt64
+from std_msgs.msg import Float64MultiArray
 
 from gpc_ros.launcher import params_yaml
 from gpc_ros.nodes.lockstep import array_parts, lockstep_qos
@@ -418,20 +417,10 @@ def restart_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RestartRun
     samples = 170
     params = _demo(samples)
     order = [('estimator', 35), ('supervisor', 80), ('scenario', 125)]
-    grant = [order[0][1]]
     kills: dict[str, int] = {}
     restarted: dict[str, int] = {}
     with observer(domain) as obs, process_group(domain, tmp_path) as group:
         rec = FaultRecording(obs)
-        credit = obs.node.create_publisher(UInt64, 'paced/written', lockstep_qos())
-        stop = threading.Event()
-
-        def pace() -> None:  # the observer paces the plant, so each kill falls at its sample
-            while not stop.wait(0.05):
-                credit.publish(UInt64(data=grant[0]))
-
-        pacer = threading.Thread(target=pace, daemon=True)
-        pacer.start()
         extra = {
             'plant': {
                 'lockstep.timeout_s': 0.3,
@@ -439,8 +428,9 @@ def restart_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RestartRun
                 'lockstep.max_ahead': 1,
             }
         }
-        run = launch(group, params, tmp_path, extra=extra)
-        try:
+        # the observer paces the plant, so each kill falls at its sample
+        with paced(obs, 'paced/written', order[0][1], group) as grant:
+            run = launch(group, params, tmp_path, extra=extra)
             for i, (name, at) in enumerate(order):
 
                 def reached(at: int = at) -> bool:
@@ -462,12 +452,6 @@ def restart_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RestartRun
                 group.start_module(f'{name}2', MODULES[name], *run.args[name])
                 restarted[name] = len(rec.values['u_applied'])
             stats = _finished(rec, group, 120.0)
-        except BaseException:
-            print(group.outputs())
-            raise
-        finally:
-            stop.set()
-            pacer.join()
         outputs = group.outputs()
         _stop_all_cleanly(group)
     yield RestartRun(rec, stats, kills, restarted, samples, outputs)

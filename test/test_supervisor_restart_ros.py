@@ -6,20 +6,17 @@ from __future__ import annotations
 
 import os
 import signal
-import threading
 from pathlib import Path
 
 import pytest
 
 pytest.importorskip('rclpy')
 
-from ros_helpers import observer, process_group, wait_until
+from ros_helpers import observer, paced, process_group, wait_until
 from stack_ros import MODULES, StackRecording, start_stack, wait_finished
-from std_msgs.msg import UInt64
 from test_supervisor_backup import ROHRS
 from test_supervisor_backup_ros import _Topics
 
-from gpc_ros.nodes.lockstep import lockstep_qos
 from gpc_ros.stack import build_stack, load_params_file, run_in_process
 
 
@@ -40,19 +37,9 @@ def test_a_restarted_controller_gets_the_supervisors_settings_again(
     assert ref.supervisor is not None
     before = [(d.sample, dict(d.changes)) for d in ref.supervisor.decisions if d.changes]
     assert before == [(51, {'n2': 20}), (81, {'active': 'backup'})]  # all before the kill
-    grant = [kill_at]  # the observer paces the plant through the credit topic
     with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
         rec = StackRecording(obs, model=False)
         topics = _Topics(obs)
-        credit = obs.node.create_publisher(UInt64, 'recorder/written', lockstep_qos())
-        stop = threading.Event()
-
-        def pace() -> None:
-            while not stop.wait(0.05):
-                credit.publish(UInt64(data=grant[0]))
-
-        pacer = threading.Thread(target=pace, daemon=True)
-        pacer.start()
         # The plant waits up to 5 s for a sample's u and acks (start_stack's timeout): long
         # enough for the supervisor to discover the new controller's parameter services
         # before the plant goes on without its ack.
@@ -61,8 +48,8 @@ def test_a_restarted_controller_gets_the_supervisors_settings_again(
             'lockstep.max_ahead': 1,
         }
         observed = {'supervisor/decision': 'supervisor', 'controller/supervised': 'controller'}
-        start_stack(group, params, tmp_path, plant_extra=extra, observed=observed)
-        try:
+        with paced(obs, 'recorder/written', kill_at, group) as grant:
+            start_stack(group, params, tmp_path, plant_extra=extra, observed=observed)
             wait_until(lambda: len(topics.reports) >= kill_at, 60.0, 'the samples before the kill')
             controller = next(p for p in group.processes if p.name == 'controller')
             os.kill(controller.pid, signal.SIGKILL)
@@ -77,12 +64,6 @@ def test_a_restarted_controller_gets_the_supervisors_settings_again(
             args = ['--ros-args', '--params-file', str(tmp_path / 'run_params.yaml')]
             group.start_module('controller2', MODULES['controller'], *args)
             stats = wait_finished(rec, n_before + 1, group, 90.0)
-        except BaseException:
-            print(group.outputs())
-            raise
-        finally:
-            stop.set()
-            pacer.join()
         for process in group.processes:
             if process.popen.poll() is None:
                 os.kill(process.pid, signal.SIGINT)
