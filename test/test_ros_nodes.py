@@ -15,11 +15,9 @@ pytest.importorskip('rclpy')
 from rcl_interfaces.msg import ParameterEvent
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from ros_helpers import observer, process_group, wait_until
+from ros_helpers import observer, paced, process_group, wait_until
 from stack_ros import MODULES, StackRecording, start_stack, wait_finished
-from std_msgs.msg import UInt64
 
-from gpc_ros.nodes.lockstep import lockstep_qos
 from gpc_ros.stack import build_stack, load_params_file, run_in_process
 
 PARAMS = Path(__file__).resolve().parents[1] / 'params'
@@ -114,37 +112,27 @@ def test_parameter_sets_while_running(ros_domain_id: int, tmp_path: Path) -> Non
 def test_controller_killed_and_restarted(ros_domain_id: int, tmp_path: Path) -> None:
     samples, kill_at = 200, 60
     params = _params('pid_comparison', samples)
-    grant = [kill_at]  # the observer paces the plant through the credit topic
     with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
         rec = StackRecording(obs, model=False)
-        credit = obs.node.create_publisher(UInt64, 'recorder/written', lockstep_qos())
-        stop = threading.Event()
-
-        def pace() -> None:  # from a thread: a timer added while spinning may never fire
-            while not stop.wait(0.05):
-                credit.publish(UInt64(data=grant[0]))
-
-        pacer = threading.Thread(target=pace, daemon=True)
-        pacer.start()
         extra = {
             'lockstep.timeout_s': 0.3,
             'lockstep.credit_topic': 'recorder/written',
             'lockstep.max_ahead': 1,
         }
-        start_stack(group, params, tmp_path, plant_extra=extra)
-        controller = next(p for p in group.processes if p.name == 'controller')
-        wait_until(lambda: len(rec.values['u']) >= kill_at, 40.0, 'the first samples')
-        os.kill(controller.pid, signal.SIGKILL)
-        controller.popen.wait(timeout=5)
-        controller.killed = True
-        grant[0] = samples
-        n_before = len(rec.values['u'])
-        wait_until(lambda: len(rec.warnings()) >= 5, 20.0, 'the plant to hold u')
-        args = ['--ros-args', '--params-file', str(tmp_path / 'run_params.yaml')]
-        group.start_module('controller2', MODULES['controller'], *args)
-        stats = wait_finished(rec, n_before + 1, group, 90.0)
-        stop.set()
-        pacer.join()
+        # the observer paces the plant through the credit topic
+        with paced(obs, 'recorder/written', kill_at, group) as grant:
+            start_stack(group, params, tmp_path, plant_extra=extra)
+            controller = next(p for p in group.processes if p.name == 'controller')
+            wait_until(lambda: len(rec.values['u']) >= kill_at, 40.0, 'the first samples')
+            os.kill(controller.pid, signal.SIGKILL)
+            controller.popen.wait(timeout=5)
+            controller.killed = True
+            grant[0] = samples
+            n_before = len(rec.values['u'])
+            wait_until(lambda: len(rec.warnings()) >= 5, 20.0, 'the plant to hold u')
+            args = ['--ros-args', '--params-file', str(tmp_path / 'run_params.yaml')]
+            group.start_module('controller2', MODULES['controller'], *args)
+            stats = wait_finished(rec, n_before + 1, group, 90.0)
     assert int(stats['samples']) == samples
     assert int(stats['timeouts']) >= 5
     u_applied = np.array(rec.values['u_applied'])
