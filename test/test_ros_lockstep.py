@@ -54,7 +54,12 @@ def test_two_process_echo_loop_equals_in_process_loop(ros_domain_id: int, tmp_pa
             ),
         )
         wait_until(lambda: rec.finished() is not None, 40.0, 'the plant to finish')
-        wait_until(lambda: len(rec.values['u']) >= samples + 1, 30.0, 'the last u')
+        try:
+            wait_until(lambda: len(rec.values['u']) >= samples + 1, 30.0, 'the last u')
+        except BaseException:  # which side lost what
+            print(f'received: y {len(rec.values["y"])}, u {len(rec.values["u"])}')
+            print(group.outputs())
+            raise
         stats = rec.finished()
         assert stats is not None
         print(f'\nlock-step echo loop: {float(stats["samples_per_s"]):.0f} samples/s')
