@@ -220,8 +220,12 @@ class Recording:
         self.lock = threading.Lock()
         self.values: dict[str, list[Any]] = {topic: [] for topic in topics}
         self.diagnostics: list[Any] = []
-        for topic in topics:
-            obs.node.create_subscription(Float64, topic, self._receiver(topic), lockstep_qos())
+        self.subscriptions = {
+            topic: obs.node.create_subscription(
+                Float64, topic, self._receiver(topic), lockstep_qos()
+            )
+            for topic in topics
+        }
         obs.node.create_subscription(
             DiagnosticArray, '/diagnostics', self._on_diag, diagnostics_qos()
         )

@@ -42,6 +42,11 @@ def test_two_process_echo_loop_equals_in_process_loop(ros_domain_id: int, tmp_pa
     with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
         rec = Recording(obs, ('y', 'u'))
         group.start_module('controller', ECHO, 'controller', '--ros-args', '-p', 'setpoint:=2.0')
+        # The observer's reader of u matched to the controller's writer before the plant starts:
+        # the plant counts the observer's reader of u in the graph only, and a writer that has
+        # not matched a reader yet does not send it u(0).
+        u_sub = rec.subscriptions['u']
+        wait_until(lambda: u_sub.get_publisher_count() > 0, 30.0, "the controller's u")
         group.start_module(
             'plant',
             ECHO,

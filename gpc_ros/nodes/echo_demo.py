@@ -28,7 +28,6 @@ from gpc_ros.nodes.common import run_node
 from gpc_ros.nodes.lockstep import (
     LockstepConfig,
     LockstepPlantDriver,
-    ReadyGate,
     SampleCollector,
     create_sample_publisher,
 )
@@ -126,23 +125,14 @@ class EchoPlantNode(Node):
 
 
 class EchoControllerNode(Node):
-    """Answers every ``y`` with one ``u``.
-
-    Its ``u`` writer is created only once its ``y`` reader has matched the plant's writer
-    (:class:`ReadyGate`), and the plant starts only once it has matched a ``u`` writer: so the
-    reader is matched on its own side too before ``y(0)`` goes out (DDS matches the two sides
-    separately; a reader matched late misses the message).
-    """
+    """Answers every ``y`` with one ``u``."""
 
     def __init__(self) -> None:
         super().__init__('echo_controller')
         self.params = ConfigParameters(self, EchoControllerConfig(), on_change=self._retune)
         self.controller = EchoController(self.params.config)
-        self.inputs = SampleCollector(self, {'y': Float64}, self._on_sample)
-        self.gate = ReadyGate(self, {}, {}, self._ready, unmatched=self.inputs.unmatched_inputs)
-
-    def _ready(self) -> None:
         self.u_pub = create_sample_publisher(self, Float64, 'u')
+        self.inputs = SampleCollector(self, {'y': Float64}, self._on_sample)
 
     def _retune(self, config: EchoControllerConfig) -> None:
         self.controller.retune(config)

@@ -408,14 +408,6 @@ class SampleCollector:
             for topic, msg_type in inputs.items()
         ]
 
-    def unmatched_inputs(self) -> list[str]:
-        """The input topics whose reader has matched no writer yet (see :class:`ReadyGate`)."""
-        return [
-            topic
-            for topic, sub in zip(self.topics, self._subscriptions, strict=True)
-            if not sub.get_publisher_count()
-        ]
-
     def _receiver(self, topic: str) -> Callable[[Any], None]:
         def receive(msg: Any) -> None:
             if self._owed[topic]:
