@@ -172,6 +172,17 @@ def observer(domain_id: int, name: str = 'test_observer') -> Iterator[Observer]:
         obs.close()
 
 
+def stop_all_cleanly(group: ProcessGroup, exclude: Sequence[str] = ()) -> None:
+    """SIGINT to every live node; each must exit with 0 (no node crashed)."""
+    live = [p for p in group.processes if p.popen.poll() is None]
+    for process in live:
+        os.kill(process.pid, signal.SIGINT)
+    for process in live:
+        code = process.popen.wait(timeout=15)
+        if process.name not in exclude:
+            assert code == 0, process.output()
+
+
 @contextlib.contextmanager
 def paced(obs: Observer, topic: str, first: int, group: ProcessGroup) -> Iterator[list[int]]:
     """Pace a lock-step plant from the observer: ``grant[0]`` (first ``first``) is published on

@@ -32,7 +32,15 @@ pytest.importorskip('rclpy')
 
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from ros_helpers import Observer, ProcessGroup, observer, paced, process_group, wait_until
+from ros_helpers import (
+    Observer,
+    ProcessGroup,
+    observer,
+    paced,
+    process_group,
+    stop_all_cleanly,
+    wait_until,
+)
 from stack_ros import MODULES, StackRecording, start_stack, wait_finished
 from std_msgs.msg import Float64MultiArray
 
@@ -172,17 +180,6 @@ def _finished(rec: FaultRecording, group: ProcessGroup, timeout_s: float) -> dic
     return stats
 
 
-def _stop_all_cleanly(group: ProcessGroup, exclude: Sequence[str] = ()) -> None:
-    """SIGINT to every live node; each must exit with 0 (no node crashed)."""
-    live = [p for p in group.processes if p.popen.poll() is None]
-    for process in live:
-        os.kill(process.pid, signal.SIGINT)
-    for process in live:
-        code = process.popen.wait(timeout=15)
-        if process.name not in exclude:
-            assert code == 0, process.output()
-
-
 # -- measurement faults + a parameter burst ---------------------------------------------------
 BURST_VALUES: dict[str, list[Any]] = {
     'controller': [
@@ -249,7 +246,7 @@ def test_measurement_faults_and_parameter_burst(ros_domain_id: int, tmp_path: Pa
         wait_until(lambda: len(rec.values['u']) >= 20, 60.0, 'the first samples')
         burst = _burst(obs, random.Random(7), 16)
         stats = _finished(rec, group, 90.0)
-        _stop_all_cleanly(group)
+        stop_all_cleanly(group)
     assert int(stats['samples']) == samples
     assert stats['measurements_rejected'] == '3' and stats['faults_injected'] == '3'
     measurement = rec.statuses(': measurement')
@@ -291,7 +288,7 @@ def test_injected_faults_equal_in_process(ros_domain_id: int, tmp_path: Path) ->
         rec = FaultRecording(obs)
         start_stack(group, params, tmp_path)
         stats = wait_finished(rec, samples, group, 90.0)
-        _stop_all_cleanly(group)
+        stop_all_cleanly(group)
     ref_stack = build_stack(params)
     ref = run_in_process(ref_stack)
     assert int(stats['samples']) == samples and stats['timeouts'] == '0', stats
@@ -365,7 +362,7 @@ def test_relayed_drops_duplicates_delays_and_late_controller(
         assert not rec.values['y'] or len(rec.values['u']) == 0
         group.start_module('controller', MODULES['controller'], *run.args['controller'])
         stats = _finished(rec, group, 120.0)
-        _stop_all_cleanly(group)
+        stop_all_cleanly(group)
     relay = rec.statuses(': relay')
     drops = {int(s['sample']) for s in relay if s['fault'] == 'drop'}
     dups = [int(s['sample']) for s in relay if s['fault'] == 'duplicate']
@@ -453,7 +450,7 @@ def restart_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RestartRun
                 restarted[name] = len(rec.values['u_applied'])
             stats = _finished(rec, group, 120.0)
         outputs = group.outputs()
-        _stop_all_cleanly(group)
+        stop_all_cleanly(group)
     yield RestartRun(rec, stats, kills, restarted, samples, outputs)
 
 
@@ -568,7 +565,7 @@ def test_plant_killed_and_restarted_resumes_from_its_journal(
             os.kill(controller.pid, signal.SIGCONT)
             print(group.outputs())
             raise
-        _stop_all_cleanly(group)
+        stop_all_cleanly(group)
     restart = rec.statuses(': restart')
     assert len(restart) == 1, restart
     resumed = int(restart[0]['sample'])

@@ -29,7 +29,14 @@ import pytest
 pytest.importorskip('rclpy')
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # type: ignore[import-untyped]
-from ros_helpers import Observer, ProcessGroup, observer, process_group, wait_until
+from ros_helpers import (
+    Observer,
+    ProcessGroup,
+    observer,
+    process_group,
+    stop_all_cleanly,
+    wait_until,
+)
 from stack_ros import MODULES, StackRecording, write_params
 from std_msgs.msg import Float64, UInt64
 
@@ -319,3 +326,63 @@ def test_realtime_stale_input_is_reported(ros_domain_id: int, tmp_path: Path, po
     # after SIGCONT the loop runs on: the last 10 samples on the setpoint (40 degC)
     y = np.array(rec.values['y'])
     assert np.max(np.abs(y[samples - 10 : samples + 1] - 40.0)) < 0.5, y[-10:]
+
+
+def test_realtime_plant_killed_and_restarted_resumes_from_its_journal(
+    ros_domain_id: int, tmp_path: Path
+) -> None:
+    """Real time: SIGKILL to the plant node between two ticks, a new one started 1 s later on
+    the same journal (``restart.journal``). The process continues from its exact state (the
+    observed y equals a plant that never stopped, driven by the observed u_applied), the
+    sample whose u went to the dead node is held, the new node resumes with the next sample on
+    its own wall-clock timer, and the controller answers its samples at once (no held sample
+    after the resume but what load gives). Every node exits cleanly."""
+    samples, kill_at, down_s = 160, 60, 1.0
+    params = _params(samples)
+    params['plant']['restart.journal'] = str(tmp_path / 'plant.journal')
+    with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
+        rec = StackRecording(obs, model=False)
+        tl = Timeline(obs)
+        _, args = start_realtime(group, params, tmp_path)
+        plant = next(p for p in group.processes if p.name == 'plant')
+        try:
+            wait_until(lambda: len(rec.values['y']) >= kill_at, 30.0, f'sample {kill_at}')
+            # stop the plant between two ticks: every message of its last sample is in
+            for _ in range(20):
+                os.kill(plant.pid, signal.SIGSTOP)
+                time.sleep(0.2)
+                if len(rec.values['y']) == len(rec.values['u_applied']):
+                    break
+                os.kill(plant.pid, signal.SIGCONT)
+                time.sleep(0.01)
+            os.kill(plant.pid, signal.SIGKILL)
+            plant.popen.wait(timeout=5)
+            plant.killed = True
+            published = len(rec.values['y'])
+            assert published == len(rec.values['u_applied']), 'stopped mid-publication'
+            time.sleep(down_s)
+            group.start_module('plant2', MODULES['plant'], *args)
+            wait_until(lambda: rec.finished() is not None, 60.0, 'the plant to finish')
+            wait_until(lambda: len(rec.values['u_applied']) >= samples + 1, 5.0, 'the last')
+        except BaseException:
+            print(group.outputs())
+            raise
+        stats = rec.finished()
+        assert stats is not None
+        stop_all_cleanly(group)
+        restart = [_values(s) for _, s in tl.diag if s.name.endswith(': restart')]
+        plant_warnings = [_values(s) for _, s in tl.warnings('plant')]
+    assert len(restart) == 1, restart
+    resumed = int(restart[0]['sample'])
+    assert resumed == published, (resumed, published)
+    assert int(restart[0].get('held_sample', -1)) == resumed - 1
+    assert int(stats['samples']) == samples
+    y, u_applied = np.array(rec.values['y']), np.array(rec.values['u_applied'])
+    assert len(y) == samples + 1 and len(u_applied) == samples + 1  # each sample once
+    twin = build_stack(params).plant
+    y_twin = [twin.reset().y] + [twin.step(float(v)).y for v in u_applied[1:]]
+    np.testing.assert_allclose(y, y_twin, rtol=0, atol=1e-9)
+    held = [int(v['sample']) for v in plant_warnings if 'u' in v.get('missing', '').split(',')]
+    later = [t for t in held if t > resumed + 1]
+    assert len(later) <= 5, (resumed, held)  # misaligned, every later sample would be held
+    print(f'\nreal-time plant restart: resumed at sample {resumed}, held {held}')

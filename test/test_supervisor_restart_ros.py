@@ -12,7 +12,7 @@ import pytest
 
 pytest.importorskip('rclpy')
 
-from ros_helpers import observer, paced, process_group, wait_until
+from ros_helpers import observer, paced, process_group, stop_all_cleanly, wait_until
 from stack_ros import MODULES, StackRecording, start_stack, wait_finished
 from test_supervisor_backup import ROHRS
 from test_supervisor_backup_ros import _Topics
@@ -64,12 +64,7 @@ def test_a_restarted_controller_gets_the_supervisors_settings_again(
             args = ['--ros-args', '--params-file', str(tmp_path / 'run_params.yaml')]
             group.start_module('controller2', MODULES['controller'], *args)
             stats = wait_finished(rec, n_before + 1, group, 90.0)
-        for process in group.processes:
-            if process.popen.poll() is None:
-                os.kill(process.pid, signal.SIGINT)
-        for process in group.processes:
-            if not process.killed:
-                assert process.popen.wait(timeout=15) == 0, process.output()
+        stop_all_cleanly(group)
     assert int(stats['samples']) == samples
     assert changes_before == [('n2', 20), ('active', 'backup')]
     # the restarted controller's parameter changes: both settings, set again once

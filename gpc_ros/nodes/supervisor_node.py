@@ -166,7 +166,7 @@ class SupervisorNode(Node):
             self._ready,
             unmatched=self.inputs.unmatched_inputs,
         )
-        self._unsent_timer = self.create_timer(0.02, self._send_unsent)
+        self._unsent_timer = self.create_timer(0.2, self._send_unsent)  # rare: a restart
         self.get_logger().info(f'supervising {self.client.remote_node_name}')
 
     # -- one sample -------------------------------------------------------------------------
