@@ -181,13 +181,19 @@ class SupervisorNode(Node):
         changes = self.supervisor.observe(values['setpoint'], values['y'], values['u'])
         if self._controller_restarted:
             changes = self._reassert(t, changes or {})
+        since = time.monotonic()
+        if self._unsent is not None:  # still waiting for the services: this sample's join them
+            t_old, old, since = self._unsent
+            self._unsent = None
+            self._finish(t_old)
+            changes = {**old, **(changes or {})}
         if not changes:
             self._finish(t)
             return
         if self.client.services_are_ready():
             self._set(t, changes)
         else:  # a restarted controller's services not matched yet: a request now would be lost
-            self._unsent = (t, changes, time.monotonic())
+            self._unsent = (t, changes, since)
 
     def _set(self, t: int, changes: Mapping[str, object]) -> None:
         parameters = self._changes_to_parameters(changes)
