@@ -128,7 +128,7 @@ class TimeAxis:
         return cls(ts, 'time [s]')
 
     def x(self, series: TopicSeries) -> FloatArray:
-        return np.asarray(series.samples, dtype=float) * self.scale
+        return np.asarray(np.asarray(series.samples, dtype=float) * self.scale, dtype=float)
 
 
 # -- (a) output, setpoint, control --------------------------------------------------------------

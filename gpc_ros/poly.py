@@ -125,7 +125,7 @@ def roots(p: Poly) -> npt.NDArray[np.complex128]:
 def from_roots(zs: Sequence[complex] | npt.ArrayLike, *, gain: float = 1.0) -> Poly:
     """Monic (times ``gain``) polynomial in q^-1 with the given z-plane roots."""
     coefficients = np.real_if_close(np.poly(np.asarray(zs, dtype=complex)), tol=1e6)
-    return gain * np.asarray(np.real(coefficients), dtype=float)
+    return np.asarray(gain * np.real(coefficients), dtype=float)
 
 
 def max_abs_root(p: Poly) -> float:

@@ -26,7 +26,7 @@ def _first_order_fit(y: np.ndarray, ts: float, delay_s: float) -> tuple[float, f
     t = ts * np.arange(1, y.size + 1)
 
     def model(t: np.ndarray, gain: float, tau: float) -> np.ndarray:
-        return gain * (1.0 - np.exp(-np.clip(t - delay_s, 0.0, None) / tau))
+        return np.asarray(gain * (1.0 - np.exp(-np.clip(t - delay_s, 0.0, None) / tau)))
 
     (gain, tau), _ = curve_fit(model, t, y, p0=[y[-1], 40.0])
     rms = float(np.sqrt(np.mean((model(t, gain, tau) - y) ** 2)))
