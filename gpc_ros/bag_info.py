@@ -27,7 +27,13 @@ import yaml
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from gpc_ros.bag_io import BagError, params_document, read_bag, reader_paths
+from gpc_ros.bag_io import (
+    BagError,
+    params_document,
+    read_bag,
+    reader_paths,
+    same_parameter_value,
+)
 from gpc_ros.bag_report import add_bag_argument, add_command, json_text, require_stack_bag
 
 HELP = 'duration, topics, counts, scenario, version and parameters of a bag'
@@ -201,7 +207,7 @@ def render(info: BagInfo) -> str:
         (node, name, info.params.get(node, {}).get(name), value)
         for node, values in sorted(info.params_end.items())
         for name, value in sorted(values.items())
-        if info.params.get(node, {}).get(name) != value
+        if not same_parameter_value(info.params.get(node, {}).get(name), value)
     ]
     if info.params_end:
         lines.append(f'Parameters changed by the end (/gpc/param_snapshot_end): {len(changed)}')

@@ -513,6 +513,17 @@ def custom_data(info: Mapping[str, Any]) -> dict[str, str]:
     return {f'gpc_ros.{k}': str(info[k]) for k in CUSTOM_DATA_KEYS if k in info}
 
 
+def same_parameter_value(a: Any, b: Any) -> bool:
+    """Parameter values equal, NaN equal to NaN (a NaN parameter at both ends is not a change)."""
+    if isinstance(a, float) and isinstance(b, float):
+        return a == b or (math.isnan(a) and math.isnan(b))
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(
+            same_parameter_value(x, y) for x, y in zip(a, b, strict=True)
+        )
+    return bool(a == b)
+
+
 def params_document(node_name: str, values: Mapping[str, Any]) -> dict[str, Any]:
     """``{'/node': {'ros__parameters': {...}}}`` with dotted names nested (a params file).
 

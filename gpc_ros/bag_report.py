@@ -49,6 +49,7 @@ from gpc_ros.bag_io import (
     BagError,
     FloatArray,
     read_bag,
+    same_parameter_value,
 )
 from gpc_ros.metrics import SegmentMetrics, format_table, segment_metrics
 
@@ -407,21 +408,12 @@ def _tuning(data: BagData, k0: int, k1: int) -> list[dict[str, Any]]:
     return rows
 
 
-def _same_value(a: Any, b: Any) -> bool:
-    """Parameter values equal, NaN equal to NaN (a NaN parameter is not a change)."""
-    if isinstance(a, float) and isinstance(b, float):
-        return a == b or (math.isnan(a) and math.isnan(b))
-    if isinstance(a, list) and isinstance(b, list):
-        return len(a) == len(b) and all(_same_value(x, y) for x, y in zip(a, b, strict=True))
-    return bool(a == b)
-
-
 def _snapshot_changes(data: BagData) -> list[dict[str, Any]]:
     rows = []
     for node in sorted(data.params_end):
         start, end = data.params.get(node, {}), data.params_end[node]
         for name in sorted(set(start) | set(end)):
-            if not _same_value(start.get(name), end.get(name)):
+            if not same_parameter_value(start.get(name), end.get(name)):
                 rows.append(
                     {
                         'node': node,

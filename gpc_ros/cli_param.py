@@ -4,8 +4,11 @@
 """``gpc-ros param list|get|set|dump NODE ...``: what ``ros2 param`` gives, for pip installs.
 
 ``set`` reads each value as YAML (``0.5``, ``[a, b]``, ``true``) and coerces it to the declared
-type where that is lossless (an integer for a double, any text for a string parameter); a
-rejected set prints the node's reason and exits 1. ``dump`` prints a params file
+type where that is lossless (an integer for a double, any text for a string parameter); any
+other type mismatch (``true`` for a double) is refused with the parameter's type before anything
+is sent, and a set the node rejects prints the node's reason; both exit 1. A name the node does
+not have is refused with the close names it does have. ``--timeout`` may stand anywhere on the
+line. ``dump`` prints a params file
 (``/node: ros__parameters: ...``). Runs with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless
 the variable is set.
 """
@@ -13,6 +16,7 @@ the variable is set.
 from __future__ import annotations
 
 import argparse
+import difflib
 import os
 import sys
 import tempfile
@@ -23,19 +27,26 @@ import yaml
 _HELP = 'list, get, set or dump the parameters of a running node'
 
 
+_TIMEOUT_HELP = 'seconds to find the node (default 5)'
+
+
 def register(subparsers: Any) -> None:
     """Add ``param`` with its four actions to the ``gpc-ros`` parser."""
     parser = subparsers.add_parser('param', help=_HELP, description=_HELP)
-    parser.add_argument('--timeout', type=float, default=5.0, help='seconds to find the node')
+    parser.add_argument('--timeout', type=float, default=5.0, help=_TIMEOUT_HELP)
+    # Each action takes --timeout too (before, between or after its words); SUPPRESS keeps the
+    # value given before the action when the action's own is absent.
+    options = argparse.ArgumentParser(add_help=False)
+    options.add_argument('--timeout', type=float, default=argparse.SUPPRESS, help=_TIMEOUT_HELP)
     actions = parser.add_subparsers(dest='action', metavar='ACTION', required=True)
-    actions.add_parser('list', help='parameter names').add_argument('node')
-    get = actions.add_parser('get', help='values as YAML')
+    actions.add_parser('list', help='parameter names', parents=[options]).add_argument('node')
+    get = actions.add_parser('get', help='values as YAML', parents=[options])
     get.add_argument('node')
     get.add_argument('names', nargs='+')
-    put = actions.add_parser('set', help='set NAME VALUE pairs (one by one)')
+    put = actions.add_parser('set', help='set NAME VALUE pairs (one by one)', parents=[options])
     put.add_argument('node')
     put.add_argument('pairs', nargs='+', metavar='NAME VALUE')
-    dump = actions.add_parser('dump', help='a params file of every parameter')
+    dump = actions.add_parser('dump', help='a params file of every parameter', parents=[options])
     dump.add_argument('node')
     parser.set_defaults(func=run)
 
@@ -46,19 +57,81 @@ def _environment() -> None:
         os.environ['ROS_LOG_DIR'] = tempfile.mkdtemp(prefix='gpc_ros_roslog_')
 
 
-def _coerce(text: str, ros_type: int) -> Any:
+class _TypeMismatchError(Exception):
+    """A value whose YAML type the parameter's declared type cannot take losslessly."""
+
+
+def _type_name(ros_type: int) -> str:
     from rcl_interfaces.msg import ParameterType
 
-    value = yaml.safe_load(text)
+    names = {
+        ParameterType.PARAMETER_NOT_SET: 'not set',
+        ParameterType.PARAMETER_BOOL: 'bool',
+        ParameterType.PARAMETER_INTEGER: 'integer',
+        ParameterType.PARAMETER_DOUBLE: 'double',
+        ParameterType.PARAMETER_STRING: 'string',
+        ParameterType.PARAMETER_BYTE_ARRAY: 'byte array',
+        ParameterType.PARAMETER_BOOL_ARRAY: 'bool array',
+        ParameterType.PARAMETER_INTEGER_ARRAY: 'integer array',
+        ParameterType.PARAMETER_DOUBLE_ARRAY: 'double array',
+        ParameterType.PARAMETER_STRING_ARRAY: 'string array',
+    }
+    return names.get(ros_type, f'type {ros_type}')
+
+
+def _integer(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _double(value: Any) -> float:
+    """``value`` as a double: a float, or an integer (lossless); a bool is not a number here."""
+    if isinstance(value, float) or _integer(value):
+        return float(value)
+    if isinstance(value, str):
+        try:
+            return float(value)  # 'nan', 'inf' (YAML reads only '.nan', '.inf' as floats)
+        except ValueError:
+            pass
+    raise _TypeMismatchError
+
+
+def _coerce(text: str, ros_type: int) -> Any:
+    """The YAML value of ``text`` as the declared ``ros_type``; raises
+    :class:`_TypeMismatchError` for a value of another type (a bool for a double, ...)."""
+    from rcl_interfaces.msg import ParameterType
+
     if ros_type == ParameterType.PARAMETER_STRING:
         return text
-    if ros_type == ParameterType.PARAMETER_DOUBLE and isinstance(value, int):
-        return float(value)
-    if ros_type == ParameterType.PARAMETER_DOUBLE_ARRAY and isinstance(value, list):
-        return [float(v) if isinstance(v, int) and not isinstance(v, bool) else v for v in value]
-    if ros_type == ParameterType.PARAMETER_STRING_ARRAY and isinstance(value, list):
+    value = yaml.safe_load(text)
+    if ros_type == ParameterType.PARAMETER_NOT_SET:
+        return value
+    if ros_type == ParameterType.PARAMETER_DOUBLE:
+        return _double(value)
+    if ros_type == ParameterType.PARAMETER_INTEGER and _integer(value):
+        return value
+    if ros_type == ParameterType.PARAMETER_BOOL and isinstance(value, bool):
+        return value
+    if not isinstance(value, list):
+        raise _TypeMismatchError
+    if ros_type == ParameterType.PARAMETER_STRING_ARRAY:
         return [str(v) for v in value]
-    return value
+    if ros_type == ParameterType.PARAMETER_DOUBLE_ARRAY:
+        return [_double(v) for v in value]
+    if ros_type == ParameterType.PARAMETER_INTEGER_ARRAY and all(_integer(v) for v in value):
+        return value
+    if ros_type == ParameterType.PARAMETER_BOOL_ARRAY and all(isinstance(v, bool) for v in value):
+        return value
+    raise _TypeMismatchError
+
+
+def _unknown(target: str, names: list[str], known: list[str]) -> str | None:
+    """The error for the first of ``names`` the node does not have, with its close names."""
+    for name in names:
+        if name not in known:
+            close = difflib.get_close_matches(name, known, n=5, cutoff=0.6)
+            hint = f'; close names: {", ".join(close)}' if close else ''
+            return f'node {target} has no parameter {name!r}{hint}'
+    return None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -99,16 +172,26 @@ def run(args: argparse.Namespace) -> int:
                 return 0
         else:
             names = args.names if args.action == 'get' else args.pairs[0::2]
-        if args.action == 'set' and len(args.pairs) % 2:
-            print('gpc-ros param set: give NAME VALUE pairs', file=sys.stderr)
-            return 2
+            if args.action == 'set' and len(args.pairs) % 2:
+                print('gpc-ros param set: give NAME VALUE pairs', file=sys.stderr)
+                return 2
+            known = sorted(call(client.list_parameters()).result.names)
+            error = _unknown(target, names, known)
+            if error is not None:
+                print(f'gpc-ros param {args.action}: {error}', file=sys.stderr)
+                return 1
         response = call(client.get_parameters(list(names)))
         values = dict(zip(names, response.values, strict=True))
         if args.action == 'set':
-            parameters = [
-                Parameter(name, value=_coerce(text, values[name].type))
-                for name, text in zip(args.pairs[0::2], args.pairs[1::2], strict=True)
-            ]
+            parameters = []
+            for name, text in zip(args.pairs[0::2], args.pairs[1::2], strict=True):
+                try:
+                    parameters.append(Parameter(name, value=_coerce(text, values[name].type)))
+                except _TypeMismatchError:
+                    kind = _type_name(values[name].type)
+                    msg = f'{name} is a {kind} parameter; {text!r} is not a {kind}'
+                    print(f'gpc-ros param set: {msg}', file=sys.stderr)
+                    return 1
             results = call(client.set_parameters(parameters)).results
             failed = 0
             for parameter, result in zip(parameters, results, strict=True):

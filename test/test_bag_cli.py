@@ -350,3 +350,15 @@ def test_a_nan_parameter_is_not_a_change() -> None:
     assert _snapshot_changes(data) == [
         {'node': 'controller', 'parameter': 'n2', 'start': 10, 'end': 20}
     ]
+
+
+def test_info_does_not_list_a_nan_parameter_as_changed() -> None:
+    """``bag info``: a parameter NaN at both ends (an unset limit) is not 'nan -> nan'."""
+    from gpc_ros.bag_info import BagInfo, render
+
+    start = {'/controller': {'limits.du_max': math.nan, 'n2': 10, 'p': [1.0, math.nan]}}
+    end = {'/controller': {'limits.du_max': math.nan, 'n2': 20, 'p': [1.0, math.nan]}}
+    info = BagInfo('x', 'mcap', 9, [], 0, 0, 0, 0, 3, 1.0, [], params=start, params_end=end)
+    text = render(info)
+    changed = text.split('Parameters changed by the end (/gpc/param_snapshot_end): ')[1]
+    assert changed.splitlines() == ['1', '  /controller n2: 10 -> 20']

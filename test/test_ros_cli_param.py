@@ -51,3 +51,35 @@ def test_list_get_set_dump(ros_domain_id: int, tmp_path: Path) -> None:
     missing = _param(ros_domain_id, tmp_path, '--timeout', '0.5', 'list', 'no_such_node')
     assert missing.returncode == 1
     assert 'not found' in missing.stderr
+    # --timeout after the action's words too (argparse refused it there before).
+    missing = _param(ros_domain_id, tmp_path, 'get', 'no_such_node', 'gain', '--timeout', '0.5')
+    assert missing.returncode == 1, missing.stderr
+    assert 'not found' in missing.stderr
+
+
+def test_unknown_name_and_wrong_type_are_refused(ros_domain_id: int, tmp_path: Path) -> None:
+    """An unknown name is named with the node's close names (not a zip() error); a bool for a
+    double is refused with the parameter's type, not sent as 1.0; nothing is changed."""
+    with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
+        group.start_module('controller', ECHO, 'controller')
+        obs.wait_for_nodes(['echo_controller'])
+        unknown = _param(ros_domain_id, tmp_path, 'get', 'echo_controller', 'gian', 'setpoint')
+        assert unknown.returncode == 1
+        assert unknown.stderr == (
+            "gpc-ros param get: node /echo_controller has no parameter 'gian'; close names: gain\n"
+        )
+        unknown = _param(ros_domain_id, tmp_path, 'set', 'echo_controller', 'xyz', '1.0')
+        assert unknown.returncode == 1
+        assert "node /echo_controller has no parameter 'xyz'\n" in unknown.stderr
+
+        for text in ('true', 'off', '[1.0]', 'abc'):
+            refused = _param(ros_domain_id, tmp_path, 'set', 'echo_controller', 'gain', text)
+            assert refused.returncode == 1, (text, refused.stdout)
+            assert refused.stderr == (
+                f"gpc-ros param set: gain is a double parameter; '{text}' is not a double\n"
+            )
+        ok = _param(ros_domain_id, tmp_path, 'set', 'echo_controller', 'gain', 'inf')
+        assert ok.returncode == 0, ok.stderr
+        got = _param(ros_domain_id, tmp_path, 'get', 'echo_controller', 'gain', '--timeout', '9')
+        assert got.returncode == 0, got.stderr
+        assert yaml.safe_load(got.stdout) == {'gain': float('inf')}
