@@ -313,6 +313,13 @@ class IncrementalController:
 
     def _apply(self, du: float) -> float:
         lim = self._limits
+        if not math.isfinite(self._u + du):
+            # A law accepted with finite coefficients can still overflow: K_c = 1e307 with
+            # T_s/tau_I = 10 (S = [1.1e308, -1e307]) passes u = 1.99e308 in two samples, and
+            # with the default limits (+-inf) nothing clamps it. Hold the output (no
+            # increment), as for a non-finite input, so no inf or nan ever leaves the law.
+            self.last_event = f'held output: the increment {du!r} takes u past the float range'
+            du = 0.0
         du = min(max(du, -lim.du_max), lim.du_max)
         u = lim.clamp(self._u + du)
         if u != self._u + du:

@@ -12,6 +12,14 @@ empty and malformed strings, huge arrays, one at a time and atomically. Asserted
   u within its limits on a fixed model, the estimator a finite model, the plant a finite
   measurement.
 
+Every example starts from the node's start-up state: the parameters an example changed are set
+back to their start values after it, and the checks run the core from rest. (Before, the
+parameters and the controller's u carried over from example to example, so a failure depended
+on the examples before it and Hypothesis could not replay it: ``u = inf after an accepted set``
+was "not reproduced". Its cause was in the controller, not only in the carry-over: a gain with
+finite law coefficients overflowed u; see test_pid's
+test_an_accepted_gain_that_overflows_u_holds_the_output.)
+
 The same sets over DDS against a running stack are in ``test_faults_ros.py``.
 """
 
@@ -125,6 +133,7 @@ def _value_for(current: Any) -> st.SearchStrategy[Any]:
 # -- the nodes ------------------------------------------------------------------------------
 def _controller_check(node: Any) -> None:
     ctrl = node.controller
+    ctrl.reset()  # from rest: the check of one example must not depend on the ones before
     limits = ctrl.config.limits
     if node.settings.controller_type != 'pid':
         ctrl.set_model(np.array([1.0, -0.9]), np.array([0.1, 0.05]))
@@ -135,12 +144,14 @@ def _controller_check(node: Any) -> None:
 
 
 def _estimator_check(node: Any) -> None:
+    node.estimator.reset()
     for k in range(5):
         est = node.estimator.update(0.1 * k, 0.05 * k)
         assert np.all(np.isfinite(est.A)) and np.all(np.isfinite(est.B))
 
 
 def _plant_check(node: Any) -> None:
+    node.sample = node.plant.reset()
     sample = node.plant.step(float(node.sample.u_applied))
     # An injected fault.mode nan/inf corrupts the reading by design (its handling is asserted
     # in test_faults_measurement): then the process behind it must still be finite.
@@ -224,6 +235,7 @@ def test_random_parameter_bursts(key: str, ros: int, tmp_path: Path) -> None:
     node, check = _build(key, ros, tmp_path)
     stats = {'sets': 0, 'accepted': 0, 'rejected': 0, 'type': 0}
     strategy = _burst_strategy(node)
+    start = {name: node.get_parameter(name) for name in _names(node)}  # typed: [] stays a list
     try:
 
         @settings(
@@ -242,27 +254,42 @@ def test_random_parameter_bursts(key: str, ros: int, tmp_path: Path) -> None:
             else:
                 results = node.set_parameters(params)
                 named = [[n] for n, _ in burst]
-            for result, names in zip(results, named, strict=True):
-                stats['sets'] += 1
-                if result.successful:
-                    stats['accepted'] += 1
-                    continue
-                stats['rejected'] += 1
-                assert result.reason, f'{names}: rejected without a reason'
-                if result.reason.startswith(RCLPY_TYPE_CHECK):
-                    # rclpy's own type check (before any node callback) does not name the
-                    # parameter; its result is the one at the parameter's position
-                    stats['type'] += 1
-                    continue
-                assert any(n in result.reason for n in names), (names, result.reason)
-            if any(r.successful for r in results):
-                check(node)
+            changed = [
+                n for r, names in zip(results, named, strict=True) if r.successful for n in names
+            ]
+            try:
+                _check_results(results, named, stats)
+                if changed:
+                    check(node)
+            finally:
+                # Back to the start values, so the next example starts where this one did.
+                restore = [start[n] for n in changed]
+                if restore:
+                    restored = node.set_parameters_atomically(restore)
+                    assert restored.successful, (changed, restored.reason)
 
         bursts()
     finally:
         node.destroy_node()
     print(f'\n{key}: {stats}')
     assert stats['rejected'] > 0  # the strategy does reach the validation
+
+
+def _check_results(results: Any, named: list[list[str]], stats: dict[str, int]) -> None:
+    """Every rejection has a reason naming the parameter (rclpy's type check aside)."""
+    for result, names in zip(results, named, strict=True):
+        stats['sets'] += 1
+        if result.successful:
+            stats['accepted'] += 1
+            continue
+        stats['rejected'] += 1
+        assert result.reason, f'{names}: rejected without a reason'
+        if result.reason.startswith(RCLPY_TYPE_CHECK):
+            # rclpy's own type check (before any node callback) does not name the
+            # parameter; its result is the one at the parameter's position
+            stats['type'] += 1
+            continue
+        assert any(n in result.reason for n in names), (names, result.reason)
 
 
 HUGE_POLYNOMIALS = ['(1-0.5q^-1)^1000000', 'q^-100000', '1, ' * 3000 + '1']

@@ -266,6 +266,31 @@ def test_non_finite_measurement_holds() -> None:
     assert ctrl.step(1.0, math.nan) == 0.3
 
 
+def test_an_accepted_gain_that_overflows_u_holds_the_output() -> None:
+    """K_c = 1e307 with T_s/tau_I = 10 is a valid PID (S = [1.1e308, -1e307], finite), yet the
+    inputs of test_faults_params' check (w = 1, y = 0.1 k) take u past the float range at the
+    second sample (1.1e308 + 0.89e308): the Hypothesis finding ``u = inf after an accepted
+    set``. The controller holds the last output instead and says why."""
+    config = PIDConfig(K_c=1e307, tau_i_s=0.1, sample_time_s=1.0)
+    ctrl = PIDController(config)
+    u = [ctrl.step(1.0, 0.1 * k) for k in range(5)]
+    assert u[0] == pytest.approx(1.1e308)
+    assert all(math.isfinite(v) for v in u), u
+    assert u[1] == u[0]  # held: 1.1e308 + 0.89e308 is inf
+    assert ctrl.runtime.last_event.startswith('held output: the increment')
+
+
+def test_a_huge_gain_in_a_closed_loop_never_gives_a_non_finite_u() -> None:
+    """K_c = 1e300 is far from the coefficient check, but against a plant its u times the
+    measurement overflows within two samples (S y = 1e300 * 1e299): u stays finite."""
+    ctrl = PIDController(PIDConfig(K_c=1e300, tau_i_s=10.0, sample_time_s=1.0))
+    y = 0.0
+    for _ in range(50):
+        u = ctrl.step(1.0, y)
+        assert math.isfinite(u), u
+        y = 0.9 * y + 0.1 * u  # y(t+1) = 0.9 y(t) + 0.1 u(t), finite as long as u is
+
+
 # ------------------------------------------------------------------------------------------
 # Equivalence with GPC (2.4.3-2.4.10)
 
