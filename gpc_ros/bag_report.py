@@ -9,10 +9,11 @@ parameter: first, last, last - first, range), the supervisor's decisions
 and end parameter snapshots).
 
 How the run is cut (the same rules as ``gpc-ros run``'s results table): the scenario's length
-``scenario.duration_s / Ts`` (from the parameter snapshot; the plant also publishes the sample
-after its last step) and only complete samples (``y``, ``u`` and ``setpoint`` all recorded);
-the scenario's plant events (``scenario.events``) start regulatory periods, so a load step is
-not counted as the overshoot of the setpoint step before it. ``--start``/``--end`` keep the
+``scenario.duration_s / Ts`` (from the parameter snapshot; a bag of an older version, whose
+plant also published the sample after its last step, is cut to it) and only complete samples
+(``y``, ``u`` and ``setpoint`` all recorded); the scenario's plant events (``scenario.events``)
+start regulatory periods, so a load step is not counted as the overshoot of the setpoint step
+before it. ``--start``/``--end`` keep the
 samples with ``start <= k Ts <= end`` (seconds on the sample clock): the run's segments clipped
 to that range (:func:`gpc_ros.metrics.segment_metrics`'s ``window``; a segment the range cuts
 into is measured from the range's start as a regulatory period).

@@ -163,10 +163,10 @@ def results(
 ) -> tuple[str, Any]:
     """The results table of a bag and the aligned ``(t, w, y, u)`` arrays for the plot.
 
-    The cut of ``gpc-ros bag report``: ``n_samples`` cuts the run to the scenario's length (the
-    plant also publishes the sample after its last step), so the stack and the in-process bag
-    give the same table; ``breaks`` start regulatory periods (the scenario's disturbances), so a
-    load step is not counted as the overshoot of the setpoint step before it.
+    The cut of ``gpc-ros bag report``: ``n_samples`` cuts the run to the scenario's length (both
+    bags hold exactly that many samples; a bag of an older version holds one more); ``breaks``
+    start regulatory periods (the scenario's disturbances), so a load step is not counted as the
+    overshoot of the setpoint step before it.
     """
     from gpc_ros.bag_io import BagError, read_bag  # noqa: PLC0415
     from gpc_ros.bag_report import complete_signals, run_metrics  # noqa: PLC0415

@@ -136,10 +136,10 @@ def test_tuning_figure_from_parameter_events_and_from_in_process_decisions(
         assert list(n2[1]) == [10.0, 15.0, 15.0]
         assert c_c[1][:2].tolist() == pytest.approx([0.8, 0.64], abs=1e-12)
     # The same changes at the same samples (the first sample under the new tuning): the stack's
-    # parameter events are placed by the supervisor's decisions, not by their receive stamps.
-    # (The last point is the end of the run: the stack's bag has the sample after the last step.)
+    # parameter events are placed by the supervisor's decisions, not by their receive stamps;
+    # both runs end at the same sample (the last point).
     for (ros_x, ros_y), (ip_x, ip_y) in zip(drawn[0], drawn[1], strict=True):
-        np.testing.assert_array_equal(ros_x[:-1], ip_x[:-1])
+        np.testing.assert_array_equal(ros_x, ip_x)
         np.testing.assert_allclose(ros_y, ip_y, rtol=0, atol=1e-12)
     assert list(drawn[0][0][0][:-1]) == [0, 71] and list(drawn[0][1][0][:-1]) == [0, 80]
 

@@ -295,7 +295,7 @@ def test_injected_faults_equal_in_process(ros_domain_id: int, tmp_path: Path) ->
     y, u = np.array(rec.values['y'][:samples]), np.array(rec.values['u'][:samples])
     np.testing.assert_allclose(y, ref.y, rtol=0, atol=1e-9)  # NaN where the screen rejected
     np.testing.assert_allclose(u, ref.u, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(rec.values['u_applied'][1 : samples + 1], ref.u_applied, atol=1e-9)
+    np.testing.assert_allclose(rec.values['u_applied'][1:], ref.u_applied[:-1], atol=1e-9)
     theta = np.array(rec.values['model'][:samples])
     ref_theta = np.array([(*A[1:], *B) for A, B in ref.theta])
     np.testing.assert_allclose(theta, ref_theta, rtol=0, atol=1e-9)
@@ -574,7 +574,7 @@ def test_plant_killed_and_restarted_resumes_from_its_journal(
     assert int(stats['samples']) == samples
     y, u = np.array(rec.values['y']), np.array(rec.values['u'])
     u_applied = np.array(rec.values['u_applied'])
-    assert len(y) == samples + 1 and len(u_applied) == samples + 1  # each sample once
+    assert len(y) == samples and len(u_applied) == samples  # each sample once
     assert np.all(np.isfinite(y)) and np.all(np.isfinite(u))
     # the process went on from its state: a plant that never stopped, driven by the same
     # u_applied (u_applied(t) is published with sample t + 1), gives the same y
@@ -592,17 +592,17 @@ def test_plant_killed_and_restarted_resumes_from_its_journal(
     }
     # the actuator: u as commanded, except the sample whose u was lost with the node and the
     # samples the plant reported held (it held u_applied over them)
-    for t in range(samples):
+    for t in range(samples - 1):
         expected = u_applied[t] if t == held or t in reported else u[t]
         context = (t, resumed, held, sorted(reported), u[t - 2 : t + 3], u_applied[t - 1 : t + 4])
         assert u_applied[t + 1] == pytest.approx(expected, abs=1e-12), context
     data = read_bag(bag)
-    assert data.n_samples == samples + 1
+    assert data.n_samples == samples
     np.testing.assert_allclose(np.diff(data.clock_s), TS)  # every sample once, in order
     stamps = data.series('/clock').stamps_ns
     gap_s = (stamps[resumed] - stamps[resumed - 1]) * 1e-9
     assert gap_s >= down_s, gap_s
-    np.testing.assert_allclose(data.signal('y')[: samples + 1], y, rtol=0, atol=0)
+    np.testing.assert_allclose(data.signal('y'), y, rtol=0, atol=0)
     bag_restart = [
         status
         for msg in data.series('/diagnostics').values

@@ -184,9 +184,9 @@ def assert_same_run(bag: Path, scenario_file: Path) -> int:
     n = int(record.y.size)
     for topic, expected in (('y', record.y), ('u', record.u)):
         values = data.series(topic).values
-        # One message per sample and the plant's sample after its last step: n + 1.
-        assert values.size == n + 1, f'{topic}: {values.size} messages, expected {n + 1}'
-        np.testing.assert_allclose(values[:n], expected, rtol=0, atol=1e-9, err_msg=topic)
+        # One message per sample of the scenario, as in process.
+        assert values.size == n, f'{topic}: {values.size} messages, expected {n}'
+        np.testing.assert_allclose(values, expected, rtol=0, atol=1e-9, err_msg=topic)
     return n
 
 

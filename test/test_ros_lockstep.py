@@ -60,7 +60,7 @@ def test_two_process_echo_loop_equals_in_process_loop(ros_domain_id: int, tmp_pa
         )
         wait_until(lambda: rec.finished() is not None, 40.0, 'the plant to finish')
         try:
-            wait_until(lambda: len(rec.values['u']) >= samples + 1, 30.0, 'the last u')
+            wait_until(lambda: len(rec.values['u']) >= samples, 30.0, 'the last u')
         except BaseException:  # which side lost what
             print(f'received: y {len(rec.values["y"])}, u {len(rec.values["u"])}')
             print(group.outputs())
@@ -70,9 +70,10 @@ def test_two_process_echo_loop_equals_in_process_loop(ros_domain_id: int, tmp_pa
         print(f'\nlock-step echo loop: {float(stats["samples_per_s"]):.0f} samples/s')
         assert stats['timeouts'] == '0', group.outputs()
     ys, us = simulate(samples, EchoPlantConfig(), EchoControllerConfig(setpoint=2.0))
-    assert len(rec.values['y']) == samples + 1
-    assert rec.values['y'] == pytest.approx(ys, abs=1e-12, rel=0)
-    assert rec.values['u'][:samples] == pytest.approx(us, abs=1e-12, rel=0)
+    # Samples 0 .. samples - 1, each once: not the sample after the last step.
+    assert len(rec.values['y']) == len(rec.values['u']) == samples
+    assert rec.values['y'] == pytest.approx(ys[:samples], abs=1e-12, rel=0)
+    assert rec.values['u'] == pytest.approx(us, abs=1e-12, rel=0)
 
 
 def test_timeout_holds_last_u_and_reports(ros_domain_id: int, tmp_path: Path) -> None:
@@ -110,7 +111,7 @@ def test_timeout_holds_last_u_and_reports(ros_domain_id: int, tmp_path: Path) ->
     for _ in range(samples - answered):  # u(answered - 1) is held
         y = 0.9 * y + 0.1 * us[-1]
         ys.append(y)
-    assert rec.values['y'] == pytest.approx(ys, abs=1e-12, rel=0)
+    assert rec.values['y'] == pytest.approx(ys[:samples], abs=1e-12, rel=0)
 
 
 def test_realtime_mode_runs_on_the_wall_clock(ros_domain_id: int, tmp_path: Path) -> None:
@@ -137,10 +138,10 @@ def test_realtime_mode_runs_on_the_wall_clock(ros_domain_id: int, tmp_path: Path
         rate = float(stats['samples_per_s'])
         assert 10.0 < rate < 40.0  # 25 samples/s nominal; the tolerance is for a loaded machine
         late = int(stats['held_inputs']) + int(stats['dropped_inputs'])
-    assert len(rec.values['y']) == samples + 1
+    assert len(rec.values['y']) == samples
     if late == 0:  # every u arrived within its 40 ms: the run equals the lock-step loop
         ys, _ = simulate(samples, EchoPlantConfig(), EchoControllerConfig())
-        assert rec.values['y'] == pytest.approx(ys, abs=1e-12, rel=0)
+        assert rec.values['y'] == pytest.approx(ys[:samples], abs=1e-12, rel=0)
 
 
 def test_the_end_waits_for_the_recorders_credit(ros_domain_id: int, tmp_path: Path) -> None:
@@ -165,14 +166,14 @@ def test_the_end_waits_for_the_recorders_credit(ros_domain_id: int, tmp_path: Pa
                 'lockstep.max_ahead:=50',
             ),
         )
-        wait_until(lambda: len(rec.values['y']) >= samples + 1, 40.0, 'the last sample')
-        for granted in (samples // 2, samples - 1):  # behind the last sample: no end yet
+        wait_until(lambda: len(rec.values['y']) >= samples, 40.0, 'the last sample')
+        for granted in (samples // 2, samples - 2):  # behind the last sample: no end yet
             credit.publish(UInt64(data=granted))
             time.sleep(0.5)
             assert rec.finished() is None
-        credit.publish(UInt64(data=samples))
+        credit.publish(UInt64(data=samples - 1))  # the last sample is samples - 1
         wait_until(lambda: rec.finished() is not None, 5.0, 'the final report')
-        assert len(rec.values['y']) == samples + 1  # nothing was published past the end
+        assert len(rec.values['y']) == samples  # nothing was published past the end
         assert not rec.warnings()
 
 
@@ -220,10 +221,11 @@ def test_supervisor_ack_to_the_controller_equals_in_process(
     assert reference.supervisor is not None
     retunes = [d.sample for d in reference.supervisor.decisions if 'n2' in d.changes]
     assert len(retunes) >= 2, reference.supervisor.decisions  # retunes inside the run
-    assert len(rec.values['y']) == samples + 1
-    np.testing.assert_allclose(rec.values['y'][:samples], ref.y, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(rec.values['u'][:samples], ref.u, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(rec.values['u_applied'][1 : samples + 1], ref.u_applied, atol=1e-9)
+    assert len(rec.values['y']) == samples
+    np.testing.assert_allclose(rec.values['y'], ref.y, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(rec.values['u'], ref.u, rtol=0, atol=1e-9)
+    # u_applied of sample t is what the plant applied at t - 1.
+    np.testing.assert_allclose(rec.values['u_applied'][1:], ref.u_applied[:-1], atol=1e-9)
     theta = [(*a, *b) for a, b in rec.values['model'][:samples]]
     ref_theta = [(*A[1:], *B) for A, B in ref.theta]
     np.testing.assert_allclose(np.array(theta), np.array(ref_theta), rtol=0, atol=1e-9)

@@ -47,10 +47,11 @@ def test_lockstep_stack_equals_in_process(name: str, ros_domain_id: int, tmp_pat
     ref = run_in_process(build_stack(params))
     y = np.array(rec.values['y'][:samples])
     u = np.array(rec.values['u'][:samples])
-    assert len(rec.values['y']) == samples + 1
+    assert len(rec.values['y']) == len(rec.values['u']) == samples  # not the sample after
     np.testing.assert_allclose(y, ref.y, rtol=0, atol=1e-9)
     np.testing.assert_allclose(u, ref.u, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(rec.values['u_applied'][1 : samples + 1], ref.u_applied, atol=1e-9)
+    # u_applied of sample t is what the plant applied at t - 1
+    np.testing.assert_allclose(rec.values['u_applied'][1:], ref.u_applied[:-1], atol=1e-9)
     if stack.estimator is not None:
         theta = [(*a, *b) for a, b in rec.values['model'][:samples]]
         ref_theta = [(*A[1:], *B) for A, B in ref.theta]

@@ -167,7 +167,7 @@ def test_realtime_loop_runs_on_the_wall_clock(ros_domain_id: int, tmp_path: Path
         tl = Timeline(obs)
         start_realtime(group, params, tmp_path)
         wait_until(lambda: rec.finished() is not None, 30.0, 'the plant to finish')
-        wait_until(lambda: len(rec.values['u']) >= samples + 1, 5.0, 'the last u')
+        wait_until(lambda: len(rec.values['u']) >= samples, 5.0, 'the last u')
         time.sleep(0.3)  # anything the controller would send after the end
         stats = rec.finished()
         assert stats is not None
@@ -185,8 +185,8 @@ def test_realtime_loop_runs_on_the_wall_clock(ros_domain_id: int, tmp_path: Path
     assert 0.8 * RATE < observed_rate < 1.05 * RATE
     # exactly one u per sample (each with its ack, in order), none after the end
     assert done == sorted(set(done)), done
-    assert len(done) == len(u_at) == samples + 1, (len(done), len(u_at))
-    assert done == list(range(samples + 1))
+    assert len(done) == len(u_at) == samples, (len(done), len(u_at))
+    assert done == list(range(samples))
     # u(t) goes out as soon as the inputs of t are in, not on a timer tick
     delays = sorted(u - y for u, y in zip(u_at, y_at, strict=False))
     median = delays[len(delays) // 2]
@@ -202,7 +202,8 @@ def test_realtime_loop_runs_on_the_wall_clock(ros_domain_id: int, tmp_path: Path
     assert len([w for _, w in plant_warnings if _values(w)['missing']]) == held
     assert len(controller_warnings) <= 5
     # the loop controlled: y is within 0.3 degC of the setpoint at the end of the step ...
-    y = np.array(rec.values['y'][: samples + 1])
+    y = np.array(rec.values['y'])
+    assert y.size == samples  # samples 0 .. samples - 1, not the one after the last step
     assert np.max(np.abs(y[90:] - 40.0)) < 0.3, y[90:]
     # ... and u(t) was computed from y(t) of the same sample: up to the first reported late
     # input (on an idle machine: the whole run) the run equals the lock-step loop
@@ -234,7 +235,7 @@ def test_realtime_controller_killed_and_restarted(ros_domain_id: int, tmp_path: 
         wait_until(lambda: len(tl.warnings('plant')) >= 10, 10.0, 'the plant to hold u')
         group.start_module('controller2', MODULES['controller'], *args)
         wait_until(lambda: rec.finished() is not None, 30.0, 'the plant to finish')
-        wait_until(lambda: len(rec.values['u_applied']) >= samples + 1, 5.0, 'the last sample')
+        wait_until(lambda: len(rec.values['u_applied']) >= samples, 5.0, 'the last sample')
         stats = rec.finished()
         assert stats is not None
         plant_warnings = [_values(s) for _, s in tl.warnings('plant')]
@@ -266,7 +267,7 @@ def test_realtime_controller_killed_and_restarted(ros_domain_id: int, tmp_path: 
     print(f'held u = {held:.3f}, first new u = {first_new:.3f} (error {error:.3f} degC)')
     # the loop goes on: few held samples after the restart (none when idle; load, see test 1)
     assert len([i for i in held_at if i > gap[-1] + 2]) <= 5
-    assert np.max(np.abs(y[samples - 10 : samples + 1] - 40.0)) < 0.5, y[-10:]
+    assert np.max(np.abs(y[samples - 10 : samples] - 40.0)) < 0.5, y[-10:]
 
 
 @pytest.mark.parametrize('policy', ['latest', 'hold'])
@@ -289,7 +290,7 @@ def test_realtime_stale_input_is_reported(ros_domain_id: int, tmp_path: Path, po
         finally:
             os.kill(scenario.pid, signal.SIGCONT)
         wait_until(lambda: rec.finished() is not None, 30.0, 'the plant to finish')
-        wait_until(lambda: len(rec.values['u_applied']) >= samples + 1, 5.0, 'the last sample')
+        wait_until(lambda: len(rec.values['u_applied']) >= samples, 5.0, 'the last sample')
         stats = rec.finished()
         assert stats is not None
         finished = _finished_at(tl)
@@ -325,7 +326,7 @@ def test_realtime_stale_input_is_reported(ros_domain_id: int, tmp_path: Path, po
         assert len(set(reported)) == len(reported), reported
     # after SIGCONT the loop runs on: the last 10 samples on the setpoint (40 degC)
     y = np.array(rec.values['y'])
-    assert np.max(np.abs(y[samples - 10 : samples + 1] - 40.0)) < 0.5, y[-10:]
+    assert np.max(np.abs(y[samples - 10 : samples] - 40.0)) < 0.5, y[-10:]
 
 
 def test_realtime_plant_killed_and_restarted_resumes_from_its_journal(
@@ -363,7 +364,7 @@ def test_realtime_plant_killed_and_restarted_resumes_from_its_journal(
             time.sleep(down_s)
             group.start_module('plant2', MODULES['plant'], *args)
             wait_until(lambda: rec.finished() is not None, 60.0, 'the plant to finish')
-            wait_until(lambda: len(rec.values['u_applied']) >= samples + 1, 5.0, 'the last')
+            wait_until(lambda: len(rec.values['u_applied']) >= samples, 5.0, 'the last')
         except BaseException:
             print(group.outputs())
             raise
@@ -378,7 +379,7 @@ def test_realtime_plant_killed_and_restarted_resumes_from_its_journal(
     assert int(restart[0].get('held_sample', -1)) == resumed - 1
     assert int(stats['samples']) == samples
     y, u_applied = np.array(rec.values['y']), np.array(rec.values['u_applied'])
-    assert len(y) == samples + 1 and len(u_applied) == samples + 1  # each sample once
+    assert len(y) == samples and len(u_applied) == samples  # each sample once
     twin = build_stack(params).plant
     y_twin = [twin.reset().y] + [twin.step(float(v)).y for v in u_applied[1:]]
     np.testing.assert_allclose(y, y_twin, rtol=0, atol=1e-9)

@@ -88,10 +88,10 @@ def test_records_echo_loop_snapshot_and_parameter_events(
     assert meta['storage_identifier'] == 'mcap'
     messages = _read_bag(bag)
     ys, us = simulate(samples, EchoPlantConfig(), EchoControllerConfig())
-    assert [m.data for m in messages['/y']] == pytest.approx(ys, abs=1e-12, rel=0)
-    assert [m.data for m in messages['/u']][:samples] == pytest.approx(us, abs=1e-12, rel=0)
+    assert [m.data for m in messages['/y']] == pytest.approx(ys[:samples], abs=1e-12, rel=0)
+    assert [m.data for m in messages['/u']] == pytest.approx(us, abs=1e-12, rel=0)
     clock = [m.clock.sec * 10**9 + m.clock.nanosec for m in messages['/clock']]
-    assert clock == [round(t * 0.1e9) for t in range(samples + 1)]
+    assert clock == [round(t * 0.1e9) for t in range(samples)]
     snapshots = {
         node: doc[node]['ros__parameters']
         for doc in (yaml.safe_load(m.data) for m in messages['/gpc/param_snapshot'])

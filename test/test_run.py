@@ -118,6 +118,11 @@ def test_multi_process_run_equals_in_process(
     )  # fmt: skip
     assert ref.returncode == 0, ref.stderr
     ros, local = read_bag(bag), read_bag(offline)
+    # The same samples in both bags: 0 .. samples - 1 of every per-sample topic (the stack's
+    # plant used to publish the sample after its last step too, and its controller answer it).
+    for topic in ('/clock', 'y', 'u', 'u_applied', 'setpoint'):
+        counts = (ros.series(topic).values.size, local.series(topic).values.size)
+        assert counts == (samples, samples), (topic, counts)
     for topic in ('y', 'u', 'u_applied'):
         a, b = ros.series(topic).values[:samples], local.series(topic).values[:samples]
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-9, err_msg=topic)

@@ -131,7 +131,7 @@ def test_rohrs_backup_over_dds_equals_in_process(ros_domain_id: int, tmp_path: P
     u = np.array(rec.values['u'][:samples])
     np.testing.assert_allclose(y, ref.y, rtol=0, atol=1e-9)
     np.testing.assert_allclose(u, ref.u, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(rec.values['u_applied'][1 : samples + 1], ref.u_applied, atol=1e-9)
+    np.testing.assert_allclose(rec.values['u_applied'][1:], ref.u_applied[:-1], atol=1e-9)
     # every decision published with its reason, as the in-process supervisor logged them
     sup = ref_stack.supervisor
     assert sup is not None

@@ -500,7 +500,10 @@ class LockstepConfig:
         metadata={'doc': 'realtime mode: samples run this much faster than Ts', 'read_only': True},
     )
     max_samples: int = field(
-        default=0, metadata={'doc': 'stop after this many plant steps (0: run until stopped)'}
+        default=0,
+        metadata={
+            'doc': 'stop after this many samples (0 .. max_samples - 1; 0: run until stopped)'
+        },
     )
     wait_for_nodes: tuple[str, ...] = field(
         default=(),
@@ -764,8 +767,6 @@ class LockstepPlantDriver:
             self._clock_pub.publish(clock)
         self.publish_outputs(t)
         self._published_at = time.monotonic()
-        if self.config.max_samples and t >= self.config.max_samples:
-            self._drain(t)
 
     def _drain(self, t: int) -> None:
         """The last sample is out: report the end once the recorder has written it.
@@ -816,7 +817,14 @@ class LockstepPlantDriver:
 
     def _next(self, t: int) -> None:
         """Publish sample ``t`` unless the recorder is more than ``max_ahead`` samples behind
-        (and has not been given up on: see :meth:`_check_timeout`)."""
+        (and has not been given up on: see :meth:`_check_timeout`), or the run is over.
+
+        A run of ``max_samples`` samples is samples 0 .. max_samples - 1, as in process: the
+        plant steps with the input of the last one and ends without publishing the sample
+        after it (which no controller input and no scenario setpoint belongs to)."""
+        if self.config.max_samples and t >= self.config.max_samples:
+            self._drain(t - 1)
+            return
         if (
             self.config.credit_topic
             and not self.credit_lost

@@ -129,7 +129,8 @@ class ScenarioNode(Node):
     def _ahead(self, t: int) -> None:
         """w(t+1) now, if allowed (see the module docstring)."""
         nxt = t + 1
-        allowed = self.ahead and nxt <= self.schedule.n_samples and nxt not in self.events
+        # samples 0 .. n_samples - 1: nothing ahead of the last one (the plant ends after it)
+        allowed = self.ahead and nxt < self.schedule.n_samples and nxt not in self.events
         if allowed and nxt > self.published:
             self._publish(nxt)
 
