@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 from scipy import signal
 
@@ -272,16 +273,25 @@ def test_constant_data_for_a_million_samples() -> None:
     theta0 = est.state.theta
     update = est.update
     lo, hi = math.inf, -math.inf
+    # Measured: θ last changes at sample 207 (the decaying filter transient; after it φ has
+    # underflowed to 0), by 0.536 in all from θ0. From sample 1000 on (5x that) θ must not
+    # move at all: every 1000th sample equals θ(1000) bit for bit, to the millionth.
+    converged: npt.NDArray[np.float64] | None = None
     for t in range(1_000_000):
         m = update(0.5, 2.0)
         if t % 1000 == 0:
             lo, hi = min(lo, m.trace), max(hi, m.trace)
             assert m.accepted
+            if t == 1000:
+                converged = est.state.theta
+            elif converged is not None:
+                np.testing.assert_array_equal(est.state.theta, converged, err_msg=f't = {t}')
     st = est.state
+    assert converged is not None
+    np.testing.assert_array_equal(st.theta, converged)
     assert np.all(np.isfinite(st.theta)) and np.all(np.isfinite(st.P))
-    # Bounded: once φ underflows to 0 nothing changes; before, the estimate moves a little
-    # along the decaying filter transient.
-    assert np.max(np.abs(st.theta - theta0)) < 10.0
+    # The transient's movement: measured 0.536, bound 0.75 (40 % margin).
+    assert np.max(np.abs(st.theta - theta0)) < 0.75
     np.testing.assert_allclose([lo, hi], cfg.trace, rtol=1e-12)
     assert m.forgetting_factor == 1.0
     assert np.all(np.linalg.eigvalsh(st.P) > 0.0)
@@ -346,13 +356,21 @@ def test_els_recovers_armax_c_and_projects_unstable_c() -> None:
     cfg = EstimatorConfig(na=1, nb=0, method='els', nc=1, trace=0.1, forgetting_min=0.5)
     ident = identify(u, y, cfg, u_previous=0.0)
     tail = ident.theta[-500:].mean(axis=0)
-    # ELS is consistent for ARMAX; 4000 samples, noise/signal 0.2: a few 1e-2 in c1.
-    np.testing.assert_allclose(tail, [-0.8, 0.5, 0.5], atol=0.08)
+    # ELS is consistent for ARMAX. Measured (4000 samples, noise/signal 0.2), mean of the last
+    # 500 estimates: |error| a1 0.0073, b0 0.0019, c1 0.0057 (a priori residuals: 0.0070,
+    # 0.0018, 0.0076). Plain RLS on the same data is biased by the coloured noise: a1 0.0173,
+    # b0 0.0045. atol 0.012: 1.6x the largest ELS error, below the RLS bias in a1.
+    atol = 0.012
+    np.testing.assert_allclose(tail, [-0.8, 0.5, 0.5], atol=atol)
     np.testing.assert_allclose(ident.final.C[0], 1.0)
     assert schur_stable(list(ident.final.C), radius=0.99 + 1e-12)
     # A posteriori versus a priori residuals both work.
     prior = identify(u, y, dataclasses.replace(cfg, residual='a_priori'), u_previous=0.0)
-    np.testing.assert_allclose(prior.theta[-500:].mean(axis=0), [-0.8, 0.5, 0.5], atol=0.08)
+    np.testing.assert_allclose(prior.theta[-500:].mean(axis=0), [-0.8, 0.5, 0.5], atol=atol)
+    # The bound tells ELS from plain RLS (which passed the earlier atol 0.08).
+    rls = identify(u, y, dataclasses.replace(cfg, method='rls', nc=0), u_previous=0.0)
+    rls_error = np.abs(rls.theta[-500:].mean(axis=0) - [-0.8, 0.5])
+    assert np.max(rls_error) > atol, rls_error
 
 
 def test_projection_of_c_hat() -> None:

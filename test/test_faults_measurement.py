@@ -135,10 +135,12 @@ def test_screened_fault(name: str, baseline: Record) -> None:
     _assert_held(rec, rejected)
     _finite_and_bounded(rec)
     np.testing.assert_array_equal(rec.u[:100], baseline.u[:100])  # identical up to the fault
-    # the loop gets back on track: the last 60 samples track the setpoint like the baseline
+    # the loop gets back on track: the last 60 samples track the setpoint like the baseline.
+    # Measured: mean |y - w| 0.688-0.723 degC against the baseline's 0.725 (ratio 0.950-0.997
+    # over the seven cases; the runs are deterministic). Bound: 5 % above the baseline.
     err = np.abs(rec.y[-60:] - rec.w[-60:]).mean()
     err_ref = np.abs(baseline.y[-60:] - baseline.w[-60:]).mean()
-    assert err <= 2.0 * err_ref + 0.5, (err, err_ref)
+    assert err <= 1.05 * err_ref, (err, err_ref)
 
 
 def test_unscreened_nonfinite_handled_by_the_blocks() -> None:
@@ -152,10 +154,21 @@ def test_unscreened_nonfinite_handled_by_the_blocks() -> None:
 
 
 def test_unscreened_absurd_value_is_absorbed() -> None:
-    """Why the screen exists: without it a finite absurd reading (1e6 degC) is acted on."""
+    """Why the screen exists: without it a finite absurd reading (1e6 degC) is acted on.
+
+    Compared with the fault-free unscreened run at the same sample (u and theta move at every
+    sample anyway). Measured: u(100) = 0 (u_min: the heater off) against 57.7 fault-free, where
+    a sample moves u by 1.5 (median); theta(100) is off by 3.6e4 against a median step of 2e-3.
+    The bounds keep a margin of 5x (u) and 36x (theta) below the measured deviation."""
     rec, _ = run({100: SensorFault(mode='value', value=1e6, samples=1)}, None)
-    theta = [(*a, *b) for a, b in rec.theta]
-    assert rec.u[100] != rec.u[99] or theta[100] != theta[99]
+    clean, _ = run({}, None)
+    np.testing.assert_array_equal(rec.u[:100], clean.u[:100])  # the same run up to the fault
+    assert rec.y[100] == 1e6  # unscreened: the reading reaches the blocks
+    assert rec.u[100] == 0.0 and clean.u[100] > 10.0, (rec.u[100], clean.u[100])
+    theta = np.array([(*a, *b) for a, b in rec.theta])
+    theta_clean = np.array([(*a, *b) for a, b in clean.theta])
+    np.testing.assert_array_equal(theta[:100], theta_clean[:100])
+    assert np.max(np.abs(theta[100] - theta_clean[100])) > 1e3
 
 
 def test_supervisor_screen_logs_decisions() -> None:

@@ -213,9 +213,21 @@ def _names(node: Node) -> list[str]:
     return sorted(n for n in result.names if n != 'use_sim_time')
 
 
+def _writable(node: Node) -> list[str]:
+    return [n for n in _names(node) if not node.describe_parameter(n).read_only]
+
+
+def _valid_value(current: Any) -> st.SearchStrategy[Any]:
+    """A value the node should accept: near a numeric start value, else the start value."""
+    if isinstance(current, float) and math.isfinite(current):
+        lo, hi = sorted((current * 0.9, current * 1.1)) if current else (0.0, 0.0)
+        return st.floats(lo, hi)
+    return st.just(current)
+
+
 def _burst_strategy(node: Node) -> st.SearchStrategy[list[tuple[str, Any]]]:
     names = _names(node)
-    writable = [n for n in names if not node.describe_parameter(n).read_only] or names
+    writable = _writable(node) or names
     # values around the start-up values (not the current ones: Hypothesis replays a strategy
     # and needs it to be the same every time)
     start = {name: node.get_parameter(name).value for name in names}
@@ -223,7 +235,14 @@ def _burst_strategy(node: Node) -> st.SearchStrategy[list[tuple[str, Any]]]:
     pairs = st.one_of(st.sampled_from(writable), st.sampled_from(names)).flatmap(
         lambda name: st.tuples(st.just(name), values[name])
     )
-    return st.lists(pairs, min_size=1, max_size=3, unique_by=lambda p: p[0])
+    random_burst = st.lists(pairs, min_size=1, max_size=3, unique_by=lambda p: p[0])
+    # About half the examples set one writable parameter to a valid value, so that "the core
+    # runs after every accepted set" is checked in every run (random bursts alone were
+    # accepted 1-5 times in about 28 sets, and 0 times is likely in a run of 20 examples).
+    valid = st.sampled_from(writable).flatmap(
+        lambda name: st.tuples(st.just(name), _valid_value(start[name]))
+    )
+    return st.one_of(st.lists(valid, min_size=1, max_size=1), random_burst)
 
 
 def _parameter(name: str, value: Any) -> Parameter:
@@ -235,6 +254,7 @@ def test_random_parameter_bursts(key: str, ros: int, tmp_path: Path) -> None:
     node, check = _build(key, ros, tmp_path)
     stats = {'sets': 0, 'accepted': 0, 'rejected': 0, 'type': 0}
     strategy = _burst_strategy(node)
+    writable = _writable(node)
     start = {name: node.get_parameter(name) for name in _names(node)}  # typed: [] stays a list
     try:
 
@@ -273,6 +293,10 @@ def test_random_parameter_bursts(key: str, ros: int, tmp_path: Path) -> None:
         node.destroy_node()
     print(f'\n{key}: {stats}')
     assert stats['rejected'] > 0  # the strategy does reach the validation
+    if writable:
+        assert stats['accepted'] > 0  # and the check after accepted sets ran
+    else:  # every parameter read-only (scenario, recorder): nothing can be accepted
+        assert stats['accepted'] == 0
 
 
 def _check_results(results: Any, named: list[list[str]], stats: dict[str, int]) -> None:
@@ -318,14 +342,20 @@ def test_parse_poly_bounds_a_huge_power() -> None:
     import subprocess
     import sys
 
+    from gpc_ros.poly import MAX_PARSED_DEGREE
+
     code = "from gpc_ros.poly import parse_poly; parse_poly('(1-0.5q^-1)^1000000', name='P')"
     try:
         done = subprocess.run(
-            [sys.executable, '-c', code], check=False, timeout=5, capture_output=True
+            [sys.executable, '-c', code], check=False, timeout=5, capture_output=True, text=True
         )
     except subprocess.TimeoutExpired:
         pytest.fail('parse_poly still busy after 5 s')
-    assert done.returncode != 0 and b'P' in done.stderr
+    assert done.returncode == 1
+    assert done.stderr.splitlines()[-1] == (
+        "ValueError: P: cannot parse '(1-0.5q^-1)^1000000' as a polynomial in q^-1: "
+        f'degree above {MAX_PARSED_DEGREE} (power 1000000)'
+    )
 
 
 def test_pid_gain_that_overflows_the_law_is_rejected(ros: int, tmp_path: Path) -> None:

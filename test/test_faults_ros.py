@@ -398,6 +398,8 @@ class RestartRun:
     kills: dict[str, int]
     """node -> the sample reached when it was killed."""
     restarted_at: dict[str, int]
+    models: dict[str, tuple[int, int]]
+    """node -> the model messages received when it was killed and when it was started again."""
     samples: int
     outputs: str
 
@@ -416,6 +418,7 @@ def restart_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RestartRun
     order = [('estimator', 35), ('supervisor', 80), ('scenario', 125)]
     kills: dict[str, int] = {}
     restarted: dict[str, int] = {}
+    models: dict[str, tuple[int, int]] = {}
     with observer(domain) as obs, process_group(domain, tmp_path) as group:
         rec = FaultRecording(obs)
         extra = {
@@ -439,6 +442,7 @@ def restart_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RestartRun
                 process.popen.wait(timeout=5)
                 process.killed = True
                 kills[name] = len(rec.values['u_applied'])
+                killed_models = len(rec.values['model'])
                 grant[0] = order[i + 1][1] if i + 1 < len(order) else samples
                 n = len(rec.warnings())
 
@@ -448,10 +452,11 @@ def restart_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RestartRun
                 wait_until(held, 20.0, 'the plant to hold')
                 group.start_module(f'{name}2', MODULES[name], *run.args[name])
                 restarted[name] = len(rec.values['u_applied'])
+                models[name] = (killed_models, len(rec.values['model']))
             stats = _finished(rec, group, 120.0)
         outputs = group.outputs()
         stop_all_cleanly(group)
-    yield RestartRun(rec, stats, kills, restarted, samples, outputs)
+    yield RestartRun(rec, stats, kills, restarted, models, samples, outputs)
 
 
 def _held_samples(rec: FaultRecording) -> list[int]:
@@ -488,12 +493,46 @@ def test_restarted_estimator_and_supervisor_resume(restart_run: RestartRun) -> N
 
 
 def test_estimator_restart_keeps_the_model_accepted(restart_run: RestartRun) -> None:
-    """The restarted estimator starts from its initial estimate; the controller keeps
-    controlling on it (u finite, y back near the setpoint by the next kill)."""
+    """The restarted estimator starts from its initial estimate; its models are accepted and
+    the controller keeps controlling on them (u finite).
+
+    Measured (10 runs, loaded machine): 63-97 % of the 26-38 models of the restarted estimator
+    before the supervisor's kill accepted; the last 10 all accepted in each of the 5 runs whose
+    list was printed. Bounds: half of them (13 points below the lowest), and the last 10."""
+    run = restart_run
+    y = np.array(run.rec.values['y'])
+    start, end = run.restarted_at['estimator'], run.kills['supervisor']
+    assert np.all(np.isfinite(y[start:end]))
+    first, last = run.models['estimator'][1], run.models['supervisor'][0]
+    accepted = run.rec.values['accepted'][first:last]
+    assert len(accepted) >= 20, (first, last)  # the new estimator's models, up to the kill
+    share = sum(a == 1.0 for a in accepted) / len(accepted)
+    print(f'\nrestarted estimator: {share:.0%} of {len(accepted)} accepted: {accepted}')
+    assert share >= 0.5, accepted
+    assert all(a == 1.0 for a in accepted[-10:]), accepted
+
+
+@pytest.mark.xfail(
+    strict=False,
+    raises=AssertionError,
+    reason='defect found, not fixed (issue 13 item 6): in 5 of 8 runs the loop after the '
+    'estimator restart overshoots the setpoint step 35 -> 40 degC (sample 50), in 4 of them to '
+    'the 54 degC clip for 12-15 samples: mean |y - w| over the 10 samples before the '
+    'supervisor kill 2.8-13.0 degC, against 0.56-0.70 in the other runs and 0.56 in process. '
+    'The restarted estimator reports its first models (its initial estimate) accepted',
+)
+def test_estimator_restart_keeps_y_near_the_setpoint(restart_run: RestartRun) -> None:
+    """By the supervisor's kill (30-40 samples after the estimator's restart) y is back near
+    the setpoint: mean |y - w| over the last 10 samples < 1.0 degC (measured in the good runs
+    0.56-0.62 degC, the fault-free in-process run 0.56: the noise; no model would leave the
+    loop near 35 degC, 5 from the setpoint)."""
     run = restart_run
     y = np.array(run.rec.values['y'])
     end = run.kills['supervisor']
-    assert np.all(np.isfinite(y[run.restarted_at['estimator'] : end]))
+    w = build_stack(_demo(run.samples)).schedule.setpoint_array()
+    error = float(np.mean(np.abs(y[end - 10 : end] - w[end - 10 : end])))
+    print(f'\nafter the estimator restart: mean |y - w| {error:.2f} degC')
+    assert error < 1.0, np.round(y[end - 20 : end], 2).tolist()
 
 
 def test_scenario_restart_realigns_the_supervisor(restart_run: RestartRun) -> None:

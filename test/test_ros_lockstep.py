@@ -12,7 +12,13 @@ from ros_helpers import Recording, observer, process_group, wait_until
 from stack_ros import MODULES, StackRecording, wait_finished, write_params
 from std_msgs.msg import Float64, UInt64
 
-from gpc_ros.nodes.echo_demo import EchoControllerConfig, EchoPlantConfig, simulate
+from gpc_ros.nodes.echo_demo import (
+    EchoController,
+    EchoControllerConfig,
+    EchoPlant,
+    EchoPlantConfig,
+    simulate,
+)
 from gpc_ros.nodes.lockstep import lockstep_qos
 from gpc_ros.stack import (
     NODE_NAMES,
@@ -137,11 +143,24 @@ def test_realtime_mode_runs_on_the_wall_clock(ros_domain_id: int, tmp_path: Path
         assert stats is not None
         rate = float(stats['samples_per_s'])
         assert 10.0 < rate < 40.0  # 25 samples/s nominal; the tolerance is for a loaded machine
-        late = int(stats['held_inputs']) + int(stats['dropped_inputs'])
+        warnings = [{kv.key: kv.value for kv in s.values} for s in rec.warnings()]
     assert len(rec.values['y']) == samples
-    if late == 0:  # every u arrived within its 40 ms: the run equals the lock-step loop
+    # Every sample compared, on a loaded machine too: the plant steps sample t with u(t) when
+    # it came within its 40 ms, and holds the u it applied last when it reports u(t) missing
+    # (held from 0.0 at sample 0). With no late sample this is the lock-step loop.
+    late = {int(w['sample']) for w in warnings if 'u' in w.get('missing', '').split(',')}
+    assert len(late) == int(stats['timeouts']), (late, stats)
+    plant, controller = EchoPlant(EchoPlantConfig()), EchoController(EchoControllerConfig())
+    expected, applied = [plant.y], 0.0
+    for t in range(samples - 1):
+        if t not in late:
+            applied = controller.step(expected[-1])  # u(t) from y(t)
+        expected.append(plant.step(applied))
+    print(f'\nrealtime echo loop: {len(late)} late samples {sorted(late)}')
+    assert rec.values['y'] == pytest.approx(expected, abs=1e-12, rel=0)
+    if not late:
         ys, _ = simulate(samples, EchoPlantConfig(), EchoControllerConfig())
-        assert rec.values['y'] == pytest.approx(ys[:samples], abs=1e-12, rel=0)
+        assert expected == pytest.approx(ys[:samples], abs=1e-12, rel=0)
 
 
 def test_the_end_waits_for_the_recorders_credit(ros_domain_id: int, tmp_path: Path) -> None:

@@ -95,12 +95,12 @@ def saturation_run(rec: Record) -> int:
 def test_sth_without_filters_fails(controller: str, seed: int) -> None:
     """Figs 7.6 / 8.3: "no usable model, b̂0 turns negative, u saturates permanently"."""
     rec = run_sth(controller, False, seed)
-    # Measured: b̂0 negative on 93-99 % of the closed-loop samples and the valve at a limit
-    # for 115-137 consecutive samples (15-18 min) out of 138. Half the closed-loop samples
-    # with the wrong gain sign, or 50 samples (400 s, eight open-loop time constants) at a
-    # limit, is failure by any reading.
-    assert np.mean(b0_estimates(rec) < 0.0) > 0.5 or saturation_run(rec) >= 50
-    assert saturation_run(rec) >= 50
+    # Each claim on its own. Measured (3 seeds x OH/PP): b̂0 negative on 92.8-99.3 % of the
+    # 138 closed-loop samples, and the valve at a limit for 115-137 consecutive samples
+    # (15-18 min). The bounds keep a margin of about 18 samples below the lowest measured:
+    # b̂0 < 0 on at least 80 % of the samples, the valve pinned for at least 100 samples.
+    assert np.mean(b0_estimates(rec) < 0.0) >= 0.8, 'b̂0 does not turn negative'
+    assert saturation_run(rec) >= 100, 'u does not saturate permanently'
 
 
 @pytest.mark.parametrize('controller', ['oh', 'pp'])
@@ -122,6 +122,7 @@ def test_sth_with_bandpass_filter_and_cc_controls(controller: str, seed: int) ->
 
 @pytest.mark.xfail(
     strict=True,
+    raises=AssertionError,
     reason=(
         'not reproduced, and not for want of a first-order surrogate: without the deflector '
         '(band-pass least squares on a PRBS: a1 -0.90, b0 0.12, as mixed) the closed-loop '
@@ -251,6 +252,7 @@ def test_tanks_fixed_pid_does_not() -> None:
 
 @pytest.mark.xfail(
     strict=True,
+    raises=AssertionError,
     reason=(
         'not reproduced on the surrogate: with λ = 300 B̂(1)^2 the rise times of the two '
         'down-steps are 13 and 5 samples (ratio 2.6, the same as λ = 1: 21 and 8); '

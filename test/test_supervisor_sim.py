@@ -307,6 +307,7 @@ def test_pp_tuner_reaches_the_thesis_pole_on_the_thesis_estimate() -> None:
 
 @pytest.mark.xfail(
     strict=True,
+    raises=AssertionError,
     reason='estimate, not tuner: pooled median p1 of the second halves 0.93 (seeds 0-3: '
     '0.924-0.933) because the closed-loop estimate here (a1 -0.957 .. -0.962, b0 0.050-0.054) '
     "needs 0.908-0.913 for τ63 = 6 on the true plant; with the thesis' open-loop estimate "
@@ -412,6 +413,7 @@ def test_gpc_oh_overshoot_objective() -> None:
 
 @pytest.mark.xfail(
     strict=True,
+    raises=AssertionError,
     reason='at the first setpoint step (sample 150) the oscillatory p1 = c1 = 0.8 burst past '
     '|y| = 10 in seeds 4, 5, 6, 7 and 9 of 0-9 (samples 181-206); 4, 7 and 9 recover under the '
     'x1.5 detunes, 5 and 6 diverge: b0 of the estimate falls to 0.005 (gain 0.25, inside the '

@@ -167,10 +167,11 @@ def test_gpc_oh_is_detuned_from_its_poor_start() -> None:
     """Fig 10.7: from N2 = 5, C_c = 1 the tuner raises N2 and c1 (digest 4.8).
 
     Measured (seeds 0-5, last third): median N2 8, median c1 0.92; 7-12 monitor detunes per
-    run (x1.5 each).
+    run (x1.5 each). c1 starts at 0 (C_c = 1) and its clamp is 0.5-0.95, so c1 > 0.5 held by
+    construction: the bound 0.8 asks for most of the rise to the measured 0.92 (margin 0.12).
     """
     assert np.median(pooled('oh', 'rise_time', 'servo_knobs')) > 5
-    assert np.median(pooled('oh', 'rise_time', 'c1s')) > 0.5
+    assert np.median(pooled('oh', 'rise_time', 'c1s')) >= 0.8
 
 
 def test_gpc_oh_meets_rise_time_and_variance_targets() -> None:
@@ -187,15 +188,19 @@ def test_gpc_oh_meets_rise_time_and_variance_targets() -> None:
 def test_pp_is_detuned_from_its_unstable_start() -> None:
     """Fig 10.9: from P = 1 - 0.5q^-1, C_c = 1 (the loop looks unstable) p1 and c1 rise.
 
-    Measured (seeds 0-5, last third): median p1 0.61, median c1 0.95; 7-10 monitor detunes
-    per run (x1.5 each); the rise time does not settle, see the next test.
+    Measured (seeds 0-5, last third): median p1 0.608, median c1 0.95; 7-10 monitor detunes
+    per run (x1.5 each); the rise time does not settle, see the next test. p1 starts at 0.5,
+    the lower end of its clamp (0.5-0.98), and c1 at 0 with the clamp 0.5-0.95, so > 0.5 held
+    by construction: the bounds ask for the rise, p1 >= 0.55 (half the measured rise of 0.108)
+    and c1 >= 0.8 (margin 0.15 below the measured 0.95).
     """
-    assert np.median(pooled('pp', 'rise_time', 'servo_knobs')) > 0.5
-    assert np.median(pooled('pp', 'rise_time', 'c1s')) > 0.5
+    assert np.median(pooled('pp', 'rise_time', 'servo_knobs')) >= 0.55
+    assert np.median(pooled('pp', 'rise_time', 'c1s')) >= 0.8
 
 
 @pytest.mark.xfail(
     strict=True,
+    raises=AssertionError,
     reason='the adaptive PP loop does not settle: median τ63 of the last third 44.6 s against '
     '30 ± 9 s (median S_u² 0.29 is within 0.25 ± 30 %); single windows scatter 2-96 s and 14 '
     'of 47 miss 63 % within the 96 s window, because the first-order estimate wanders (last '
@@ -218,6 +223,7 @@ def test_pp_meets_rise_time_and_variance_targets() -> None:
 
 @pytest.mark.xfail(
     strict=True,
+    raises=AssertionError,
     reason='median p1 of the last third 0.61, not 0.88 ± 0.05: the windows that miss 63 % '
     '(previous test) drive p1 down; on this surrogate even a perfect tuner would end near '
     '0.73-0.77 (fixed-model reference in the module docstring): the mismatch behind the '
@@ -258,6 +264,7 @@ def test_overshoot_objective_first_adjustment_tightens(controller: str) -> None:
             'pp',
             marks=pytest.mark.xfail(
                 strict=True,
+                raises=AssertionError,
                 reason='the rise time does not shorten: median τ63 of the last third 54.7 s '
                 'against 52.0 s in the first two windows, although the median p1 of all servo '
                 'adjustments fell to 0.81 (start 0.9); 7-21 monitor detunes per run and 3 of 6 '
