@@ -282,10 +282,19 @@ def test_realtime_stale_input_is_reported(ros_domain_id: int, tmp_path: Path, po
         tl = Timeline(obs)
         start_realtime(group, params, tmp_path, {'timing.late_input': policy})
         scenario = next(p for p in group.processes if p.name == 'scenario')
+
+        def late_setpoint() -> list[DiagnosticStatus]:
+            return [
+                s for _, s in tl.warnings('controller')
+                if 'setpoint' in _values(s).get('late', '').split(',')
+            ]  # fmt: skip
+
         wait_until(lambda: len(rec.values['y']) >= pause_at, 30.0, 'the first samples')
         os.kill(scenario.pid, signal.SIGSTOP)
         try:
-            wait_until(lambda: len(tl.warnings('controller')) >= 10, 10.0, 'the late setpoint')
+            # Wait for ten late-setpoint reports, not ten warnings of any kind: under load a
+            # controller warning can also be a late y, which the count below does not take.
+            wait_until(lambda: len(late_setpoint()) >= 10, 10.0, 'the late setpoint')
         finally:
             os.kill(scenario.pid, signal.SIGCONT)
         wait_until(lambda: rec.finished() is not None, 30.0, 'the plant to finish')

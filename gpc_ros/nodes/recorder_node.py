@@ -12,8 +12,9 @@ Parameters (all read-only, ``recorder`` node):
 ``snapshot_nodes`` (string array, default ``[]``)
     Nodes whose parameters are stored at the start; empty: every node visible
     ``snapshot_delay_s`` after the start. ``/clock`` is subscribed only once the snapshot is
-    written (or after 10 s without an answer), so a plant that waits for its ``/clock``
-    subscribers starts after it.
+    written, so a plant that waits for its ``/clock`` subscribers starts after it. A named node
+    is waited for (reported every 10 s until it answers); of every visible node, one that has not
+    answered after 10 s is left out.
 ``snapshot_delay_s`` (double, 0.5), ``qos_depth`` (integer, 1000), ``flush_period_s`` (double,
     1.0: close the pending MCAP chunk and flush the file this often; 0: only at the end).
 ``scenario_file`` (string, ``''``)
@@ -84,6 +85,8 @@ LATE_DISCOVERY_POLL_S = 0.1
 SNAPSHOT_RETRY_S = 0.3
 """A snapshot request without an answer is sent again after this long (see
 :meth:`RecorderNode._request_snapshots`)."""
+SNAPSHOT_WARN_S = 10.0
+"""A snapshot node that has not answered is reported after this long, and again every as long."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -287,6 +290,7 @@ class RecorderNode(Node):
         self._awaiting: set[str] = set()
         self._sent_at: dict[str, float] = {}
         self._snapshot_done = False
+        self._snapshot_started = self._snapshot_warned_at = 0.0
         self._started = time.monotonic()
         # Polled fast: every responder waits for these readers before its first answer.
         self._discovery = self.create_timer(DISCOVERY_POLL_S, self._discover)
@@ -397,15 +401,27 @@ class RecorderNode(Node):
                 self._param_clients[full] = AsyncParameterClient(self, full)
                 self._awaiting.add(full)
         self._snapshot_started = time.monotonic()
+        self._snapshot_warned_at = 0.0
         self._snapshot_done = not self._awaiting
         self._snapshot_timer = self.create_timer(DISCOVERY_POLL_S, self._request_snapshots)
 
     def _request_snapshots(self) -> None:
         now = time.monotonic()
-        if not self._snapshot_done and now - self._snapshot_started > 10.0:
+        waited = now - self._snapshot_started
+        if not self._snapshot_done and waited > self._snapshot_warned_at + SNAPSHOT_WARN_S:
+            self._snapshot_warned_at = waited
             missing = ', '.join(sorted(self._awaiting))
-            self.get_logger().warning(f'no parameter snapshot from {missing} after 10 s')
-            self._snapshot_done = True
+            if self.config.snapshot_nodes:
+                # Named nodes are part of the run: the run starts only after their snapshot (the
+                # plant waits for our /clock reader), so a slow node (a late joiner on another
+                # host, a loaded machine) is waited for, never left out of the bag.
+                self.get_logger().warning(
+                    f'no parameter snapshot from {missing} after {waited:.0f} s: '
+                    'the run waits for it (snapshot_nodes)'
+                )
+            else:
+                self.get_logger().warning(f'no parameter snapshot from {missing} after 10 s')
+                self._snapshot_done = True
         if self._snapshot_done:
             self._snapshot_timer.cancel()
             return
