@@ -128,7 +128,8 @@ def _unknown(target: str, names: list[str], known: list[str]) -> str | None:
     """The error for the first of ``names`` the node does not have, with its close names."""
     for name in names:
         if name not in known:
-            close = difflib.get_close_matches(name, known, n=5, cutoff=0.6)
+            # cutoff 0.5: a one-character slip in a two-character name (n3 for n2) is 0.5
+            close = difflib.get_close_matches(name, known, n=5, cutoff=0.5)
             hint = f'; close names: {", ".join(close)}' if close else ''
             return f'node {target} has no parameter {name!r}{hint}'
     return None

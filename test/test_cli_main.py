@@ -92,3 +92,16 @@ def test_a_subcommand_imports_only_its_own_module() -> None:
         assert out.returncode == (0 if args == ['--help'] else 2)
         for command in ('analyze', 'bag', 'identify', 'param', 'run'):
             assert command in out.stdout + out.stderr
+
+
+def test_param_unknown_name_lists_the_close_names() -> None:
+    """``gpc-ros param get /controller n3``: the controller's n1, n2 and nu are named (difflib
+    rates a one-character slip in a two-character name 0.5)."""
+    from gpc_ros.cli_param import _unknown
+
+    known = ['C_c', 'P', 'controller_type', 'lam', 'n1', 'n2', 'nu', 'use_sim_time']
+    assert _unknown('/controller', ['n2', 'n3'], known) == (
+        "node /controller has no parameter 'n3'; close names: nu, n2, n1"
+    )
+    assert _unknown('/controller', ['xyz'], known) == "node /controller has no parameter 'xyz'"
+    assert _unknown('/controller', ['n2', 'lam'], known) is None
