@@ -41,7 +41,7 @@ setup(
     description='Self-tuning GPC, pole placement and PID for process control (McIntosh 1988).',
     license='Apache-2.0',
     entry_points={
-        'console_scripts': ['gpc-ros = gpc_ros.cli:main']
+        'console_scripts': ['gpc-ros = gpc_ros.cli.main:main']
         + [f'{node} = gpc_ros.nodes.{node}_node:main' for node in NODES],
     },
 )

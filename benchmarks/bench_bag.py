@@ -7,7 +7,7 @@ Rows (each beside a baseline measured in the same run):
 - ``gpc-ros bag report`` and ``gpc-ros bag plot`` (every figure) of a bag of 1,000,000
   messages (goal: under 10 s together), against a plain rosbags read of the same bag
   (``AnyReader``, every message deserialised). The bag is written synthetically with
-  :func:`gpc_ros.bag_io.write_record`, the same rosbags MCAP writer the recorder uses: a
+  :func:`gpc_ros.bag.io.write_record`, the same rosbags MCAP writer the recorder uses: a
   83,334-sample closed loop with setpoint steps, estimates and decisions, the 12 per-sample
   topics the in-process record has (the stack's less its diagnostics). ``report`` alone is
   a row of its own.
@@ -55,14 +55,14 @@ Row = dict[str, object]
 
 # -- the million-message bag ----------------------------------------------------------------
 def synthetic_record(n_messages: int = N_MESSAGES) -> Any:
-    """A closed-loop-looking :class:`~gpc_ros.simulator.Record` whose bag has ``n_messages``.
+    """A closed-loop-looking :class:`~gpc_ros.sim.simulator.Record` whose bag has ``n_messages``.
 
     First-order plant ``y(t+1) = 0.9 y(t) + 0.1 u(t) + noise`` under a PI-like law, a
     setpoint step every 500 samples, estimates ``(a1, b0, b1)`` drifting slowly, a decision
     every 1000 samples: 12 messages per sample (clock, y, u_applied, plant/signals, setpoint,
     model, prediction_error, u, 4 acks), plus the sparse decisions, 5 snapshots, the run info.
     """
-    from gpc_ros.simulator import Record
+    from gpc_ros.sim.simulator import Record
 
     per_sample = 12
     n = math.ceil(n_messages / per_sample)
@@ -91,8 +91,8 @@ def synthetic_record(n_messages: int = N_MESSAGES) -> Any:
 
 def write_bag(path: Path, n_messages: int = N_MESSAGES) -> tuple[Path, int]:
     """Write the synthetic bag; returns it and its message count."""
-    from gpc_ros.bag_io import write_record
-    from gpc_ros.contracts import PlantSample
+    from gpc_ros.bag.io import write_record
+    from gpc_ros.core.contracts import PlantSample
 
     record = synthetic_record(n_messages)
     params = {
@@ -132,7 +132,7 @@ def rosbags_read(bag: Path) -> int:
 
 def cli(*args: str) -> None:
     """``gpc-ros ARGS`` in this process, output swallowed; a non-zero exit raises."""
-    from gpc_ros.cli import main
+    from gpc_ros.cli.main import main
 
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
         code = main(list(args))
@@ -151,9 +151,9 @@ def _median_s(fn: Callable[[], object], repeats: int) -> float:
 
 
 def plot_available() -> bool:
-    """Hook: ``bag plot`` (helper A2's :mod:`gpc_ros.bag_plot`) is timed when it exists."""
+    """Hook: ``bag plot`` (helper A2's :mod:`gpc_ros.bag.plot`) is timed when it exists."""
     try:
-        import gpc_ros.bag_plot  # noqa: F401
+        import gpc_ros.bag.plot  # noqa: F401
     except ImportError:
         return False
     return True
@@ -262,7 +262,7 @@ def counter_main() -> int:
 
 
 def _env(domain_id: int, log_dir: Path) -> dict[str, str]:
-    from gpc_ros import launcher
+    from gpc_ros.nodes import launcher
 
     return launcher.ros_environment(domain_id, log_dir)
 
@@ -297,7 +297,7 @@ def _one_rate(kind: str, rate_hz: float, domain_id: int, work: Path) -> tuple[in
             receiver.wait()
     sent_text, rate_text = publisher.stdout.split()[-2:]
     if kind == 'recorder':
-        from gpc_ros.bag_io import read_bag
+        from gpc_ros.bag.io import read_bag
 
         received = len(read_bag(bag, topics=(TOPIC,)).series(TOPIC)) if bag.exists() else 0
         shutil.rmtree(bag, ignore_errors=True)
@@ -322,7 +322,7 @@ def lossless_rate(kind: str, domain_id: int, work: Path) -> float:
 
 
 def recorder_rows() -> list[Row]:
-    from gpc_ros import launcher
+    from gpc_ros.nodes import launcher
 
     lease = launcher.lease_domain(None)  # ROS_DOMAIN_ID when set, else a free one
     work = Path(tempfile.mkdtemp(prefix='gpc_bench_rec_'))

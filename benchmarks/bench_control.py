@@ -8,9 +8,9 @@ import numpy as np
 
 from benchmarks.reference_gpc import reference_design, reference_move
 from benchmarks.timing import median_seconds
-from gpc_ros.gpc import GPCConfig, GPCController
-from gpc_ros.pole_placement import PPConfig, PPController
-from gpc_ros.poly import Poly
+from gpc_ros.control.gpc import GPCConfig, GPCController
+from gpc_ros.control.pole_placement import PPConfig, PPController
+from gpc_ros.core.poly import Poly
 
 Row = dict[str, object]
 
@@ -108,7 +108,7 @@ def run() -> list[Row]:
 
 def _pp_pid_rows() -> list[Row]:
     from benchmarks.reference_pp import reference_pp_design
-    from gpc_ros.pid import PIDConfig, PIDController
+    from gpc_ros.control.pid import PIDConfig, PIDController
 
     models = _models(1, 6)
     cfg = PPConfig(P=np.array([1.0, -0.8]), C_c=np.array([1.0, -0.8]))

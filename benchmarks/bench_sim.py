@@ -15,9 +15,9 @@ import numpy.typing as npt
 
 from benchmarks.reference_gpc import reference_design, reference_move
 from benchmarks.timing import median_seconds
-from gpc_ros.estimation import EstimatorConfig, RecursiveEstimator
-from gpc_ros.gpc import GPCController, preset
-from gpc_ros.simulator import ClosedLoop, Schedule
+from gpc_ros.control.gpc import GPCController, preset
+from gpc_ros.estimation.recursive import EstimatorConfig, RecursiveEstimator
+from gpc_ros.sim.simulator import ClosedLoop, Schedule
 from plant_sim.linear import make_linear_process, table_5_1_model
 
 Row = dict[str, object]

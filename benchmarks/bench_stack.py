@@ -108,7 +108,7 @@ def _cpu_seconds(directory: Path) -> dict[str, float]:
 def cpu_per_sample(short: int = 500, long: int = LOCKSTEP_SAMPLES) -> dict[str, float]:
     """CPU ms per lock-step sample of each node process (separate processes): the difference
     of two runs of ``short`` and ``long`` samples, so start-up costs cancel out."""
-    from gpc_ros.stack import build_stack, load_params_file
+    from gpc_ros.scenario.stack import build_stack, load_params_file
 
     ts = build_stack(load_params_file(SCENARIO)).sample_time_s
     base = Path(tempfile.mkdtemp(prefix='gpc_bench_cpu_'))
@@ -131,7 +131,7 @@ def _echo_rate(samples: int) -> float:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    from gpc_ros import launcher
+    from gpc_ros.nodes import launcher
 
     lease = launcher.lease_domain(None)  # ROS_DOMAIN_ID when set, else a free one
     work = Path(tempfile.mkdtemp(prefix='gpc_bench_echo_'))
@@ -197,8 +197,8 @@ def _stack_run(
     extra: dict[str, dict[str, Any]] | None = None,
 ) -> dict[str, str]:
     """One run of the stack through the launcher; returns the plant's final report."""
-    from gpc_ros import launcher
-    from gpc_ros.stack import build_stack, load_params_file
+    from gpc_ros.nodes import launcher
+    from gpc_ros.scenario.stack import build_stack, load_params_file
 
     params = load_params_file(SCENARIO)
     params.setdefault('scenario', {})['duration_s'] = duration_s
@@ -284,7 +284,7 @@ def _first_sample_s(repeats: int = 3) -> tuple[float, float]:
         with tempfile.TemporaryDirectory(prefix='gpc_bench_first_') as tmp:
             env = dict(os.environ, ROS_LOG_DIR=tmp)
             env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-            code = 'import sys; from gpc_ros.cli import main; sys.exit(main())'
+            code = 'import sys; from gpc_ros.cli.main import main; sys.exit(main())'
             args = ['run', str(SCENARIO), '--quiet', '--duration', '160']
             args += ['--out', str(Path(tmp) / 'bag')]
             done = subprocess.run(
@@ -312,7 +312,7 @@ PARTS = ('lockstep', 'realtime', 'first')
 def run(realtime_s: float | None = None, only: tuple[str, ...] = PARTS) -> list[Row]:
     """The rows of this suite (see the module docstring); ``only`` picks parts of it."""
     rows: list[Row] = []
-    from gpc_ros.stack import build_stack, load_params_file
+    from gpc_ros.scenario.stack import build_stack, load_params_file
 
     ts = build_stack(load_params_file(SCENARIO)).sample_time_s
     if 'lockstep' in only:

@@ -13,7 +13,8 @@ messages alone cost.
 Graphs:
 
 - ``stack``: the topics, readers and acknowledgements of the demo stack as it runs
-  (:func:`gpc_ros.stack.stack_topics`, the handshake of :func:`gpc_ros.stack.lockstep_parameters`);
+  (:func:`gpc_ros.scenario.stack.stack_topics`, the handshake of
+  :func:`gpc_ros.scenario.stack.lockstep_parameters`);
 - ``issue``: only the topics the node-stack issue names for these nodes (no acknowledgements,
   no ``plant/signals``): ``y``, ``u_applied``, ``/clock``, ``model``, ``prediction_error``,
   ``estimator/health``, ``u``, ``controller/diagnostics``, ``setpoint``,
@@ -66,7 +67,8 @@ def _with_recorder(nodes: dict[str, NodeSpec]) -> dict[str, NodeSpec]:
 
 
 # The demo (params/demo_stirred_tank.yaml): model na = 2, nb = 1, RLS (a: 2, b: 2, c: 0,
-# accepted: 1); the layouts of gpc_ros.stack (DIAGNOSTICS_LABELS, PERFORMANCE_LABELS, ...).
+# accepted: 1); the layouts of gpc_ros.scenario.stack (DIAGNOSTICS_LABELS, PERFORMANCE_LABELS,
+# ...).
 GRAPHS: dict[str, dict[str, NodeSpec]] = {
     'stack': _with_recorder(
         {

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from gpc_ros.control_law import RSTLaw
-from gpc_ros.poly import DELTA, Poly, mul
+from gpc_ros.control.control_law import RSTLaw
+from gpc_ros.core.poly import DELTA, Poly, mul
 
 
 def _series(num: Poly, den: Poly, n: int) -> Poly:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from gpc_ros.control_law import RSTLaw
-from gpc_ros.poly import DELTA, Poly, mul
+from gpc_ros.control.control_law import RSTLaw
+from gpc_ros.core.poly import DELTA, Poly, mul
 
 
 def reference_pp_design(A: Poly, B: Poly, *, P: Poly, C: Poly) -> RSTLaw:

@@ -2,7 +2,7 @@
 
 import sys
 
-from gpc_ros.cli import main
+from gpc_ros.cli.main import main
 
 if __name__ == '__main__':
     sys.exit(main())

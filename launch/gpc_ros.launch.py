@@ -1,7 +1,7 @@
 """``ros2 launch gpc_ros gpc_ros.launch.py scenario:=demo_stirred_tank bag:=bags/run1``.
 
 For full ROS 2 Jazzy installs only (``launch``/``launch_ros`` are not on PyPI). It starts what
-``gpc-ros run`` starts, from the same plan (:func:`gpc_ros.launcher.make_plan`): the recorder
+``gpc-ros run`` starts, from the same plan (:func:`gpc_ros.nodes.launcher.make_plan`): the recorder
 and every node of the scenario, each with the scenario's params file and the generated run
 params (the lock-step handshake, the plant's ``wait_for_nodes`` and ``max_samples``, the
 recorder's bag, topics and snapshot nodes), so a launched run is the same deterministic run.
@@ -25,8 +25,8 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from gpc_ros.launcher import make_plan, params_yaml
-from gpc_ros.stack import build_stack, load_params_file
+from gpc_ros.nodes.launcher import make_plan, params_yaml
+from gpc_ros.scenario.stack import build_stack, load_params_file
 from launch import LaunchDescription
 
 

@@ -1,6 +1,6 @@
 """Simulated plants of McIntosh (1988): Table 5.1/5.4 linear processes, STH (7.1), tanks (7.4).
 
-ROS-free. Every plant follows :class:`gpc_ros.contracts.Plant`; build one with
+ROS-free. Every plant follows :class:`gpc_ros.core.contracts.Plant`; build one with
 :func:`make_plant`.
 """
 

@@ -5,7 +5,7 @@ The plant is the regulatory model (5.1.1)
     A y(t) = B u(t-1) + d_u(t) + A d_y(t)
 
 with ``d_u`` an input step disturbance (through ``1/A``) and ``d_y`` an output step disturbance,
-plus additive white Gaussian measurement noise. Polynomials follow :mod:`gpc_ros.poly`
+plus additive white Gaussian measurement noise. Polynomials follow :mod:`gpc_ros.core.poly`
 (ascending powers of q^-1, dead time = leading zeros of ``B``). The noise-free part obeys
 ``A y_p(t) = B u(t-1) + d_u(t)`` and the measurement is ``y = y_p + d_y + noise``, which is
 (5.1.1) exactly.
@@ -25,8 +25,8 @@ from typing import Final
 import numpy as np
 import numpy.typing as npt
 
-from gpc_ros.contracts import PlantSample
-from gpc_ros.poly import Poly, as_poly, at_one, zoh_discretize
+from gpc_ros.core.contracts import PlantSample
+from gpc_ros.core.poly import Poly, as_poly, at_one, zoh_discretize
 from plant_sim._validate import finite, integer, limit, non_negative, positive
 
 __all__ = [
@@ -171,7 +171,7 @@ class LinearPlantState:
 
 
 class LinearPlant:
-    """A sampled linear plant following :class:`gpc_ros.contracts.Plant`.
+    """A sampled linear plant following :class:`gpc_ros.core.contracts.Plant`.
 
     ``step(u)`` holds ``u(t)`` for one sample and returns ``y(t+1)``; that step uses the model
     of the segment that contains sample ``t`` (so a controller given :meth:`true_model` at ``t``
@@ -348,7 +348,7 @@ class ContinuousProcess:
     dead_time_s: float = 0.0
 
     def discretize(self) -> tuple[Poly, Poly]:
-        """Exact ZOH model ``(A, B)`` via :func:`gpc_ros.poly.zoh_discretize`."""
+        """Exact ZOH model ``(A, B)`` via :func:`gpc_ros.core.poly.zoh_discretize`."""
         return zoh_discretize(
             self.num_s, self.den_s, self.sample_time_s, dead_time_s=self.dead_time_s
         )

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import fields
 from typing import Final
 
-from gpc_ros.contracts import Plant
+from gpc_ros.core.contracts import Plant
 from plant_sim.linear import make_linear_process
 from plant_sim.stirred_tank import StirredTankConfig, StirredTankHeater
 from plant_sim.tanks import InteractingTanks, InteractingTanksConfig

@@ -80,7 +80,7 @@ from typing import Final
 
 import numpy as np
 
-from gpc_ros.contracts import PlantSample
+from gpc_ros.core.contracts import PlantSample
 from plant_sim._validate import finite, flag, in_range, integer, non_negative, positive
 
 __all__ = ['RHO_CP_J_PER_CM3_K', 'StirredTankConfig', 'StirredTankHeater', 'StirredTankState']
@@ -231,7 +231,7 @@ class StirredTankState:
 
 
 class StirredTankHeater:
-    """Stirred tank heater following :class:`gpc_ros.contracts.Plant`; ``u`` is the valve (%).
+    """Stirred tank heater following :class:`gpc_ros.core.contracts.Plant`; ``u`` is the valve (%).
 
     ``y`` is the thermocouple reading (degC, noise included, clipped to the T/C span).
     Signals: ``temperature_true_degC`` (at the T/C, noise-free, unclipped),

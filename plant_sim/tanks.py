@@ -47,7 +47,7 @@ from typing import Final
 
 import numpy as np
 
-from gpc_ros.contracts import PlantSample
+from gpc_ros.core.contracts import PlantSample
 from plant_sim._validate import finite, in_range, integer, non_negative, positive
 
 __all__ = [
@@ -191,7 +191,7 @@ def _sqrt_law(k: float, head: float) -> float:
 
 
 class InteractingTanks:
-    """Interacting tanks following :class:`gpc_ros.contracts.Plant`.
+    """Interacting tanks following :class:`gpc_ros.core.contracts.Plant`.
 
     ``u`` is the inlet valve signal (%, air-to-close), ``y`` the tank-1 level (cm).
     Signals: ``level_true_cm``, ``tank2_level_cm``, ``inlet_flow_cm3_s``,

@@ -1,6 +1,7 @@
 """Scenario parameters of the soak: self-tuning GPC on every simulated plant.
 
-Each entry is a ``{node: {parameter: value}}`` mapping for :func:`gpc_ros.stack.build_stack`,
+Each entry is a ``{node: {parameter: value}}`` mapping for
+:func:`gpc_ros.scenario.stack.build_stack`,
 taken from the project's own scenario files where one exists (``ch5_self_tuning`` for the linear
 processes of Table 5.1, ``demo_stirred_tank``, ``tanks_7_5_oh``) with the estimator orders of
 each process and a repeating setpoint square wave so that every segment is excited.
@@ -14,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from gpc_ros.stack import load_params_file
+from gpc_ros.scenario.stack import load_params_file
 
 PARAMS = Path(__file__).resolve().parents[1] / 'params'
 

@@ -110,7 +110,7 @@ class SegmentResult:
 
 def run_segment(job: tuple[str, int, int]) -> SegmentResult:
     """Run one segment ``(plant, n_samples, seed)`` in this process and check every value."""
-    from gpc_ros.stack import build_stack, run_in_process  # noqa: PLC0415  (worker import)
+    from gpc_ros.scenario.stack import build_stack, run_in_process  # noqa: PLC0415  (worker import)
 
     plant, n, seed = job
     start = time.perf_counter()
@@ -389,7 +389,7 @@ def realtime_part(wall_s: float, rate_hz: float, rss_period_s: float, out: Path)
 
 def _bag_figures(bag: Path, n_samples: int) -> dict[str, Any]:
     """Samples on the clock and the plant's final statistics from the bag."""
-    from gpc_ros.bag_io import read_bag  # noqa: PLC0415
+    from gpc_ros.bag.io import read_bag  # noqa: PLC0415
 
     try:
         data = read_bag(bag)

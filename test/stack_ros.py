@@ -13,7 +13,7 @@ from std_msgs.msg import Float64MultiArray
 
 from gpc_ros.nodes.lockstep import array_parts, lockstep_qos
 from gpc_ros.nodes.param_tools import params_document
-from gpc_ros.stack import NODE_NAMES, Stack, build_stack, handshake_parameters
+from gpc_ros.scenario.stack import NODE_NAMES, Stack, build_stack, handshake_parameters
 
 MODULES = {name: f'gpc_ros.nodes.{name}_node' for name in NODE_NAMES}
 

@@ -1,7 +1,7 @@
 """Shared pieces of the thesis-study tests: plant wrappers and the measures they assert on.
 
-The wrappers follow :class:`gpc_ros.contracts.Plant`; they change what the wrapped plant sees
-or reports at given samples, which the loop's :class:`gpc_ros.simulator.Event` cannot do for a
+The wrappers follow :class:`gpc_ros.core.contracts.Plant`; they change what the wrapped plant sees
+or reports at given samples, which the loop's :class:`gpc_ros.sim.simulator.Event` cannot do for a
 plant without a ``retune`` (disturbances and operating conditions are plant attributes).
 """
 
@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from gpc_ros.contracts import Plant, PlantSample
-from gpc_ros.simulator import Record
+from gpc_ros.core.contracts import Plant, PlantSample
+from gpc_ros.sim.simulator import Record
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -1,4 +1,4 @@
-"""Closed-loop analysis (gpc_ros.analysis) against direct simulation and closed forms."""
+"""Closed-loop analysis (gpc_ros.sim.analysis) against direct simulation and closed forms."""
 
 from __future__ import annotations
 
@@ -10,12 +10,12 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
-from gpc_ros import analysis
-from gpc_ros.control_law import IncrementalController, RSTLaw
-from gpc_ros.gpc import GPCConfig, design_gpc, preset
-from gpc_ros.pid import PIDConfig, pid_law
-from gpc_ros.pole_placement import PPConfig, closed_loop_characteristic, design_pp
-from gpc_ros.poly import Poly, mul, to_dlti
+from gpc_ros.control.control_law import IncrementalController, RSTLaw
+from gpc_ros.control.gpc import GPCConfig, design_gpc, preset
+from gpc_ros.control.pid import PIDConfig, pid_law
+from gpc_ros.control.pole_placement import PPConfig, closed_loop_characteristic, design_pp
+from gpc_ros.core.poly import Poly, mul, to_dlti
+from gpc_ros.sim import analysis
 
 ROM_F = (np.array([1.0, -0.93]), np.array([0.145]))  # Table 5.5, C_e = (1 - .9q^-1)^2
 

@@ -17,15 +17,15 @@ import yaml
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from gpc_ros.bag_io import read_bag, write_record
-from gpc_ros.cli import main
-from gpc_ros.metrics import segment_metrics
-from gpc_ros.simulator import Record
-from gpc_ros.stack import Stack, build_stack, load_params_file, run_in_process
+from gpc_ros.bag.io import read_bag, write_record
+from gpc_ros.cli.main import main
+from gpc_ros.scenario.stack import Stack, build_stack, load_params_file, run_in_process
+from gpc_ros.sim.metrics import segment_metrics
+from gpc_ros.sim.simulator import Record
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / 'params' / 'demo_stirred_tank.yaml'
-GPC_ROS = [sys.executable, '-c', 'import sys; from gpc_ros.cli import main; sys.exit(main())']
+GPC_ROS = [sys.executable, '-c', 'import sys; from gpc_ros.cli.main import main; sys.exit(main())']
 
 
 class Demo(NamedTuple):
@@ -320,8 +320,8 @@ def test_recover_a_truncated_bag(
 def test_node_decision_text_is_not_read_as_yaml() -> None:
     """A node stack decision ('720 instability: reason {...}') stays text: as YAML it would be
     a one-key mapping rendered as '{720 instability: ...}'."""
-    from gpc_ros.bag_io import BagData, TopicSeries
-    from gpc_ros.bag_report import _decisions
+    from gpc_ros.bag.io import BagData, TopicSeries
+    from gpc_ros.bag.report import _decisions
 
     text = "720 instability: filtered |e| grows 3.1x {'n2': 20}"
     series = TopicSeries(
@@ -341,8 +341,8 @@ def test_node_decision_text_is_not_read_as_yaml() -> None:
 
 
 def test_a_nan_parameter_is_not_a_change() -> None:
-    from gpc_ros.bag_io import BagData
-    from gpc_ros.bag_report import _snapshot_changes
+    from gpc_ros.bag.io import BagData
+    from gpc_ros.bag.report import _snapshot_changes
 
     start = {'controller': {'limits.du_max': math.nan, 'n2': 10, 'p': [1.0, math.nan]}}
     end = {'controller': {'limits.du_max': math.nan, 'n2': 20, 'p': [1.0, math.nan]}}

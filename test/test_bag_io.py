@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import yaml
 
-from gpc_ros.bag_io import BagError, params_document, read_bag, write_record
-from gpc_ros.contracts import PlantSample
-from gpc_ros.simulator import Record
+from gpc_ros.bag.io import BagError, params_document, read_bag, write_record
+from gpc_ros.core.contracts import PlantSample
+from gpc_ros.sim.simulator import Record
 
 
 def _record(n: int = 50) -> Record:
@@ -109,8 +109,8 @@ def test_errors(tmp_path: Path) -> None:
 
 def _same_reading(bag: Path, topics: tuple[str, ...] | None = None) -> None:
     """The bulk MCAP reader and rosbags' AnyReader give the same BagData."""
-    from gpc_ros import bag_io
-    from gpc_ros.bag_export import message_dict
+    from gpc_ros.bag import io as bag_io
+    from gpc_ros.bag.export import message_dict
 
     fast = read_bag(bag, topics=topics)
 
@@ -141,7 +141,7 @@ def _same_reading(bag: Path, topics: tuple[str, ...] | None = None) -> None:
 def test_bulk_reader_equals_rosbags(
     tmp_path: Path, indexes: bool, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from gpc_ros import bag_mcap
+    from gpc_ros.bag import mcap_reader as bag_mcap
 
     if not indexes:  # chunks read record by record, as for a writer without message indexes
         monkeypatch.setattr(bag_mcap, '_OP_MESSAGE_INDEX', 0xFF)
@@ -215,7 +215,7 @@ def test_bulk_reader_equals_rosbags(
 
 def test_a_fixed_size_channel_without_messages_has_all_its_columns() -> None:
     """A recovered bag can hold a /clock channel with no message: zero rows, two columns."""
-    from gpc_ros.bag_mcap import _fixed
+    from gpc_ros.bag.mcap_reader import _fixed
 
     empty = np.zeros(0, dtype=np.int64)
     buffer = np.zeros(0, dtype=np.uint8)

@@ -14,15 +14,15 @@ import pytest
 import yaml
 from test_bag_reestimate import cli_error, foreign_bag
 
-from gpc_ros.bag_io import read_bag
-from gpc_ros.bag_play import PlayOptions, load_plan
-from gpc_ros.cli import main as gpc_ros_main
-from gpc_ros.estimation import EstimatorConfig
-from gpc_ros.settings import field_specs
+from gpc_ros.bag.io import read_bag
+from gpc_ros.bag.play import PlayOptions, load_plan
+from gpc_ros.cli.main import main as gpc_ros_main
+from gpc_ros.core.settings import field_specs
+from gpc_ros.estimation.recursive import EstimatorConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / 'test' / 'data' / 'process_a_gpc.yaml'
-GPC_ROS = [sys.executable, '-c', 'import sys; from gpc_ros.cli import main; sys.exit(main())']
+GPC_ROS = [sys.executable, '-c', 'import sys; from gpc_ros.cli.main import main; sys.exit(main())']
 RATE = 100.0
 INPUTS = ('y', 'u_applied', 'setpoint', 'scenario/done')
 """What the estimator node takes: ``setpoint`` is paired with the scenario's ack (the k-th
@@ -95,7 +95,7 @@ def test_without_rclpy_play_is_a_clear_error_and_the_rest_works(bag: Path, tmp_p
     plot = ['bag', 'plot', str(bag), '--figures', 'output', '--out', str(tmp_path)]
     code = (
         "import sys; sys.modules['rclpy'] = None\n"
-        'from gpc_ros.cli import main\n'
+        'from gpc_ros.cli.main import main\n'
         f"print(main(['bag', 'play', {str(bag)!r}]))\n"
         f'print(main({plot!r}))\n'
         f"print(main(['bag', 'reestimate', {str(bag)!r}, '--json']))\n"

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from test_bag_reestimate import cli_error, demo_bags, foreign_bag
 
-from gpc_ros.bag_io import BagData, read_bag
-from gpc_ros.bag_plot import (
+from gpc_ros.bag.io import BagData, read_bag
+from gpc_ros.bag.plot import (
     TimeAxis,
     bag_figures,
     output_figure,
@@ -20,7 +20,7 @@ from gpc_ros.bag_plot import (
     topics_figure,
     tuning_figure,
 )
-from gpc_ros.cli import main as gpc_ros_main
+from gpc_ros.cli.main import main as gpc_ros_main
 
 
 @pytest.fixture(scope='session')

@@ -20,8 +20,8 @@ import pytest
 import yaml
 from ros_helpers import VENV_BIN, observer, process_group, shm_clean, wait_until
 
-from gpc_ros.bag_io import BagError, read_bag
-from gpc_ros.bag_recover import recover
+from gpc_ros.bag.io import BagError, read_bag
+from gpc_ros.bag.recover import recover
 
 pytest.importorskip('rclpy')
 

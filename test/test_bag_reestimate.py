@@ -15,13 +15,13 @@ import numpy as np
 import pytest
 import yaml
 
-from gpc_ros.bag_io import read_bag
-from gpc_ros.bag_reestimate import compare, estimator_events, recorded_config
-from gpc_ros.cli import main as gpc_ros_main
+from gpc_ros.bag.io import read_bag
+from gpc_ros.bag.reestimate import compare, estimator_events, recorded_config
+from gpc_ros.cli.main import main as gpc_ros_main
 
 ROOT = Path(__file__).resolve().parents[1]
 PROCESS_A = ROOT / 'test' / 'data' / 'process_a_gpc.yaml'
-GPC_ROS = [sys.executable, '-c', 'import sys; from gpc_ros.cli import main; sys.exit(main())']
+GPC_ROS = [sys.executable, '-c', 'import sys; from gpc_ros.cli.main import main; sys.exit(main())']
 DEMO_DURATION_S = '720'
 """90 samples of the demo (Ts = 8 s): the supervisor's first retunes come at samples 70, 79."""
 

@@ -34,14 +34,14 @@ from rclpy.serialization import deserialize_message
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from gpc_ros import launcher
-from gpc_ros.bag_export import message_dict, write_csv
-from gpc_ros.bag_io import read_bag
-from gpc_ros.bag_report import load, report_bag
-from gpc_ros.metrics import segment_metrics
+from gpc_ros.bag.export import message_dict, write_csv
+from gpc_ros.bag.io import read_bag
+from gpc_ros.bag.report import load, report_bag
+from gpc_ros.nodes import launcher
 from gpc_ros.nodes.lockstep import diagnostics_qos, lockstep_qos
 from gpc_ros.nodes.recorder_node import message_class
-from gpc_ros.stack import build_stack, load_params_file, run_in_process
+from gpc_ros.scenario.stack import build_stack, load_params_file, run_in_process
+from gpc_ros.sim.metrics import segment_metrics
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / 'params' / 'demo_stirred_tank.yaml'
@@ -80,7 +80,7 @@ class Tap:
 
 
 def run_tapped(work: Path) -> tuple[Path, dict[str, list[bytes]], str]:
-    """The demo through :func:`gpc_ros.launcher.run_stack` with a :class:`Tap` on the
+    """The demo through :func:`gpc_ros.nodes.launcher.run_stack` with a :class:`Tap` on the
     monitor's node: ``(bag, the tap's raw bytes per topic, the failures and node logs)``."""
     bag = work / 'bag'
     stack = _stack()
@@ -193,7 +193,7 @@ def _one_more(entry: str) -> str:
 
 
 def _type_of(topic: str) -> str:
-    from gpc_ros.bag_io import RECORD_TOPICS
+    from gpc_ros.bag.io import RECORD_TOPICS
 
     extra = {
         '/estimator/health': 'std_msgs/msg/Float64MultiArray',

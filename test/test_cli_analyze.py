@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from gpc_ros import analysis, cli
-from gpc_ros.gpc import GPCConfig, design_gpc
+from gpc_ros.cli import main as cli
+from gpc_ros.control.gpc import GPCConfig, design_gpc
+from gpc_ros.sim import analysis
 
 TABLE_5_3_LAST_ROW = ['--plant', 'C', '--n2', '10', '--nu', '4', '--p', '(1-0.9q^-1)/0.1']
 ROHRS_ROM = ['--plant', 'F', '--model-a', '1-0.93q^-1', '--model-b', '0.145']

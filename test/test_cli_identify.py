@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from gpc_ros.cli import main
+from gpc_ros.cli.main import main
 
 
 def identify(capsys: pytest.CaptureFixture[str], *argv: str) -> dict[str, object]:

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 
-@pytest.mark.parametrize('entry', [['-m', 'gpc_ros'], ['-m', 'gpc_ros.cli']])
+@pytest.mark.parametrize('entry', [['-m', 'gpc_ros'], ['-m', 'gpc_ros.cli.main']])
 def test_usage_error_without_traceback(entry: list[str]) -> None:
     done = subprocess.run(
         [sys.executable, *entry, 'analyze', '--plant', 'Z'],
@@ -32,7 +32,7 @@ def test_run_progress_bar_on_a_terminal_only() -> None:
         'import io, sys\n'
         'class Terminal(io.StringIO):\n'
         '    def isatty(self): return True\n'
-        'from gpc_ros.cli_run import progress_bar\n'
+        'from gpc_ros.cli.run import progress_bar\n'
         'for quiet in (True, False):\n'
         '    sys.stderr = Terminal()\n'
         '    with progress_bar(10.0, quiet=quiet) as update:\n'
@@ -54,7 +54,7 @@ def test_run_results_of_a_bag_without_samples_is_a_note(tmp_path: Path) -> None:
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
-    from gpc_ros.cli_run import results
+    from gpc_ros.cli.run import results
 
     store = get_typestore(Stores.ROS2_JAZZY)
     bag = tmp_path / 'bag'
@@ -73,14 +73,14 @@ def test_a_subcommand_imports_only_its_own_module() -> None:
     """``gpc-ros run`` builds only its own parser (the others' modules, and the SciPy of
     ``analyze``, stay unloaded); ``gpc-ros --help`` and a misspelt command see all five."""
     code = (
-        'import sys; from gpc_ros.cli import build_parser; build_parser("run"); '
+        'import sys; from gpc_ros.cli.main import build_parser; build_parser("run"); '
         'print(sorted(m for m in sys.modules if m.startswith("gpc_ros.cli_")), '
         '"scipy.optimize" in sys.modules)'
     )
     done = subprocess.run(
         [sys.executable, '-c', code], capture_output=True, text=True, check=True, timeout=60
     )
-    assert done.stdout.split() == ["['gpc_ros.cli_run']", 'False']
+    assert done.stdout.split() == ["['gpc_ros.cli.run']", 'False']
     for args in (['--help'], ['rn']):
         out = subprocess.run(
             [sys.executable, '-m', 'gpc_ros', *args],

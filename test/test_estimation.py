@@ -1,4 +1,5 @@
-"""Unit tests of gpc_ros.estimation: contract, validation, inflation, supervisor, bad input."""
+"""Unit tests of gpc_ros.estimation.recursive: contract, validation, inflation, supervisor, bad
+input."""
 
 from __future__ import annotations
 
@@ -11,15 +12,15 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from gpc_ros.contracts import Estimator
-from gpc_ros.estimation import (
+from gpc_ros.core.contracts import Estimator
+from gpc_ros.core.poly import max_abs_root, shift, zoh_discretize
+from gpc_ros.estimation.recursive import (
     EstimatorConfig,
     RecursiveEstimator,
     batch_least_squares,
     identify,
     schur_stable,
 )
-from gpc_ros.poly import max_abs_root, shift, zoh_discretize
 
 
 def prbs9(n: int = 511) -> np.ndarray:
@@ -50,7 +51,7 @@ def rohrs() -> tuple[np.ndarray, np.ndarray]:
 
 def test_is_an_estimator_and_ros_free() -> None:
     assert isinstance(RecursiveEstimator(), Estimator)
-    code = 'import sys, gpc_ros.estimation; print("rclpy" in sys.modules)'
+    code = 'import sys, gpc_ros.estimation.recursive; print("rclpy" in sys.modules)'
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == 'False'
 
@@ -356,7 +357,7 @@ def test_els_recovers_armax_c_and_projects_unstable_c() -> None:
 
 
 def test_projection_of_c_hat() -> None:
-    from gpc_ros.estimation import _project_monic
+    from gpc_ros.estimation.recursive import _project_monic
 
     c = _project_monic([1.0, 2.5, 1.0], 0.99)  # roots -0.5, -2
     np.testing.assert_allclose(np.sort(np.abs(np.roots(c))), [0.5, 0.99], rtol=1e-12)

@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from gpc_ros.estimation import (
+from gpc_ros.estimation.recursive import (
     EstimatorConfig,
     RecursiveEstimator,
     batch_least_squares,

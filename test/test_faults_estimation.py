@@ -15,15 +15,15 @@ import os
 import numpy as np
 import pytest
 
-from gpc_ros.contracts import ModelEstimate
-from gpc_ros.control_law import ActuatorLimits
-from gpc_ros.estimation import EstimatorConfig, RecursiveEstimator
-from gpc_ros.gpc import GPCController, preset
-from gpc_ros.pid import PIDConfig, PIDController
-from gpc_ros.pole_placement import PPConfig, PPController
-from gpc_ros.poly import zoh_discretize
-from gpc_ros.simulator import ClosedLoop, Record, Schedule
-from gpc_ros.supervisor import SupervisedController, Supervisor, SupervisorConfig
+from gpc_ros.control.control_law import ActuatorLimits
+from gpc_ros.control.gpc import GPCController, preset
+from gpc_ros.control.pid import PIDConfig, PIDController
+from gpc_ros.control.pole_placement import PPConfig, PPController
+from gpc_ros.core.contracts import ModelEstimate
+from gpc_ros.core.poly import zoh_discretize
+from gpc_ros.estimation.recursive import EstimatorConfig, RecursiveEstimator
+from gpc_ros.sim.simulator import ClosedLoop, Record, Schedule
+from gpc_ros.supervision.supervisor import SupervisedController, Supervisor, SupervisorConfig
 from plant_sim.linear import LinearPlant, LinearPlantConfig, ModelSegment
 
 A1, B1 = zoh_discretize([1.0], [10.0, 1.0], 1.0)  # Process A: 1/(1 + 10 s), Ts = 1 s

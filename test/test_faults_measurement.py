@@ -4,7 +4,8 @@ performance supervisor (the demo scenario).
 
 The faults are scenario events on the plant's ``fault.*`` parameters and the screen is its
 ``screen.*`` parameters, exactly as a params file gives them to the plant node: ``build_stack``
-puts both into the plant's :class:`gpc_ros.screen.MeasurementChain`, the one the node runs.
+puts both into the plant's :class:`gpc_ros.supervision.screen.MeasurementChain`, the one the node
+runs.
 Each test asserts what the loop does at the faulted samples: the controller holds u, the
 estimator does not move theta and reports the update as not accepted, the supervisor does not
 retune, and the rejection is recorded (``y_rejected``, the chain's events with their reasons).
@@ -19,11 +20,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gpc_ros.screen import MeasurementConfig, ScreenConfig, SensorFault
-from gpc_ros.settings import current_values
-from gpc_ros.simulator import Record
-from gpc_ros.stack import LivePlant, StackLoop, build_stack, load_params_file, run_in_process
-from gpc_ros.supervisor import ScreenedPlant
+from gpc_ros.core.settings import current_values
+from gpc_ros.scenario.stack import (
+    LivePlant,
+    StackLoop,
+    build_stack,
+    load_params_file,
+    run_in_process,
+)
+from gpc_ros.sim.simulator import Record
+from gpc_ros.supervision.screen import MeasurementConfig, ScreenConfig, SensorFault
+from gpc_ros.supervision.supervisor import ScreenedPlant
 
 PARAMS = Path(__file__).resolve().parents[1] / 'params'
 SAMPLES = 260

@@ -291,7 +291,7 @@ def test_parse_poly_bounds_a_huge_power() -> None:
     import subprocess
     import sys
 
-    code = "from gpc_ros.poly import parse_poly; parse_poly('(1-0.5q^-1)^1000000', name='P')"
+    code = "from gpc_ros.core.poly import parse_poly; parse_poly('(1-0.5q^-1)^1000000', name='P')"
     try:
         done = subprocess.run(
             [sys.executable, '-c', code], check=False, timeout=5, capture_output=True
@@ -320,7 +320,7 @@ def test_pid_gain_that_overflows_the_law_is_rejected(ros: int, tmp_path: Path) -
 
 
 def test_pid_config_rejects_a_gain_that_overflows() -> None:
-    from gpc_ros.pid import PIDConfig
+    from gpc_ros.control.pid import PIDConfig
 
     with pytest.raises(ValueError, match='K_c'):
         PIDConfig(K_c=1e308, tau_i_s=10.0, tau_d_s=2.0)

@@ -44,17 +44,17 @@ from ros_helpers import (
 from stack_ros import MODULES, StackRecording, start_stack, wait_finished
 from std_msgs.msg import Float64MultiArray
 
-from gpc_ros.launcher import params_yaml
+from gpc_ros.nodes.launcher import params_yaml
 from gpc_ros.nodes.lockstep import array_parts, lockstep_qos
 from gpc_ros.nodes.param_tools import params_document
-from gpc_ros.screen import SensorFault
-from gpc_ros.stack import (
+from gpc_ros.scenario.stack import (
     Stack,
     build_stack,
     handshake_parameters,
     load_params_file,
     run_in_process,
 )
+from gpc_ros.supervision.screen import SensorFault
 
 PARAMS = Path(__file__).resolve().parents[1] / 'params'
 RELAY = 'gpc_ros.nodes.relay_node'
@@ -522,7 +522,7 @@ def test_plant_killed_and_restarted_resumes_from_its_journal(
     the plant is killed, so the plant is waiting for u, not in the middle of a publication
     (the journal's other case, a node killed between a step and the next sample, is in
     test_stack)."""
-    from gpc_ros.bag_io import read_bag
+    from gpc_ros.bag.io import read_bag
 
     samples, kill_at, down_s = 150, 60, 1.5
     params = _demo(samples)

@@ -3,7 +3,7 @@
 The recorder runs in a mount namespace of its own (``unshare -m``) on a small tmpfs: read-only
 for "not writable" (we run as root, so file modes would not stop a write), 200 kB for "disk
 full". When it has exited, the same shell copies what reached the tmpfs to the test's folder,
-so the test can check what is readable (``gpc_ros.bag_recover``). Asserted: the other nodes keep
+so the test can check what is readable (``gpc_ros.bag.recover``). Asserted: the other nodes keep
 controlling (every sample stepped, u identical to the in-process run: the plant's credit wait
 gives up after ``lockstep.credit_timeout_s`` and goes on), the recorder reports the error and
 exits non-zero, and what reached the disk is recovered as a readable bag.
@@ -26,8 +26,8 @@ pytest.importorskip('rclpy')
 from ros_helpers import NodeProcess, ProcessGroup, observer, process_group, wait_until
 from test_faults_ros import FaultRecording, _demo, _finished, launch
 
-from gpc_ros.bag_io import read_bag
-from gpc_ros.stack import build_stack, run_in_process
+from gpc_ros.bag.io import read_bag
+from gpc_ros.scenario.stack import build_stack, run_in_process
 
 RECORDER = 'gpc_ros.nodes.recorder_node'
 SAMPLES_FULL = 200
@@ -143,7 +143,7 @@ def _loop_unaffected(
 
 
 def _recovered(bag: Path, tmp_path: Path) -> int:
-    from gpc_ros.bag_recover import recover
+    from gpc_ros.bag.recover import recover
 
     assert bag.exists(), f'nothing of the bag reached the disk: {list(bag.parent.iterdir())}'
     result = recover(bag, tmp_path / 'recovered')

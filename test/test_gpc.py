@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from gpc_ros.control_law import ActuatorLimits, DesignError, IncrementalController, RSTLaw
-from gpc_ros.gpc import (
+from gpc_ros.control.control_law import ActuatorLimits, DesignError, IncrementalController, RSTLaw
+from gpc_ros.control.gpc import (
     GPCConfig,
     GPCController,
     design_gpc,
@@ -22,7 +22,7 @@ from gpc_ros.gpc import (
     second_order_reference,
     zeta_from_overshoot,
 )
-from gpc_ros.poly import DELTA, add, mul, parse_poly, shift, zoh_discretize
+from gpc_ros.core.poly import DELTA, add, mul, parse_poly, shift, zoh_discretize
 
 A_C, B_C = zoh_discretize([1.0], [15.0, 23.0, 9.0, 1.0], 1.0)  # Process C of Table 5.1
 

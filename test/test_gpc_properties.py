@@ -1,6 +1,7 @@
 """Properties of GPC that hold for any stable model (Hypothesis), checked against numpy.
 
-The reference quantities are built here independently of gpc_ros.gpc: ``E_j`` and ``G̃_j`` by
+The reference quantities are built here independently of gpc_ros.control.gpc: ``E_j`` and ``G̃_j``
+by
 series division of ``C P/(AΔ)`` and ``P B/(AΔ)``, ``F_j = q^j (C P - E_j AΔ)``,
 ``Ḡ_j = q^j (E_j B - G̃_j C)`` (2.2.16, 2.2.20) and ``h`` by least squares (2.1.21).
 """
@@ -16,11 +17,11 @@ import numpy.typing as npt
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from gpc_ros import analysis
-from gpc_ros import gpc as gpc_module
-from gpc_ros.control_law import DesignError, IncrementalController, RSTLaw
-from gpc_ros.gpc import GPCConfig, GPCDesign, design_gpc, exact_condition, minimum_horizon
-from gpc_ros.poly import DELTA, Poly, add, at_one, from_roots, mul, pad, shift
+from gpc_ros.control import gpc as gpc_module
+from gpc_ros.control.control_law import DesignError, IncrementalController, RSTLaw
+from gpc_ros.control.gpc import GPCConfig, GPCDesign, design_gpc, exact_condition, minimum_horizon
+from gpc_ros.core.poly import DELTA, Poly, add, at_one, from_roots, mul, pad, shift
+from gpc_ros.sim import analysis
 
 # ------------------------------------------------------------------------------------------
 # Strategies.

@@ -1,4 +1,4 @@
-"""Reference numbers of the thesis (chapters 4-5) for GPC, through gpc_ros.analysis.
+"""Reference numbers of the thesis (chapters 4-5) for GPC, through gpc_ros.sim.analysis.
 
 Sources: thesis-digest §4.1 (exact model), §4.4 (model-plant mismatch), §7 (independent
 checks). Where the thesis only states an outcome ("stable only for N2 >= 34"), the outcome is
@@ -14,9 +14,8 @@ import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
 
-from gpc_ros import analysis
-from gpc_ros.control_law import RSTLaw
-from gpc_ros.gpc import (
+from gpc_ros.control.control_law import RSTLaw
+from gpc_ros.control.gpc import (
     GPCConfig,
     design_gpc,
     minimum_horizon,
@@ -24,7 +23,8 @@ from gpc_ros.gpc import (
     second_order_reference,
     zeta_from_overshoot,
 )
-from gpc_ros.poly import Poly, at_one
+from gpc_ros.core.poly import Poly, at_one
+from gpc_ros.sim import analysis
 
 A_C, B_C, _ = analysis.thesis_process('C')
 A_D, B_D, _ = analysis.thesis_process('D')

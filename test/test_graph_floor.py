@@ -10,7 +10,12 @@ from pathlib import Path
 import pytest
 
 from benchmarks.graph_floor import GRAPHS, PLANT, RECORDER, _message, readers
-from gpc_ros.stack import DIAGNOSTICS_LABELS, build_stack, handshake_parameters, load_params_file
+from gpc_ros.scenario.stack import (
+    DIAGNOSTICS_LABELS,
+    build_stack,
+    handshake_parameters,
+    load_params_file,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / 'params' / 'demo_stirred_tank.yaml'

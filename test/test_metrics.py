@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from gpc_ros.metrics import (
+from gpc_ros.sim.metrics import (
     REGULATORY,
     RISE_FRACTION,
     STEP,

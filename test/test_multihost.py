@@ -5,7 +5,8 @@ estimator,controller,supervisor,scenario`` with the same scenario and domain id.
 veth link between them by UDP only (static peers, no shared memory: see :mod:`netns_helpers`).
 
 * Two loops at once on the same two hosts, in two domains: each reproduces its single-host
-  in-process run (:func:`gpc_ros.stack.run_in_process`) sample for sample, so neither saw a
+  in-process run (:func:`gpc_ros.scenario.stack.run_in_process`) sample for sample, so neither saw
+  a
   message of the other; the first loop's controller side starts late (the plant waits for it).
 * The link cut for a few seconds mid-run: the plant holds u, reports every held sample on
   ``/diagnostics`` (in the bag), and the loop runs to its end when the link is back.
@@ -39,15 +40,15 @@ from netns_helpers import (
     unavailable_reason,
 )
 
-from gpc_ros import launcher
-from gpc_ros.bag_io import read_bag
-from gpc_ros.simulator import Record
-from gpc_ros.stack import build_stack, load_params_file, run_in_process
+from gpc_ros.bag.io import read_bag
+from gpc_ros.nodes import launcher
+from gpc_ros.scenario.stack import build_stack, load_params_file, run_in_process
+from gpc_ros.sim.simulator import Record
 
 ROOT = Path(__file__).resolve().parents[1]
 PROCESS_A = ROOT / 'test' / 'data' / 'process_a_gpc.yaml'
 DEMO = ROOT / 'params' / 'demo_stirred_tank.yaml'
-GPC_ROS = [sys.executable, '-c', 'import sys; from gpc_ros.cli import main; sys.exit(main())']
+GPC_ROS = [sys.executable, '-c', 'import sys; from gpc_ros.cli.main import main; sys.exit(main())']
 PLANT_SIDE = 'plant,recorder'
 CONTROL_SIDE = 'estimator,controller,supervisor,scenario'
 NO_SUPERVISOR = 'estimator,controller,scenario'

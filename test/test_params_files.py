@@ -14,13 +14,13 @@ import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
 
+from gpc_ros.core.settings import current_values
 from gpc_ros.nodes.controller_node import ControllerNode
 from gpc_ros.nodes.estimator_node import EstimatorNode
 from gpc_ros.nodes.plant_node import PlantNode
 from gpc_ros.nodes.scenario_node import ScenarioNode
 from gpc_ros.nodes.supervisor_node import SupervisorNode
-from gpc_ros.settings import current_values
-from gpc_ros.stack import NODE_NAMES, build_stack, load_params_file
+from gpc_ros.scenario.stack import NODE_NAMES, build_stack, load_params_file
 
 PARAMS = Path(__file__).resolve().parents[1] / 'params'
 CLASSES: dict[str, Callable[[], Node]] = {

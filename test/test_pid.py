@@ -14,10 +14,10 @@ import numpy.typing as npt
 import pytest
 from numpy.testing import assert_allclose
 
-from gpc_ros.control_law import ActuatorLimits
-from gpc_ros.gpc import GPCConfig, GPCController, design_gpc, pid_equivalent
-from gpc_ros.pid import PIDConfig, PIDController, pid_law
-from gpc_ros.poly import Poly, from_roots
+from gpc_ros.control.control_law import ActuatorLimits
+from gpc_ros.control.gpc import GPCConfig, GPCController, design_gpc, pid_equivalent
+from gpc_ros.control.pid import PIDConfig, PIDController, pid_law
+from gpc_ros.core.poly import Poly, from_roots
 
 A2 = from_roots([0.8, 0.5])  # 1 - 1.3q^-1 + 0.4q^-2
 B0 = np.array([0.25])
@@ -298,7 +298,7 @@ def test_gpc_na2_nb0_is_an_i_on_sp_pid(config: GPCConfig) -> None:
 
 
 def test_from_gains_rejects_negative_derivative_time() -> None:
-    from gpc_ros.gpc import PIDGains
+    from gpc_ros.control.gpc import PIDGains
 
     with pytest.raises(ValueError, match=r'tau_d_s: .*got -1\.0'):
         PIDConfig.from_gains(PIDGains(K_c=1.0, tau_i_s=2.0, tau_d_s=-1.0))

@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from gpc_ros.contracts import Plant, PlantSample
-from gpc_ros.poly import at_one, roots
+from gpc_ros.core.contracts import Plant, PlantSample
+from gpc_ros.core.poly import at_one, roots
 from plant_sim import (
     PLANT_NAMES,
     LinearPlant,

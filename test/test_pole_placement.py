@@ -16,9 +16,9 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
-from gpc_ros.control_law import ActuatorLimits, DesignError
-from gpc_ros.pid import PIDConfig, PIDController
-from gpc_ros.pole_placement import (
+from gpc_ros.control.control_law import ActuatorLimits, DesignError
+from gpc_ros.control.pid import PIDConfig, PIDController
+from gpc_ros.control.pole_placement import (
     PPConfig,
     PPController,
     PPDesign,
@@ -28,7 +28,7 @@ from gpc_ros.pole_placement import (
     pid_on_sp_gains,
     pid_structure,
 )
-from gpc_ros.poly import (
+from gpc_ros.core.poly import (
     DELTA,
     Poly,
     at_one,

@@ -14,7 +14,7 @@ from std_msgs.msg import Float64, UInt64
 
 from gpc_ros.nodes.echo_demo import EchoControllerConfig, EchoPlantConfig, simulate
 from gpc_ros.nodes.lockstep import lockstep_qos
-from gpc_ros.stack import (
+from gpc_ros.scenario.stack import (
     NODE_NAMES,
     build_stack,
     handshake_parameters,

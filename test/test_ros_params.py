@@ -19,8 +19,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.utilities import try_shutdown
 
+from gpc_ros.core.poly import Poly, parse_poly
 from gpc_ros.nodes.params import ConfigParameters
-from gpc_ros.poly import Poly, parse_poly
 
 
 @dataclass(frozen=True, slots=True)

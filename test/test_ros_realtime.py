@@ -41,7 +41,7 @@ from stack_ros import MODULES, StackRecording, write_params
 from std_msgs.msg import Float64, UInt64
 
 from gpc_ros.nodes.lockstep import diagnostics_qos, lockstep_qos
-from gpc_ros.stack import (
+from gpc_ros.scenario.stack import (
     NODE_NAMES,
     Stack,
     build_stack,

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gpc_ros.estimation import EstimatorConfig, RecursiveEstimator
-from gpc_ros.gpc import GPCConfig, GPCController
-from gpc_ros.simulator import ClosedLoop, Event, Schedule, StartupSequence, apply_changes
+from gpc_ros.control.gpc import GPCConfig, GPCController
+from gpc_ros.estimation.recursive import EstimatorConfig, RecursiveEstimator
+from gpc_ros.sim.simulator import ClosedLoop, Event, Schedule, StartupSequence, apply_changes
 from plant_sim import make_plant
 
 

@@ -1,4 +1,4 @@
-"""gpc_ros.stack and gpc_ros.settings: params files -> the cores, without ROS."""
+"""gpc_ros.scenario.stack and gpc_ros.core.settings: params files -> the cores, without ROS."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gpc_ros.estimation import EstimatorConfig
-from gpc_ros.gpc import GPCConfig
-from gpc_ros.settings import apply_values, current_values, field_specs, parse_event
-from gpc_ros.stack import (
+from gpc_ros.control.gpc import GPCConfig
+from gpc_ros.core.settings import apply_values, current_values, field_specs, parse_event
+from gpc_ros.estimation.recursive import EstimatorConfig
+from gpc_ros.scenario.stack import (
     LivePlant,
     PlantJournal,
     build_plant,

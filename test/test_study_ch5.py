@@ -1,6 +1,6 @@
 """Issue 3, "what must be shown": the simulation studies of thesis chapters 5 and 6 as assertions.
 
-Every test runs in-process closed loops (:class:`gpc_ros.simulator.ClosedLoop`) on the true
+Every test runs in-process closed loops (:class:`gpc_ros.sim.simulator.ClosedLoop`) on the true
 plants of :mod:`plant_sim.linear` and measures something with a stated threshold. The thesis
 tabulates no performance index (digest 4): the thresholds turn its qualitative statements into
 numbers, each with the measured value it was set against (noted as "measured") and the reason.
@@ -32,13 +32,13 @@ from study_helpers import (
     theta_array,
 )
 
-from gpc_ros.contracts import ModelEstimate
-from gpc_ros.control_law import ActuatorLimits
-from gpc_ros.estimation import EstimatorConfig, RecursiveEstimator
-from gpc_ros.gpc import GPCController, preset, second_order_reference
-from gpc_ros.pole_placement import PPConfig, PPController
-from gpc_ros.poly import Poly
-from gpc_ros.simulator import ClosedLoop, Record, Schedule
+from gpc_ros.control.control_law import ActuatorLimits
+from gpc_ros.control.gpc import GPCController, preset, second_order_reference
+from gpc_ros.control.pole_placement import PPConfig, PPController
+from gpc_ros.core.contracts import ModelEstimate
+from gpc_ros.core.poly import Poly
+from gpc_ros.estimation.recursive import EstimatorConfig, RecursiveEstimator
+from gpc_ros.sim.simulator import ClosedLoop, Record, Schedule
 from plant_sim.linear import LinearPlant, LinearPlantConfig, make_linear_process, table_5_1_model
 
 # ------------------------------------------------------------------------------------------

@@ -25,12 +25,12 @@ from study_helpers import (
     theta_array,
 )
 
-from gpc_ros.control_law import ActuatorLimits
-from gpc_ros.estimation import EstimatorConfig, RecursiveEstimator
-from gpc_ros.gpc import GPCController, preset
-from gpc_ros.pid import PIDConfig, PIDController
-from gpc_ros.pole_placement import PPConfig, PPController
-from gpc_ros.simulator import ClosedLoop, Record, Schedule, StartupSequence
+from gpc_ros.control.control_law import ActuatorLimits
+from gpc_ros.control.gpc import GPCController, preset
+from gpc_ros.control.pid import PIDConfig, PIDController
+from gpc_ros.control.pole_placement import PPConfig, PPController
+from gpc_ros.estimation.recursive import EstimatorConfig, RecursiveEstimator
+from gpc_ros.sim.simulator import ClosedLoop, Record, Schedule, StartupSequence
 from plant_sim.stirred_tank import StirredTankConfig, StirredTankHeater
 from plant_sim.tanks import InteractingTanks, InteractingTanksConfig
 

@@ -16,13 +16,13 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from gpc_ros.contracts import PlantSample
-from gpc_ros.gpc import GPCController, preset, zeta_from_overshoot
-from gpc_ros.pid import PIDConfig, PIDController
-from gpc_ros.pole_placement import PPConfig
-from gpc_ros.poly import zoh_discretize
-from gpc_ros.simulator import ClosedLoop, Schedule, apply_changes
-from gpc_ros.supervisor import (
+from gpc_ros.control.gpc import GPCController, preset, zeta_from_overshoot
+from gpc_ros.control.pid import PIDConfig, PIDController
+from gpc_ros.control.pole_placement import PPConfig
+from gpc_ros.core.contracts import PlantSample
+from gpc_ros.core.poly import zoh_discretize
+from gpc_ros.sim.simulator import ClosedLoop, Schedule, apply_changes
+from gpc_ros.supervision.supervisor import (
     MeasurementScreen,
     ScreenedPlant,
     SupervisedController,

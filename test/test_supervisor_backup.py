@@ -12,23 +12,23 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gpc_ros.backup import (
+from gpc_ros.control.gpc import GPCConfig, GPCController
+from gpc_ros.core.settings import field_specs, poly_to_text
+from gpc_ros.scenario.stack import (
+    build_stack,
+    handshake_parameters,
+    load_params_file,
+    run_in_process,
+)
+from gpc_ros.sim.simulator import ClosedLoop
+from gpc_ros.supervision.backup import (
     BackupSettings,
     ModelReport,
     apply_report,
     report_parts,
     supervised_controller,
 )
-from gpc_ros.gpc import GPCConfig, GPCController
-from gpc_ros.settings import field_specs, poly_to_text
-from gpc_ros.simulator import ClosedLoop
-from gpc_ros.stack import (
-    build_stack,
-    handshake_parameters,
-    load_params_file,
-    run_in_process,
-)
-from gpc_ros.supervisor import SupervisedController, Supervisor, adaptive_config
+from gpc_ros.supervision.supervisor import SupervisedController, Supervisor, adaptive_config
 from plant_sim.linear import table_5_1_model
 
 PARAMS = Path(__file__).resolve().parents[1] / 'params'

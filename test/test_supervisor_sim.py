@@ -37,14 +37,14 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from gpc_ros.analysis import closed_loop, transfer_functions
-from gpc_ros.contracts import PlantSample
-from gpc_ros.estimation import EstimatorConfig, RecursiveEstimator
-from gpc_ros.gpc import GPCController, design_gpc, preset
-from gpc_ros.pole_placement import PPConfig, PPController, design_pp
-from gpc_ros.poly import zoh_discretize
-from gpc_ros.simulator import ClosedLoop, Record, Schedule, StartupSequence
-from gpc_ros.supervisor import Supervisor, SupervisorConfig
+from gpc_ros.control.gpc import GPCController, design_gpc, preset
+from gpc_ros.control.pole_placement import PPConfig, PPController, design_pp
+from gpc_ros.core.contracts import PlantSample
+from gpc_ros.core.poly import zoh_discretize
+from gpc_ros.estimation.recursive import EstimatorConfig, RecursiveEstimator
+from gpc_ros.sim.analysis import closed_loop, transfer_functions
+from gpc_ros.sim.simulator import ClosedLoop, Record, Schedule, StartupSequence
+from gpc_ros.supervision.supervisor import Supervisor, SupervisorConfig
 
 A_C, B_C = zoh_discretize([1.0], [15.0, 23.0, 9.0, 1.0], 1.0)  # Process C (Table 5.1)
 N = 4000
@@ -333,7 +333,7 @@ def test_pp_final_pole_matches_thesis() -> None:
 #
 # Without its realism checks the first-order estimate converges to about A = 1 - 0.98q^-1,
 # B = 0.066 (second halves of 4 seeds; with them 1 - 0.955q^-1, 0.053). On the true
-# Process C that model gives, by gpc_ros.analysis (poles of
+# Process C that model gives, by gpc_ros.sim.analysis (poles of
 # T A Δ + q^-1 B S, servo step response):
 #
 #     c1 = 0.8:  N2 = 7: 47 %, |pole| 0.999;  8: 30 %;  9: 21 %, 0.981;  10: 14 %;  12: 6 %

@@ -46,12 +46,12 @@ import numpy as np
 import pytest
 from study_helpers import PlantChange, ScheduledPlant
 
-from gpc_ros.control_law import ActuatorLimits
-from gpc_ros.estimation import EstimatorConfig, RecursiveEstimator
-from gpc_ros.gpc import GPCController, preset
-from gpc_ros.pole_placement import PPConfig, PPController
-from gpc_ros.simulator import ClosedLoop, Schedule, StartupSequence
-from gpc_ros.supervisor import Supervisor, SupervisorConfig
+from gpc_ros.control.control_law import ActuatorLimits
+from gpc_ros.control.gpc import GPCController, preset
+from gpc_ros.control.pole_placement import PPConfig, PPController
+from gpc_ros.estimation.recursive import EstimatorConfig, RecursiveEstimator
+from gpc_ros.sim.simulator import ClosedLoop, Schedule, StartupSequence
+from gpc_ros.supervision.supervisor import Supervisor, SupervisorConfig
 from plant_sim.registry import make_plant
 
 TS = 8.0

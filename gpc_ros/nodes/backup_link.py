@@ -2,12 +2,14 @@
 # (rclpy ships py.typed but leaves many functions unannotated.)
 """The controller node's side of the backup PI (controller parameter ``backup.enabled``).
 
-The controller node hosts a :class:`gpc_ros.supervisor.SupervisedController` (built by
-:func:`gpc_ros.backup.supervised_controller`); its dynamic parameter ``active`` switches
+The controller node hosts a :class:`gpc_ros.supervision.supervisor.SupervisedController` (built by
+:func:`gpc_ros.supervision.backup.supervised_controller`); its dynamic parameter ``active``
+switches
 between the adaptive controller and the backup PI, set by the supervisor node through the
 controller's parameter service (a real parameter change on ``/parameter_events``).
 :class:`BackupLink` publishes with every sample's ack the report the supervisor needs for the
-return to adaptive control (``controller/supervised``, :data:`gpc_ros.backup.SUPERVISED_LABELS`)
+return to adaptive control (``controller/supervised``,
+:data:`gpc_ros.supervision.backup.SUPERVISED_LABELS`)
 and logs every switch at the first sample it takes effect.
 """
 
@@ -19,8 +21,8 @@ from typing import Any
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from gpc_ros.backup import ModelReport, report_parts
 from gpc_ros.nodes.lockstep import create_sample_publisher, float_array
+from gpc_ros.supervision.backup import ModelReport, report_parts
 
 TOPIC = 'controller/supervised'
 

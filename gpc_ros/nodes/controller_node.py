@@ -4,7 +4,7 @@
 
 Parameters: ``controller_type`` (``gpc``, ``pp``, ``pid``), ``adaptive``, ``model_A``,
 ``model_B``, ``model_from_plant``, ``startup.*`` (all read-only,
-:class:`gpc_ros.stack.ControllerSettings`), the controller config fields (``GPCConfig``,
+:class:`gpc_ros.scenario.stack.ControllerSettings`), the controller config fields (``GPCConfig``,
 ``PPConfig`` or ``PIDConfig``: polynomials as text, ``limits.u_min`` ...; dynamic except
 ``sample_time_s``), and ``timing.*`` (:class:`ControllerTiming`: ``mode``, ``period_s``,
 ``deadline_s``, ``late_input``, ``previous_acks``). With ``backup.enabled`` (read-only
@@ -18,7 +18,7 @@ Lock step: per sample ``t`` it takes ``y`` (y(t)), ``u_applied`` (u_applied(t-1)
 ack of sample t-1: a supervisor's retune after u(t-1) then applies from u(t) without the plant
 waiting for the supervisor); it publishes ``u`` (u(t)) and the ack ``controller/done`` (data =
 t; it stamps ``u`` for the plant), then ``controller/diagnostics``
-(:data:`gpc_ros.stack.DIAGNOSTICS_LABELS`). The first sample it receives resets the law at
+(:data:`gpc_ros.scenario.stack.DIAGNOSTICS_LABELS`). The first sample it receives resets the law at
 ``(u_applied, y)``, so a restarted controller continues bumplessly from what the actuator holds.
 
 Real time (``timing.mode: realtime``): the controller acts as soon as a sample's inputs are
@@ -66,7 +66,7 @@ from rclpy.clock_type import ClockType
 from rclpy.node import Node
 from std_msgs.msg import Float64, Float64MultiArray, UInt64
 
-from gpc_ros.backup import supervised_controller, supervised_default
+from gpc_ros.core.poly import Poly
 from gpc_ros.nodes.backup_link import backup_link
 from gpc_ros.nodes.common import preload, run_node
 from gpc_ros.nodes.lockstep import (
@@ -80,8 +80,7 @@ from gpc_ros.nodes.lockstep import (
     validate_topics,
 )
 from gpc_ros.nodes.params import ConfigParameters
-from gpc_ros.poly import Poly
-from gpc_ros.stack import (
+from gpc_ros.scenario.stack import (
     CONTROLLER_TYPES,
     DIAGNOSTICS_LABELS,
     ControllerSettings,
@@ -89,6 +88,7 @@ from gpc_ros.stack import (
     model_from_parts,
     node_metadata,
 )
+from gpc_ros.supervision.backup import supervised_controller, supervised_default
 
 LATE_INPUT_POLICIES = ('latest', 'hold')
 PLANT_INPUTS = ('y', 'u_applied')

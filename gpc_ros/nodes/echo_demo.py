@@ -44,7 +44,7 @@ class EchoPlantConfig:
 
 
 class EchoPlant:
-    """The toy plant core (same role as :class:`gpc_ros.contracts.Plant`)."""
+    """The toy plant core (same role as :class:`gpc_ros.core.contracts.Plant`)."""
 
     def __init__(self, config: EchoPlantConfig) -> None:
         self.config = config

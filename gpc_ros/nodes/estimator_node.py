@@ -2,13 +2,13 @@
 # (rclpy ships py.typed but leaves many functions unannotated.)
 """Estimator node: recursive estimation of the CARIMA model (thesis 5.1.5, 7.2.3).
 
-Parameters: the :class:`gpc_ros.estimation.EstimatorConfig` fields (``na``, ``nb``,
+Parameters: the :class:`gpc_ros.estimation.recursive.EstimatorConfig` fields (``na``, ``nb``,
 ``method``, ``nc`` read-only; ``C_e`` is polynomial text such as ``'(1-0.8q^-1)^2'``).
 
 Per sample ``t`` it takes ``u_applied`` (u_applied(t-1)), ``y`` (y(t)) and ``setpoint`` (w(t))
-and publishes ``model`` (layout :data:`gpc_ros.stack.MODEL_LABELS`) and the ack
+and publishes ``model`` (layout :data:`gpc_ros.scenario.stack.MODEL_LABELS`) and the ack
 ``estimator/done`` (what the controller waits for), then ``prediction_error`` and
-``estimator/health`` (:data:`gpc_ros.stack.HEALTH_LABELS`).
+``estimator/health`` (:data:`gpc_ros.scenario.stack.HEALTH_LABELS`).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from typing import Any
 from rclpy.node import Node
 from std_msgs.msg import Float64, Float64MultiArray, UInt64
 
-from gpc_ros.estimation import EstimatorConfig, RecursiveEstimator
+from gpc_ros.estimation.recursive import EstimatorConfig, RecursiveEstimator
 from gpc_ros.nodes.common import run_node
 from gpc_ros.nodes.lockstep import (
     HandshakeConfig,
@@ -30,7 +30,7 @@ from gpc_ros.nodes.lockstep import (
     float_array,
 )
 from gpc_ros.nodes.params import ConfigParameters
-from gpc_ros.stack import HEALTH_LABELS, health_values, model_parts, node_metadata
+from gpc_ros.scenario.stack import HEALTH_LABELS, health_values, model_parts, node_metadata
 
 
 class EstimatorNode(Node):

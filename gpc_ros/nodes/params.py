@@ -17,7 +17,8 @@ One :class:`ConfigParameters` object owns the parameters of one config dataclass
                                         is rejected by rclpy: write ``3.0``)
   ``float | None``                      double; ``.nan`` means None
   ``str``, ``enum.Enum``                string (an enum by its value)
-  ``Poly`` (``NDArray``)                **string** read by :func:`gpc_ros.poly.parse_poly`: thesis
+  ``Poly`` (``NDArray``)                **string** read by :func:`gpc_ros.core.poly.parse_poly`:
+  thesis
                                         notation (``'(1-0.8q^-1)^2'``) or a coefficient list
                                         (``'1, -0.8'``: q^0, q^-1, ...); declared as the exact
                                         coefficient list. ``Poly | None``: ``''`` means None
@@ -51,7 +52,7 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from gpc_ros.settings import (
+from gpc_ros.core.settings import (
     FieldSpec,
     field_specs,
     from_param,

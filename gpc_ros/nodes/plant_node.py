@@ -16,7 +16,8 @@ reported on ``/diagnostics``.
 
 A restart (``restart.journal``, :class:`PlantRestart`): the node appends what the plant is given
 (each step's u, each settings change, each sample before it is published) to a journal
-(:class:`gpc_ros.stack.PlantJournal`). Started with an existing journal, it replays it, so the
+(:class:`gpc_ros.scenario.stack.PlantJournal`). Started with an existing journal, it replays it, so
+the
 simulated process continues from the exact state it had, and resumes with the first sample it had
 not begun to publish (if that one was out, its u went to the dead node and is lost: the actuator
 holds the last u over it, as a real one would, and the plant goes on with the next). Each node
@@ -28,8 +29,10 @@ resume and the held sample are reported on ``/diagnostics`` (WARN ``plant: resta
 is down.
 
 Measurement faults and screening (thesis 10.1.2.1): ``fault.*``
-(:class:`gpc_ros.screen.SensorFault`) and ``screen.*`` (:class:`gpc_ros.screen.ScreenConfig`),
-applied by the plant's :class:`gpc_ros.screen.MeasurementChain` exactly as in-process. A
+(:class:`gpc_ros.supervision.screen.SensorFault`) and ``screen.*``
+(:class:`gpc_ros.supervision.screen.ScreenConfig`),
+applied by the plant's :class:`gpc_ros.supervision.screen.MeasurementChain` exactly as in-process.
+A
 scenario event sets a fault, for example ``'80.0 plant fault.samples 3'`` then
 ``'80.0 plant fault.mode nan'``. A rejected reading is published on ``y`` as NaN; each
 corrupted or rejected reading is reported on ``/diagnostics`` (WARN ``plant: measurement``,
@@ -52,6 +55,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64, Float64MultiArray, UInt64
 
+from gpc_ros.core.settings import current_values
 from gpc_ros.nodes.common import run_node
 from gpc_ros.nodes.lockstep import (
     PLANT_SAMPLE_TOPIC,
@@ -62,9 +66,7 @@ from gpc_ros.nodes.lockstep import (
     plant_sample_qos,
 )
 from gpc_ros.nodes.params import ConfigParameters
-from gpc_ros.screen import MeasurementConfig, ScreenConfig, SensorFault
-from gpc_ros.settings import current_values
-from gpc_ros.stack import (
+from gpc_ros.scenario.stack import (
     PLANT_NAMES,
     PlantJournal,
     default_plant,
@@ -73,6 +75,7 @@ from gpc_ros.stack import (
     node_metadata,
     true_model_parts,
 )
+from gpc_ros.supervision.screen import MeasurementConfig, ScreenConfig, SensorFault
 
 
 @dataclass(frozen=True, slots=True)

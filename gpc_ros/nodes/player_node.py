@@ -1,6 +1,6 @@
 # mypy: disable-error-code="no-untyped-call"
 # (rclpy ships py.typed but leaves many functions unannotated.)
-"""The bag player of ``gpc-ros bag play`` (:mod:`gpc_ros.bag_play`): a node ``bag_player``
+"""The bag player of ``gpc-ros bag play`` (:mod:`gpc_ros.bag.play`): a node ``bag_player``
 with one publisher per played topic, publishing the recorded CDR bytes on the wall clock."""
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.utilities import ok
 
-from gpc_ros.bag_io import BagError
-from gpc_ros.bag_play import DURABLE_TOPICS, Plan, PlayOptions
+from gpc_ros.bag.io import BagError
+from gpc_ros.bag.play import DURABLE_TOPICS, Plan, PlayOptions
 from gpc_ros.nodes.common import shutdown_context
 from gpc_ros.nodes.lockstep import diagnostics_qos, lockstep_qos
 

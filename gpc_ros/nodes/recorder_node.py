@@ -61,7 +61,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 from std_msgs.msg import String, UInt64
 
-from gpc_ros.bag_io import (
+from gpc_ros.bag.io import (
     RUN_INFO_TOPIC,
     SNAPSHOT_END_TOPIC,
     SNAPSHOT_TOPIC,

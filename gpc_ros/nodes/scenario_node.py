@@ -2,7 +2,7 @@
 # (rclpy ships py.typed but leaves many functions unannotated.)
 """Scenario node: the setpoint sequence and the timed parameter changes of a run.
 
-Parameters (read-only, :class:`gpc_ros.stack.ScenarioConfig`): ``duration_s``,
+Parameters (read-only, :class:`gpc_ros.scenario.stack.ScenarioConfig`): ``duration_s``,
 ``setpoint_times_s``, ``setpoint_values``, ``events`` (``'TIME_S NODE PARAM VALUE'``, VALUE
 read as YAML) and ``sample_time_s``.
 
@@ -18,7 +18,7 @@ it out already. The setpoint is then off the critical path of every sample witho
 the estimator and controller find w(t) waiting when y(t) comes. The receivers match each
 setpoint to its sample by the ack's index, so nothing else changes; one sample at most, so a
 run stopped early has at most one setpoint more than ``/clock`` (the bag's alignment rule,
-:data:`gpc_ros.bag_io.PER_SAMPLE_SLACK`).
+:data:`gpc_ros.bag.io.PER_SAMPLE_SLACK`).
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64, UInt64
 
+from gpc_ros.core.settings import current_values
 from gpc_ros.nodes.common import run_node
 from gpc_ros.nodes.lockstep import (
     HandshakeConfig,
@@ -43,9 +44,8 @@ from gpc_ros.nodes.lockstep import (
 )
 from gpc_ros.nodes.param_tools import to_python
 from gpc_ros.nodes.params import ConfigParameters
-from gpc_ros.settings import current_values
-from gpc_ros.simulator import Event
-from gpc_ros.stack import ScenarioConfig, build_schedule, coerce_param_value
+from gpc_ros.scenario.stack import ScenarioConfig, build_schedule, coerce_param_value
+from gpc_ros.sim.simulator import Event
 
 
 class ScenarioNode(Node):

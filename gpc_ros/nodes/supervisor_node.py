@@ -4,7 +4,8 @@
 
 Parameters: ``enabled`` (read-only; when false the node idles and publishes nothing),
 ``controller_node`` (read-only, default ``controller``: the node it tunes) and the
-:class:`gpc_ros.supervisor.SupervisorConfig` fields (``servo_knob``, ``na``, ``sample_time_s``
+:class:`gpc_ros.supervision.supervisor.SupervisorConfig` fields (``servo_knob``, ``na``,
+``sample_time_s``
 read-only).
 
 At start it reads the controller's parameters through its parameter service (the knobs start
@@ -12,7 +13,8 @@ from the controller's live config). Per sample ``t`` it takes ``setpoint`` (w(t)
 (y(t)) and ``u`` (u(t), stamped by ``controller/done``), calls ``observe``; the changes it
 returns are set on the controller through the controller's SetParameters service (atomically,
 so every change is a real parameter change on ``/parameter_events``), and only after the
-response does it publish ``supervisor/performance`` (:data:`gpc_ros.stack.PERFORMANCE_LABELS`),
+response does it publish ``supervisor/performance``
+(:data:`gpc_ros.scenario.stack.PERFORMANCE_LABELS`),
 ``supervisor/decision`` (std_msgs/String, one message per new decision:
 ``'<sample> <kind>: <reason> {changes}'``) and the ack ``supervisor/done`` (data = t).
 
@@ -20,7 +22,8 @@ With the backup PI (``backup: true``; the controller must have ``backup.enabled`
 decision to switch is the change ``active: backup`` on the controller, and the node also takes
 ``controller/supervised`` (stamped by ``controller/done``): the model the adaptive controller
 was given and whether its design is stable, handed to ``Supervisor.observe_model`` before
-``observe`` as the in-process :class:`gpc_ros.supervisor.SupervisedController` does; the
+``observe`` as the in-process :class:`gpc_ros.supervision.supervisor.SupervisedController` does;
+the
 return to adaptive control (``active: adaptive``) is decided from it.
 
 A restarted controller comes up with its configured parameters, not with what the supervisor
@@ -45,7 +48,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.task import Future
 from std_msgs.msg import Float64, Float64MultiArray, String, UInt64
 
-from gpc_ros.backup import apply_report
+from gpc_ros.core.settings import field_specs, to_param
 from gpc_ros.nodes.backup_link import TOPIC as SUPERVISED_TOPIC
 from gpc_ros.nodes.common import preload, run_node
 from gpc_ros.nodes.lockstep import (
@@ -58,8 +61,7 @@ from gpc_ros.nodes.lockstep import (
 )
 from gpc_ros.nodes.param_tools import to_python
 from gpc_ros.nodes.params import ConfigParameters
-from gpc_ros.settings import field_specs, to_param
-from gpc_ros.stack import (
+from gpc_ros.scenario.stack import (
     PERFORMANCE_LABELS,
     SUPERVISOR_DEFAULT,
     SupervisorSettings,
@@ -67,7 +69,8 @@ from gpc_ros.stack import (
     node_metadata,
     performance_values,
 )
-from gpc_ros.supervisor import Supervisor, SupervisorConfig
+from gpc_ros.supervision.backup import apply_report
+from gpc_ros.supervision.supervisor import Supervisor, SupervisorConfig
 
 SERVICE_WAIT_S = 5.0
 """How long a change waits for the controller's parameter services (a restarted controller's

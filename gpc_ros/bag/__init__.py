@@ -1,0 +1,6 @@
+"""Recorded runs: reading and writing rosbag2 bags (``io``, with the bulk MCAP reader
+``mcap_reader``; rosbags and mcap only, no rclpy) and one module per ``gpc-ros bag`` command
+(``info``, ``report``, ``plot``, ``export``, ``play`` (its ROS-free plan), ``reestimate``,
+``compare``, ``recover``). ROS-free; may import everything below it (``core`` up to
+``scenario``), never ``nodes`` or ``cli``.
+"""

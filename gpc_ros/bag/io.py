@@ -1,0 +1,680 @@
+"""Bags of a run as numpy arrays, and the in-process record as a bag (ROS-free: rosbags only).
+
+Reading (:func:`read_bag`): a rosbag2 bag directory (any storage rosbags reads) or a single
+``.mcap`` file becomes one :class:`TopicSeries` per topic: ``std_msgs/Float64`` -> a 1-D array,
+``std_msgs/Float64MultiArray`` -> a 2-D array (one row per message, NaN-padded to the widest)
+with the column labels of the layout, ``std_msgs/String`` -> a list of str, anything else -> a
+list of the deserialised messages.
+
+Alignment on the sample clock: message ``i`` on ``/clock`` is sample ``i`` (its value is
+``i Ts``). The lock-step protocol sends one message per sample on every per-sample topic and the
+position in the stream is the sample (see :mod:`gpc_ros.nodes.lockstep`); the receive stamps of
+different publishers race each other, so they cannot be used for these. A numeric topic is taken
+as per-sample when its message count is within :data:`PER_SAMPLE_SLACK` of the ``/clock``
+count (a run stopped by SIGINT may miss the answers to the last samples); its message ``i`` is
+sample ``i``. Every other topic is aligned by receive stamp: a message belongs to the last
+``/clock`` sample recorded at or before it.
+
+Writing (:func:`write_record`): a :class:`gpc_ros.sim.simulator.Record` becomes the bag the node
+stack records: rosbag2 metadata version 9, MCAP storage, the same topic names and types
+(:data:`RECORD_TOPICS`), ``/clock`` at ``t Ts``, log stamps ``start_ns + t Ts`` (the messages
+of sample ``t`` share its stamp, ``/clock`` first), and one ``/gpc/param_snapshot`` String per
+node, the YAML of ``{'/node': {'ros__parameters': {...}}}`` (loadable as a params file).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import time
+from collections.abc import Collection, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import yaml
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+from gpc_ros.bag.mcap_reader import UnfinishedError, Unsupported, read_mcap
+from gpc_ros.core.contracts import PlantSample
+from gpc_ros.sim.simulator import Record
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+CLOCK = '/clock'
+SNAPSHOT_TOPIC = '/gpc/param_snapshot'
+SNAPSHOT_END_TOPIC = '/gpc/param_snapshot_end'
+RUN_INFO_TOPIC = '/gpc/run_info'
+PARAMETER_EVENTS = '/parameter_events'
+META_TOPICS = (SNAPSHOT_TOPIC, SNAPSHOT_END_TOPIC, RUN_INFO_TOPIC)
+"""Topics every read includes: the parameter snapshots (start, end) and the run info."""
+FLOAT64 = 'std_msgs/msg/Float64'
+MULTI_ARRAY = 'std_msgs/msg/Float64MultiArray'
+STRING = 'std_msgs/msg/String'
+UINT64 = 'std_msgs/msg/UInt64'
+CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
+PER_SAMPLE_SLACK = 3
+"""A numeric topic with at least ``n_clock - PER_SAMPLE_SLACK`` and at most ``n_clock + 1``
+messages is aligned by position."""
+
+ACK_TOPICS = ('/controller/done', '/estimator/done', '/supervisor/done', '/scenario/done')
+"""Lock-step acknowledgements (std_msgs/UInt64, data = the sample index)."""
+
+RECORD_TOPICS: dict[str, str] = {
+    CLOCK: CLOCK_TYPE,
+    '/y': FLOAT64,
+    '/u_applied': FLOAT64,
+    '/plant/signals': MULTI_ARRAY,
+    '/plant/d_u': FLOAT64,
+    '/plant/d_y': FLOAT64,
+    '/setpoint': FLOAT64,
+    '/model': MULTI_ARRAY,
+    '/prediction_error': FLOAT64,
+    '/u': FLOAT64,
+    '/supervisor/decision': STRING,
+    **dict.fromkeys(ACK_TOPICS, UINT64),
+    SNAPSHOT_TOPIC: STRING,
+    RUN_INFO_TOPIC: STRING,
+}
+"""Topic -> type of what :func:`write_record` can write: the node stack's topics that the
+in-process record has data for (not ``estimator/health``, ``controller/diagnostics``,
+``supervisor/performance`` or ``plant/true_model``)."""
+
+_CDR_LE = b'\x00\x01\x00\x00'  # CDR encapsulation header, little endian
+
+
+class BagError(ValueError):
+    """A bag that cannot be read or written (missing, not a bag, existing output)."""
+
+
+@dataclass(frozen=True)
+class TopicSeries:
+    """The messages of one topic, in bag order.
+
+    ``values`` is a 1-D float array (Float64), a 2-D float array (Float64MultiArray; columns
+    named by ``labels``), a list of str (String) or a list of messages (other types).
+    ``samples[i]`` is the sample of message ``i``.
+    """
+
+    topic: str
+    msgtype: str
+    stamps_ns: IntArray
+    samples: IntArray
+    values: Any
+    labels: tuple[str, ...] = ()
+    parts: tuple[tuple[str, int], ...] = ()
+    """Float64MultiArray: the ``(label, size)`` dimensions of the first message."""
+
+    def __len__(self) -> int:
+        return int(self.stamps_ns.size)
+
+    def column(self, label: str) -> FloatArray:
+        """One column of a Float64MultiArray topic, by its layout label."""
+        if label not in self.labels:
+            msg = f'{self.topic}: no column {label!r} (labels: {list(self.labels)})'
+            raise KeyError(msg)
+        values: FloatArray = self.values[:, self.labels.index(label)]
+        return values
+
+    def part(self, label: str) -> FloatArray:
+        """The columns of one labelled part (``model``: ``part('a')`` is a1..a_na), 2-D."""
+        start = 0
+        for name, size in self.parts:
+            if name == label:
+                block: FloatArray = self.values[:, start : start + size]
+                return block
+            start += size
+        msg = f'{self.topic}: no part {label!r} (parts: {[p for p, _ in self.parts]})'
+        raise KeyError(msg)
+
+
+@dataclass(frozen=True)
+class BagData:
+    """A bag read into arrays (see the module docstring for the alignment rule)."""
+
+    path: Path
+    topics: dict[str, TopicSeries]
+    clock_s: FloatArray
+    sample_time_s: float
+    params: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """``{node: {dotted name: value}}`` at the start (``/gpc/param_snapshot``)."""
+    params_end: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """The same at the end of the run (``/gpc/param_snapshot_end``; empty if not recorded)."""
+    run_info: dict[str, Any] = field(default_factory=dict)
+    """``/gpc/run_info`` (package version, scenario file name and text, ...) merged over the
+    ``custom_data`` of metadata.yaml."""
+    available: dict[str, str] = field(default_factory=dict)
+    """Topic -> type of every topic in the bag, read or not (``topics=`` reads a subset)."""
+
+    @property
+    def n_samples(self) -> int:
+        """Samples on the clock (``/clock`` messages)."""
+        return int(self.clock_s.size)
+
+    def __contains__(self, topic: object) -> bool:
+        return isinstance(topic, str) and _absolute(topic) in self.topics
+
+    def series(self, topic: str) -> TopicSeries:
+        """The series of ``topic`` (relative names are taken as absolute: ``y`` is ``/y``)."""
+        name = _absolute(topic)
+        if name not in self.topics:
+            msg = f'{self.path}: no topic {name} (topics: {sorted(self.topics)})'
+            raise KeyError(msg)
+        return self.topics[name]
+
+    def signal(self, topic: str, n_samples: int | None = None) -> FloatArray:
+        """A Float64 topic per sample (``n_samples`` long, default all; NaN where missing)."""
+        series = self.series(topic)
+        values = np.asarray(series.values, dtype=float)
+        if values.ndim != 1:
+            msg = f'{series.topic}: {series.msgtype} is not a scalar signal'
+            raise ValueError(msg)
+        n = self.n_samples if n_samples is None else n_samples
+        out = np.full(n, np.nan)
+        keep = series.samples < n
+        out[series.samples[keep]] = values[keep]
+        return out
+
+
+def _absolute(topic: str) -> str:
+    return topic if topic.startswith('/') else '/' + topic
+
+
+# -- reading --------------------------------------------------------------------------------
+def _reader_paths(path: Path) -> list[Path]:
+    if not path.exists():
+        msg = f'bag {path} does not exist'
+        raise BagError(msg)
+    if path.is_file() and path.suffix != '.mcap':
+        msg = f'bag {path}: expected a bag directory or a .mcap file'
+        raise BagError(msg)
+    if path.is_dir() and not (path / 'metadata.yaml').exists():
+        mcaps = sorted(path.glob('*.mcap'))
+        if len(mcaps) != 1:
+            msg = f'bag {path}: no metadata.yaml and not exactly one .mcap file'
+            raise BagError(msg)
+        return mcaps
+    return [path]
+
+
+def reader_paths(path: Path) -> list[Path]:
+    """What to open with AnyReader: the bag directory, or its one .mcap without metadata.yaml.
+
+    Raises
+    ------
+    BagError
+        The path is missing, not a directory or ``.mcap`` file, or a directory without
+        metadata.yaml and not exactly one ``.mcap`` file.
+    """
+    return _reader_paths(path)
+
+
+def _float64(raw: bytes | memoryview) -> float | None:
+    data = bytes(raw)
+    if len(data) == 12 and data[:4] == _CDR_LE:
+        value: float = struct.unpack_from('<d', data, 4)[0]
+        return value
+    return None
+
+
+def _layout_parts(layout: Any) -> tuple[tuple[str, int], ...]:
+    """The labelled parts of a layout: one dimension per part, ``(label, size)``."""
+    return tuple((str(d.label), int(d.size)) for d in layout.dim)
+
+
+def part_columns(parts: Sequence[tuple[str, int]]) -> tuple[str, ...]:
+    """Column labels of labelled parts: ``label`` for a part of size 1, else ``label[i]``."""
+    columns: list[str] = []
+    for label, size in parts:
+        columns += [label] if size == 1 else [f'{label}[{i}]' for i in range(size)]
+    return tuple(columns)
+
+
+def _stack_rows(rows: Sequence[FloatArray]) -> FloatArray:
+    width = max((row.size for row in rows), default=0)
+    out = np.full((len(rows), width), np.nan)
+    for i, row in enumerate(rows):
+        out[i, : row.size] = row
+    return out
+
+
+def _flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, Mapping):
+            flat.update(_flatten(value, name + '.'))
+        else:
+            flat[name] = value
+    return flat
+
+
+def _yaml_or_none(text: str) -> Any:
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return None
+
+
+def parse_snapshots(texts: Iterable[str]) -> dict[str, dict[str, Any]]:
+    """``/gpc/param_snapshot`` texts -> ``{node: {dotted name: value}}`` (later ones win)."""
+    params: dict[str, dict[str, Any]] = {}
+    for text in texts:
+        document = _yaml_or_none(text)
+        if not isinstance(document, Mapping):
+            continue
+        for node, body in document.items():
+            values = body.get('ros__parameters', {}) if isinstance(body, Mapping) else {}
+            params[str(node)] = _flatten(values)
+    return params
+
+
+def _mcap_files(path: Path) -> list[Path] | None:
+    """The MCAP files of a bag for the fast reader, or None (other storage, compression)."""
+    if path.is_file():
+        return [path]
+    meta_path = path / 'metadata.yaml'
+    if not meta_path.is_file():
+        return None
+    try:
+        meta = yaml.safe_load(meta_path.read_text(encoding='utf-8'))['rosbag2_bagfile_information']
+        files = [path / str(name) for name in meta['relative_file_paths']]
+        plain = meta.get('storage_identifier') == 'mcap' and not meta.get('compression_mode')
+    except (OSError, yaml.YAMLError, KeyError, TypeError):
+        return None  # rosbags gives the error
+    if not plain or not files or not all(f.suffix == '.mcap' and f.is_file() for f in files):
+        return None
+    return files
+
+
+def _read_messages(  # noqa: PLR0917  (a private helper of read_bag, filling its tables)
+    bag_path: Path,
+    wanted: set[str] | None,
+    stamps: dict[str, Any],
+    raw_values: dict[str, Any],
+    types: dict[str, str],
+    parts: dict[str, tuple[tuple[str, int], ...]],
+) -> dict[str, str]:
+    """Fill the per-topic tables of :func:`read_bag`; returns every topic -> type.
+
+    Finished MCAP files go through :mod:`gpc_ros.bag.mcap_reader` (bulk decoding); anything else
+    through rosbags' AnyReader, one message at a time.
+    """
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    paths = _reader_paths(bag_path)
+    files = _mcap_files(paths[0])
+    if files is not None:
+        try:
+            available, decoded = read_mcap(files, wanted, typestore)
+        except Unsupported:
+            pass
+        else:
+            for topic, data in decoded.items():
+                types[topic] = data.msgtype
+                stamps[topic] = data.stamps_ns
+                raw_values[topic] = data.values
+                if data.parts:
+                    parts[topic] = data.parts
+            return available
+    with AnyReader(paths, default_typestore=typestore) as reader:
+        available = {c.topic: c.msgtype for c in reader.connections}
+        connections = [c for c in reader.connections if wanted is None or c.topic in wanted]
+        for c in connections:
+            types[c.topic] = c.msgtype
+            stamps.setdefault(c.topic, [])
+            raw_values.setdefault(c.topic, [])
+        # (an empty list would mean every connection to rosbags)
+        messages = reader.messages(connections=connections) if connections else iter(())
+        for connection, stamp, raw in messages:
+            topic, msgtype = connection.topic, connection.msgtype
+            value: Any = _float64(raw) if msgtype == FLOAT64 else None
+            if value is None:
+                msg: Any = reader.deserialize(raw, msgtype)
+                if msgtype == FLOAT64:
+                    value = float(msg.data)
+                elif msgtype == MULTI_ARRAY:
+                    value = np.asarray(msg.data, dtype=float)
+                    parts.setdefault(topic, _layout_parts(msg.layout))
+                elif msgtype == UINT64:
+                    value = float(msg.data)
+                elif msgtype == STRING:
+                    value = str(msg.data)
+                elif msgtype == CLOCK_TYPE:
+                    value = msg.clock.sec + msg.clock.nanosec * 1e-9
+                else:
+                    value = msg
+            stamps[topic].append(int(stamp))
+            raw_values[topic].append(value)
+    return available
+
+
+def read_bag(
+    path: str | Path,
+    *,
+    topics: Collection[str] | None = None,
+    per_sample: Collection[str] | None = None,
+) -> BagData:
+    """Read a bag directory or ``.mcap`` file into per-topic arrays aligned on ``/clock``.
+
+    Parameters
+    ----------
+    path
+        A rosbag2 bag directory or a single ``.mcap`` file.
+    topics
+        Read only these topics (``/clock`` and the parameter snapshot are always read).
+    per_sample
+        Topics to align by position; None applies the message-count rule of the module
+        docstring.
+
+    Raises
+    ------
+    BagError
+        The path is missing or not a bag, or rosbags cannot open it.
+    """
+    bag_path = Path(path)
+    wanted = None if topics is None else {_absolute(t) for t in topics} | {CLOCK, *META_TOPICS}
+    stamps: dict[str, list[int]] = {}
+    raw_values: dict[str, list[Any]] = {}
+    types: dict[str, str] = {}
+    parts: dict[str, tuple[tuple[str, int], ...]] = {}
+    try:
+        available = _read_messages(bag_path, wanted, stamps, raw_values, types, parts)
+    except BagError:
+        raise
+    except Exception as exc:  # rosbags raises its own error types for damaged or foreign files
+        msg = f'bag {bag_path}: cannot read ({type(exc).__name__}: {exc})'
+        if isinstance(exc, UnfinishedError) or (
+            bag_path.is_dir() and not (bag_path / 'metadata.yaml').exists()
+        ):
+            msg += f'; was its recorder killed? try gpc-ros bag recover {path}'
+        raise BagError(msg) from exc
+
+    clock_s = np.asarray(raw_values.get(CLOCK, []), dtype=float)
+    clock_stamps = np.asarray(stamps.get(CLOCK, []), dtype=np.int64)
+    n_clock = clock_s.size
+    params = parse_snapshots(raw_values.get(SNAPSHOT_TOPIC, []))
+    params_end = parse_snapshots(raw_values.get(SNAPSHOT_END_TOPIC, []))
+    run_info = _custom_data(bag_path)
+    for text in raw_values.get(RUN_INFO_TOPIC, []):
+        document = _yaml_or_none(text)
+        if isinstance(document, Mapping):
+            run_info.update({str(k): v for k, v in document.items()})
+    series: dict[str, TopicSeries] = {}
+    for topic, msgtype in types.items():
+        topic_stamps = np.asarray(stamps[topic], dtype=np.int64)
+        values: Any = raw_values[topic]
+        if msgtype in {FLOAT64, CLOCK_TYPE, UINT64}:
+            values = np.asarray(values, dtype=float)
+        elif msgtype == MULTI_ARRAY and not isinstance(values, np.ndarray):
+            values = _stack_rows(values)
+        count = topic_stamps.size
+        numeric = msgtype in {FLOAT64, MULTI_ARRAY, UINT64}
+        if topic == CLOCK:
+            aligned = True
+        elif per_sample is not None:
+            aligned = topic in {_absolute(t) for t in per_sample}
+        else:
+            aligned = numeric and n_clock - PER_SAMPLE_SLACK <= count <= n_clock + 1
+        if aligned:
+            samples = np.arange(count, dtype=np.int64)
+        else:
+            samples = np.searchsorted(clock_stamps, topic_stamps, side='right') - 1
+            samples = np.maximum(samples, 0).astype(np.int64)
+        topic_parts = parts.get(topic, ())
+        series[topic] = TopicSeries(
+            topic, msgtype, topic_stamps, samples, values, part_columns(topic_parts), topic_parts
+        )
+    return BagData(
+        bag_path,
+        series,
+        clock_s,
+        _sample_time(clock_s, params),
+        params,
+        params_end,
+        run_info,
+        dict(sorted(available.items())),
+    )
+
+
+def _custom_data(path: Path) -> dict[str, Any]:
+    """The ``custom_data`` of a bag directory's metadata.yaml (empty without one)."""
+    meta = path / 'metadata.yaml'
+    if not meta.is_file():
+        return {}
+    try:
+        document = yaml.safe_load(meta.read_text(encoding='utf-8'))
+        custom = document['rosbag2_bagfile_information'].get('custom_data') or {}
+    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError):
+        return {}
+    if not isinstance(custom, Mapping):
+        return {}
+    return {str(k).removeprefix('gpc_ros.'): v for k, v in custom.items()}
+
+
+def _sample_time(clock_s: FloatArray, params: Mapping[str, Mapping[str, Any]]) -> float:
+    if clock_s.size >= 2:
+        return float(np.median(np.diff(clock_s)))
+    for values in params.values():
+        for name in ('lockstep.sample_time_s', 'sample_time_s'):
+            value = values.get(name)
+            if isinstance(value, int | float) and value > 0:
+                return float(value)
+    return math.nan
+
+
+# -- writing --------------------------------------------------------------------------------
+CUSTOM_DATA_KEYS = ('package', 'package_version', 'source', 'scenario_file')
+"""The run-info entries also stored in metadata.yaml's ``custom_data`` (short strings)."""
+
+
+def run_info_document(
+    *, source: str, scenario_file: str | Path | None = None, scenario_text: str | None = None
+) -> dict[str, Any]:
+    """What a bag records about its run (``/gpc/run_info``, YAML).
+
+    Parameters
+    ----------
+    source
+        Who wrote the bag: ``recorder`` (the node stack) or ``in-process``.
+    scenario_file
+        The scenario's params file (its name and, unless ``scenario_text`` is given, its text
+        are stored).
+    scenario_text
+        The params file's text, if already read.
+    """
+    from gpc_ros import __version__  # noqa: PLC0415
+
+    info: dict[str, Any] = {
+        'package': 'gpc_ros',
+        'package_version': __version__,
+        'source': source,
+        'created': time.strftime('%Y-%m-%dT%H:%M:%S%z'),
+    }
+    if scenario_file is not None:
+        path = Path(scenario_file)
+        info['scenario_file'] = str(path)
+        if scenario_text is None:
+            try:
+                scenario_text = path.read_text(encoding='utf-8')
+            except OSError as exc:
+                scenario_text = f'(not readable: {exc})'
+    if scenario_text is not None:
+        info['scenario'] = scenario_text
+    return info
+
+
+def custom_data(info: Mapping[str, Any]) -> dict[str, str]:
+    """The :data:`CUSTOM_DATA_KEYS` entries of a run-info document, as strings."""
+    return {f'gpc_ros.{k}': str(info[k]) for k in CUSTOM_DATA_KEYS if k in info}
+
+
+def params_document(node_name: str, values: Mapping[str, Any]) -> dict[str, Any]:
+    """``{'/node': {'ros__parameters': {...}}}`` with dotted names nested (a params file).
+
+    The same document the recorder node stores for a live node.
+    """
+    tree: dict[str, Any] = {}
+    for name in sorted(values):
+        branch = tree
+        *parents, leaf = name.split('.')
+        for part in parents:
+            branch = branch.setdefault(part, {})
+        branch[leaf] = _plain(values[name])
+    full = '/' + node_name.lstrip('/')
+    return {full: {'ros__parameters': tree}}
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return [_plain(v) for v in value.tolist()]
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _multi_array(typestore: Any, parts: Sequence[tuple[str, Sequence[float]]]) -> Any:
+    """A Float64MultiArray of labelled parts, one dimension ``(label, size)`` per part: the
+    layout the nodes publish (:func:`gpc_ros.nodes.lockstep.float_array`)."""
+    types = typestore.types
+    dims: list[Any] = []
+    data: list[float] = []
+    for label, values in parts:
+        dims.append(types['std_msgs/msg/MultiArrayDimension'](label, len(values), 1))
+        data.extend(float(v) for v in values)
+    layout = types['std_msgs/msg/MultiArrayLayout'](dim=dims, data_offset=0)
+    return types[MULTI_ARRAY](layout=layout, data=np.asarray(data, dtype=float))
+
+
+def write_record(
+    record: Record,
+    path: str | Path,
+    *,
+    params: Mapping[str, Mapping[str, Any]] | None = None,
+    initial: PlantSample | None = None,
+    topics: Collection[str] | None = None,
+    start_ns: int | None = None,
+    run_info: Mapping[str, Any] | None = None,
+) -> Path:
+    """Write an in-process record as a rosbag2 v9 MCAP bag in the node stack's layout.
+
+    Parameters
+    ----------
+    record
+        The run (:func:`gpc_ros.scenario.stack.run_in_process`).
+    path
+        The bag directory to create; an existing path is an error.
+    params
+        ``{node: {dotted param: value}}``: one ``/gpc/param_snapshot`` message per node.
+    initial
+        The plant's sample 0 (``plant.reset()``): the plant publishes what it applied over the
+        *last* sample, so ``u_applied`` and ``plant/signals`` of sample 0 come from here (NaN
+        and the first recorded signals without it).
+    topics
+        Write only these (for example ``Stack.topics``); default every topic of
+        :data:`RECORD_TOPICS` the record has data for.
+    start_ns
+        Log stamp of sample 0 (default: now).
+    run_info
+        The ``/gpc/run_info`` document (default :func:`run_info_document` with source
+        ``in-process``); its short entries also go to metadata.yaml's ``custom_data``.
+
+    Returns
+    -------
+    Path
+        The bag directory.
+    """
+    bag_path = Path(path)
+    if bag_path.exists():
+        msg = f'bag path {bag_path} exists already; not overwriting'
+        raise BagError(msg)
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    types = typestore.types
+    base = time.time_ns() if start_ns is None else int(start_ns)
+    n = int(record.y.size)
+    wanted = set(RECORD_TOPICS) if topics is None else {_absolute(t) for t in topics}
+    wanted |= {CLOCK, SNAPSHOT_TOPIC, RUN_INFO_TOPIC}
+    names = list(record.signals)
+    # What the plant publishes at t is the sample it holds: signals of step t - 1.
+    first_signals = dict(initial.signals) if initial is not None else {}
+    signal_rows = [
+        {k: float(first_signals.get(k, record.signals[k][0])) for k in names},
+        *({k: float(record.signals[k][t]) for k in names} for t in range(n - 1)),
+    ]
+    u_applied = [initial.u_applied if initial is not None else math.nan]
+    u_applied += [float(v) for v in record.u_applied[: n - 1]]
+    tuning = {int(str(entry['sample'])): entry for entry in record.tuning}
+    info = dict(run_info) if run_info is not None else run_info_document(source='in-process')
+    writer = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP)
+    for key, value in custom_data(info).items():
+        writer.set_custom_data(key, value)
+    writer.open()
+    try:
+        conns: dict[str, Any] = {}
+
+        def conn(topic: str) -> Any:
+            if topic not in conns:
+                conns[topic] = writer.add_connection(
+                    topic, RECORD_TOPICS[topic], typestore=typestore
+                )
+            return conns[topic]
+
+        def put(topic: str, stamp: int, msg: Any) -> None:
+            if topic in wanted:
+                data = typestore.serialize_cdr(msg, RECORD_TOPICS[topic])
+                writer.write(conn(topic), stamp, data)
+
+        def put_float(topic: str, stamp: int, value: float) -> None:
+            if topic in wanted:
+                writer.write(conn(topic), stamp, _CDR_LE + struct.pack('<d', value))
+
+        put(RUN_INFO_TOPIC, base, types[STRING](data=yaml.safe_dump(info, sort_keys=False)))
+        for node, values in (params or {}).items():
+            if node.startswith('/**'):
+                continue
+            text = yaml.safe_dump(params_document(node, values), sort_keys=False)
+            put(SNAPSHOT_TOPIC, base, types[STRING](data=text))
+        for t in range(n):
+            ns = round(t * record.sample_time_s * 1e9)
+            stamp = base + ns
+            sec, nanosec = divmod(ns, 1_000_000_000)
+            put(
+                CLOCK, stamp, types[CLOCK_TYPE](types['builtin_interfaces/msg/Time'](sec, nanosec))
+            )
+            put_float('/y', stamp, float(record.y[t]))
+            put_float('/u_applied', stamp, u_applied[t])
+            if names:
+                row = signal_rows[t]
+                put(
+                    '/plant/signals',
+                    stamp,
+                    _multi_array(typestore, [(k, [row[k]]) for k in names]),
+                )
+                for key in ('d_u', 'd_y'):
+                    if key in row:
+                        put_float(f'/plant/{key}', stamp, row[key])
+            put_float('/setpoint', stamp, float(record.w[t]))
+            if t < len(record.theta):
+                A, B = record.theta[t]
+                accepted = 1.0 if t >= len(record.accepted) or record.accepted[t] else 0.0
+                parts = [('a', A[1:]), ('b', B), ('c', ()), ('accepted', (accepted,))]
+                put('/model', stamp, _multi_array(typestore, parts))
+            if t < len(record.prediction_error):
+                put_float('/prediction_error', stamp, float(record.prediction_error[t]))
+            put_float('/u', stamp, float(record.u[t]))
+            if t in tuning:
+                changes = {k: _plain(v) for k, v in tuning[t].items()}
+                text = yaml.safe_dump(changes, sort_keys=True)
+                put('/supervisor/decision', stamp, types[STRING](data=text))
+            for ack in ACK_TOPICS:
+                if ack in wanted:
+                    put(ack, stamp, types[UINT64](data=t))
+    finally:
+        writer.close()
+    return bag_path

@@ -1,0 +1,629 @@
+"""``gpc-ros bag report BAG``: the performance of a recorded run (ROS-free).
+
+Per setpoint step and per regulatory period (:mod:`gpc_ros.sim.metrics`: IAE, ISE, ITAE, overshoot,
+63 % rise time, 2 % settling time, control variance and total variation), the estimator's
+health (prediction-error variance, per segment and overall; the drift of every model
+parameter: first, last, last - first, range), the supervisor's decisions
+(``/supervisor/decision``) and the tuning history (every ``changed_parameters`` entry of
+``/parameter_events``, at the sample it was recorded in, and what differs between the start
+and end parameter snapshots).
+
+How the run is cut (the same rules as ``gpc-ros run``'s results table): the scenario's length
+``scenario.duration_s / Ts`` (from the parameter snapshot; the plant also publishes the sample
+after its last step) and only complete samples (``y``, ``u`` and ``setpoint`` all recorded);
+the scenario's plant events (``scenario.events``) start regulatory periods, so a load step is
+not counted as the overshoot of the setpoint step before it. ``--start``/``--end`` keep the
+samples with ``start <= k Ts <= end`` (seconds on the sample clock): the run's segments clipped
+to that range (:func:`gpc_ros.sim.metrics.segment_metrics`'s ``window``; a segment the range cuts
+into is measured from the range's start as a regulatory period).
+
+Examples
+--------
+::
+
+    gpc-ros bag report bags/demo
+    gpc-ros bag report bags/demo --start 400 --end 1000 --markdown
+    gpc-ros bag report bags/demo --json > demo.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from gpc_ros.bag.io import (
+    CLOCK,
+    CLOCK_TYPE,
+    PARAMETER_EVENTS,
+    BagData,
+    BagError,
+    FloatArray,
+    read_bag,
+)
+from gpc_ros.sim.metrics import SegmentMetrics, format_table, segment_metrics
+
+HELP = 'performance per setpoint step and regulatory period, estimator health, tuning'
+
+REPORT_TOPICS = (
+    'y',
+    'u',
+    'setpoint',
+    'prediction_error',
+    'model',
+    'estimator/health',
+    'supervisor/decision',
+    'supervisor/performance',
+    PARAMETER_EVENTS,
+)
+"""What a report reads (the rest of the bag is skipped)."""
+
+
+# -- shared by the bag commands -------------------------------------------------------------
+def add_command(subparsers: Any, name: str, help_text: str, doc: str | None) -> Any:
+    """Add a ``bag`` subcommand parser whose description is its module docstring."""
+    return subparsers.add_parser(
+        name,
+        help=help_text,
+        description=doc,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+
+
+def add_bag_argument(parser: argparse.ArgumentParser, *, nargs: str | None = None) -> None:
+    parser.add_argument(
+        'bag', type=Path, nargs=nargs, help='bag directory (metadata.yaml + .mcap) or .mcap file'
+    )
+
+
+def add_range_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        '--start', type=float, metavar='SECONDS', help='first sample time kept (sample clock)'
+    )
+    parser.add_argument(
+        '--end', type=float, metavar='SECONDS', help='last sample time kept (sample clock)'
+    )
+
+
+def add_format_arguments(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument('--json', action='store_true', help='print JSON')
+    group.add_argument('--markdown', action='store_true', help='print Markdown tables')
+
+
+def require_stack_bag(data: BagData) -> None:
+    """Raise :class:`BagError` unless the bag has a ``/clock`` (rosgraph_msgs/Clock) samples."""
+    clock = data.topics.get(CLOCK)
+    if clock is None or clock.msgtype != CLOCK_TYPE or data.n_samples == 0:
+        found = ', '.join(sorted(data.available or data.topics)) or 'none'
+        msg = (
+            f'bag {data.path}: not a gpc_ros run (no {CLOCK} samples of {CLOCK_TYPE}; '
+            f'topics: {found})'
+        )
+        raise BagError(msg)
+
+
+def check_topics(data: BagData, wanted: Sequence[str], *, option: str = '--topics') -> list[str]:
+    """The absolute names of ``wanted``; an unknown topic is a :class:`BagError`."""
+    names = [t if t.startswith('/') else '/' + t for t in wanted]
+    known = data.available or data.topics
+    unknown = [t for t in names if t not in known]
+    if unknown:
+        msg = (
+            f'{option}: no topic {", ".join(unknown)} in {data.path} '
+            f'(topics: {", ".join(sorted(known))})'
+        )
+        raise BagError(msg)
+    return names
+
+
+def sample_range(
+    n_samples: int, sample_time_s: float, start_s: float | None, end_s: float | None
+) -> tuple[int, int]:
+    """Samples ``k0 <= k < k1`` with ``start_s <= k Ts <= end_s``; empty is a BagError."""
+    for name, value in (('--start', start_s), ('--end', end_s)):
+        if value is not None and not math.isfinite(value):
+            msg = f'{name}: must be a finite number of seconds, got {value!r}'
+            raise BagError(msg)
+    ts = sample_time_s if math.isfinite(sample_time_s) and sample_time_s > 0 else 1.0
+    k0 = 0 if start_s is None else max(0, math.ceil(start_s / ts - 1e-9))
+    k1 = n_samples if end_s is None else min(n_samples, math.floor(end_s / ts + 1e-9) + 1)
+    if k1 <= k0:
+        msg = (
+            f'--start/--end: empty time range [{start_s}, {end_s}] s (the run has samples at '
+            f'0..{(n_samples - 1) * ts:g} s, Ts = {ts:g} s)'
+        )
+        raise BagError(msg)
+    return k0, k1
+
+
+def load(path: Path, topics: Sequence[str] | None = None) -> BagData:
+    """Read a bag for a command, with the errors a user can act on."""
+    data = read_bag(path, topics=topics)
+    require_stack_bag(data)
+    return data
+
+
+def scenario_cut(data: BagData) -> tuple[int | None, list[int]]:
+    """``(n_samples, plant event samples)`` of the scenario in the parameter snapshot.
+
+    ``(None, [])`` when the bag has no usable ``/scenario`` snapshot.
+    """
+    from gpc_ros.scenario.stack import ScenarioConfig, build_schedule  # noqa: PLC0415
+
+    values = data.params.get('/scenario')
+    if not values:
+        return None, []
+    names = {f.name for f in dataclasses.fields(ScenarioConfig)}
+    known = {k: v for k, v in values.items() if k in names}
+    try:
+        schedule = build_schedule(known)
+    except (ValueError, TypeError):
+        return None, []
+    return schedule.n_samples, [ev.sample for ev in schedule.events if ev.target == 'plant']
+
+
+def complete_signals(
+    data: BagData, n_samples: int | None = None
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``(y, w, u)`` over the complete samples (cut to ``n_samples``)."""
+    missing = [t for t in ('/y', '/u', '/setpoint') if t not in data.topics]
+    if missing:
+        msg = f'bag {data.path}: no {", ".join(missing)}: nothing to measure'
+        raise BagError(msg)
+    y, u, w = (np.asarray(data.series(t).values, dtype=float) for t in ('y', 'u', 'setpoint'))
+    if y.ndim != 1 or u.ndim != 1 or w.ndim != 1:
+        msg = f'bag {data.path}: y, u and setpoint must be std_msgs/Float64 topics'
+        raise BagError(msg)
+    n = min(y.size, u.size, w.size, n_samples if n_samples is not None else y.size)
+    if n == 0:
+        msg = f'bag {data.path}: no complete sample (y, u and setpoint)'
+        raise BagError(msg)
+    return y[:n], w[:n], u[:n]
+
+
+def run_metrics(
+    data: BagData,
+    *,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    n_samples: int | None = None,
+    breaks: Sequence[int] | None = None,
+) -> tuple[list[SegmentMetrics], tuple[int, int]]:
+    """The segment measures of a bag (see the module docstring), sample numbers absolute.
+
+    ``n_samples`` and ``breaks`` default to the scenario's (:func:`scenario_cut`).
+    """
+    scenario_n, scenario_breaks = scenario_cut(data)
+    n_cut = n_samples if n_samples is not None else scenario_n
+    cuts = list(scenario_breaks if breaks is None else breaks)
+    y, w, u = complete_signals(data, n_cut)
+    ts = data.sample_time_s if math.isfinite(data.sample_time_s) else 1.0
+    k0, k1 = sample_range(y.size, ts, start_s, end_s)
+    inside = sorted({k for k in cuts if 0 < k < y.size})
+    rows = segment_metrics(y, w, u, ts, breaks=inside, window=(k0, k1))
+    return rows, (k0, k1)
+
+
+# -- the report -----------------------------------------------------------------------------
+@dataclass
+class Report:
+    """Everything ``bag report`` shows (JSON: :meth:`as_dict`)."""
+
+    bag: str
+    sample_time_s: float
+    samples: tuple[int, int]
+    segments: list[SegmentMetrics]
+    prediction_error_variance: list[float] = field(default_factory=list)
+    """Per segment (NaN without ``/prediction_error``)."""
+    estimator: dict[str, Any] = field(default_factory=dict)
+    decisions: list[dict[str, Any]] = field(default_factory=list)
+    tuning: list[dict[str, Any]] = field(default_factory=list)
+    parameter_changes: list[dict[str, Any]] = field(default_factory=list)
+    run_info: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        rows = []
+        for seg, pe_var in zip(self.segments, self.prediction_error_variance, strict=True):
+            rows.append({**seg.as_dict(), 'prediction_error_variance': pe_var})
+        info = {k: v for k, v in self.run_info.items() if k != 'scenario'}
+        return {
+            'bag': self.bag,
+            'sample_time_s': self.sample_time_s,
+            'samples': list(self.samples),
+            'segments': rows,
+            'estimator': self.estimator,
+            'decisions': self.decisions,
+            'tuning': self.tuning,
+            'parameter_changes': self.parameter_changes,
+            'run_info': info,
+        }
+
+
+def _variance(values: FloatArray) -> float:
+    finite = values[np.isfinite(values)]
+    return float(np.var(finite)) if finite.size else math.nan
+
+
+def _estimator_health(data: BagData, k0: int, k1: int) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    if '/prediction_error' in data.topics:
+        pe = data.signal('prediction_error')[k0:k1]
+        out['prediction_error_variance'] = _variance(pe)
+        out['prediction_error_rms'] = (
+            float(np.sqrt(np.nanmean(pe**2))) if np.isfinite(pe).any() else math.nan
+        )
+    if '/model' in data.topics:
+        model = data.series('model')
+        keep = (model.samples >= k0) & (model.samples < k1)
+        values = np.asarray(model.values, dtype=float)[keep]
+        drift: dict[str, dict[str, float]] = {}
+        for i, label in enumerate(model.labels):
+            if label == 'accepted' or values.size == 0:
+                continue
+            column = values[:, i]
+            finite = column[np.isfinite(column)]
+            if finite.size == 0:
+                continue
+            drift[model_label(label)] = {
+                'first': float(finite[0]),
+                'last': float(finite[-1]),
+                'change': float(finite[-1] - finite[0]),
+                'range': float(finite.max() - finite.min()),
+            }
+        out['parameter_drift'] = drift
+        if 'accepted' in model.labels and values.size:
+            accepted = values[:, model.labels.index('accepted')]
+            out['rejected_updates'] = int(np.sum(accepted == 0.0))
+    if '/estimator/health' in data.topics:
+        health = data.series('estimator/health')
+        keep = (health.samples >= k0) & (health.samples < k1)
+        values = np.asarray(health.values, dtype=float)[keep]
+        if values.size:
+            out['health_last'] = {
+                label: float(values[-1, i]) for i, label in enumerate(health.labels)
+            }
+    return out
+
+
+def _decisions(data: BagData, k0: int, k1: int) -> list[dict[str, Any]]:
+    if '/supervisor/decision' not in data.topics:
+        return []
+    series = data.series('supervisor/decision')
+    ts = data.sample_time_s if math.isfinite(data.sample_time_s) else 1.0
+    rows = []
+    for k, text in zip(series.samples, series.values, strict=True):
+        # the node stack's '720 instability: reason {...}' is text, not YAML (it would parse
+        # as a one-key mapping); only the in-process bag's mappings are read as YAML
+        document = None if _node_sample(str(text)) is not None else _load_yaml(str(text))
+        sample = decision_sample(str(text), int(k), document)
+        if k0 <= sample < k1:
+            line = _one_line(str(text), document)
+            rows.append({'sample': sample, 't_s': sample * ts, 'decision': line})
+    return rows
+
+
+_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+
+
+def _load_yaml(text: str) -> Any:
+    """The YAML of a decision text (libyaml when available), None if it is not YAML."""
+    try:
+        return yaml.load(text, Loader=_LOADER)  # a safe loader (SafeLoader or its C twin)
+    except yaml.YAMLError:
+        return None
+
+
+def decision_sample(text: str, received: int, document: Any = None) -> int:
+    """The sample a decision was taken at: the supervisor node's text starts with it
+    (``'70 servo: ...'``), the in-process bag's YAML (``document``) has a ``sample`` key; else
+    the sample it was recorded in (``received``: a decision arrives a little after its
+    sample)."""
+    node_sample = _node_sample(text)
+    if node_sample is not None:
+        return node_sample
+    if isinstance(document, Mapping) and isinstance(document.get('sample'), int):
+        return int(document['sample'])
+    return received
+
+
+def _node_sample(text: str) -> int | None:
+    """The sample a node stack's decision text starts with (``'70 servo: ...'``), else None."""
+    first = text.split(maxsplit=1)[0] if text.split() else ''
+    return int(first) if first.isdigit() else None
+
+
+def _one_line(text: str, document: Any) -> str:
+    """A decision on one line: the node stack's text as is, a YAML mapping (the in-process
+    bag's tuning changes) in flow style without its ``sample`` key."""
+    if isinstance(document, Mapping):
+        changes = {k: v for k, v in document.items() if k != 'sample'}
+        return str(yaml.safe_dump(changes, default_flow_style=True, width=10**6)).strip()
+    return ' '.join(text.split())
+
+
+def model_label(label: str) -> str:
+    """Thesis names of ``/model`` columns: ``a[0]`` -> ``a1``, ``b[0]`` -> ``b0``, ``c[0]`` ->
+    ``c1`` (A and C are monic; B starts at b0); other labels unchanged."""
+    part, _, rest = label.partition('[')
+    if not rest.endswith(']') or not rest[:-1].isdigit():
+        return label
+    index = int(rest[:-1])
+    return f'{part}{index if part == "b" else index + 1}'
+
+
+def _parameter_value(value: Any) -> Any:
+    """The set member of an rcl_interfaces ParameterValue (by its ``type``)."""
+    kinds = {
+        1: 'bool_value',
+        2: 'integer_value',
+        3: 'double_value',
+        4: 'string_value',
+        5: 'byte_array_value',
+        6: 'bool_array_value',
+        7: 'integer_array_value',
+        8: 'double_array_value',
+        9: 'string_array_value',
+    }
+    name = kinds.get(int(value.type))
+    if name is None:
+        return None
+    python = getattr(value, name)
+    if isinstance(python, np.ndarray):
+        return python.tolist()
+    if isinstance(python, list | tuple):
+        return [v.item() if isinstance(v, np.generic) else v for v in python]
+    return python.item() if isinstance(python, np.generic) else python
+
+
+def _tuning(data: BagData, k0: int, k1: int) -> list[dict[str, Any]]:
+    if PARAMETER_EVENTS not in data.topics:
+        return []
+    series = data.series(PARAMETER_EVENTS)
+    ts = data.sample_time_s if math.isfinite(data.sample_time_s) else 1.0
+    rows = []
+    for k, event in zip(series.samples, series.values, strict=True):
+        if not k0 <= k < k1:
+            continue
+        for parameter in event.changed_parameters:
+            rows.append(
+                {
+                    'sample': int(k),
+                    't_s': float(k * ts),
+                    'node': str(event.node),
+                    'parameter': str(parameter.name),
+                    'value': _parameter_value(parameter.value),
+                }
+            )
+    return rows
+
+
+def _same_value(a: Any, b: Any) -> bool:
+    """Parameter values equal, NaN equal to NaN (a NaN parameter is not a change)."""
+    if isinstance(a, float) and isinstance(b, float):
+        return a == b or (math.isnan(a) and math.isnan(b))
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same_value(x, y) for x, y in zip(a, b, strict=True))
+    return bool(a == b)
+
+
+def _snapshot_changes(data: BagData) -> list[dict[str, Any]]:
+    rows = []
+    for node in sorted(data.params_end):
+        start, end = data.params.get(node, {}), data.params_end[node]
+        for name in sorted(set(start) | set(end)):
+            if not _same_value(start.get(name), end.get(name)):
+                rows.append(
+                    {
+                        'node': node,
+                        'parameter': name,
+                        'start': start.get(name),
+                        'end': end.get(name),
+                    }
+                )
+    return rows
+
+
+def build_report(
+    data: BagData,
+    *,
+    start_s: float | None = None,
+    end_s: float | None = None,
+) -> Report:
+    """The report of a bag read with (at least) :data:`REPORT_TOPICS`."""
+    segs, (k0, k1) = run_metrics(data, start_s=start_s, end_s=end_s)
+    pe = data.signal('prediction_error') if '/prediction_error' in data.topics else None
+    pe_var = [
+        _variance(pe[s.start : s.stop]) if pe is not None else math.nan for s in segs
+    ]  # per segment
+    return Report(
+        bag=str(data.path),
+        sample_time_s=data.sample_time_s,
+        samples=(k0, k1),
+        segments=segs,
+        prediction_error_variance=pe_var,
+        estimator=_estimator_health(data, k0, k1),
+        decisions=_decisions(data, k0, k1),
+        tuning=_tuning(data, k0, k1),
+        parameter_changes=_snapshot_changes(data),
+        run_info=data.run_info,
+    )
+
+
+# -- output ---------------------------------------------------------------------------------
+def _fmt(value: Any) -> str:
+    if isinstance(value, float):
+        return '-' if math.isnan(value) else f'{value:.4g}'
+    return str(value)
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    """A GitHub-flavoured Markdown table (``|`` in cells escaped)."""
+    lines = ['| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)]
+    for row in rows:
+        cells = [_fmt(v).replace('|', '\\|').replace('\n', ' ') for v in row]
+        lines.append('| ' + ' | '.join(cells) + ' |')
+    return '\n'.join(lines)
+
+
+SEGMENT_COLUMNS = (
+    ('kind', 'kind'),
+    ('t0 [s]', 'start_s'),
+    ('w', 'setpoint'),
+    ('step', 'step'),
+    ('IAE', 'iae'),
+    ('ISE', 'ise'),
+    ('ITAE', 'itae'),
+    ('overshoot', 'overshoot'),
+    ('rise [s]', 'rise_time_s'),
+    ('settle [s]', 'settling_time_s'),
+    ('var(u)', 'u_variance'),
+    ('TV(u)', 'u_total_variation'),
+)
+
+
+def _plain_text(report: Report) -> str:
+    k0, k1 = report.samples
+    ts = report.sample_time_s
+    lines = [
+        f'bag: {report.bag}',
+        f'samples {k0}..{k1 - 1} ({k0 * ts:g}..{(k1 - 1) * ts:g} s, Ts = {ts:g} s)',
+        '',
+        format_table(report.segments),
+    ]
+    lines.append('')
+    lines.append('estimator:')
+    est = report.estimator
+    if not est:
+        lines.append('  (no /prediction_error or /model in the bag)')
+    lines.append(
+        '  prediction-error variance per segment: '
+        + ', '.join(_fmt(v) for v in report.prediction_error_variance)
+    )
+    for key in ('prediction_error_variance', 'prediction_error_rms', 'rejected_updates'):
+        if key in est:
+            lines.append(f'  {key.replace("_", " ")}: {_fmt(est[key])}')
+    if est.get('parameter_drift'):
+        lines.append(
+            f'  {"parameter":<12} {"first":>11} {"last":>11} {"change":>11} {"range":>11}'
+        )
+        for label, d in est['parameter_drift'].items():
+            lines.append(
+                f'  {label:<12} {d["first"]:>11.5g} {d["last"]:>11.5g} {d["change"]:>11.4g} '
+                f'{d["range"]:>11.4g}'
+            )
+    if est.get('health_last'):
+        health = ', '.join(f'{k} {_fmt(v)}' for k, v in est['health_last'].items())
+        lines.append(f'  health at the end: {health}')
+    lines.append('')
+    lines.append(f'supervisor decisions: {len(report.decisions) or "none"}')
+    lines += [f'  {d["t_s"]:>9g} s  {d["decision"]}' for d in report.decisions]
+    lines.append(f'tuning history (/parameter_events): {len(report.tuning) or "none"}')
+    lines += [
+        f'  {t["t_s"]:>9g} s  {t["node"]} {t["parameter"]} = {t["value"]}' for t in report.tuning
+    ]
+    if report.parameter_changes:
+        lines.append('parameters changed between the start and end snapshots:')
+        lines += [
+            f'  {c["node"]} {c["parameter"]}: {c["start"]} -> {c["end"]}'
+            for c in report.parameter_changes
+        ]
+    return '\n'.join(lines)
+
+
+def _markdown(report: Report) -> str:
+    k0, k1 = report.samples
+    ts = report.sample_time_s
+    header = ['segment', *(h for h, _ in SEGMENT_COLUMNS), 'var(ε)']
+    rows = [
+        [i, *(getattr(seg, key) for _, key in SEGMENT_COLUMNS), pe]
+        for i, (seg, pe) in enumerate(
+            zip(report.segments, report.prediction_error_variance, strict=True)
+        )
+    ]
+    out = [
+        f'## Report: `{report.bag}`',
+        '',
+        f'Samples {k0}..{k1 - 1} ({k0 * ts:g}..{(k1 - 1) * ts:g} s), Ts = {ts:g} s.',
+        '',
+        markdown_table(header, rows),
+    ]
+    drift = report.estimator.get('parameter_drift') or {}
+    if drift:
+        out += ['', '### Parameter drift', '']
+        out.append(
+            markdown_table(
+                ['parameter', 'first', 'last', 'change', 'range'],
+                [[k, d['first'], d['last'], d['change'], d['range']] for k, d in drift.items()],
+            )
+        )
+    if report.decisions:
+        out += ['', '### Supervisor decisions', '']
+        out.append(
+            markdown_table(
+                ['t [s]', 'decision'], [[d['t_s'], d['decision']] for d in report.decisions]
+            )
+        )
+    if report.tuning:
+        out += ['', '### Tuning history', '']
+        out.append(
+            markdown_table(
+                ['t [s]', 'node', 'parameter', 'value'],
+                [[t['t_s'], t['node'], t['parameter'], t['value']] for t in report.tuning],
+            )
+        )
+    return '\n'.join(out)
+
+
+def json_text(document: Any) -> str:
+    """JSON with NaN as ``null`` (strict JSON)."""
+
+    def clean(value: Any) -> Any:
+        if isinstance(value, float) and not math.isfinite(value):
+            return None
+        if isinstance(value, Mapping):
+            return {str(k): clean(v) for k, v in value.items()}
+        if isinstance(value, list | tuple):
+            return [clean(v) for v in value]
+        if isinstance(value, np.generic):
+            return clean(value.item())
+        return value
+
+    return json.dumps(clean(document), indent=2, allow_nan=False)
+
+
+def render(report: Report, *, as_json: bool = False, markdown: bool = False) -> str:
+    if as_json:
+        return json_text(report.as_dict())
+    if markdown:
+        return _markdown(report)
+    return _plain_text(report)
+
+
+def report_bag(path: Path, *, start_s: float | None = None, end_s: float | None = None) -> Report:
+    """Read a bag (only :data:`REPORT_TOPICS`) and build its :class:`Report`."""
+    return build_report(load(path, REPORT_TOPICS), start_s=start_s, end_s=end_s)
+
+
+# -- the command ----------------------------------------------------------------------------
+def register(subparsers: Any) -> None:
+    parser = add_command(subparsers, 'report', HELP, __doc__)
+    add_bag_argument(parser)
+    add_range_arguments(parser)
+    add_format_arguments(parser)
+    parser.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    report = report_bag(args.bag, start_s=args.start, end_s=args.end)
+    sys.stdout.write(render(report, as_json=args.json, markdown=args.markdown) + '\n')
+    return 0

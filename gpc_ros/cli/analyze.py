@@ -1,0 +1,696 @@
+"""``gpc-ros analyze``: closed-loop poles, root loci and Bode magnitudes of a design (chapter 5).
+
+Examples
+--------
+Table 5.3, last row (DMF on Process C)::
+
+    gpc-ros analyze --plant C --controller gpc --n2 10 --nu 4 --p '1-0.9q^-1' --json
+
+Root locus of λ for Process D under Lambda Weighting, and a Bode plot of G_ud, G_yd::
+
+    gpc-ros analyze --plant D --config lw --sweep lam=0:600:20 --plot locus.png
+    gpc-ros analyze --plant C --config dmf --p '1-.8q^-1' --cc '1-.8q^-1' --plot bode.png
+
+Mismatch (5.1.2b): Rohrs' process F with its reduced model::
+
+    gpc-ros analyze --plant F --model-a '1-0.93q^-1' --model-b 0.145 --n2 10 --cc '1-.9q^-1'
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import re
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from gpc_ros.cli.main import UsageError
+from gpc_ros.control.control_law import RSTLaw
+from gpc_ros.control.gpc import GPCConfig, design_gpc, preset
+from gpc_ros.control.pid import PIDConfig, pid_law
+from gpc_ros.control.pole_placement import PPConfig, design_pp
+from gpc_ros.core.poly import Poly, format_poly, parse_poly, roots
+from gpc_ros.sim import analysis
+
+_CONTROLLERS = ('gpc', 'pp', 'pid')
+_CONFIGS = ('oh', 'lw', 'dmf')
+_MAX_SWEEP_POINTS = 2000
+_DEFAULT_SWEEP_POINTS = 21
+
+# Sweepable parameters per controller: name -> (integer?, what it sets).
+_SWEEPS: dict[str, dict[str, tuple[bool, str]]] = {
+    'gpc': {
+        'n1': (True, 'N1'),
+        'n2': (True, 'N2'),
+        'nu': (True, 'NU'),
+        'lam': (False, 'λ (constant)'),
+        'lam_rel': (False, 'λ_rel, λ = λ_rel B̂(1)^2'),
+        'p1': (False, 'P = (1 - p1 q^-1)/(1 - p1)'),
+        'c1': (False, 'C_c = 1 - c1 q^-1'),
+    },
+    'pp': {
+        'p1': (False, 'P = 1 - p1 q^-1'),
+        'c1': (False, 'C_c = 1 - c1 q^-1'),
+    },
+    'pid': {
+        'kc': (False, 'K_c'),
+        'ti': (False, 'τ_I (s)'),
+        'td': (False, 'τ_D (s)'),
+    },
+}
+
+# Config field named at the start of a ValueError -> the option the user typed.
+_OPTION_OF_FIELD = {
+    'n1': '--n1',
+    'n2': '--n2',
+    'nu': '--nu',
+    'lam': '--lam',
+    'lam_rel': '--lam-rel',
+    'P': '--p',
+    'C_c': '--cc',
+    'fsp_num/fsp_den': '--fsp',
+    'fsp_den': '--fsp',
+    'K_c': '--kc',
+    'kc': '--kc',
+    'tau_i_s': '--ti',
+    'ti': '--ti',
+    'tau_d_s': '--td',
+    'td': '--td',
+}
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``analyze`` subcommand (called by :func:`gpc_ros.cli.main.build_parser`)."""
+    parser = subparsers.add_parser(
+        'analyze',
+        help='closed-loop poles, root loci and Bode magnitudes of a design (chapter 5)',
+        description=(
+            'Design a controller for a model and analyse it on the true plant: closed-loop '
+            'poles of T A Δ + q^-1 B S (5.1.2), G_ud and G_yd (5.1.3), root loci of one '
+            'tuning parameter. Polynomials are in q^-1, in the thesis notation '
+            "('1-0.8q^-1', '(1-.9q^-1)^2') or as coefficient lists ('1,-0.8')."
+        ),
+    )
+    plant = parser.add_argument_group('plant and model (A y(t) = B u(t-1))')
+    plant.add_argument('--plant', metavar='NAME', help='process A..F of Table 5.1')
+    plant.add_argument('--plant-a', metavar='POLY', help='true A (monic)')
+    plant.add_argument('--plant-b', metavar='POLY', help='true B (dead time = leading zeros)')
+    plant.add_argument('--ts', type=float, metavar='S', help='sample time (default 1, F: 0.1)')
+    plant.add_argument('--model-a', metavar='POLY', help='model Â (default: the plant)')
+    plant.add_argument('--model-b', metavar='POLY', help='model B̂ (default: the plant)')
+    ctrl = parser.add_argument_group('controller')
+    ctrl.add_argument('--controller', default='gpc', help='gpc (default), pp or pid')
+    ctrl.add_argument('--config', help='GPC configuration oh, lw or dmf (table 4.8)')
+    ctrl.add_argument('--n1', type=int, help='minimum output horizon N1')
+    ctrl.add_argument('--n2', type=int, help='maximum output horizon N2')
+    ctrl.add_argument('--nu', type=int, help='control horizon NU')
+    ctrl.add_argument('--lam', type=float, help='control weighting λ')
+    ctrl.add_argument('--lam-rel', type=float, help='λ_rel, λ = λ_rel B̂(1)^2 (4.3.9)')
+    ctrl.add_argument('--p', metavar='POLY', help='GPC: P (normalised to P(1) = 1); PP: P')
+    ctrl.add_argument('--cc', metavar='POLY', help='controller design polynomial C_c')
+    ctrl.add_argument('--fsp', metavar='POLY', help="setpoint prefilter, e.g. '.2/(1-.8q^-1)'")
+    ctrl.add_argument('--kc', type=float, help='PID gain K_c')
+    ctrl.add_argument('--ti', type=float, help='PID integral time τ_I (s)')
+    ctrl.add_argument('--td', type=float, help='PID derivative time τ_D (s)')
+    out = parser.add_argument_group('analysis and output')
+    out.add_argument(
+        '--sweep',
+        metavar='NAME=FROM:TO[:STEP]',
+        help='root locus of one parameter (gpc: n1 n2 nu lam lam_rel p1 c1; pp: p1 c1; '
+        f'pid: kc ti td); without STEP, {_DEFAULT_SWEEP_POINTS} points (integers: step 1)',
+    )
+    out.add_argument('--json', action='store_true', help='print the result as JSON')
+    out.add_argument('--plot', metavar='FILE.png', help='root locus (sweep) or Bode magnitude')
+    parser.set_defaults(func=run)
+
+
+# ------------------------------------------------------------------------------------------
+# Parsing.
+
+
+def _poly(text: str, option: str) -> Poly:
+    try:
+        return parse_poly(text, name=option)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+_RATIO = re.compile(r'^(?P<num>.*\S)\s*/\s*\((?P<den>[^()]*)\)\s*$')
+
+
+def _ratio(text: str, option: str) -> tuple[Poly, Poly]:
+    """``NUM`` or ``NUM/(DEN)`` (the thesis writes prefilters as ``.2/(1-.8q^-1)``)."""
+    m = _RATIO.match(text.strip())
+    if m is not None:
+        den = _poly(m.group('den'), option)
+        if den.size > 1:
+            return _poly(m.group('num'), option), den
+    return _poly(text, option), np.array([1.0])
+
+
+@dataclass(frozen=True)
+class _Process:
+    A: Poly
+    B: Poly
+    sample_time_s: float
+    label: str
+
+
+def _plant(args: argparse.Namespace) -> _Process:
+    if args.plant is not None and (args.plant_a is not None or args.plant_b is not None):
+        msg = '--plant: give either --plant NAME or --plant-a and --plant-b, not both'
+        raise UsageError(msg)
+    if args.plant is not None:
+        try:
+            A, B, ts = analysis.thesis_process(args.plant)
+        except ValueError:
+            names = ', '.join(analysis.THESIS_PROCESSES)
+            msg = f'--plant: unknown process {args.plant!r}; choose one of {names}'
+            raise UsageError(msg) from None
+        label = f'Process {args.plant.strip().upper()}'
+    elif args.plant_a is not None and args.plant_b is not None:
+        A = _poly(args.plant_a, '--plant-a')
+        B = _poly(args.plant_b, '--plant-b')
+        ts = 1.0
+        label = f'({format_poly(B)})/({format_poly(A)})'
+    else:
+        msg = '--plant: name a process of Table 5.1 (A..F) or give both --plant-a and --plant-b'
+        raise UsageError(msg)
+    if args.ts is not None:
+        if not (math.isfinite(args.ts) and args.ts > 0):
+            msg = f'--ts: the sample time must be a positive number, got {args.ts!r}'
+            raise UsageError(msg)
+        ts = float(args.ts)
+    _check_monic(A, '--plant-a')
+    _check_b(B, '--plant-b')
+    return _Process(A=A, B=B, sample_time_s=ts, label=label)
+
+
+def _check_monic(A: Poly, option: str) -> None:
+    if abs(A[0] - 1.0) > 1e-12:
+        msg = f'{option}: A must be monic (leading coefficient 1), got {format_poly(A)}'
+        raise UsageError(msg)
+
+
+def _check_b(B: Poly, option: str) -> None:
+    if not np.any(B != 0.0):
+        msg = f'{option}: B must not be zero, got {format_poly(B)}'
+        raise UsageError(msg)
+
+
+def _model(args: argparse.Namespace, plant: _Process) -> tuple[Poly, Poly]:
+    A = plant.A if args.model_a is None else _poly(args.model_a, '--model-a')
+    B = plant.B if args.model_b is None else _poly(args.model_b, '--model-b')
+    _check_monic(A, '--model-a')
+    _check_b(B, '--model-b')
+    return A, B
+
+
+@dataclass(frozen=True)
+class _SweepSpec:
+    name: str
+    values: list[float]
+    integer: bool
+
+
+def _sweep_spec(text: str, controller: str) -> _SweepSpec:
+    allowed = _SWEEPS[controller]
+    name, sep, rng = text.partition('=')
+    name = name.strip().lower()
+    if not sep or name not in allowed:
+        msg = (
+            f'--sweep: expected NAME=FROM:TO[:STEP] with NAME one of '
+            f'{", ".join(allowed)} for --controller {controller}, got {text!r}'
+        )
+        raise UsageError(msg)
+    integer = allowed[name][0]
+    parts = rng.split(':')
+    try:
+        numbers = [float(p) for p in parts]
+    except ValueError:
+        numbers = []
+    if len(numbers) not in (2, 3) or not all(math.isfinite(x) for x in numbers):
+        msg = f'--sweep: expected NAME=FROM:TO[:STEP] with numbers, got {text!r}'
+        raise UsageError(msg)
+    start, stop = numbers[0], numbers[1]
+    step = numbers[2] if len(numbers) == 3 else None
+    if stop < start:
+        msg = f'--sweep: FROM must not exceed TO, got {text!r}'
+        raise UsageError(msg)
+    if step is not None and not step > 0:
+        msg = f'--sweep: STEP must be positive, got {text!r}'
+        raise UsageError(msg)
+    if integer:
+        if any(x != int(x) for x in numbers):
+            msg = f'--sweep: {name} takes integer values, got {text!r}'
+            raise UsageError(msg)
+        values = [float(v) for v in range(int(start), int(stop) + 1, int(step or 1))]
+    elif step is None:
+        values = np.linspace(start, stop, _DEFAULT_SWEEP_POINTS).tolist()
+    else:
+        count = math.floor((stop - start) / step + 1e-9) + 1
+        if count > _MAX_SWEEP_POINTS:
+            msg = f'--sweep: at most {_MAX_SWEEP_POINTS} points, got {count} from {text!r}'
+            raise UsageError(msg)
+        values = [start + i * step for i in range(count)]
+    if len(values) > _MAX_SWEEP_POINTS:
+        msg = f'--sweep: at most {_MAX_SWEEP_POINTS} points, got {len(values)} from {text!r}'
+        raise UsageError(msg)
+    return _SweepSpec(name=name, values=values, integer=integer)
+
+
+def _option_error(exc: ValueError) -> UsageError:
+    """Name the option behind a config validation error (``'n2: ...'`` -> ``'--n2: ...'``)."""
+    text = str(exc)
+    head, sep, rest = text.partition(': ')
+    if sep and head in _OPTION_OF_FIELD:
+        return UsageError(f'{_OPTION_OF_FIELD[head]}: {rest}')
+    return UsageError(text)
+
+
+# ------------------------------------------------------------------------------------------
+# Controllers.
+
+
+@dataclass(frozen=True)
+class _Built:
+    """A controller for the model: the nominal law and a design function for sweeps."""
+
+    law: RSTLaw
+    names: analysis.LawNames
+    design: Callable[..., RSTLaw]
+    lam: float | None = None
+    lam_start: float | None = None
+    extra: dict[str, analysis.JSONValue] = dataclasses.field(default_factory=dict)
+
+
+def _reject(args: argparse.Namespace, controller: str, options: Sequence[str]) -> None:
+    for option in options:
+        if getattr(args, option.lstrip('-').replace('-', '_')) is not None:
+            msg = f'{option}: not a setting of --controller {controller}'
+            raise UsageError(msg)
+
+
+def _gpc(args: argparse.Namespace, A: Poly, B: Poly, ts: float) -> _Built:
+    _reject(args, 'gpc', ('--kc', '--ti', '--td'))
+    P = None if args.p is None else _poly(args.p, '--p')
+    C_c = np.array([1.0]) if args.cc is None else _poly(args.cc, '--cc')
+    fsp_num, fsp_den = (
+        (np.array([1.0]), np.array([1.0])) if args.fsp is None else _ratio(args.fsp, '--fsp')
+    )
+    common: dict[str, Any] = {
+        'C_c': C_c,
+        'fsp_num': fsp_num,
+        'fsp_den': fsp_den,
+        'sample_time_s': ts,
+    }
+    try:
+        if args.config is not None:
+            configuration = args.config.strip().lower()
+            if configuration not in _CONFIGS:
+                msg = f'--config: must be one of {", ".join(_CONFIGS)}, got {args.config!r}'
+                raise UsageError(msg)
+            nonzero = np.flatnonzero(B)
+            config = preset(
+                configuration,
+                na=A.size - 1,
+                nb=B.size - 1,
+                dead_time=int(nonzero[0]) if nonzero.size else 0,
+                n2=args.n2,
+                lam_rel=args.lam_rel,
+                P=P,
+                **common,
+            )
+            overrides: dict[str, Any] = {}
+            if args.n1 is not None:
+                overrides['n1'] = args.n1
+            if args.nu is not None:
+                overrides['nu'] = args.nu
+            if args.lam is not None:
+                overrides.update(lam=args.lam, lam_rel=None)
+            if args.n2 is not None:
+                overrides['n2'] = args.n2
+            config = dataclasses.replace(config, **overrides)
+        else:
+            config = GPCConfig(
+                n1=1 if args.n1 is None else args.n1,
+                n2=10 if args.n2 is None else args.n2,
+                nu=1 if args.nu is None else args.nu,
+                lam=0.0 if args.lam is None else args.lam,
+                lam_rel=args.lam_rel,
+                P=np.array([1.0]) if P is None else P,
+                **common,
+            )
+    except ValueError as exc:
+        raise _option_error(exc) from None
+
+    def design(**kwargs: float) -> RSTLaw:
+        changes: dict[str, Any] = {}
+        for name, value in kwargs.items():
+            if name in ('n1', 'n2', 'nu'):
+                changes[name] = int(value)
+            elif name == 'lam':
+                changes.update(lam=float(value), lam_rel=None)
+            elif name == 'lam_rel':
+                changes['lam_rel'] = float(value)
+            elif name == 'p1':
+                changes['P'] = np.array([1.0, -float(value)])
+            elif name == 'c1':
+                changes['C_c'] = np.array([1.0, -float(value)])
+        return design_gpc(A, B, dataclasses.replace(config, **changes)).law
+
+    try:
+        result = design_gpc(A, B, config)
+    except ValueError as exc:
+        raise _option_error(exc) from None
+    return _Built(
+        law=result.law,
+        names=analysis.RST_NAMES,
+        design=design,
+        lam=result.lam,
+        lam_start=result.lam_start,
+        extra={'condition': result.condition},
+    )
+
+
+def _pp(args: argparse.Namespace, A: Poly, B: Poly, ts: float) -> _Built:
+    _reject(args, 'pp', ('--kc', '--ti', '--td', '--n1', '--n2', '--nu', '--lam', '--lam-rel'))
+    if args.config is not None:
+        msg = '--config: the configurations oh, lw and dmf belong to --controller gpc'
+        raise UsageError(msg)
+    P = np.array([1.0]) if args.p is None else _poly(args.p, '--p')
+    C_c = np.array([1.0]) if args.cc is None else _poly(args.cc, '--cc')
+    fsp_num, fsp_den = (
+        (np.array([1.0]), np.array([1.0])) if args.fsp is None else _ratio(args.fsp, '--fsp')
+    )
+    try:
+        config = PPConfig(P=P, C_c=C_c, fsp_num=fsp_num, fsp_den=fsp_den, sample_time_s=ts)
+    except ValueError as exc:
+        raise _option_error(exc) from None
+
+    def design(**kwargs: float) -> RSTLaw:
+        changes: dict[str, Any] = {}
+        if 'p1' in kwargs:
+            changes['P'] = np.array([1.0, -float(kwargs['p1'])])
+        if 'c1' in kwargs:
+            changes['C_c'] = np.array([1.0, -float(kwargs['c1'])])
+        return design_pp(A, B, dataclasses.replace(config, **changes)).law
+
+    try:
+        result = design_pp(A, B, config)
+    except ValueError as exc:
+        raise _option_error(exc) from None
+    return _Built(
+        law=result.law,
+        names=analysis.PP_NAMES,
+        design=design,
+        extra={'condition': result.condition},
+    )
+
+
+def _pid(args: argparse.Namespace, A: Poly, B: Poly, ts: float) -> _Built:
+    _reject(
+        args,
+        'pid',
+        ('--n1', '--n2', '--nu', '--lam', '--lam-rel', '--p', '--cc', '--fsp'),
+    )
+    if args.config is not None:
+        msg = '--config: the configurations oh, lw and dmf belong to --controller gpc'
+        raise UsageError(msg)
+    if args.kc is None or args.ti is None:
+        msg = '--kc: --controller pid needs --kc and --ti (and optionally --td)'
+        raise UsageError(msg)
+    base = {'kc': args.kc, 'ti': args.ti, 'td': 0.0 if args.td is None else args.td}
+
+    def design(**kwargs: float) -> RSTLaw:
+        values = {**base, **kwargs}
+        config = PIDConfig(
+            K_c=float(values['kc']),
+            tau_i_s=float(values['ti']),
+            tau_d_s=float(values['td']),
+            sample_time_s=ts,
+        )
+        return pid_law(config)
+
+    try:
+        law = design()
+    except ValueError as exc:
+        raise _option_error(exc) from None
+    return _Built(law=law, names=analysis.RST_NAMES, design=design)
+
+
+_BUILDERS: dict[str, Callable[[argparse.Namespace, Poly, Poly, float], _Built]] = {
+    'gpc': _gpc,
+    'pp': _pp,
+    'pid': _pid,
+}
+
+
+# ------------------------------------------------------------------------------------------
+# The command.
+
+
+def run(args: argparse.Namespace) -> int:
+    """Execute ``gpc-ros analyze``; returns the exit code."""
+    controller = str(args.controller).strip().lower()
+    if controller not in _CONTROLLERS:
+        msg = f'--controller: must be one of {", ".join(_CONTROLLERS)}, got {args.controller!r}'
+        raise UsageError(msg)
+    plant = _plant(args)
+    A_model, B_model = _model(args, plant)
+    spec = None if args.sweep is None else _sweep_spec(args.sweep, controller)
+    if args.plot is not None and not str(args.plot).lower().endswith('.png'):
+        msg = f'--plot: the file must end in .png, got {args.plot!r}'
+        raise UsageError(msg)
+    built = _BUILDERS[controller](args, A_model, B_model, plant.sample_time_s)
+    extra: dict[str, analysis.JSONValue] = {
+        'controller': controller,
+        'plant': plant.label,
+        'sample_time_s': plant.sample_time_s,
+        'model_A': [float(x) for x in A_model],
+        'model_B': [float(x) for x in B_model],
+        **built.extra,
+    }
+    if spec is None:
+        report = analysis.design_report(
+            built.law,
+            plant.A,
+            plant.B,
+            model=(A_model, B_model),
+            names=built.names,
+            lam=built.lam,
+            lam_start=built.lam_start,
+            extra=extra,
+        )
+        if args.json:
+            print(json.dumps(report))
+        else:
+            _print_report(built, plant, (A_model, B_model))
+        if args.plot is not None:
+            _bode_plot(built, plant, args.plot)
+        return 0
+    result = analysis.sweep(built.design, spec.name, spec.values, A=plant.A, B=plant.B)
+    model = (A_model, B_model)
+    if args.json:
+        print(
+            json.dumps(
+                [
+                    _point_report(p, spec=spec, built=built, plant=plant, model=model, extra=extra)
+                    for p in result.points
+                ]
+            )
+        )
+    else:
+        _print_sweep(result, spec)
+    if args.plot is not None:
+        _root_locus_plot(result, spec, plant, args.plot)
+    return 0
+
+
+def _point_report(
+    point: analysis.SweepPoint,
+    *,
+    spec: _SweepSpec,
+    built: _Built,
+    plant: _Process,
+    model: tuple[Poly, Poly],
+    extra: dict[str, analysis.JSONValue],
+) -> dict[str, analysis.JSONValue]:
+    value: analysis.JSONValue = int(point.value) if spec.integer else point.value
+    head: dict[str, analysis.JSONValue] = {'parameter': spec.name, 'value': value}
+    if point.law is None:
+        failed: dict[str, analysis.JSONValue] = {
+            'poles': [],
+            'max_abs_pole': None,
+            'stable': False,
+            'error': point.error,
+        }
+        return {**head, **failed, **extra}
+    report = analysis.design_report(
+        point.law, plant.A, plant.B, model=model, names=built.names, extra=extra
+    )
+    return {**head, **report}
+
+
+def _format_pole(z: complex) -> str:
+    if abs(z.imag) < 5e-5:
+        return f'{z.real:.4f}'
+    sign = '+' if z.imag >= 0 else '-'
+    return f'{z.real:.4f}{sign}{abs(z.imag):.4f}i'
+
+
+def _format_poles(poles: analysis.ComplexArray) -> str:
+    return ', '.join(_format_pole(complex(z)) for z in poles) or 'none'
+
+
+def _print_report(built: _Built, plant: _Process, model: tuple[Poly, Poly]) -> None:
+    loop = analysis.closed_loop(built.law, plant.A, plant.B)
+    names = built.names
+    print(f'plant: {plant.label}   model: ({format_poly(model[1])})/({format_poly(model[0])})')
+    print(f'closed-loop poles: {_format_poles(loop.poles)}')
+    print(f'max |pole|: {loop.max_abs_pole:.6g}   stable: {loop.stable}')
+    for key, poly in ((names.T, built.law.T), (names.R, built.law.R), (names.S, built.law.S)):
+        print(f'{key}: {format_poly(poly, digits=6)}')
+    if built.lam is not None:
+        print(f'lam: {built.lam:.6g}')
+    if built.lam_start is not None:
+        print(f'lam_start: {built.lam_start:.6g}')
+
+
+def _print_sweep(result: analysis.Sweep, spec: _SweepSpec) -> None:
+    print(f'{spec.name:>10}  {"max |pole|":>10}  stable  poles')
+    previous: bool | None = None
+    for point in result.points:
+        value = f'{int(point.value)}' if spec.integer else f'{point.value:.6g}'
+        if point.loop is None:
+            radius, detail = 'n/a', point.error
+        else:
+            radius, detail = f'{point.loop.max_abs_pole:.6f}', _format_poles(point.loop.poles)
+        marker = (
+            ' <- stability changes' if previous is not None and point.stable != previous else ''
+        )
+        print(f'{value:>10}  {radius:>10}  {point.stable!s:>6}  {detail}{marker}')
+        previous = point.stable
+
+
+# ------------------------------------------------------------------------------------------
+# Plots in the style of the thesis figures (root loci 5.1.3, Bode magnitudes 5.1.4).
+
+
+def _new_figure(width: float, height: float) -> Any:
+    # Imported here: matplotlib costs a second at start-up and only --plot needs it.
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: PLC0415
+    from matplotlib.figure import Figure  # noqa: PLC0415
+
+    figure = Figure(figsize=(width, height), dpi=100)
+    FigureCanvasAgg(figure)  # the Agg canvas: no display, no global pyplot state
+    return figure
+
+
+def _save(figure: Any, path: str) -> None:
+    try:
+        figure.savefig(path)
+    except OSError as exc:
+        msg = f'--plot: cannot write {path!r} ({exc.strerror or exc})'
+        raise UsageError(msg) from None
+
+
+def _root_locus_plot(result: analysis.Sweep, spec: _SweepSpec, plant: _Process, path: str) -> None:
+    """Closed-loop poles (small squares or lines), open-loop poles (large squares), zeros (o)."""
+    figure = _new_figure(6.0, 6.0)
+    ax = figure.add_subplot(1, 1, 1)
+    theta = np.linspace(0.0, 2.0 * math.pi, 361)
+    ax.plot(np.cos(theta), np.sin(theta), color='0.4', linewidth=0.8, label='unit circle')
+    ax.axhline(0.0, color='0.8', linewidth=0.5)
+    ax.axvline(0.0, color='0.8', linewidth=0.5)
+    pole_sets = [p.loop.poles for p in result.points if p.loop is not None]
+    values = [p.value for p in result.points if p.loop is not None]
+    if pole_sets:
+        all_poles = np.concatenate(pole_sets)
+        colours = np.concatenate(
+            [np.full(ps.size, v) for ps, v in zip(pole_sets, values, strict=True)]
+        )
+        if not spec.integer:
+            for track in _tracks(pole_sets):
+                ax.plot(track.real, track.imag, color='tab:blue', linewidth=1.0)
+        scatter = ax.scatter(
+            all_poles.real,
+            all_poles.imag,
+            c=colours,
+            cmap='viridis',
+            marker='s',
+            s=10,
+            label='closed-loop poles',
+        )
+        figure.colorbar(scatter, ax=ax, label=spec.name, shrink=0.8)
+    ol_poles = roots(plant.A)
+    ol_zeros = roots(np.trim_zeros(plant.B, 'f'))
+    ax.scatter(
+        ol_poles.real,
+        ol_poles.imag,
+        marker='s',
+        s=80,
+        facecolors='none',
+        edgecolors='black',
+        label='open-loop poles',
+    )
+    if ol_zeros.size:
+        ax.scatter(
+            ol_zeros.real,
+            ol_zeros.imag,
+            marker='o',
+            s=60,
+            facecolors='none',
+            edgecolors='tab:red',
+            label='open-loop zeros',
+        )
+    ax.set_aspect('equal', adjustable='datalim')
+    ax.set_xlabel('Re z')
+    ax.set_ylabel('Im z')
+    first, last = spec.values[0], spec.values[-1]
+    ax.set_title(f'Root locus, {plant.label}: {spec.name} from {first:g} to {last:g}')
+    ax.legend(loc='lower left', fontsize='small')
+    ax.grid(True, linewidth=0.3)
+    _save(figure, path)
+
+
+def _tracks(pole_sets: list[analysis.ComplexArray]) -> list[analysis.ComplexArray]:
+    """Continuous loci: join each pole to its nearest match at the next parameter value.
+
+    A set with fewer poles lost exact trailing zeros of ``Φ``: roots at the origin, so the sets
+    are padded with zeros to one size before matching.
+    """
+    size = max(ps.size for ps in pole_sets)
+    padded = [
+        np.concatenate([ps, np.zeros(size - ps.size, dtype=np.complex128)]) for ps in pole_sets
+    ]
+    tracks = [[complex(z)] for z in padded[0]]
+    for nxt in padded[1:]:
+        last = np.array([t[-1] for t in tracks])
+        rows, cols = linear_sum_assignment(np.abs(last[:, None] - nxt[None, :]))
+        for r, c in zip(rows, cols, strict=True):
+            tracks[int(r)].append(complex(nxt[int(c)]))
+    return [np.asarray(t, dtype=np.complex128) for t in tracks]
+
+
+def _bode_plot(built: _Built, plant: _Process, path: str) -> None:
+    """|G_ud| and |G_yd| against normalised frequency ωT_s (Figs 5.10a, b)."""
+    response = analysis.frequency_response(built.law, plant.A, plant.B, points=400)
+    figure = _new_figure(7.0, 4.5)
+    ax = figure.add_subplot(1, 1, 1)
+    ax.loglog(response.omega, response.input_disturbance, label='|G_ud| (input disturbance)')
+    ax.loglog(response.omega, response.output_disturbance, label='|G_yd| (output disturbance)')
+    ax.axhline(1.0, color='0.5', linewidth=0.8, linestyle='--')
+    ax.set_xlim(response.omega[0], math.pi)
+    ax.set_xlabel('normalised frequency ωT_s (rad)')
+    ax.set_ylabel('magnitude')
+    ax.set_title(f'Disturbance responses, {plant.label}')
+    ax.grid(True, which='both', linewidth=0.3)
+    ax.legend(loc='lower right', fontsize='small')
+    _save(figure, path)

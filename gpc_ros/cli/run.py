@@ -1,0 +1,340 @@
+"""``gpc-ros run [SCENARIO]``: run a scenario on the node stack, record a bag, print the results.
+
+SCENARIO is a params file or the name of one in ``params/`` (the repository's, the current
+directory's, or ``share/gpc_ros/params`` of an installed package found through the ament index).
+
+Examples
+--------
+Every node in its own process, lock-step (as fast as the loop goes), a plot at the end::
+
+    gpc-ros run demo_stirred_tank --plot bags/demo.png
+
+All nodes in one process; on the wall clock; or without ROS, through the in-process loop::
+
+    gpc-ros run demo_stirred_tank --single-process
+    gpc-ros run demo_stirred_tank --realtime
+    gpc-ros run demo_stirred_tank --in-process --out bags/offline
+
+The bag (``--out``, default ``bags/<scenario>-<time>``; an existing path is an error) is a
+rosbag2 Jazzy bag (metadata version 9, MCAP storage). The results table is computed from the
+bag (:mod:`gpc_ros.sim.metrics`). Exit codes: 0 done, 1 a node failed, 2 bad input, 130
+interrupted (Ctrl-C: every node is stopped and the bag is closed and readable).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import importlib.util
+import math
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gpc_ros.cli.main import UsageError
+
+_HELP = 'run a scenario on the node stack, record a bag and print the results'
+DEFAULT_SCENARIO = 'demo_stirred_tank'
+_BAR_FORMAT = '{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]'
+_PACKAGE_ROOT = Path(__file__).resolve().parents[1]
+_NO_RCLPY = 'rclpy is not installed (pip install .[ros]); use --in-process to run without ROS'
+
+
+def register(subparsers: Any) -> None:
+    """Add ``run`` to the ``gpc-ros`` parser."""
+    parser = subparsers.add_parser(
+        'run',
+        help=_HELP,
+        description=_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog='exit codes: 0 done, 1 a node failed, 2 bad input, 130 interrupted',
+    )
+    parser.add_argument(
+        'scenario',
+        nargs='?',
+        default=DEFAULT_SCENARIO,
+        help=f'params file or scenario name in params/ (default {DEFAULT_SCENARIO})',
+    )
+    parser.add_argument('--out', type=Path, help='bag directory (default bags/<scenario>-<time>)')
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument(
+        '--single-process', action='store_true', help='host every node in this one process'
+    )
+    mode.add_argument(
+        '--in-process',
+        action='store_true',
+        help='no ROS: the same scenario through the in-process loop, into the same bag format',
+    )
+    parser.add_argument(
+        '--realtime', action='store_true', help='run on the wall clock (lockstep.mode realtime)'
+    )
+    parser.add_argument(
+        '--domain-id',
+        default=None,
+        help="ROS_DOMAIN_ID, or 'free': one no other gpc-ros run uses (default: the "
+        "environment's ROS_DOMAIN_ID if set, else 'free')",
+    )
+    parser.add_argument(
+        '--nodes',
+        metavar='NAME,...',
+        help='start only these nodes (e.g. plant,recorder); the others run on another machine '
+        '(same scenario and --domain-id); the side with the recorder prints the results',
+    )
+    parser.add_argument(
+        '--duration', type=float, metavar='SECONDS', help='override the scenario duration_s'
+    )
+    parser.add_argument('--plot', metavar='FILE.png', help='output, setpoint and control plot')
+    parser.add_argument('--quiet', action='store_true', help='no progress display')
+    parser.set_defaults(func=run)
+
+
+# -- scenario -------------------------------------------------------------------------------
+def _share_params_dir() -> Path | None:
+    if not os.environ.get('AMENT_PREFIX_PATH'):
+        return None
+    try:
+        from ament_index_python.packages import (  # noqa: PLC0415
+            PackageNotFoundError,
+            get_package_share_directory,
+        )
+    except ImportError:
+        return None
+    try:
+        return Path(get_package_share_directory('gpc_ros')) / 'params'
+    except (PackageNotFoundError, ValueError, LookupError):
+        return None
+
+
+def scenario_dirs() -> list[Path]:
+    """Where scenario names are looked up, in order."""
+    dirs = [Path.cwd() / 'params', _PACKAGE_ROOT / 'params']
+    share = _share_params_dir()
+    if share is not None:
+        dirs.append(share)
+    unique: list[Path] = []
+    for d in dirs:
+        if d.is_dir() and d.resolve() not in {u.resolve() for u in unique}:
+            unique.append(d)
+    return unique
+
+
+def find_scenario(scenario: str) -> Path:
+    """The params file of ``scenario`` (a path, or a name in :func:`scenario_dirs`)."""
+    as_path = Path(scenario)
+    if as_path.is_file():
+        return as_path.resolve()
+    if (as_path.suffix in ('.yaml', '.yml') or os.sep in scenario) and not as_path.exists():
+        msg = f'scenario file {scenario} does not exist'
+        raise UsageError(msg)
+    name = as_path.name if as_path.suffix not in ('.yaml', '.yml') else as_path.stem
+    dirs = scenario_dirs()
+    for d in dirs:
+        for candidate in (d / f'{name}.yaml', d / f'{name}.yml'):
+            if candidate.is_file():
+                return candidate.resolve()
+    known = sorted({p.stem for d in dirs for p in d.glob('*.y*ml')})
+    where = ', '.join(str(d) for d in dirs) or 'no params/ folder found'
+    msg = f'unknown scenario {scenario!r} (looked in {where}; known: {", ".join(known) or "none"})'
+    raise UsageError(msg)
+
+
+def apply_duration(params: dict[str, dict[str, Any]], duration_s: float) -> None:
+    """Override the run length: ``scenario.duration_s`` (and the plant's ``max_samples``)."""
+    if not (math.isfinite(duration_s) and duration_s > 0):
+        msg = f'--duration: must be positive, got {duration_s!r}'
+        raise UsageError(msg)
+    params.setdefault('scenario', {})['duration_s'] = float(duration_s)
+
+
+def default_bag_path(scenario_file: Path) -> Path:
+    stamp = time.strftime('%Y%m%d-%H%M%S')
+    return Path('bags') / f'{scenario_file.stem}-{stamp}'
+
+
+# -- results --------------------------------------------------------------------------------
+def results(
+    bag: Path, n_samples: int | None = None, breaks: Sequence[int] = ()
+) -> tuple[str, Any]:
+    """The results table of a bag and the aligned ``(t, w, y, u)`` arrays for the plot.
+
+    The cut of ``gpc-ros bag report``: ``n_samples`` cuts the run to the scenario's length (the
+    plant also publishes the sample after its last step), so the stack and the in-process bag
+    give the same table; ``breaks`` start regulatory periods (the scenario's disturbances), so a
+    load step is not counted as the overshoot of the setpoint step before it.
+    """
+    from gpc_ros.bag.io import BagError, read_bag  # noqa: PLC0415
+    from gpc_ros.bag.report import complete_signals, run_metrics  # noqa: PLC0415
+    from gpc_ros.sim.metrics import format_table  # noqa: PLC0415
+
+    try:
+        # A run that failed before sample 0 leaves a bag that may not read as one.
+        data = read_bag(bag, topics=('y', 'u', 'setpoint'))
+        rows, _ = run_metrics(data, n_samples=n_samples, breaks=breaks)
+        y, w, u = complete_signals(data, n_samples)
+    except BagError as exc:
+        return f'({exc})', None
+    ts = data.sample_time_s if math.isfinite(data.sample_time_s) else 1.0
+    return format_table(rows), (np.arange(y.size) * ts, w, y, u)
+
+
+def plot(path: str, signals: Any, title: str) -> None:
+    """Output with setpoint (top) and control (bottom) on a shared time axis (thesis style)."""
+    from gpc_ros.bag.plot import output_figure, save_figure  # noqa: PLC0415
+
+    t, w, y, u = signals
+    save_figure(output_figure(t, w, y, u, title=title), path, option='--plot')
+
+
+# -- progress -------------------------------------------------------------------------------
+@contextlib.contextmanager
+def progress_bar(total_s: float, *, quiet: bool) -> Iterator[Any]:
+    """A tqdm bar of simulated time on stderr (off with ``quiet`` or when not a TTY).
+
+    tqdm is imported at the first update (the launcher calls it once the node processes are
+    started), and not at all when the bar is off: its import would delay every node's start.
+    """
+    bars: list[Any] = []
+    disable = quiet or not sys.stderr.isatty()
+
+    def update(sim_time_s: float) -> None:
+        if disable:
+            return
+        if not bars:
+            from tqdm import tqdm  # noqa: PLC0415
+
+            bars.append(
+                tqdm(
+                    total=round(total_s, 6),
+                    unit='s',
+                    desc='simulated',
+                    file=sys.stderr,
+                    bar_format=_BAR_FORMAT,
+                )
+            )
+        bar = bars[0]
+        value = min(sim_time_s, total_s)
+        if value > bar.n:
+            bar.update(value - bar.n)
+
+    try:
+        yield update
+    finally:
+        for bar in bars:
+            bar.close()
+
+
+# -- the command ----------------------------------------------------------------------------
+def run(args: argparse.Namespace) -> int:
+    """``gpc-ros run``; returns the exit code."""
+    from gpc_ros.scenario.stack import build_stack, load_params_file  # noqa: PLC0415
+
+    scenario_file = find_scenario(args.scenario)
+    try:
+        params = load_params_file(scenario_file)
+    except (OSError, ValueError) as exc:
+        msg = f'scenario {scenario_file}: {exc}'
+        raise UsageError(msg) from None
+    overrides: dict[str, dict[str, Any]] = {}
+    if args.duration is not None:
+        apply_duration(params, args.duration)
+        overrides['scenario'] = {'duration_s': float(args.duration)}
+    stack = build_stack(params)
+    bag = Path(args.out) if args.out is not None else default_bag_path(scenario_file)
+    if bag.exists():
+        msg = f'--out: {bag} exists already; not overwriting (choose a new directory)'
+        raise UsageError(msg)
+    if args.plot and not str(args.plot).lower().endswith('.png'):
+        msg = f'--plot: expected a .png file name, got {args.plot!r}'
+        raise UsageError(msg)
+    n_samples = stack.schedule.n_samples
+    ts = stack.sample_time_s
+    if args.in_process:
+        if args.nodes is not None:
+            msg = '--nodes: not with --in-process (the in-process loop has no nodes)'
+            raise UsageError(msg)
+        code = _run_in_process(stack, params, bag, scenario_file)
+        first_sample = None
+    else:
+        code, first_sample = _run_stack(args, stack, scenario_file, bag, overrides, n_samples, ts)
+        if args.nodes is not None and 'recorder' not in args.nodes.replace(' ', '').split(','):
+            if code == 0:
+                print(f'gpc-ros run: {args.nodes} done (the bag and results: recorder side)')
+            return code
+    if not bag.exists():
+        print('gpc-ros run: no bag was written', file=sys.stderr)
+        return code or 1
+    disturbances = [ev.sample for ev in stack.schedule.events if ev.target == 'plant']
+    table, signals = results(bag, n_samples, disturbances)
+    print(table)
+    print(f'bag: {bag}')
+    if first_sample is not None:
+        print(f'first sample after {first_sample:.2f} s')
+    if args.plot and signals is not None:
+        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
+        plot(args.plot, signals, scenario_file.stem)
+        print(f'plot: {args.plot}')
+    return code
+
+
+def _run_in_process(
+    stack: Any, params: Mapping[str, Mapping[str, Any]], bag: Path, scenario_file: Path
+) -> int:
+    from gpc_ros.bag.io import run_info_document, write_record  # noqa: PLC0415
+    from gpc_ros.scenario.stack import run_in_process  # noqa: PLC0415
+
+    initial = stack.plant.reset()  # sample 0 as the plant node publishes it
+    record = run_in_process(stack)  # resets the plant again: the same run
+    bag.parent.mkdir(parents=True, exist_ok=True)
+    info = run_info_document(source='in-process', scenario_file=scenario_file)
+    write_record(record, bag, params=params, initial=initial, topics=stack.topics, run_info=info)
+    return 0
+
+
+def _run_stack(  # noqa: PLR0917  (a private helper of run)
+    args: argparse.Namespace,
+    stack: Any,
+    scenario_file: Path,
+    bag: Path,
+    overrides: dict[str, dict[str, Any]],
+    n_samples: int,
+    ts: float,
+) -> tuple[int, float | None]:
+    from gpc_ros.nodes import launcher  # noqa: PLC0415
+
+    # Only looked up here: the launcher imports rclpy once the node processes are started.
+    if importlib.util.find_spec('rclpy') is None:
+        raise UsageError(_NO_RCLPY)
+    plan = launcher.make_plan(
+        stack, scenario_file=scenario_file, bag_path=bag.resolve(), overrides=overrides,
+        realtime=args.realtime, nodes=args.nodes,
+    )  # fmt: skip
+    lease = launcher.lease_domain(args.domain_id, partial=plan.partial)
+    work_dir = Path(tempfile.mkdtemp(prefix='gpc_ros_run_'))
+    try:
+        with progress_bar(n_samples * ts, quiet=args.quiet) as update:
+            result = launcher.run_stack(
+                plan,
+                domain_id=lease.domain_id,
+                work_dir=work_dir,
+                single_process=args.single_process,
+                on_progress=update,
+            )
+    except ImportError as exc:  # rclpy found but broken (the [fastrtps] extra missing, ...)
+        msg = f'{_NO_RCLPY} ({exc})'
+        raise UsageError(msg) from None
+    finally:
+        lease.release()
+    if result.interrupted:
+        print('gpc-ros run: interrupted; every node stopped', file=sys.stderr)
+    for failure in result.failures:
+        print(f'gpc-ros run: {failure}', file=sys.stderr)
+    if result.failures:
+        print(f'gpc-ros run: node logs in {result.log_dir}', file=sys.stderr)
+        return 1, result.first_sample_s
+    return (130 if result.interrupted else 0), result.first_sample_s
