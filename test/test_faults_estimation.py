@@ -23,7 +23,9 @@ from gpc_ros.core.contracts import ModelEstimate
 from gpc_ros.core.poly import zoh_discretize
 from gpc_ros.estimation.recursive import EstimatorConfig, RecursiveEstimator
 from gpc_ros.sim.simulator import ClosedLoop, Record, Schedule
-from gpc_ros.supervision.supervisor import SupervisedController, Supervisor, SupervisorConfig
+from gpc_ros.supervision.config import SupervisorConfig
+from gpc_ros.supervision.supervised import SupervisedController
+from gpc_ros.supervision.supervisor import Supervisor
 from plant_sim.linear import LinearPlant, LinearPlantConfig, ModelSegment
 
 A1, B1 = zoh_discretize([1.0], [10.0, 1.0], 1.0)  # Process A: 1/(1 + 10 s), Ts = 1 s

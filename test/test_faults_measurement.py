@@ -29,8 +29,8 @@ from gpc_ros.scenario.stack import (
     run_in_process,
 )
 from gpc_ros.sim.simulator import Record
+from gpc_ros.supervision.measurement_screen import ScreenedPlant
 from gpc_ros.supervision.screen import MeasurementConfig, ScreenConfig, SensorFault
-from gpc_ros.supervision.supervisor import ScreenedPlant
 
 PARAMS = Path(__file__).resolve().parents[1] / 'params'
 SAMPLES = 260

@@ -22,18 +22,16 @@ from gpc_ros.control.pole_placement import PPConfig
 from gpc_ros.core.contracts import PlantSample
 from gpc_ros.core.poly import zoh_discretize
 from gpc_ros.sim.simulator import ClosedLoop, Schedule, apply_changes
-from gpc_ros.supervision.supervisor import (
-    MeasurementScreen,
-    ScreenedPlant,
-    SupervisedController,
-    Supervisor,
-    SupervisorConfig,
+from gpc_ros.supervision.config import SupervisorConfig, knobs_from_config
+from gpc_ros.supervision.measurement_screen import MeasurementScreen, ScreenedPlant
+from gpc_ros.supervision.step_response import (
     decay_ratio,
     fit_step_response,
-    knobs_from_config,
     raw_step_measures,
     second_order_step,
 )
+from gpc_ros.supervision.supervised import SupervisedController
+from gpc_ros.supervision.supervisor import Supervisor
 
 OH = preset('oh', na=1, nb=0, n2=10, C_c=np.array([1.0, -0.8]))
 

@@ -28,7 +28,8 @@ from gpc_ros.supervision.backup import (
     report_parts,
     supervised_controller,
 )
-from gpc_ros.supervision.supervisor import SupervisedController, Supervisor, adaptive_config
+from gpc_ros.supervision.supervised import SupervisedController, adaptive_config
+from gpc_ros.supervision.supervisor import Supervisor
 from plant_sim.linear import table_5_1_model
 
 PARAMS = Path(__file__).resolve().parents[1] / 'params'

@@ -44,7 +44,8 @@ from gpc_ros.core.poly import zoh_discretize
 from gpc_ros.estimation.recursive import EstimatorConfig, RecursiveEstimator
 from gpc_ros.sim.analysis import closed_loop, transfer_functions
 from gpc_ros.sim.simulator import ClosedLoop, Record, Schedule, StartupSequence
-from gpc_ros.supervision.supervisor import Supervisor, SupervisorConfig
+from gpc_ros.supervision.config import SupervisorConfig
+from gpc_ros.supervision.supervisor import Supervisor
 
 A_C, B_C = zoh_discretize([1.0], [15.0, 23.0, 9.0, 1.0], 1.0)  # Process C (Table 5.1)
 N = 4000

@@ -51,7 +51,8 @@ from gpc_ros.control.gpc import GPCController, preset
 from gpc_ros.control.pole_placement import PPConfig, PPController
 from gpc_ros.estimation.recursive import EstimatorConfig, RecursiveEstimator
 from gpc_ros.sim.simulator import ClosedLoop, Schedule, StartupSequence
-from gpc_ros.supervision.supervisor import Supervisor, SupervisorConfig
+from gpc_ros.supervision.config import SupervisorConfig
+from gpc_ros.supervision.supervisor import Supervisor
 from plant_sim.registry import make_plant
 
 TS = 8.0

@@ -70,7 +70,8 @@ from gpc_ros.scenario.stack import (
     performance_values,
 )
 from gpc_ros.supervision.backup import apply_report
-from gpc_ros.supervision.supervisor import Supervisor, SupervisorConfig
+from gpc_ros.supervision.config import SupervisorConfig
+from gpc_ros.supervision.supervisor import Supervisor
 
 SERVICE_WAIT_S = 5.0
 """How long a change waits for the controller's parameter services (a restarted controller's

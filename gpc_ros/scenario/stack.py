@@ -60,8 +60,10 @@ from gpc_ros.core.settings import apply_values, field_specs, parse_event
 from gpc_ros.estimation.recursive import EstimatorConfig, RecursiveEstimator
 from gpc_ros.sim.simulator import ClosedLoop, Event, Record, Schedule, StartupSequence
 from gpc_ros.supervision.backup import BackupSettings, supervised_controller, supervised_default
+from gpc_ros.supervision.config import SupervisorConfig
 from gpc_ros.supervision.screen import Measurement, MeasurementChain, MeasurementConfig
-from gpc_ros.supervision.supervisor import SupervisedController, Supervisor, SupervisorConfig
+from gpc_ros.supervision.supervised import SupervisedController
+from gpc_ros.supervision.supervisor import Supervisor
 
 __all__ = [
     'CONTROLLER_TYPES',

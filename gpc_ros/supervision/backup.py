@@ -33,12 +33,8 @@ import numpy as np
 
 from gpc_ros.control.pid import PIDConfig, PIDController, PIDForm
 from gpc_ros.core.poly import Poly
-from gpc_ros.supervision.supervisor import (
-    Active,
-    SupervisedController,
-    adaptive_config,
-    supervised_config,
-)
+from gpc_ros.supervision.config import Active
+from gpc_ros.supervision.supervised import SupervisedController, adaptive_config, supervised_config
 
 __all__ = [
     'SUPERVISED_LABELS',

@@ -32,7 +32,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from gpc_ros.core.settings import apply_values
-from gpc_ros.supervision.supervisor import MeasurementScreen
+from gpc_ros.supervision.measurement_screen import MeasurementScreen
 
 __all__ = [
     'FAULT_MODES',
