@@ -108,7 +108,8 @@ def _cpu_seconds(directory: Path) -> dict[str, float]:
 def cpu_per_sample(short: int = 500, long: int = LOCKSTEP_SAMPLES) -> dict[str, float]:
     """CPU ms per lock-step sample of each node process (separate processes): the difference
     of two runs of ``short`` and ``long`` samples, so start-up costs cancel out."""
-    from gpc_ros.scenario.stack import build_stack, load_params_file
+    from gpc_ros.scenario.params_files import load_params_file
+    from gpc_ros.scenario.stack import build_stack
 
     ts = build_stack(load_params_file(SCENARIO)).sample_time_s
     base = Path(tempfile.mkdtemp(prefix='gpc_bench_cpu_'))
@@ -198,7 +199,8 @@ def _stack_run(
 ) -> dict[str, str]:
     """One run of the stack through the launcher; returns the plant's final report."""
     from gpc_ros.nodes import launcher
-    from gpc_ros.scenario.stack import build_stack, load_params_file
+    from gpc_ros.scenario.params_files import load_params_file
+    from gpc_ros.scenario.stack import build_stack
 
     params = load_params_file(SCENARIO)
     params.setdefault('scenario', {})['duration_s'] = duration_s
@@ -312,7 +314,8 @@ PARTS = ('lockstep', 'realtime', 'first')
 def run(realtime_s: float | None = None, only: tuple[str, ...] = PARTS) -> list[Row]:
     """The rows of this suite (see the module docstring); ``only`` picks parts of it."""
     rows: list[Row] = []
-    from gpc_ros.scenario.stack import build_stack, load_params_file
+    from gpc_ros.scenario.params_files import load_params_file
+    from gpc_ros.scenario.stack import build_stack
 
     ts = build_stack(load_params_file(SCENARIO)).sample_time_s
     if 'lockstep' in only:

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from gpc_ros.scenario.stack import load_params_file
+from gpc_ros.scenario.params_files import load_params_file
 
 PARAMS = Path(__file__).resolve().parents[1] / 'params'
 

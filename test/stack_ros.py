@@ -13,7 +13,9 @@ from std_msgs.msg import Float64MultiArray
 
 from gpc_ros.nodes.lockstep import array_parts, lockstep_qos
 from gpc_ros.nodes.param_tools import params_document
-from gpc_ros.scenario.stack import NODE_NAMES, Stack, build_stack, handshake_parameters
+from gpc_ros.scenario.handshake import handshake_parameters
+from gpc_ros.scenario.params_files import NODE_NAMES
+from gpc_ros.scenario.stack import Stack, build_stack
 
 MODULES = {name: f'gpc_ros.nodes.{name}_node' for name in NODE_NAMES}
 

@@ -19,7 +19,8 @@ from rosbags.typesys import Stores, get_typestore
 
 from gpc_ros.bag.io import read_bag, write_record
 from gpc_ros.cli.main import main
-from gpc_ros.scenario.stack import Stack, build_stack, load_params_file, run_in_process
+from gpc_ros.scenario.params_files import load_params_file
+from gpc_ros.scenario.stack import Stack, build_stack, run_in_process
 from gpc_ros.sim.metrics import segment_metrics
 from gpc_ros.sim.simulator import Record
 

@@ -40,7 +40,8 @@ from gpc_ros.bag.report import load, report_bag
 from gpc_ros.nodes import launcher
 from gpc_ros.nodes.lockstep import diagnostics_qos, lockstep_qos
 from gpc_ros.nodes.recorder_node import message_class
-from gpc_ros.scenario.stack import build_stack, load_params_file, run_in_process
+from gpc_ros.scenario.params_files import load_params_file
+from gpc_ros.scenario.stack import build_stack, run_in_process
 from gpc_ros.sim.metrics import segment_metrics
 
 ROOT = Path(__file__).resolve().parents[1]

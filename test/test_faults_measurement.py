@@ -21,13 +21,9 @@ import numpy as np
 import pytest
 
 from gpc_ros.core.settings import current_values
-from gpc_ros.scenario.stack import (
-    LivePlant,
-    StackLoop,
-    build_stack,
-    load_params_file,
-    run_in_process,
-)
+from gpc_ros.scenario.params_files import load_params_file
+from gpc_ros.scenario.plant import LivePlant
+from gpc_ros.scenario.stack import StackLoop, build_stack, run_in_process
 from gpc_ros.sim.simulator import Record
 from gpc_ros.supervision.measurement_screen import ScreenedPlant
 from gpc_ros.supervision.screen import MeasurementConfig, ScreenConfig, SensorFault

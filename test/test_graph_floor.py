@@ -10,12 +10,10 @@ from pathlib import Path
 import pytest
 
 from benchmarks.graph_floor import GRAPHS, PLANT, RECORDER, _message, readers
-from gpc_ros.scenario.stack import (
-    DIAGNOSTICS_LABELS,
-    build_stack,
-    handshake_parameters,
-    load_params_file,
-)
+from gpc_ros.scenario.handshake import handshake_parameters
+from gpc_ros.scenario.layouts import DIAGNOSTICS_LABELS
+from gpc_ros.scenario.params_files import load_params_file
+from gpc_ros.scenario.stack import build_stack
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / 'params' / 'demo_stirred_tank.yaml'

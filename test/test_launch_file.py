@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from gpc_ros.scenario.stack import build_stack, load_params_file, run_in_process
+from gpc_ros.scenario.params_files import load_params_file
+from gpc_ros.scenario.stack import build_stack, run_in_process
 
 pytest.importorskip('rclpy')
 

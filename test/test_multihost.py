@@ -42,7 +42,8 @@ from netns_helpers import (
 
 from gpc_ros.bag.io import read_bag
 from gpc_ros.nodes import launcher
-from gpc_ros.scenario.stack import build_stack, load_params_file, run_in_process
+from gpc_ros.scenario.params_files import load_params_file
+from gpc_ros.scenario.stack import build_stack, run_in_process
 from gpc_ros.sim.simulator import Record
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -20,7 +20,8 @@ from gpc_ros.nodes.estimator_node import EstimatorNode
 from gpc_ros.nodes.plant_node import PlantNode
 from gpc_ros.nodes.scenario_node import ScenarioNode
 from gpc_ros.nodes.supervisor_node import SupervisorNode
-from gpc_ros.scenario.stack import NODE_NAMES, build_stack, load_params_file
+from gpc_ros.scenario.params_files import NODE_NAMES, load_params_file
+from gpc_ros.scenario.stack import build_stack
 
 PARAMS = Path(__file__).resolve().parents[1] / 'params'
 CLASSES: dict[str, Callable[[], Node]] = {

@@ -14,13 +14,9 @@ from std_msgs.msg import Float64, UInt64
 
 from gpc_ros.nodes.echo_demo import EchoControllerConfig, EchoPlantConfig, simulate
 from gpc_ros.nodes.lockstep import lockstep_qos
-from gpc_ros.scenario.stack import (
-    NODE_NAMES,
-    build_stack,
-    handshake_parameters,
-    load_params_file,
-    run_in_process,
-)
+from gpc_ros.scenario.handshake import handshake_parameters
+from gpc_ros.scenario.params_files import NODE_NAMES, load_params_file
+from gpc_ros.scenario.stack import build_stack, run_in_process
 
 ECHO = 'gpc_ros.nodes.echo_demo'
 

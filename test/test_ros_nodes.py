@@ -18,7 +18,8 @@ from rclpy.parameter_client import AsyncParameterClient
 from ros_helpers import observer, paced, process_group, wait_until
 from stack_ros import MODULES, StackRecording, start_stack, wait_finished
 
-from gpc_ros.scenario.stack import build_stack, load_params_file, run_in_process
+from gpc_ros.scenario.params_files import load_params_file
+from gpc_ros.scenario.stack import build_stack, run_in_process
 
 PARAMS = Path(__file__).resolve().parents[1] / 'params'
 SCENARIOS = ['demo_stirred_tank', 'tanks_8_2', 'pid_comparison', 'ch5_exact_model_oh']

@@ -19,7 +19,8 @@ from ros_helpers import ros_env, shm_clean
 from gpc_ros.bag.io import read_bag
 from gpc_ros.cli.run import find_scenario
 from gpc_ros.nodes import launcher
-from gpc_ros.scenario.stack import build_stack, load_params_file
+from gpc_ros.scenario.params_files import load_params_file
+from gpc_ros.scenario.stack import build_stack
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / 'test' / 'data' / 'process_a_gpc.yaml'

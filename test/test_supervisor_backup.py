@@ -14,12 +14,9 @@ import pytest
 
 from gpc_ros.control.gpc import GPCConfig, GPCController
 from gpc_ros.core.settings import field_specs, poly_to_text
-from gpc_ros.scenario.stack import (
-    build_stack,
-    handshake_parameters,
-    load_params_file,
-    run_in_process,
-)
+from gpc_ros.scenario.handshake import handshake_parameters
+from gpc_ros.scenario.params_files import load_params_file
+from gpc_ros.scenario.stack import build_stack, run_in_process
 from gpc_ros.sim.simulator import ClosedLoop
 from gpc_ros.supervision.backup import (
     BackupSettings,

@@ -26,12 +26,9 @@ from std_msgs.msg import Float64, Float64MultiArray, String, UInt64
 from test_supervisor_backup import ROHRS, _stable_params
 
 from gpc_ros.nodes.lockstep import IndexedCollector, array_parts, lockstep_qos
-from gpc_ros.scenario.stack import (
-    PERFORMANCE_LABELS,
-    build_stack,
-    load_params_file,
-    run_in_process,
-)
+from gpc_ros.scenario.layouts import PERFORMANCE_LABELS
+from gpc_ros.scenario.params_files import load_params_file
+from gpc_ros.scenario.stack import build_stack, run_in_process
 
 
 def test_two_topics_stamped_by_one_ack_both_pair_with_it() -> None:

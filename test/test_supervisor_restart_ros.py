@@ -17,7 +17,8 @@ from stack_ros import MODULES, StackRecording, start_stack, wait_finished
 from test_supervisor_backup import ROHRS
 from test_supervisor_backup_ros import _Topics
 
-from gpc_ros.scenario.stack import build_stack, load_params_file, run_in_process
+from gpc_ros.scenario.params_files import load_params_file
+from gpc_ros.scenario.stack import build_stack, run_in_process
 
 
 def test_a_restarted_controller_gets_the_supervisors_settings_again(

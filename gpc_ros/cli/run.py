@@ -232,7 +232,8 @@ def progress_bar(total_s: float, *, quiet: bool) -> Iterator[Any]:
 # -- the command ----------------------------------------------------------------------------
 def run(args: argparse.Namespace) -> int:
     """``gpc-ros run``; returns the exit code."""
-    from gpc_ros.scenario.stack import build_stack, load_params_file  # noqa: PLC0415
+    from gpc_ros.scenario.params_files import load_params_file  # noqa: PLC0415
+    from gpc_ros.scenario.stack import build_stack  # noqa: PLC0415
 
     scenario_file = find_scenario(args.scenario)
     try:

@@ -80,14 +80,10 @@ from gpc_ros.nodes.lockstep import (
     validate_topics,
 )
 from gpc_ros.nodes.params import ConfigParameters
-from gpc_ros.scenario.stack import (
-    CONTROLLER_TYPES,
-    DIAGNOSTICS_LABELS,
-    ControllerSettings,
-    controller_diagnostics,
-    model_from_parts,
-    node_metadata,
-)
+from gpc_ros.scenario.layouts import DIAGNOSTICS_LABELS, controller_diagnostics, model_from_parts
+from gpc_ros.scenario.params_files import CONTROLLER_TYPES
+from gpc_ros.scenario.plant import node_metadata
+from gpc_ros.scenario.stack import ControllerSettings
 from gpc_ros.supervision.backup import supervised_controller, supervised_default
 
 LATE_INPUT_POLICIES = ('latest', 'hold')

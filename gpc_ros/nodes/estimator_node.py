@@ -30,7 +30,8 @@ from gpc_ros.nodes.lockstep import (
     float_array,
 )
 from gpc_ros.nodes.params import ConfigParameters
-from gpc_ros.scenario.stack import HEALTH_LABELS, health_values, model_parts, node_metadata
+from gpc_ros.scenario.layouts import HEALTH_LABELS, health_values, model_parts
+from gpc_ros.scenario.plant import node_metadata
 
 
 class EstimatorNode(Node):

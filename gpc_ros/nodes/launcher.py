@@ -317,7 +317,7 @@ def make_plan(
     (:func:`select_nodes`); the handshake still names every node of the stack, so the plant
     waits for the ones started elsewhere.
     """
-    from gpc_ros.scenario.stack import handshake_parameters
+    from gpc_ros.scenario.handshake import handshake_parameters
 
     every = tuple(
         name
@@ -735,7 +735,7 @@ def run_stack(
     observe
         Called with the monitor node before the run starts (to add subscriptions: benchmarks).
     """
-    from gpc_ros.scenario.stack import load_params_file
+    from gpc_ros.scenario.params_files import load_params_file
 
     log_dir = work_dir / 'roslog'
     log_dir.mkdir(parents=True, exist_ok=True)

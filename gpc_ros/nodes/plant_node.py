@@ -66,14 +66,14 @@ from gpc_ros.nodes.lockstep import (
     plant_sample_qos,
 )
 from gpc_ros.nodes.params import ConfigParameters
-from gpc_ros.scenario.stack import (
-    PLANT_NAMES,
+from gpc_ros.scenario.layouts import true_model_parts
+from gpc_ros.scenario.params_files import PLANT_NAMES
+from gpc_ros.scenario.plant import (
     PlantJournal,
     default_plant,
     live_fields,
     make_live_plant,
     node_metadata,
-    true_model_parts,
 )
 from gpc_ros.supervision.screen import MeasurementConfig, ScreenConfig, SensorFault
 

@@ -44,7 +44,8 @@ from gpc_ros.nodes.lockstep import (
 )
 from gpc_ros.nodes.param_tools import to_python
 from gpc_ros.nodes.params import ConfigParameters
-from gpc_ros.scenario.stack import ScenarioConfig, build_schedule, coerce_param_value
+from gpc_ros.scenario.handshake import coerce_param_value
+from gpc_ros.scenario.stack import ScenarioConfig, build_schedule
 from gpc_ros.sim.simulator import Event
 
 

@@ -61,14 +61,9 @@ from gpc_ros.nodes.lockstep import (
 )
 from gpc_ros.nodes.param_tools import to_python
 from gpc_ros.nodes.params import ConfigParameters
-from gpc_ros.scenario.stack import (
-    PERFORMANCE_LABELS,
-    SUPERVISOR_DEFAULT,
-    SupervisorSettings,
-    controller_config,
-    node_metadata,
-    performance_values,
-)
+from gpc_ros.scenario.layouts import PERFORMANCE_LABELS, performance_values
+from gpc_ros.scenario.plant import node_metadata
+from gpc_ros.scenario.stack import SUPERVISOR_DEFAULT, SupervisorSettings, controller_config
 from gpc_ros.supervision.backup import apply_report
 from gpc_ros.supervision.config import SupervisorConfig
 from gpc_ros.supervision.supervisor import Supervisor
