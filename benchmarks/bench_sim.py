@@ -16,7 +16,8 @@ import numpy.typing as npt
 from benchmarks.reference_gpc import reference_design, reference_move
 from benchmarks.timing import median_seconds
 from gpc_ros.control.gpc import GPCController, preset
-from gpc_ros.estimation.recursive import EstimatorConfig, RecursiveEstimator
+from gpc_ros.estimation.config import EstimatorConfig
+from gpc_ros.estimation.recursive import RecursiveEstimator
 from gpc_ros.sim.simulator import ClosedLoop, Schedule
 from plant_sim.linear import make_linear_process, table_5_1_model
 

@@ -18,7 +18,7 @@ from gpc_ros.bag.io import read_bag
 from gpc_ros.bag.play import PlayOptions, load_plan
 from gpc_ros.cli.main import main as gpc_ros_main
 from gpc_ros.core.settings import field_specs
-from gpc_ros.estimation.recursive import EstimatorConfig
+from gpc_ros.estimation.config import EstimatorConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / 'test' / 'data' / 'process_a_gpc.yaml'

@@ -14,13 +14,9 @@ from scipy import signal
 
 from gpc_ros.core.contracts import Estimator
 from gpc_ros.core.poly import max_abs_root, shift, zoh_discretize
-from gpc_ros.estimation.recursive import (
-    EstimatorConfig,
-    RecursiveEstimator,
-    batch_least_squares,
-    identify,
-    schur_stable,
-)
+from gpc_ros.estimation.batch import batch_least_squares, identify
+from gpc_ros.estimation.config import EstimatorConfig, schur_stable
+from gpc_ros.estimation.recursive import RecursiveEstimator
 
 
 def prbs9(n: int = 511) -> np.ndarray:

@@ -6,12 +6,9 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from gpc_ros.estimation.recursive import (
-    EstimatorConfig,
-    RecursiveEstimator,
-    batch_least_squares,
-    identify,
-)
+from gpc_ros.estimation.batch import batch_least_squares, identify
+from gpc_ros.estimation.config import EstimatorConfig
+from gpc_ros.estimation.recursive import RecursiveEstimator
 
 
 def random_record(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:

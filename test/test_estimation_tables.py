@@ -22,12 +22,8 @@ import pytest
 from scipy import signal
 
 from gpc_ros.core.poly import shift, zoh_discretize
-from gpc_ros.estimation.recursive import (
-    EstimatorConfig,
-    batch_least_squares,
-    identify,
-    regression_data,
-)
+from gpc_ros.estimation.batch import batch_least_squares, identify, regression_data
+from gpc_ros.estimation.config import EstimatorConfig
 
 CE1 = (1.0,)
 CE2 = (1.0, -1.8, 0.81)  # (1 - .9q^-1)^2

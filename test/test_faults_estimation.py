@@ -21,7 +21,8 @@ from gpc_ros.control.pid import PIDConfig, PIDController
 from gpc_ros.control.pole_placement import PPConfig, PPController
 from gpc_ros.core.contracts import ModelEstimate
 from gpc_ros.core.poly import zoh_discretize
-from gpc_ros.estimation.recursive import EstimatorConfig, RecursiveEstimator
+from gpc_ros.estimation.config import EstimatorConfig
+from gpc_ros.estimation.recursive import RecursiveEstimator
 from gpc_ros.sim.simulator import ClosedLoop, Record, Schedule
 from gpc_ros.supervision.config import SupervisorConfig
 from gpc_ros.supervision.supervised import SupervisedController

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from scipy.optimize import curve_fit
 
-from gpc_ros.estimation.recursive import EstimatorConfig, batch_least_squares, identify
+from gpc_ros.estimation.batch import batch_least_squares, identify
+from gpc_ros.estimation.config import EstimatorConfig
 from plant_sim import StirredTankConfig, StirredTankHeater, make_plant
 from plant_sim.linear import Prbs, PrbsConfig
 

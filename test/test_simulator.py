@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from gpc_ros.control.gpc import GPCConfig, GPCController
-from gpc_ros.estimation.recursive import EstimatorConfig, RecursiveEstimator
+from gpc_ros.estimation.config import EstimatorConfig
+from gpc_ros.estimation.recursive import RecursiveEstimator
 from gpc_ros.sim.simulator import ClosedLoop, Event, Schedule, StartupSequence, apply_changes
 from plant_sim import make_plant
 

@@ -10,7 +10,7 @@ import pytest
 
 from gpc_ros.control.gpc import GPCConfig
 from gpc_ros.core.settings import apply_values, current_values, field_specs, parse_event
-from gpc_ros.estimation.recursive import EstimatorConfig
+from gpc_ros.estimation.config import EstimatorConfig
 from gpc_ros.scenario.params_files import load_params_file
 from gpc_ros.scenario.plant import LivePlant, PlantJournal, build_plant
 from gpc_ros.scenario.stack import build_stack, controller_config, run_in_process

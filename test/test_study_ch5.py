@@ -37,7 +37,8 @@ from gpc_ros.control.gpc import GPCController, preset, second_order_reference
 from gpc_ros.control.pole_placement import PPConfig, PPController
 from gpc_ros.core.contracts import ModelEstimate
 from gpc_ros.core.poly import Poly
-from gpc_ros.estimation.recursive import EstimatorConfig, RecursiveEstimator
+from gpc_ros.estimation.config import EstimatorConfig
+from gpc_ros.estimation.recursive import RecursiveEstimator
 from gpc_ros.sim.simulator import ClosedLoop, Record, Schedule
 from plant_sim.linear import LinearPlant, LinearPlantConfig, make_linear_process, table_5_1_model
 

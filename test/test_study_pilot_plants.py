@@ -29,7 +29,8 @@ from gpc_ros.control.control_law import ActuatorLimits
 from gpc_ros.control.gpc import GPCController, preset
 from gpc_ros.control.pid import PIDConfig, PIDController
 from gpc_ros.control.pole_placement import PPConfig, PPController
-from gpc_ros.estimation.recursive import EstimatorConfig, RecursiveEstimator
+from gpc_ros.estimation.config import EstimatorConfig
+from gpc_ros.estimation.recursive import RecursiveEstimator
 from gpc_ros.sim.simulator import ClosedLoop, Record, Schedule, StartupSequence
 from plant_sim.stirred_tank import StirredTankConfig, StirredTankHeater
 from plant_sim.tanks import InteractingTanks, InteractingTanksConfig

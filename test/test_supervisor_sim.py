@@ -41,7 +41,8 @@ from gpc_ros.control.gpc import GPCController, design_gpc, preset
 from gpc_ros.control.pole_placement import PPConfig, PPController, design_pp
 from gpc_ros.core.contracts import PlantSample
 from gpc_ros.core.poly import zoh_discretize
-from gpc_ros.estimation.recursive import EstimatorConfig, RecursiveEstimator
+from gpc_ros.estimation.config import EstimatorConfig
+from gpc_ros.estimation.recursive import RecursiveEstimator
 from gpc_ros.sim.analysis import closed_loop, transfer_functions
 from gpc_ros.sim.simulator import ClosedLoop, Record, Schedule, StartupSequence
 from gpc_ros.supervision.config import SupervisorConfig

@@ -49,7 +49,8 @@ from study_helpers import PlantChange, ScheduledPlant
 from gpc_ros.control.control_law import ActuatorLimits
 from gpc_ros.control.gpc import GPCController, preset
 from gpc_ros.control.pole_placement import PPConfig, PPController
-from gpc_ros.estimation.recursive import EstimatorConfig, RecursiveEstimator
+from gpc_ros.estimation.config import EstimatorConfig
+from gpc_ros.estimation.recursive import RecursiveEstimator
 from gpc_ros.sim.simulator import ClosedLoop, Schedule, StartupSequence
 from gpc_ros.supervision.config import SupervisorConfig
 from gpc_ros.supervision.supervisor import Supervisor

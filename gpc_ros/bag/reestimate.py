@@ -36,7 +36,8 @@ import yaml
 
 from gpc_ros.bag.io import BagData, BagError, read_bag
 from gpc_ros.core.settings import apply_values, current_values, field_specs, parse_event
-from gpc_ros.estimation.recursive import EstimatorConfig, RecursiveEstimator
+from gpc_ros.estimation.config import EstimatorConfig
+from gpc_ros.estimation.recursive import RecursiveEstimator
 from gpc_ros.scenario.layouts import model_parts
 from gpc_ros.scenario.params_files import coerce_value
 

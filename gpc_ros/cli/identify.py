@@ -18,12 +18,8 @@ import numpy.typing as npt
 
 from gpc_ros.cli.main import UsageError
 from gpc_ros.core.poly import format_poly, parse_poly
-from gpc_ros.estimation.recursive import (
-    EstimatorConfig,
-    batch_least_squares,
-    identify,
-    regression_data,
-)
+from gpc_ros.estimation.batch import batch_least_squares, identify, regression_data
+from gpc_ros.estimation.config import EstimatorConfig
 from plant_sim import make_plant
 from plant_sim.linear import Prbs, PrbsConfig
 

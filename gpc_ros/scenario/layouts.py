@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from gpc_ros.core.poly import Poly
-from gpc_ros.estimation.recursive import EstimatorConfig
+from gpc_ros.estimation.config import EstimatorConfig
 from gpc_ros.supervision.supervisor import Supervisor
 
 # ------------------------------------------------------------------------------------------

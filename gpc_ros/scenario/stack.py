@@ -46,7 +46,8 @@ from typing import Any
 
 from gpc_ros.core.poly import Poly, parse_poly
 from gpc_ros.core.settings import apply_values, field_specs, parse_event
-from gpc_ros.estimation.recursive import EstimatorConfig, RecursiveEstimator
+from gpc_ros.estimation.config import EstimatorConfig
+from gpc_ros.estimation.recursive import RecursiveEstimator
 from gpc_ros.scenario.params_files import (
     CONTROLLER_TYPES,
     NODE_NAMES,
