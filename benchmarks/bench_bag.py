@@ -205,7 +205,7 @@ def publisher_main(rate_hz: float, seconds: float, subscribers: int) -> int:
     from rclpy.utilities import try_shutdown
     from std_msgs.msg import Float64
 
-    from gpc_ros.nodes.lockstep import lockstep_qos
+    from gpc_ros.nodes.qos import lockstep_qos
 
     rclpy.init()
     node = rclpy.create_node('bench_publisher')
@@ -240,7 +240,7 @@ def counter_main() -> int:
     from std_msgs.msg import Float64
 
     from gpc_ros.nodes.common import make_executor
-    from gpc_ros.nodes.lockstep import lockstep_qos
+    from gpc_ros.nodes.qos import lockstep_qos
 
     rclpy.init()
     node = rclpy.create_node('bench_counter')

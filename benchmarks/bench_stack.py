@@ -247,7 +247,7 @@ class _Latency:
         from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
         from std_msgs.msg import Float64
 
-        from gpc_ros.nodes.lockstep import diagnostics_qos, lockstep_qos
+        from gpc_ros.nodes.qos import diagnostics_qos, lockstep_qos
 
         node.create_subscription(Float64, 'y', self._stamp(self.y), lockstep_qos())
         node.create_subscription(Float64, 'u', self._stamp(self.u), lockstep_qos())

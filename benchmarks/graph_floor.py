@@ -157,7 +157,7 @@ def _message(kind: str) -> tuple[type, Any]:
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Float64, Float64MultiArray, UInt64
 
-    from gpc_ros.nodes.lockstep import float_array
+    from gpc_ros.nodes.messages import float_array
 
     if kind == 'f64':
         return Float64, Float64(data=1.0)
@@ -185,7 +185,7 @@ class FloorNode:
     ) -> None:
         from rclpy.node import Node
 
-        from gpc_ros.nodes.lockstep import lockstep_qos
+        from gpc_ros.nodes.qos import lockstep_qos
 
         self.name, self.graph, self.samples = name, graph, samples
         self.spec = graph[name]

@@ -188,7 +188,7 @@ def paced(obs: Observer, topic: str, first: int, group: ProcessGroup) -> Iterato
     """Pace a lock-step plant from the observer: ``grant[0]`` (first ``first``) is published on
     the plant's credit ``topic`` every 50 ms from a thread (a timer added while spinning may
     never fire); the caller moves ``grant[0]``. On an error the nodes' outputs are printed."""
-    from gpc_ros.nodes.lockstep import lockstep_qos
+    from gpc_ros.nodes.qos import lockstep_qos
 
     grant = [first]
     credit = obs.node.create_publisher(UInt64, topic, lockstep_qos())
@@ -226,7 +226,7 @@ class Recording:
         from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
         from std_msgs.msg import Float64
 
-        from gpc_ros.nodes.lockstep import diagnostics_qos, lockstep_qos
+        from gpc_ros.nodes.qos import diagnostics_qos, lockstep_qos
 
         self.lock = threading.Lock()
         self.values: dict[str, list[Any]] = {topic: [] for topic in topics}

@@ -11,8 +11,9 @@ import yaml
 from ros_helpers import Observer, ProcessGroup, Recording, wait_until
 from std_msgs.msg import Float64MultiArray
 
-from gpc_ros.nodes.lockstep import array_parts, lockstep_qos
+from gpc_ros.nodes.messages import array_parts
 from gpc_ros.nodes.param_tools import params_document
+from gpc_ros.nodes.qos import lockstep_qos
 from gpc_ros.scenario.handshake import handshake_parameters
 from gpc_ros.scenario.params_files import NODE_NAMES
 from gpc_ros.scenario.stack import Stack, build_stack

@@ -122,7 +122,7 @@ class Collect:
     """Messages per topic with their receive times (monotonic), collected in the observer."""
 
     def __init__(self, node: Any, topics: dict[str, type]) -> None:
-        from gpc_ros.nodes.lockstep import lockstep_qos
+        from gpc_ros.nodes.qos import lockstep_qos
 
         self.lock = threading.Lock()
         self.values: dict[str, list[Any]] = {t: [] for t in topics}

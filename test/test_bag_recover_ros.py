@@ -35,7 +35,7 @@ def test_recover_after_sigkill_returns_every_flushed_message(
 ) -> None:
     from std_msgs.msg import Float64
 
-    from gpc_ros.nodes.lockstep import lockstep_qos
+    from gpc_ros.nodes.qos import lockstep_qos
 
     bag = tmp_path / 'killed'
     sent: list[tuple[float, float]] = []  # (monotonic send time, value)

@@ -38,7 +38,7 @@ from gpc_ros.bag.export import message_dict, write_csv
 from gpc_ros.bag.io import read_bag
 from gpc_ros.bag.report import load, report_bag
 from gpc_ros.nodes import launcher
-from gpc_ros.nodes.lockstep import diagnostics_qos, lockstep_qos
+from gpc_ros.nodes.qos import diagnostics_qos, lockstep_qos
 from gpc_ros.nodes.recorder_node import message_class
 from gpc_ros.scenario.params_files import load_params_file
 from gpc_ros.scenario.stack import build_stack, run_in_process

@@ -16,7 +16,8 @@ pytest.importorskip('rclpy', reason='rclpy (ROS 2 Jazzy wheels) is not installed
 from ros_helpers import FakeNode
 from std_msgs.msg import Float64, UInt64
 
-from gpc_ros.nodes.lockstep import PLANT_SAMPLE_TOPIC, IndexedCollector
+from gpc_ros.nodes.collectors import IndexedCollector
+from gpc_ros.nodes.qos import PLANT_SAMPLE_TOPIC
 
 Message = tuple[str, int, Any]
 """(topic, publication sequence number, message)"""

@@ -13,7 +13,7 @@ from stack_ros import MODULES, StackRecording, wait_finished, write_params
 from std_msgs.msg import Float64, UInt64
 
 from gpc_ros.nodes.echo_demo import EchoControllerConfig, EchoPlantConfig, simulate
-from gpc_ros.nodes.lockstep import lockstep_qos
+from gpc_ros.nodes.qos import lockstep_qos
 from gpc_ros.scenario.handshake import handshake_parameters
 from gpc_ros.scenario.params_files import NODE_NAMES, load_params_file
 from gpc_ros.scenario.stack import build_stack, run_in_process

@@ -40,7 +40,7 @@ from ros_helpers import (
 from stack_ros import MODULES, StackRecording, write_params
 from std_msgs.msg import Float64, UInt64
 
-from gpc_ros.nodes.lockstep import diagnostics_qos, lockstep_qos
+from gpc_ros.nodes.qos import diagnostics_qos, lockstep_qos
 from gpc_ros.scenario.handshake import handshake_parameters
 from gpc_ros.scenario.params_files import NODE_NAMES, load_params_file
 from gpc_ros.scenario.stack import Stack, build_stack, run_in_process

@@ -25,7 +25,9 @@ from stack_ros import StackRecording, start_stack, wait_finished
 from std_msgs.msg import Float64, Float64MultiArray, String, UInt64
 from test_supervisor_backup import ROHRS, _stable_params
 
-from gpc_ros.nodes.lockstep import IndexedCollector, array_parts, lockstep_qos
+from gpc_ros.nodes.collectors import IndexedCollector
+from gpc_ros.nodes.messages import array_parts
+from gpc_ros.nodes.qos import lockstep_qos
 from gpc_ros.scenario.layouts import PERFORMANCE_LABELS
 from gpc_ros.scenario.params_files import load_params_file
 from gpc_ros.scenario.stack import build_stack, run_in_process

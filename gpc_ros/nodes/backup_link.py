@@ -21,7 +21,7 @@ from typing import Any
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from gpc_ros.nodes.lockstep import create_sample_publisher, float_array
+from gpc_ros.nodes.messages import create_sample_publisher, float_array
 from gpc_ros.supervision.backup import ModelReport, report_parts
 
 TOPIC = 'controller/supervised'

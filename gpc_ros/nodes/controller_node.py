@@ -68,18 +68,13 @@ from std_msgs.msg import Float64, Float64MultiArray, UInt64
 
 from gpc_ros.core.poly import Poly
 from gpc_ros.nodes.backup_link import backup_link
+from gpc_ros.nodes.collectors import IndexedCollector
 from gpc_ros.nodes.common import preload, run_node
-from gpc_ros.nodes.lockstep import (
-    HandshakeConfig,
-    IndexedCollector,
-    ReadyGate,
-    array_parts,
-    create_sample_publisher,
-    diagnostics_qos,
-    float_array,
-    validate_topics,
-)
+from gpc_ros.nodes.gates import HandshakeConfig, ReadyGate
+from gpc_ros.nodes.lockstep import validate_topics
+from gpc_ros.nodes.messages import array_parts, create_sample_publisher, float_array
 from gpc_ros.nodes.params import ConfigParameters
+from gpc_ros.nodes.qos import diagnostics_qos
 from gpc_ros.scenario.layouts import DIAGNOSTICS_LABELS, controller_diagnostics, model_from_parts
 from gpc_ros.scenario.params_files import CONTROLLER_TYPES
 from gpc_ros.scenario.plant import node_metadata

@@ -24,13 +24,10 @@ from dataclasses import dataclass, field
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
+from gpc_ros.nodes.collectors import SampleCollector
 from gpc_ros.nodes.common import run_node
-from gpc_ros.nodes.lockstep import (
-    LockstepConfig,
-    LockstepPlantDriver,
-    SampleCollector,
-    create_sample_publisher,
-)
+from gpc_ros.nodes.lockstep import LockstepConfig, LockstepPlantDriver
+from gpc_ros.nodes.messages import create_sample_publisher
 from gpc_ros.nodes.params import ConfigParameters
 
 

@@ -22,14 +22,10 @@ from std_msgs.msg import Float64, Float64MultiArray, UInt64
 
 from gpc_ros.estimation.config import EstimatorConfig
 from gpc_ros.estimation.recursive import RecursiveEstimator
+from gpc_ros.nodes.collectors import IndexedCollector
 from gpc_ros.nodes.common import run_node
-from gpc_ros.nodes.lockstep import (
-    HandshakeConfig,
-    IndexedCollector,
-    ReadyGate,
-    create_sample_publisher,
-    float_array,
-)
+from gpc_ros.nodes.gates import HandshakeConfig, ReadyGate
+from gpc_ros.nodes.messages import create_sample_publisher, float_array
 from gpc_ros.nodes.params import ConfigParameters
 from gpc_ros.scenario.layouts import HEALTH_LABELS, health_values, model_parts
 from gpc_ros.scenario.plant import node_metadata

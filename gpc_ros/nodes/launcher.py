@@ -447,7 +447,7 @@ class Monitor:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from rosgraph_msgs.msg import Clock
 
-        from gpc_ros.nodes.lockstep import diagnostics_qos
+        from gpc_ros.nodes.qos import diagnostics_qos
 
         self._ok, self._error, self._warn = (
             DiagnosticStatus.OK,

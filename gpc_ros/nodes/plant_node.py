@@ -57,15 +57,10 @@ from std_msgs.msg import Float64, Float64MultiArray, UInt64
 
 from gpc_ros.core.settings import current_values
 from gpc_ros.nodes.common import run_node
-from gpc_ros.nodes.lockstep import (
-    PLANT_SAMPLE_TOPIC,
-    LockstepConfig,
-    LockstepPlantDriver,
-    create_sample_publisher,
-    float_array,
-    plant_sample_qos,
-)
+from gpc_ros.nodes.lockstep import LockstepConfig, LockstepPlantDriver
+from gpc_ros.nodes.messages import create_sample_publisher, float_array
 from gpc_ros.nodes.params import ConfigParameters
+from gpc_ros.nodes.qos import PLANT_SAMPLE_TOPIC, plant_sample_qos
 from gpc_ros.scenario.layouts import true_model_parts
 from gpc_ros.scenario.params_files import PLANT_NAMES
 from gpc_ros.scenario.plant import (

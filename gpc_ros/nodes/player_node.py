@@ -20,7 +20,7 @@ from rclpy.utilities import ok
 from gpc_ros.bag.io import BagError
 from gpc_ros.bag.play import DURABLE_TOPICS, Plan, PlayOptions
 from gpc_ros.nodes.common import shutdown_context
-from gpc_ros.nodes.lockstep import diagnostics_qos, lockstep_qos
+from gpc_ros.nodes.qos import diagnostics_qos, lockstep_qos
 
 
 def message_class(msgtype: str) -> type:

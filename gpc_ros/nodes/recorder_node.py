@@ -69,9 +69,9 @@ from gpc_ros.bag.io import (
     run_info_document,
 )
 from gpc_ros.nodes.common import NodeFailure, run_node
-from gpc_ros.nodes.lockstep import lockstep_qos
 from gpc_ros.nodes.param_tools import params_yaml, to_python
 from gpc_ros.nodes.params import ConfigParameters
+from gpc_ros.nodes.qos import lockstep_qos
 
 PARAMETER_EVENTS = '/parameter_events'
 PARAMETER_EVENT_TYPE = 'rcl_interfaces/msg/ParameterEvent'

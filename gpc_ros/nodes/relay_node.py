@@ -63,13 +63,9 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import UInt64
 
 from gpc_ros.nodes.common import run_node
-from gpc_ros.nodes.lockstep import (
-    HandshakeConfig,
-    ReadyGate,
-    diagnostics_qos,
-    lockstep_qos,
-)
+from gpc_ros.nodes.gates import HandshakeConfig, ReadyGate
 from gpc_ros.nodes.params import ConfigParameters
+from gpc_ros.nodes.qos import diagnostics_qos, lockstep_qos
 from gpc_ros.nodes.recorder_node import message_class
 
 DEFAULT_TYPE = 'std_msgs/msg/Float64'

@@ -36,14 +36,11 @@ from std_msgs.msg import Float64, UInt64
 
 from gpc_ros.core.settings import current_values
 from gpc_ros.nodes.common import run_node
-from gpc_ros.nodes.lockstep import (
-    HandshakeConfig,
-    ReadyGate,
-    create_sample_publisher,
-    lockstep_qos,
-)
+from gpc_ros.nodes.gates import HandshakeConfig, ReadyGate
+from gpc_ros.nodes.messages import create_sample_publisher
 from gpc_ros.nodes.param_tools import to_python
 from gpc_ros.nodes.params import ConfigParameters
+from gpc_ros.nodes.qos import lockstep_qos
 from gpc_ros.scenario.handshake import coerce_param_value
 from gpc_ros.scenario.stack import ScenarioConfig, build_schedule
 from gpc_ros.sim.simulator import Event

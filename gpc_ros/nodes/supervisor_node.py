@@ -50,15 +50,10 @@ from std_msgs.msg import Float64, Float64MultiArray, String, UInt64
 
 from gpc_ros.core.settings import field_specs, to_param
 from gpc_ros.nodes.backup_link import TOPIC as SUPERVISED_TOPIC
+from gpc_ros.nodes.collectors import IndexedCollector
 from gpc_ros.nodes.common import preload, run_node
-from gpc_ros.nodes.lockstep import (
-    HandshakeConfig,
-    IndexedCollector,
-    ReadyGate,
-    array_parts,
-    create_sample_publisher,
-    float_array,
-)
+from gpc_ros.nodes.gates import HandshakeConfig, ReadyGate
+from gpc_ros.nodes.messages import array_parts, create_sample_publisher, float_array
 from gpc_ros.nodes.param_tools import to_python
 from gpc_ros.nodes.params import ConfigParameters
 from gpc_ros.scenario.layouts import PERFORMANCE_LABELS, performance_values
