@@ -6,7 +6,7 @@ Every node of a graph (:data:`GRAPHS`) is a bare rclpy node that counts the mess
 of its input topics and, once every input has its message of sample ``k`` (``previous``
 inputs: of ``k - 1``), publishes one message on each of its output topics; the plant starts
 sample ``k + 1`` when its inputs of sample ``k`` are in. Same message types and sizes, QoS
-(:func:`gpc_ros.nodes.lockstep.lockstep_qos`), executor and processes as the node stack, so the
+(:func:`gpc_ros.nodes.qos.lockstep_qos`), executor and processes as the node stack, so the
 rate is an upper bound for any implementation of that topic graph on this machine: what the
 messages alone cost.
 
@@ -14,7 +14,7 @@ Graphs:
 
 - ``stack``: the topics, readers and acknowledgements of the demo stack as it runs
   (:func:`gpc_ros.scenario.stack.stack_topics`, the handshake of
-  :func:`gpc_ros.scenario.stack.lockstep_parameters`);
+  :func:`gpc_ros.scenario.handshake.lockstep_parameters`);
 - ``issue``: only the topics the node-stack issue names for these nodes (no acknowledgements,
   no ``plant/signals``): ``y``, ``u_applied``, ``/clock``, ``model``, ``prediction_error``,
   ``estimator/health``, ``u``, ``controller/diagnostics``, ``setpoint``,
@@ -52,7 +52,7 @@ class NodeSpec:
     outputs: Mapping[str, str]
     """topic -> message: ``f64``, ``u64``, ``clock`` or ``array:S1,S2,...`` (Float64MultiArray,
     one labelled dimension of each size, the layout of
-    :func:`gpc_ros.nodes.lockstep.float_array`)."""
+    :func:`gpc_ros.nodes.messages.float_array`)."""
     inputs: Sequence[str] = ()
     """Topics whose message of sample k the node waits for."""
     previous: Sequence[str] = ()

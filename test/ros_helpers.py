@@ -270,7 +270,7 @@ class Recording:
 
 
 class FakeNode:
-    """Just enough of a node for :class:`gpc_ros.nodes.lockstep.IndexedCollector`: it keeps
+    """Just enough of a node for :class:`gpc_ros.nodes.collectors.IndexedCollector`: it keeps
     the callbacks (``callbacks[topic](msg, info)`` delivers a message)."""
 
     def __init__(self) -> None:

@@ -1,4 +1,4 @@
-"""How :class:`gpc_ros.nodes.lockstep.IndexedCollector` indexes the plant's unstamped topics
+"""How :class:`gpc_ros.nodes.collectors.IndexedCollector` indexes the plant's unstamped topics
 (``y``, ``u_applied``): by the writer's sequence number from the base its ``plant/sample``
 message gives, across a plant restart and for a node that joins late, whatever the order in
 which the topics' messages interleave (DDS orders each writer's messages only)."""

@@ -541,7 +541,7 @@ def _plain(value: Any) -> Any:
 
 def _multi_array(typestore: Any, parts: Sequence[tuple[str, Sequence[float]]]) -> Any:
     """A Float64MultiArray of labelled parts, one dimension ``(label, size)`` per part: the
-    layout the nodes publish (:func:`gpc_ros.nodes.lockstep.float_array`)."""
+    layout the nodes publish (:func:`gpc_ros.nodes.messages.float_array`)."""
     types = typestore.types
     dims: list[Any] = []
     data: list[float] = []

@@ -14,7 +14,7 @@ publishes from sample 0. A node that pairs a topic with an acknowledgement (the 
 sim time its nodes ran on), or, for a bag without one, the log stamp of each message. Without
 ``--clock`` a recorded ``/clock`` is played only when ``--topics`` names it.
 
-QoS: every topic reliable, volatile, keep last 1000 (:func:`gpc_ros.nodes.lockstep.lockstep_qos`,
+QoS: every topic reliable, volatile, keep last 1000 (:func:`gpc_ros.nodes.qos.lockstep_qos`,
 what the stack's nodes subscribe with); ``/diagnostics`` transient local. A subscriber that
 must not miss the first messages is waited for: ``--wait-subscribers N`` (every played topic
 has N matched readers) and ``--wait-for TOPIC`` (a publisher of TOPIC exists: the estimator

@@ -5,7 +5,7 @@ through :class:`gpc_ros.estimation.recursive.RecursiveEstimator` with the record
 settings (the
 ``/estimator`` parameter snapshot) overridden by the options (``--C_e``, ``--trace``, ``--na``,
 ``--nb``, ``--els``/``--nc``, ``--set NAME=VALUE`` for any other
-:class:`gpc_ros.estimation.recursive.EstimatorConfig` field), and the resulting parameter
+:class:`gpc_ros.estimation.config.EstimatorConfig` field), and the resulting parameter
 trajectories
 and prediction errors are shown beside the recorded ones (``/model``, ``/prediction_error``).
 

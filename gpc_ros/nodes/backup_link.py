@@ -2,7 +2,7 @@
 # (rclpy ships py.typed but leaves many functions unannotated.)
 """The controller node's side of the backup PI (controller parameter ``backup.enabled``).
 
-The controller node hosts a :class:`gpc_ros.supervision.supervisor.SupervisedController` (built by
+The controller node hosts a :class:`gpc_ros.supervision.supervised.SupervisedController` (built by
 :func:`gpc_ros.supervision.backup.supervised_controller`); its dynamic parameter ``active``
 switches
 between the adaptive controller and the backup PI, set by the supervisor node through the
@@ -37,7 +37,7 @@ class BackupLink:
         controller.supervisor = self.report
         self.publisher = create_sample_publisher(node, Float64MultiArray, TOPIC)
         self.publishers = {TOPIC: self.publisher}
-        """For the controller's :class:`gpc_ros.nodes.lockstep.ReadyGate`."""
+        """For the controller's :class:`gpc_ros.nodes.gates.ReadyGate`."""
         self._active = controller.active
         self._switches = 0
         self._u = math.nan

@@ -18,7 +18,8 @@ Lock step: per sample ``t`` it takes ``y`` (y(t)), ``u_applied`` (u_applied(t-1)
 ack of sample t-1: a supervisor's retune after u(t-1) then applies from u(t) without the plant
 waiting for the supervisor); it publishes ``u`` (u(t)) and the ack ``controller/done`` (data =
 t; it stamps ``u`` for the plant), then ``controller/diagnostics``
-(:data:`gpc_ros.scenario.stack.DIAGNOSTICS_LABELS`). The first sample it receives resets the law at
+(:data:`gpc_ros.scenario.layouts.DIAGNOSTICS_LABELS`). The first sample it receives resets the law
+at
 ``(u_applied, y)``, so a restarted controller continues bumplessly from what the actuator holds.
 
 Real time (``timing.mode: realtime``): the controller acts as soon as a sample's inputs are

@@ -2,13 +2,13 @@
 # (rclpy ships py.typed but leaves many functions unannotated.)
 """Estimator node: recursive estimation of the CARIMA model (thesis 5.1.5, 7.2.3).
 
-Parameters: the :class:`gpc_ros.estimation.recursive.EstimatorConfig` fields (``na``, ``nb``,
+Parameters: the :class:`gpc_ros.estimation.config.EstimatorConfig` fields (``na``, ``nb``,
 ``method``, ``nc`` read-only; ``C_e`` is polynomial text such as ``'(1-0.8q^-1)^2'``).
 
 Per sample ``t`` it takes ``u_applied`` (u_applied(t-1)), ``y`` (y(t)) and ``setpoint`` (w(t))
-and publishes ``model`` (layout :data:`gpc_ros.scenario.stack.MODEL_LABELS`) and the ack
+and publishes ``model`` (layout :data:`gpc_ros.scenario.layouts.MODEL_LABELS`) and the ack
 ``estimator/done`` (what the controller waits for), then ``prediction_error`` and
-``estimator/health`` (:data:`gpc_ros.scenario.stack.HEALTH_LABELS`).
+``estimator/health`` (:data:`gpc_ros.scenario.layouts.HEALTH_LABELS`).
 """
 
 from __future__ import annotations

@@ -308,7 +308,8 @@ def make_plan(
     nodes: str | Sequence[str] | None = None,
 ) -> RunPlan:
     """The :class:`RunPlan` of a stack: its nodes, and the lock-step handshake of
-    :func:`gpc_ros.scenario.stack.handshake_parameters` (what the plant waits for each sample, when
+    :func:`gpc_ros.scenario.handshake.handshake_parameters` (what the plant waits for each sample,
+    when
     each
     responder may start, the recorder's credit) under the caller's ``overrides``. Without the
     handshake a launched run is not deterministic.

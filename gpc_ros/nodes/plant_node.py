@@ -16,7 +16,7 @@ reported on ``/diagnostics``.
 
 A restart (``restart.journal``, :class:`PlantRestart`): the node appends what the plant is given
 (each step's u, each settings change, each sample before it is published) to a journal
-(:class:`gpc_ros.scenario.stack.PlantJournal`). Started with an existing journal, it replays it, so
+(:class:`gpc_ros.scenario.plant.PlantJournal`). Started with an existing journal, it replays it, so
 the
 simulated process continues from the exact state it had, and resumes with the first sample it had
 not begun to publish (if that one was out, its u went to the dead node and is lost: the actuator

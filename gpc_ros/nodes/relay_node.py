@@ -33,7 +33,7 @@ Parameters (read-only unless noted):
 ``handshake.subscribers``
     ``'topic:count'``: the **last** topic of ``topics`` is taken as the ack of the others; its
     output is created only once its input has a publisher and every output named here has
-    ``count`` readers (see :class:`gpc_ros.nodes.lockstep.ReadyGate`). The plant waits for a
+    ``count`` readers (see :class:`gpc_ros.nodes.gates.ReadyGate`). The plant waits for a
     publisher of every ack, so a run through a relay starts only when the node behind it is
     ready and nothing is lost at the start.
 

@@ -4,7 +4,7 @@
 
 Parameters: ``enabled`` (read-only; when false the node idles and publishes nothing),
 ``controller_node`` (read-only, default ``controller``: the node it tunes) and the
-:class:`gpc_ros.supervision.supervisor.SupervisorConfig` fields (``servo_knob``, ``na``,
+:class:`gpc_ros.supervision.config.SupervisorConfig` fields (``servo_knob``, ``na``,
 ``sample_time_s``
 read-only).
 
@@ -14,7 +14,7 @@ from the controller's live config). Per sample ``t`` it takes ``setpoint`` (w(t)
 returns are set on the controller through the controller's SetParameters service (atomically,
 so every change is a real parameter change on ``/parameter_events``), and only after the
 response does it publish ``supervisor/performance``
-(:data:`gpc_ros.scenario.stack.PERFORMANCE_LABELS`),
+(:data:`gpc_ros.scenario.layouts.PERFORMANCE_LABELS`),
 ``supervisor/decision`` (std_msgs/String, one message per new decision:
 ``'<sample> <kind>: <reason> {changes}'``) and the ack ``supervisor/done`` (data = t).
 
@@ -22,7 +22,7 @@ With the backup PI (``backup: true``; the controller must have ``backup.enabled`
 decision to switch is the change ``active: backup`` on the controller, and the node also takes
 ``controller/supervised`` (stamped by ``controller/done``): the model the adaptive controller
 was given and whether its design is stable, handed to ``Supervisor.observe_model`` before
-``observe`` as the in-process :class:`gpc_ros.supervision.supervisor.SupervisedController` does;
+``observe`` as the in-process :class:`gpc_ros.supervision.supervised.SupervisedController` does;
 the
 return to adaptive control (``active: adaptive``) is decided from it.
 

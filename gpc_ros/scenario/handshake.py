@@ -71,7 +71,7 @@ def handshake_parameters(
 
     The plant gets :func:`lockstep_parameters`; every responder gets
     ``handshake.subscribers`` (its per-sample writers and how many readers each must be matched
-    to before it acknowledges samples: see :class:`gpc_ros.nodes.lockstep.ReadyGate`).
+    to before it acknowledges samples: see :class:`gpc_ros.nodes.gates.ReadyGate`).
     ``observers`` counts extra readers of ``y``, ``u``, ``u_applied`` and ``model``.
     """
     rec = 1 if recorder else 0

@@ -26,7 +26,7 @@ Node-level parameters (besides the config fields):
     ``active``,
     ``adaptive`` or ``backup``, selects the controller in use). All read-only but ``active``.
 ``supervisor``
-    ``enabled`` plus the :class:`gpc_ros.supervision.supervisor.SupervisorConfig` fields.
+    ``enabled`` plus the :class:`gpc_ros.supervision.config.SupervisorConfig` fields.
 ``scenario``
     ``duration_s``, ``setpoint_times_s``, ``setpoint_values``, ``events`` (each
     ``'TIME_S NODE PARAM VALUE'``, VALUE read as YAML) and ``sample_time_s``.
@@ -429,7 +429,7 @@ class StackLoop(ClosedLoop):
 
 def _live_plant(block: Any) -> LivePlant | None:
     """The :class:`LivePlant` of a loop block, looking through wrappers that keep it as
-    ``plant`` (:class:`gpc_ros.supervision.supervisor.ScreenedPlant`)."""
+    ``plant`` (:class:`gpc_ros.supervision.measurement_screen.ScreenedPlant`)."""
     for _ in range(4):
         if isinstance(block, LivePlant):
             return block

@@ -1,6 +1,6 @@
 """The backup PI of the operations supervisor, as the node stack builds and links it.
 
-In-process, :class:`gpc_ros.supervision.supervisor.SupervisedController` holds the adaptive
+In-process, :class:`gpc_ros.supervision.supervised.SupervisedController` holds the adaptive
 controller and
 a backup PI behind one controller contract and switches between them on the settings change
 ``{'active': 'backup'}`` (thesis 10.1.2.1, proposed there, built here). This module lets the

@@ -3,7 +3,7 @@
 Thesis 10.1.2.1, "detecting and eliminating erroneous measurements": the measurement enters the
 loop at the plant, so the plant owns both the injected sensor faults and the screen. The plant
 node (:mod:`gpc_ros.nodes.plant_node`) and the in-process loop
-(:class:`gpc_ros.scenario.stack.LivePlant`,
+(:class:`gpc_ros.scenario.plant.LivePlant`,
 through :func:`gpc_ros.scenario.stack.build_stack`) run the same :class:`MeasurementChain`, so a
 run with
 injected faults gives the same samples in both.
@@ -18,7 +18,8 @@ injected faults gives the same samples in both.
   non-finite, outside ``(screen.y_min, screen.y_max)`` (a thermocouple clipped at the end of its
   span reads exactly the end, which is out of range), frozen for ``screen.frozen_samples``
   samples, or a jump above ``screen.max_rate`` (the velocity limit of
-  :class:`gpc_ros.supervision.supervisor.MeasurementScreen`). A rejected reading goes on as NaN, so
+  :class:`gpc_ros.supervision.measurement_screen.MeasurementScreen`). A rejected reading goes on as
+  NaN, so
   the
   controller holds its output and the estimator holds and pauses learning. With the screen on,
   the plant's signals have three more columns: ``y_raw`` (the reading, fault included),
@@ -180,9 +181,10 @@ class ScreenConfig:
 
 class MeasurementGuard:
     """The plant node's screen: a span check plus
-    :class:`gpc_ros.supervision.supervisor.MeasurementScreen`
+    :class:`gpc_ros.supervision.measurement_screen.MeasurementScreen`
     (non-finite, frozen, velocity limit). Implements the ``Screen`` protocol of
-    :class:`gpc_ros.supervision.supervisor.ScreenedPlant`, so the same checks run in-process."""
+    :class:`gpc_ros.supervision.measurement_screen.ScreenedPlant`, so the same checks run
+    in-process."""
 
     def __init__(self, config: ScreenConfig) -> None:
         self.config = config
