@@ -262,9 +262,9 @@ def counter_main() -> int:
 
 
 def _env(domain_id: int, log_dir: Path) -> dict[str, str]:
-    from gpc_ros.nodes import launcher
+    from gpc_ros.nodes import launch_env
 
-    return launcher.ros_environment(domain_id, log_dir)
+    return launch_env.ros_environment(domain_id, log_dir)
 
 
 def _one_rate(kind: str, rate_hz: float, domain_id: int, work: Path) -> tuple[int, int, float]:
@@ -322,9 +322,9 @@ def lossless_rate(kind: str, domain_id: int, work: Path) -> float:
 
 
 def recorder_rows() -> list[Row]:
-    from gpc_ros.nodes import launcher
+    from gpc_ros.nodes import launch_env
 
-    lease = launcher.lease_domain(None)  # ROS_DOMAIN_ID when set, else a free one
+    lease = launch_env.lease_domain(None)  # ROS_DOMAIN_ID when set, else a free one
     work = Path(tempfile.mkdtemp(prefix='gpc_bench_rec_'))
     try:
         counter = lossless_rate('counter', lease.domain_id, work)

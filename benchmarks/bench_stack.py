@@ -132,17 +132,17 @@ def _echo_rate(samples: int) -> float:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    from gpc_ros.nodes import launcher
+    from gpc_ros.nodes import launch_env, processes
 
-    lease = launcher.lease_domain(None)  # ROS_DOMAIN_ID when set, else a free one
+    lease = launch_env.lease_domain(None)  # ROS_DOMAIN_ID when set, else a free one
     work = Path(tempfile.mkdtemp(prefix='gpc_bench_echo_'))
-    env = launcher.ros_environment(lease.domain_id, work / 'roslog')
+    env = launch_env.ros_environment(lease.domain_id, work / 'roslog')
     for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR'):
         os.environ.setdefault(key, env[key])
     py = sys.executable
     procs = [
-        launcher.NodeProcess('echo_controller', [py, '-m', ECHO, 'controller'], env, work),
-        launcher.NodeProcess(
+        processes.NodeProcess('echo_controller', [py, '-m', ECHO, 'controller'], env, work),
+        processes.NodeProcess(
             'echo_plant',
             [
                 py, '-m', ECHO, 'plant', '--ros-args', '-p', f'lockstep.max_samples:={samples}',
@@ -153,11 +153,11 @@ def _echo_rate(samples: int) -> float:
         ),
     ]  # fmt: skip
     try:
-        with launcher.ros_context(lease.domain_id):
-            monitor = launcher.Monitor()
+        with processes.ros_context(lease.domain_id):
+            monitor = processes.Monitor()
             executor = SingleThreadedExecutor()
             executor.add_node(monitor.node)
-            spinner = launcher.Spinner(executor)
+            spinner = processes.Spinner(executor)
             deadline = time.monotonic() + 120.0
             while monitor.snapshot().finished is None and time.monotonic() < deadline:
                 time.sleep(0.05)
@@ -165,7 +165,7 @@ def _echo_rate(samples: int) -> float:
             spinner.stop()
             monitor.node.destroy_node()
     finally:
-        launcher.stop_processes(procs)
+        processes.stop_processes(procs)
         lease.release()
     del rclpy
     if finished is None:
@@ -198,7 +198,7 @@ def _stack_run(
     extra: dict[str, dict[str, Any]] | None = None,
 ) -> dict[str, str]:
     """One run of the stack through the launcher; returns the plant's final report."""
-    from gpc_ros.nodes import launcher
+    from gpc_ros.nodes import launch_env, launcher, run_plan
     from gpc_ros.scenario.params_files import load_params_file
     from gpc_ros.scenario.stack import build_stack
 
@@ -212,11 +212,11 @@ def _stack_run(
         overrides['plant'] = {'lockstep.realtime_scale': ts * REALTIME_HZ}
     stack = build_stack(params)
     work = Path(tempfile.mkdtemp(prefix='gpc_bench_stack_'))
-    plan = launcher.make_plan(
+    plan = run_plan.make_plan(
         stack, scenario_file=SCENARIO, bag_path=work / 'bag', overrides=overrides,
         realtime=realtime,
     )  # fmt: skip
-    lease = launcher.lease_domain(None)  # ROS_DOMAIN_ID when set, else a free one
+    lease = launch_env.lease_domain(None)  # ROS_DOMAIN_ID when set, else a free one
     try:
         result = launcher.run_stack(
             plan,

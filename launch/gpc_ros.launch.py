@@ -25,7 +25,7 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from gpc_ros.nodes.launcher import make_plan, params_yaml
+from gpc_ros.nodes.run_plan import make_plan, params_yaml
 from gpc_ros.scenario.params_files import load_params_file
 from gpc_ros.scenario.stack import build_stack
 from launch import LaunchDescription

@@ -37,7 +37,7 @@ from rosbags.typesys import Stores, get_typestore
 from gpc_ros.bag.export import message_dict, write_csv
 from gpc_ros.bag.io import read_bag
 from gpc_ros.bag.report import load, report_bag
-from gpc_ros.nodes import launcher
+from gpc_ros.nodes import launch_env, launcher, run_plan
 from gpc_ros.nodes.qos import diagnostics_qos, lockstep_qos
 from gpc_ros.nodes.recorder_node import message_class
 from gpc_ros.scenario.params_files import load_params_file
@@ -85,7 +85,7 @@ def run_tapped(work: Path) -> tuple[Path, dict[str, list[bytes]], str]:
     monitor's node: ``(bag, the tap's raw bytes per topic, the failures and node logs)``."""
     bag = work / 'bag'
     stack = _stack()
-    plan = launcher.make_plan(
+    plan = run_plan.make_plan(
         stack, scenario_file=SCENARIO, bag_path=bag,
         overrides={'scenario': {'duration_s': DURATION_S}},
     )  # fmt: skip
@@ -104,7 +104,7 @@ def run_tapped(work: Path) -> tuple[Path, dict[str, list[bytes]], str]:
         '/parameter_events': 'rcl_interfaces/msg/ParameterEvent',
     }
     taps: list[Tap] = []
-    lease = launcher.lease_domain('free')
+    lease = launch_env.lease_domain('free')
     try:
 
         def observe(node: Any) -> None:

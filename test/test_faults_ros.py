@@ -44,10 +44,10 @@ from ros_helpers import (
 from stack_ros import MODULES, StackRecording, start_stack, wait_finished
 from std_msgs.msg import Float64MultiArray
 
-from gpc_ros.nodes.launcher import params_yaml
 from gpc_ros.nodes.messages import array_parts
 from gpc_ros.nodes.param_tools import params_document
 from gpc_ros.nodes.qos import lockstep_qos
+from gpc_ros.nodes.run_plan import params_yaml
 from gpc_ros.scenario.handshake import handshake_parameters
 from gpc_ros.scenario.params_files import load_params_file
 from gpc_ros.scenario.stack import Stack, build_stack, run_in_process

@@ -41,7 +41,7 @@ from netns_helpers import (
 )
 
 from gpc_ros.bag.io import read_bag
-from gpc_ros.nodes import launcher
+from gpc_ros.nodes import launch_env, run_plan
 from gpc_ros.scenario.params_files import load_params_file
 from gpc_ros.scenario.stack import build_stack, run_in_process
 from gpc_ros.sim.simulator import Record
@@ -348,13 +348,13 @@ def test_plant_side_stopped_ends_the_control_side_in_realtime_mode(
 def test_a_plan_of_part_of_the_stack_names_every_node(tmp_path: Path) -> None:
     stack = build_stack(load_params_file(DEMO))
     bag = tmp_path / 'bag'
-    here = launcher.make_plan(stack, scenario_file=DEMO, bag_path=bag, nodes=' plant, recorder')
-    there = launcher.make_plan(stack, scenario_file=DEMO, bag_path=bag, nodes=CONTROL_SIDE)
+    here = run_plan.make_plan(stack, scenario_file=DEMO, bag_path=bag, nodes=' plant, recorder')
+    there = run_plan.make_plan(stack, scenario_file=DEMO, bag_path=bag, nodes=CONTROL_SIDE)
     assert here.started == ('recorder', 'plant') and here.records and here.partial
     assert there.started == ('estimator', 'controller', 'supervisor', 'scenario')
     assert not there.records and there.partial
     run_file = tmp_path / 'run.yaml'
-    assert [name for name, _ in launcher.node_commands(there, run_file)] == list(there.started)
+    assert [name for name, _ in run_plan.node_commands(there, run_file)] == list(there.started)
     # Both machines generate the same run params: the plant waits for every node, the
     # recorder snapshots every node, wherever they run.
     existing = load_params_file(DEMO)
@@ -364,7 +364,7 @@ def test_a_plan_of_part_of_the_stack_names_every_node(tmp_path: Path) -> None:
     lockstep = doc['plant']['ros__parameters']['lockstep']
     assert set(lockstep['wait_for_nodes']) == {*every, 'recorder'}
     assert doc['recorder']['ros__parameters']['snapshot_nodes'] == ['plant', *every]
-    whole = launcher.make_plan(
+    whole = run_plan.make_plan(
         stack, scenario_file=DEMO, bag_path=bag, nodes=f'{PLANT_SIDE},{CONTROL_SIDE}'
     )
     assert whole.local is None and not whole.partial
@@ -382,40 +382,40 @@ def test_a_plan_of_part_of_the_stack_names_every_node(tmp_path: Path) -> None:
 def test_bad_nodes_are_a_clear_error(tmp_path: Path, nodes: str, match: str) -> None:
     stack = build_stack(load_params_file(PROCESS_A))
     with pytest.raises(ValueError, match=match):
-        launcher.make_plan(stack, scenario_file=PROCESS_A, bag_path=tmp_path, nodes=nodes)
+        run_plan.make_plan(stack, scenario_file=PROCESS_A, bag_path=tmp_path, nodes=nodes)
 
 
 def test_discovery_settings_pass_through(tmp_path: Path) -> None:
-    env = launcher.ros_environment(7, tmp_path, base={})
+    env = launch_env.ros_environment(7, tmp_path, base={})
     assert env['ROS_DOMAIN_ID'] == '7'
     assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'  # the default: loopback only
     assert env['ROS_LOG_DIR'] == str(tmp_path)
     set_by_user = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET', 'ROS_STATIC_PEERS': '10.0.0.2'}
-    env = launcher.ros_environment(7, tmp_path, base=set_by_user)
+    env = launch_env.ros_environment(7, tmp_path, base=set_by_user)
     assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SUBNET'
     assert env['ROS_STATIC_PEERS'] == '10.0.0.2'
     # Empty is unset (rcl would read it as SUBNET: multicast on every interface).
-    empty = launcher.ros_environment(7, tmp_path, base={'ROS_AUTOMATIC_DISCOVERY_RANGE': ' '})
+    empty = launch_env.ros_environment(7, tmp_path, base={'ROS_AUTOMATIC_DISCOVERY_RANGE': ' '})
     assert empty['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
     with pytest.raises(ValueError, match=r"ROS_AUTOMATIC_DISCOVERY_RANGE: .* got 'LAN'"):
-        launcher.ros_environment(7, tmp_path, base={'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LAN'})
+        launch_env.ros_environment(7, tmp_path, base={'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LAN'})
 
 
 def test_domain_id_of_a_partial_run(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv('ROS_DOMAIN_ID', raising=False)
     with pytest.raises(ValueError, match='--domain-id: a run with --nodes'):
-        launcher.lease_domain(None, partial=True)
-    free = launcher.lease_domain(None)  # a whole run on one machine: a free one
+        launch_env.lease_domain(None, partial=True)
+    free = launch_env.lease_domain(None)  # a whole run on one machine: a free one
     free.release()
-    assert launcher.DOMAIN_RANGE[0] <= free.domain_id <= launcher.DOMAIN_RANGE[1]
+    assert launch_env.DOMAIN_RANGE[0] <= free.domain_id <= launch_env.DOMAIN_RANGE[1]
     domain = int(os.environ.get('GPC_TEST_DOMAIN_BASE', '20')) + 27
     monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
-    lease = launcher.lease_domain(None, partial=True)
+    lease = launch_env.lease_domain(None, partial=True)
     lease.release()
     assert lease.domain_id == domain
     monkeypatch.setenv('ROS_DOMAIN_ID', 'seven')
     with pytest.raises(ValueError, match=r"ROS_DOMAIN_ID: expected 0\.\.232 or 'free'"):
-        launcher.lease_domain(None)
+        launch_env.lease_domain(None)
 
 
 @pytest.mark.parametrize(

@@ -18,7 +18,7 @@ from ros_helpers import ros_env, shm_clean
 
 from gpc_ros.bag.io import read_bag
 from gpc_ros.cli.run import find_scenario
-from gpc_ros.nodes import launcher
+from gpc_ros.nodes import launch_env, run_plan
 from gpc_ros.scenario.params_files import load_params_file
 from gpc_ros.scenario.stack import build_stack
 
@@ -126,7 +126,7 @@ def test_multi_process_run_equals_in_process(
     stack = build_stack(load_params_file(find_scenario(scenario)))
     ts = stack.sample_time_s
     np.testing.assert_allclose(ros.clock_s[:samples], np.arange(samples) * ts, atol=1e-9)
-    nodes = launcher.make_plan(stack, scenario_file=SCENARIO, bag_path=bag).nodes
+    nodes = run_plan.make_plan(stack, scenario_file=SCENARIO, bag_path=bag).nodes
     assert set(ros.params) == {f'/{node}' for node in nodes}
     assert all(ros.params[f'/{node}'] for node in nodes)
 
@@ -208,8 +208,8 @@ def test_sigint_leaves_a_complete_bag(ros_domain_id: int, tmp_path: Path) -> Non
 
 
 def test_discovery_profile_only_times_announcements(tmp_path: Path) -> None:
-    env = launcher.ros_environment(7, tmp_path, base={})
-    path = launcher.discovery_profile(env, tmp_path)
+    env = launch_env.ros_environment(7, tmp_path, base={})
+    path = launch_env.discovery_profile(env, tmp_path)
     assert path is not None and env['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(path)
     root = ET.parse(path).getroot()
     ns = {'f': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
@@ -242,8 +242,8 @@ def test_discovery_profile_only_times_announcements(tmp_path: Path) -> None:
 def test_discovery_profile_leaves_the_callers_settings(
     tmp_path: Path, base: dict[str, str]
 ) -> None:
-    env = launcher.ros_environment(7, tmp_path, base=base)
-    assert launcher.discovery_profile(env, tmp_path) is None
+    env = launch_env.ros_environment(7, tmp_path, base=base)
+    assert launch_env.discovery_profile(env, tmp_path) is None
     assert env.get('FASTRTPS_DEFAULT_PROFILES_FILE') == base.get('FASTRTPS_DEFAULT_PROFILES_FILE')
     assert not (tmp_path / 'fastdds_discovery.xml').exists()
 
@@ -283,7 +283,7 @@ def test_run_profile_keeps_discovery_on_loopback(
     env = ros_env(ros_domain_id, tmp_path / 'roslog')
     env['PYTHON'] = sys.executable
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    profile = launcher.discovery_profile(env, tmp_path)
+    profile = launch_env.discovery_profile(env, tmp_path)
     assert profile is not None
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = discovery
     command = ['unshare', '-n', 'bash', '-c', _OUTSIDE_LINK]

@@ -306,16 +306,16 @@ def _run_stack(  # noqa: PLR0917  (a private helper of run)
     n_samples: int,
     ts: float,
 ) -> tuple[int, float | None]:
-    from gpc_ros.nodes import launcher  # noqa: PLC0415
+    from gpc_ros.nodes import launch_env, launcher, run_plan  # noqa: PLC0415
 
     # Only looked up here: the launcher imports rclpy once the node processes are started.
     if importlib.util.find_spec('rclpy') is None:
         raise UsageError(_NO_RCLPY)
-    plan = launcher.make_plan(
+    plan = run_plan.make_plan(
         stack, scenario_file=scenario_file, bag_path=bag.resolve(), overrides=overrides,
         realtime=args.realtime, nodes=args.nodes,
     )  # fmt: skip
-    lease = launcher.lease_domain(args.domain_id, partial=plan.partial)
+    lease = launch_env.lease_domain(args.domain_id, partial=plan.partial)
     work_dir = Path(tempfile.mkdtemp(prefix='gpc_ros_run_'))
     try:
         with progress_bar(n_samples * ts, quiet=args.quiet) as update:

@@ -1,0 +1,199 @@
+# mypy: disable-error-code="no-untyped-call"
+# (rclpy ships py.typed but leaves many functions unannotated.)
+# ruff: noqa: PLC0415  (rclpy is imported lazily: the in-process path runs without the ROS wheels)
+"""The run plan of ``gpc-ros run`` and the launch file: what is started (the whole stack or
+``--nodes``), the generated run params file and the node command lines.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from gpc_ros.nodes.launch_env import NODE_NAMES, RECORDER, RUN_SETTLE_S
+
+
+# -- the run plan ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RunPlan:
+    """What to start: nodes, params files, the bag, the expected length."""
+
+    scenario_file: Path
+    nodes: tuple[str, ...]
+    bag_path: Path
+    topics: tuple[str, ...]
+    n_samples: int
+    sample_time_s: float
+    overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    realtime: bool = False
+    local: tuple[str, ...] | None = None
+    """The nodes this launcher starts (the recorder is one of them); None: all of them. The
+    others run elsewhere (another machine) with the same scenario and run params."""
+
+    @property
+    def started(self) -> tuple[str, ...]:
+        """The nodes started here, the recorder first."""
+        every = (RECORDER, *self.nodes)
+        return every if self.local is None else tuple(n for n in every if n in self.local)
+
+    @property
+    def records(self) -> bool:
+        """True when the recorder runs here: this side has the bag (and the results)."""
+        return RECORDER in self.started
+
+    @property
+    def partial(self) -> bool:
+        """True when some nodes of the stack run elsewhere."""
+        return len(self.started) < len(self.nodes) + 1
+
+    def run_params(self, existing: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+        """The generated params document (node-name keys) added after the scenario file."""
+        doc: dict[str, dict[str, Any]] = {}
+
+        def put(node: str, name: str, value: Any) -> None:
+            doc.setdefault(node, {})[name] = value
+
+        # The plant ends the run: it reports and stops after max_samples steps.
+        put('plant', 'lockstep.max_samples', self.n_samples)
+        wait = list(existing.get('plant', {}).get('lockstep.wait_for_nodes', []) or [])
+        for name in (*self.nodes, RECORDER):
+            if name != 'plant' and name not in wait:
+                wait.append(name)
+        put('plant', 'lockstep.wait_for_nodes', wait)
+        # The handshake already waits until every per-sample writer is matched to its readers;
+        # the settle time only delays sample 0 (1.0 s by default).
+        settle = existing.get('plant', {}).get('lockstep.settle_s')
+        put('plant', 'lockstep.settle_s', RUN_SETTLE_S if settle is None else settle)
+        if self.realtime:
+            put('plant', 'lockstep.mode', 'realtime')
+        topics = list(dict.fromkeys(['/clock', *self.topics, '/diagnostics']))
+        put(RECORDER, 'bag_path', str(self.bag_path))
+        put(RECORDER, 'topics', topics)
+        put(RECORDER, 'snapshot_nodes', list(self.nodes))
+        put(RECORDER, 'scenario_file', str(self.scenario_file))
+        for node, values in self.overrides.items():
+            for name, value in values.items():
+                put(node, name, value)
+        return {node: {'ros__parameters': _nest(values)} for node, values in doc.items()}
+
+
+def make_plan(
+    stack: Any,
+    *,
+    scenario_file: Path,
+    bag_path: Path,
+    overrides: Mapping[str, Mapping[str, Any]] | None = None,
+    realtime: bool = False,
+    nodes: str | Sequence[str] | None = None,
+) -> RunPlan:
+    """The :class:`RunPlan` of a stack: its nodes, and the lock-step handshake of
+    :func:`gpc_ros.scenario.handshake.handshake_parameters` (what the plant waits for each sample,
+    when
+    each
+    responder may start, the recorder's credit) under the caller's ``overrides``. Without the
+    handshake a launched run is not deterministic.
+
+    ``nodes`` (names, or their comma-separated text, ``'plant,recorder'``) starts only those
+    (:func:`select_nodes`); the handshake still names every node of the stack, so the plant
+    waits for the ones started elsewhere.
+    """
+    from gpc_ros.scenario.handshake import handshake_parameters
+
+    every = tuple(
+        name
+        for name in NODE_NAMES
+        if not (name == 'estimator' and stack.estimator is None)
+        and not (name == 'supervisor' and stack.supervisor is None)
+    )
+    local = select_nodes((RECORDER, *every), nodes)
+    merged = handshake_parameters(stack, recorder=True)
+    if realtime:
+        # The controller on its own wall-clock timer, one tick per plant sample.
+        plant = {**stack.params.get('plant', {}), **(overrides or {}).get('plant', {})}
+        scale = float(str(plant.get('lockstep.realtime_scale', 1.0)))
+        merged['controller'] = {
+            'timing.mode': 'realtime',
+            'timing.period_s': stack.sample_time_s / scale,
+        }
+    for node, values in (overrides or {}).items():
+        merged.setdefault(node, {}).update(values)
+    return RunPlan(
+        scenario_file=scenario_file,
+        nodes=every,
+        bag_path=bag_path,
+        topics=tuple(stack.topics),
+        n_samples=stack.schedule.n_samples,
+        sample_time_s=stack.sample_time_s,
+        overrides=merged,
+        realtime=realtime,
+        local=local,
+    )
+
+
+def select_nodes(
+    available: Sequence[str], requested: str | Sequence[str] | None
+) -> tuple[str, ...] | None:
+    """The nodes to start of ``available`` (None: all).
+
+    ``requested`` is a sequence of node names or their comma-separated text; an empty entry,
+    a name that is not a node of the scenario, or nothing at all is a :class:`ValueError`
+    naming ``--nodes`` and the value.
+    """
+    if requested is None:
+        return None
+    text = requested if isinstance(requested, str) else ','.join(requested)
+    names = [part.strip() for part in text.split(',')]
+    if not text.strip() or any(not name for name in names):
+        msg = f'--nodes: expected comma-separated node names, got {text!r}'
+        raise ValueError(msg)
+    unknown = [name for name in names if name not in available]
+    if unknown:
+        msg = (
+            f'--nodes: {", ".join(repr(n) for n in unknown)} is not a node of this scenario '
+            f'(its nodes: {", ".join(available)})'
+        )
+        raise ValueError(msg)
+    chosen = tuple(name for name in available if name in names)
+    return None if len(chosen) == len(available) else chosen
+
+
+class _QuotedDumper(yaml.SafeDumper):
+    """Every string quoted: rcl's YAML parser reads a bare ``y`` (a topic name) as a bool."""
+
+
+def _quoted(dumper: yaml.SafeDumper, value: str) -> yaml.ScalarNode:
+    return dumper.represent_scalar('tag:yaml.org,2002:str', value, style="'")
+
+
+_QuotedDumper.add_representer(str, _quoted)
+
+
+def params_yaml(document: Mapping[str, Any]) -> str:
+    """A params document as YAML that rcl reads back with the same types."""
+    return yaml.dump(dict(document), Dumper=_QuotedDumper, sort_keys=False)
+
+
+def _nest(values: Mapping[str, Any]) -> dict[str, Any]:
+    tree: dict[str, Any] = {}
+    for name, value in values.items():
+        branch = tree
+        *parents, leaf = name.split('.')
+        for part in parents:
+            branch = branch.setdefault(part, {})
+        branch[leaf] = value
+    return tree
+
+
+def node_commands(plan: RunPlan, run_file: Path) -> list[tuple[str, list[str]]]:
+    """``(name, argv)`` of every process started here (:attr:`RunPlan.started`), the recorder
+    first."""
+    files = ['--params-file', str(plan.scenario_file), '--params-file', str(run_file)]
+    return [
+        (name, [sys.executable, '-m', f'gpc_ros.nodes.{name}_node', '--ros-args', *files])
+        for name in plan.started
+    ]
