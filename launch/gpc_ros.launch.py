@@ -1,7 +1,7 @@
 """``ros2 launch gpc_ros gpc_ros.launch.py scenario:=demo_stirred_tank bag:=bags/run1``.
 
 For full ROS 2 Jazzy installs only (``launch``/``launch_ros`` are not on PyPI). It starts what
-``gpc-ros run`` starts, from the same plan (:func:`gpc_ros.nodes.launcher.make_plan`): the recorder
+``gpc-ros run`` starts, from the same plan (:func:`gpc_ros.nodes.run_plan.make_plan`): the recorder
 and every node of the scenario, each with the scenario's params file and the generated run
 params (the lock-step handshake, the plant's ``wait_for_nodes`` and ``max_samples``, the
 recorder's bag, topics and snapshot nodes), so a launched run is the same deterministic run.
