@@ -74,7 +74,8 @@ def test_a_subcommand_imports_only_its_own_module() -> None:
     ``analyze``, stay unloaded); ``gpc-ros --help`` and a misspelt command see all five."""
     code = (
         'import sys; from gpc_ros.cli.main import build_parser; build_parser("run"); '
-        'print(sorted(m for m in sys.modules if m.startswith("gpc_ros.cli_")), '
+        'print(sorted(m for m in sys.modules'
+        ' if m.startswith("gpc_ros.cli.") and m != "gpc_ros.cli.main"), '
         '"scipy.optimize" in sys.modules)'
     )
     done = subprocess.run(

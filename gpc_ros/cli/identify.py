@@ -2,7 +2,7 @@
 
 The plant is excited by a PRBS (a 9-bit maximal-length sequence, x^9 + x^5 + 1, 511 samples
 per period as in 5.3.2) or by an input read from a file, and the recursive estimator of
-:mod:`gpc_ros.estimation.recursive` runs over the record. The final estimates are printed.
+:mod:`gpc_ros.estimation` runs over the record. The final estimates are printed.
 """
 
 from __future__ import annotations
