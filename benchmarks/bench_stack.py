@@ -108,7 +108,8 @@ def _cpu_seconds(directory: Path) -> dict[str, float]:
 def cpu_per_sample(short: int = 500, long: int = LOCKSTEP_SAMPLES) -> dict[str, float]:
     """CPU ms per lock-step sample of each node process (separate processes): the difference
     of two runs of ``short`` and ``long`` samples, so start-up costs cancel out."""
-    from gpc_ros.stack import build_stack, load_params_file
+    from gpc_ros.scenario.params_files import load_params_file
+    from gpc_ros.scenario.stack import build_stack
 
     ts = build_stack(load_params_file(SCENARIO)).sample_time_s
     base = Path(tempfile.mkdtemp(prefix='gpc_bench_cpu_'))
@@ -131,17 +132,17 @@ def _echo_rate(samples: int) -> float:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    from gpc_ros import launcher
+    from gpc_ros.nodes import launch_env, processes
 
-    lease = launcher.lease_domain(None)  # ROS_DOMAIN_ID when set, else a free one
+    lease = launch_env.lease_domain(None)  # ROS_DOMAIN_ID when set, else a free one
     work = Path(tempfile.mkdtemp(prefix='gpc_bench_echo_'))
-    env = launcher.ros_environment(lease.domain_id, work / 'roslog')
+    env = launch_env.ros_environment(lease.domain_id, work / 'roslog')
     for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR'):
         os.environ.setdefault(key, env[key])
     py = sys.executable
     procs = [
-        launcher.NodeProcess('echo_controller', [py, '-m', ECHO, 'controller'], env, work),
-        launcher.NodeProcess(
+        processes.NodeProcess('echo_controller', [py, '-m', ECHO, 'controller'], env, work),
+        processes.NodeProcess(
             'echo_plant',
             [
                 py, '-m', ECHO, 'plant', '--ros-args', '-p', f'lockstep.max_samples:={samples}',
@@ -152,11 +153,11 @@ def _echo_rate(samples: int) -> float:
         ),
     ]  # fmt: skip
     try:
-        with launcher.ros_context(lease.domain_id):
-            monitor = launcher.Monitor()
+        with processes.ros_context(lease.domain_id):
+            monitor = processes.Monitor()
             executor = SingleThreadedExecutor()
             executor.add_node(monitor.node)
-            spinner = launcher.Spinner(executor)
+            spinner = processes.Spinner(executor)
             deadline = time.monotonic() + 120.0
             while monitor.snapshot().finished is None and time.monotonic() < deadline:
                 time.sleep(0.05)
@@ -164,7 +165,7 @@ def _echo_rate(samples: int) -> float:
             spinner.stop()
             monitor.node.destroy_node()
     finally:
-        launcher.stop_processes(procs)
+        processes.stop_processes(procs)
         lease.release()
     del rclpy
     if finished is None:
@@ -197,8 +198,9 @@ def _stack_run(
     extra: dict[str, dict[str, Any]] | None = None,
 ) -> dict[str, str]:
     """One run of the stack through the launcher; returns the plant's final report."""
-    from gpc_ros import launcher
-    from gpc_ros.stack import build_stack, load_params_file
+    from gpc_ros.nodes import launch_env, launcher, run_plan
+    from gpc_ros.scenario.params_files import load_params_file
+    from gpc_ros.scenario.stack import build_stack
 
     params = load_params_file(SCENARIO)
     params.setdefault('scenario', {})['duration_s'] = duration_s
@@ -210,11 +212,11 @@ def _stack_run(
         overrides['plant'] = {'lockstep.realtime_scale': ts * REALTIME_HZ}
     stack = build_stack(params)
     work = Path(tempfile.mkdtemp(prefix='gpc_bench_stack_'))
-    plan = launcher.make_plan(
+    plan = run_plan.make_plan(
         stack, scenario_file=SCENARIO, bag_path=work / 'bag', overrides=overrides,
         realtime=realtime,
     )  # fmt: skip
-    lease = launcher.lease_domain(None)  # ROS_DOMAIN_ID when set, else a free one
+    lease = launch_env.lease_domain(None)  # ROS_DOMAIN_ID when set, else a free one
     try:
         result = launcher.run_stack(
             plan,
@@ -245,7 +247,7 @@ class _Latency:
         from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
         from std_msgs.msg import Float64
 
-        from gpc_ros.nodes.lockstep import diagnostics_qos, lockstep_qos
+        from gpc_ros.nodes.qos import diagnostics_qos, lockstep_qos
 
         node.create_subscription(Float64, 'y', self._stamp(self.y), lockstep_qos())
         node.create_subscription(Float64, 'u', self._stamp(self.u), lockstep_qos())
@@ -284,7 +286,7 @@ def _first_sample_s(repeats: int = 3) -> tuple[float, float]:
         with tempfile.TemporaryDirectory(prefix='gpc_bench_first_') as tmp:
             env = dict(os.environ, ROS_LOG_DIR=tmp)
             env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-            code = 'import sys; from gpc_ros.cli import main; sys.exit(main())'
+            code = 'import sys; from gpc_ros.cli.main import main; sys.exit(main())'
             args = ['run', str(SCENARIO), '--quiet', '--duration', '160']
             args += ['--out', str(Path(tmp) / 'bag')]
             done = subprocess.run(
@@ -312,7 +314,8 @@ PARTS = ('lockstep', 'realtime', 'first')
 def run(realtime_s: float | None = None, only: tuple[str, ...] = PARTS) -> list[Row]:
     """The rows of this suite (see the module docstring); ``only`` picks parts of it."""
     rows: list[Row] = []
-    from gpc_ros.stack import build_stack, load_params_file
+    from gpc_ros.scenario.params_files import load_params_file
+    from gpc_ros.scenario.stack import build_stack
 
     ts = build_stack(load_params_file(SCENARIO)).sample_time_s
     if 'lockstep' in only:

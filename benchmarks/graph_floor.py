@@ -6,14 +6,15 @@ Every node of a graph (:data:`GRAPHS`) is a bare rclpy node that counts the mess
 of its input topics and, once every input has its message of sample ``k`` (``previous``
 inputs: of ``k - 1``), publishes one message on each of its output topics; the plant starts
 sample ``k + 1`` when its inputs of sample ``k`` are in. Same message types and sizes, QoS
-(:func:`gpc_ros.nodes.lockstep.lockstep_qos`), executor and processes as the node stack, so the
+(:func:`gpc_ros.nodes.qos.lockstep_qos`), executor and processes as the node stack, so the
 rate is an upper bound for any implementation of that topic graph on this machine: what the
 messages alone cost.
 
 Graphs:
 
 - ``stack``: the topics, readers and acknowledgements of the demo stack as it runs
-  (:func:`gpc_ros.stack.stack_topics`, the handshake of :func:`gpc_ros.stack.lockstep_parameters`);
+  (:func:`gpc_ros.scenario.stack.stack_topics`, the handshake of
+  :func:`gpc_ros.scenario.handshake.lockstep_parameters`);
 - ``issue``: only the topics the node-stack issue names for these nodes (no acknowledgements,
   no ``plant/signals``): ``y``, ``u_applied``, ``/clock``, ``model``, ``prediction_error``,
   ``estimator/health``, ``u``, ``controller/diagnostics``, ``setpoint``,
@@ -51,7 +52,7 @@ class NodeSpec:
     outputs: Mapping[str, str]
     """topic -> message: ``f64``, ``u64``, ``clock`` or ``array:S1,S2,...`` (Float64MultiArray,
     one labelled dimension of each size, the layout of
-    :func:`gpc_ros.nodes.lockstep.float_array`)."""
+    :func:`gpc_ros.nodes.messages.float_array`)."""
     inputs: Sequence[str] = ()
     """Topics whose message of sample k the node waits for."""
     previous: Sequence[str] = ()
@@ -66,7 +67,8 @@ def _with_recorder(nodes: dict[str, NodeSpec]) -> dict[str, NodeSpec]:
 
 
 # The demo (params/demo_stirred_tank.yaml): model na = 2, nb = 1, RLS (a: 2, b: 2, c: 0,
-# accepted: 1); the layouts of gpc_ros.stack (DIAGNOSTICS_LABELS, PERFORMANCE_LABELS, ...).
+# accepted: 1); the layouts of gpc_ros.scenario.stack (DIAGNOSTICS_LABELS, PERFORMANCE_LABELS,
+# ...).
 GRAPHS: dict[str, dict[str, NodeSpec]] = {
     'stack': _with_recorder(
         {
@@ -155,7 +157,7 @@ def _message(kind: str) -> tuple[type, Any]:
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Float64, Float64MultiArray, UInt64
 
-    from gpc_ros.nodes.lockstep import float_array
+    from gpc_ros.nodes.messages import float_array
 
     if kind == 'f64':
         return Float64, Float64(data=1.0)
@@ -183,7 +185,7 @@ class FloorNode:
     ) -> None:
         from rclpy.node import Node
 
-        from gpc_ros.nodes.lockstep import lockstep_qos
+        from gpc_ros.nodes.qos import lockstep_qos
 
         self.name, self.graph, self.samples = name, graph, samples
         self.spec = graph[name]

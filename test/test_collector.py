@@ -1,4 +1,4 @@
-"""How :class:`gpc_ros.nodes.lockstep.IndexedCollector` indexes the plant's unstamped topics
+"""How :class:`gpc_ros.nodes.collectors.IndexedCollector` indexes the plant's unstamped topics
 (``y``, ``u_applied``): by the writer's sequence number from the base its ``plant/sample``
 message gives, across a plant restart and for a node that joins late, whatever the order in
 which the topics' messages interleave (DDS orders each writer's messages only)."""
@@ -16,7 +16,8 @@ pytest.importorskip('rclpy', reason='rclpy (ROS 2 Jazzy wheels) is not installed
 from ros_helpers import FakeNode
 from std_msgs.msg import Float64, UInt64
 
-from gpc_ros.nodes.lockstep import PLANT_SAMPLE_TOPIC, IndexedCollector
+from gpc_ros.nodes.collectors import IndexedCollector
+from gpc_ros.nodes.qos import PLANT_SAMPLE_TOPIC
 
 Message = tuple[str, int, Any]
 """(topic, publication sequence number, message)"""

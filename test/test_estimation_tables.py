@@ -21,13 +21,9 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from gpc_ros.estimation import (
-    EstimatorConfig,
-    batch_least_squares,
-    identify,
-    regression_data,
-)
-from gpc_ros.poly import shift, zoh_discretize
+from gpc_ros.core.poly import shift, zoh_discretize
+from gpc_ros.estimation.batch import batch_least_squares, identify, regression_data
+from gpc_ros.estimation.config import EstimatorConfig
 
 CE1 = (1.0,)
 CE2 = (1.0, -1.8, 0.81)  # (1 - .9q^-1)^2

@@ -24,13 +24,10 @@ from dataclasses import dataclass, field
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
+from gpc_ros.nodes.collectors import SampleCollector
 from gpc_ros.nodes.common import run_node
-from gpc_ros.nodes.lockstep import (
-    LockstepConfig,
-    LockstepPlantDriver,
-    SampleCollector,
-    create_sample_publisher,
-)
+from gpc_ros.nodes.lockstep import LockstepConfig, LockstepPlantDriver
+from gpc_ros.nodes.messages import create_sample_publisher
 from gpc_ros.nodes.params import ConfigParameters
 
 
@@ -44,7 +41,7 @@ class EchoPlantConfig:
 
 
 class EchoPlant:
-    """The toy plant core (same role as :class:`gpc_ros.contracts.Plant`)."""
+    """The toy plant core (same role as :class:`gpc_ros.core.contracts.Plant`)."""
 
     def __init__(self, config: EchoPlantConfig) -> None:
         self.config = config

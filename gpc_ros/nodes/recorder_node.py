@@ -62,7 +62,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 from std_msgs.msg import String, UInt64
 
-from gpc_ros.bag_io import (
+from gpc_ros.bag.io import (
     RUN_INFO_TOPIC,
     SNAPSHOT_END_TOPIC,
     SNAPSHOT_TOPIC,
@@ -70,9 +70,9 @@ from gpc_ros.bag_io import (
     run_info_document,
 )
 from gpc_ros.nodes.common import NodeFailure, run_node
-from gpc_ros.nodes.lockstep import lockstep_qos
 from gpc_ros.nodes.param_tools import params_yaml, to_python
 from gpc_ros.nodes.params import ConfigParameters
+from gpc_ros.nodes.qos import lockstep_qos
 
 PARAMETER_EVENTS = '/parameter_events'
 PARAMETER_EVENT_TYPE = 'rcl_interfaces/msg/ParameterEvent'
