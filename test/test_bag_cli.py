@@ -355,7 +355,7 @@ def test_a_nan_parameter_is_not_a_change() -> None:
 
 def test_info_does_not_list_a_nan_parameter_as_changed() -> None:
     """``bag info``: a parameter NaN at both ends (an unset limit) is not 'nan -> nan'."""
-    from gpc_ros.bag_info import BagInfo, render
+    from gpc_ros.bag.info import BagInfo, render
 
     start = {'/controller': {'limits.du_max': math.nan, 'n2': 10, 'p': [1.0, math.nan]}}
     end = {'/controller': {'limits.du_max': math.nan, 'n2': 20, 'p': [1.0, math.nan]}}

@@ -98,7 +98,7 @@ def test_a_subcommand_imports_only_its_own_module() -> None:
 def test_param_unknown_name_lists_the_close_names() -> None:
     """``gpc-ros param get /controller n3``: the controller's n1, n2 and nu are named (difflib
     rates a one-character slip in a two-character name 0.5)."""
-    from gpc_ros.cli_param import _unknown
+    from gpc_ros.cli.param import _unknown
 
     known = ['C_c', 'P', 'controller_type', 'lam', 'n1', 'n2', 'nu', 'use_sim_time']
     assert _unknown('/controller', ['n2', 'n3'], known) == (
