@@ -44,6 +44,7 @@ from ros_helpers import (
 from stack_ros import MODULES, StackRecording, start_stack, wait_finished
 from std_msgs.msg import Float64MultiArray
 
+from gpc_ros.estimation.config import EstimatorConfig
 from gpc_ros.nodes.messages import array_parts
 from gpc_ros.nodes.param_tools import params_document
 from gpc_ros.nodes.qos import lockstep_qos
@@ -489,35 +490,31 @@ def test_restarted_estimator_and_supervisor_resume(restart_run: RestartRun) -> N
     assert later == [], later
 
 
-def test_estimator_restart_keeps_the_model_accepted(restart_run: RestartRun) -> None:
-    """The restarted estimator starts from its initial estimate; its models are accepted and
-    the controller keeps controlling on them (u finite).
+def test_estimator_restart_warms_up_then_is_accepted(restart_run: RestartRun) -> None:
+    """The restarted estimator starts from its initial estimate: it joins the run in progress, so
+    its first ``startup_samples`` (25) models are published as not accepted (the controller keeps
+    the model it had) and the ones after are accepted; u stays finite.
 
-    Measured (10 runs, loaded machine): 63-97 % of the 26-38 models of the restarted estimator
-    before the supervisor's kill accepted; the last 10 all accepted in each of the 5 runs whose
-    list was printed. Bounds: half of them (13 points below the lowest), and the last 10."""
+    Without the warm-up the initial estimate was accepted at once, and in 5 of 8 runs y
+    overshot the next setpoint step, in 4 of them to the 54 degC clip (the test below)."""
     run = restart_run
     y = np.array(run.rec.values['y'])
     start, end = run.restarted_at['estimator'], run.kills['supervisor']
     assert np.all(np.isfinite(y[start:end]))
     first, last = run.models['estimator'][1], run.models['supervisor'][0]
     accepted = run.rec.values['accepted'][first:last]
-    assert len(accepted) >= 20, (first, last)  # the new estimator's models, up to the kill
-    share = sum(a == 1.0 for a in accepted) / len(accepted)
-    print(f'\nrestarted estimator: {share:.0%} of {len(accepted)} accepted: {accepted}')
-    assert share >= 0.5, accepted
-    assert all(a == 1.0 for a in accepted[-10:]), accepted
+    print(f'\nrestarted estimator: {len(accepted)} models: {accepted}')
+    warmup = EstimatorConfig().startup_samples
+    assert len(accepted) > warmup, (first, last)  # the new estimator's models, up to the kill
+    # the observer may have missed the first models of the new node (before it matched): the
+    # not-accepted ones form one run at the start, at most warmup long, and all later ones pass
+    k = next(i for i, a in enumerate(accepted) if a == 1.0)
+    assert k <= warmup and all(a == 0.0 for a in accepted[:k]), accepted
+    assert k >= warmup - 5, accepted  # the warm-up happened (a few first models may be unseen)
+    after = accepted[k:]  # the estimator's own checks may still reject an update now and then
+    assert sum(a == 1.0 for a in after) >= 0.5 * len(after) and after[-1] == 1.0, accepted
 
 
-@pytest.mark.xfail(
-    strict=False,
-    raises=AssertionError,
-    reason='defect found, not fixed (issue 13 item 6): in 5 of 8 runs the loop after the '
-    'estimator restart overshoots the setpoint step 35 -> 40 degC (sample 50), in 4 of them to '
-    'the 54 degC clip for 12-15 samples: mean |y - w| over the 10 samples before the '
-    'supervisor kill 2.8-13.0 degC, against 0.56-0.70 in the other runs and 0.56 in process. '
-    'The restarted estimator reports its first models (its initial estimate) accepted',
-)
 def test_estimator_restart_keeps_y_near_the_setpoint(restart_run: RestartRun) -> None:
     """By the supervisor's kill (30-40 samples after the estimator's restart) y is back near
     the setpoint: mean |y - w| over the last 10 samples < 1.0 degC (measured in the good runs

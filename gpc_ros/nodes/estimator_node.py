@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 from rclpy.node import Node
@@ -41,6 +42,12 @@ class EstimatorNode(Node):
             self, default, metadata=node_metadata('estimator', default), on_change=self._retune
         )
         self.estimator = RecursiveEstimator(self.params.config)
+        # A node that joins a run in progress (a restart) starts from the initial estimate: its
+        # first startup_samples models are published as not accepted, so the controller keeps
+        # the last model it accepted while the new estimate converges (the start-up a fresh
+        # run gives the estimator with the controller in manual, 7.2.3).
+        self.first_sample: int | None = None
+        self.warmup_left = 0
         self.model_pub = create_sample_publisher(self, Float64MultiArray, 'model')
         self.error_pub = create_sample_publisher(self, Float64, 'prediction_error')
         self.health_pub = create_sample_publisher(self, Float64MultiArray, 'estimator/health')
@@ -68,7 +75,20 @@ class EstimatorNode(Node):
     def _on_sample(self, t: int, values: dict[str, Any]) -> None:
         if not hasattr(self, 'done_pub'):  # not matched yet (a restart): skip the sample
             return
+        if self.first_sample is None:
+            self.first_sample = t
+            if t > 0:
+                self.warmup_left = self.estimator.config.startup_samples
+                self.get_logger().info(
+                    f'joined the run at sample {t}: models not accepted for the first '
+                    f'{self.warmup_left} samples (startup_samples) while the estimate converges'
+                )
         est = self.estimator.update(values['u_applied'], values['y'], setpoint=values['setpoint'])
+        if self.warmup_left > 0:
+            self.warmup_left -= 1
+            est = replace(
+                est, accepted=False, reason=f'restarted at sample {self.first_sample}: warming up'
+            )
         self.model_pub.publish(float_array(model_parts(est, self.estimator.config)))
         self.done_pub.publish(UInt64(data=t))  # the controller waits for model(t) and this
         self.error_pub.publish(Float64(data=float(est.prediction_error)))
