@@ -20,7 +20,16 @@ setup(
         ('share/' + package_name + '/launch', sorted(glob('launch/*.py'))),
     ],
     python_requires='>=3.10',
-    install_requires=['numpy', 'scipy', 'pyyaml', 'rosbags', 'mcap', 'matplotlib', 'tqdm'],
+    install_requires=[
+        'numpy',
+        'scipy',
+        'daqp>=0.11',
+        'pyyaml',
+        'rosbags',
+        'mcap',
+        'matplotlib',
+        'tqdm',
+    ],
     extras_require={
         # The ROS 2 Jazzy wheels from PyPI; a full ROS 2 install provides these itself.
         'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces', 'ros-jazzy-std-msgs'],

@@ -11,6 +11,7 @@ on a non-finite measurement, and retuning while running without resetting the si
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -133,6 +134,8 @@ class IncrementalController:
         self.mode: Mode = 'auto'
         self.manual_output = self._u0
         self.last_event = ''
+        self.planner: Callable[[float], float] | None = None
+        """Maps the law's increment to the one applied (constrained GPC); None: the law's."""
         if law is not None:
             self.set_law(law)
         self.set_prefilter(prefilter)
@@ -222,6 +225,25 @@ class IncrementalController:
         """The prefiltered setpoint used at the last sample."""
         return self._w[0]
 
+    @property
+    def last_y(self) -> float:
+        """The measurement stored at the last sample (a repeat when it was held)."""
+        return self._y[0]
+
+    @property
+    def last_du(self) -> float:
+        """The last applied increment (``Δu(t-1)`` before the step of sample t)."""
+        return self._du[0]
+
+    @property
+    def last_dv(self) -> float:
+        """The measured-disturbance increment stored at the last sample."""
+        return self._dv[0]
+
+    def histories(self) -> tuple[list[float], list[float], list[float]]:
+        """Copies of the y, applied Δu and Δv histories, most recent first."""
+        return list(self._y), list(self._du), list(self._dv)
+
     def set_mode(self, mode: Mode, manual_output: float | None = None) -> None:
         """Switch between automatic and manual; manual holds ``manual_output`` (default: the
         current output). The return to automatic is bumpless (setpoint tracking in manual)."""
@@ -309,6 +331,8 @@ class IncrementalController:
         for i, c in enumerate(T_tail):
             acc -= c * du_hist[i]  # T_i Δu(t-i), i >= 1
         self.last_event = ''
+        if self.planner is not None:
+            acc = self.planner(acc)
         return self._apply(acc)
 
     def _apply(self, du: float) -> float:

@@ -24,7 +24,15 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from gpc_ros.constrained_gpc import (
+    ConstrainedPlanner,
+    GPCConstraints,
+    PlanResult,
+    SignalFilters,
+    predictions,
+)
 from gpc_ros.control_law import (
+    HISTORY,
     ActuatorLimits,
     DesignError,
     IncrementalController,
@@ -81,9 +89,12 @@ class GPCConfig:
     D
         Measured-disturbance model ``D v(t-1)`` for feedforward (2.2.11-2.2.13), or None.
     limits
-        Actuator limits (saturation, rate).
+        Actuator limits (saturation, rate), applied by clipping after the law.
     sample_time_s
         Sample time, used only for PID equivalents and reference models.
+    constraints
+        Limits the law plans with (constrained GPC, a QP each sample; see
+        :mod:`gpc_ros.constrained_gpc`). All unset (the default): the unconstrained law.
     """
 
     n1: int = 1
@@ -99,6 +110,7 @@ class GPCConfig:
     D: Poly | None = None
     limits: ActuatorLimits = field(default_factory=ActuatorLimits)
     sample_time_s: float = 1.0
+    constraints: GPCConstraints = field(default_factory=GPCConstraints)
 
     def __post_init__(self) -> None:
         for name in ('n1', 'n2', 'nu'):
@@ -363,7 +375,24 @@ def _as_list(p: Poly | list[float], name: str) -> list[float]:
     return values
 
 
+@dataclass(frozen=True, slots=True)
+class _Parts:
+    """What the recursion gave besides the law: the predictions the constrained law needs."""
+
+    g: list[float]
+    F_list: list[list[float]]
+    Gbar_list: list[list[float]]
+    d_tilde: list[float] | None
+    Dbar_list: list[list[float]] | None
+
+
 def _design(a: list[float], b: list[float], cfg: GPCConfig, plan: _Plan) -> GPCDesign:
+    return _design_parts(a, b, cfg, plan)[0]
+
+
+def _design_parts(
+    a: list[float], b: list[float], cfg: GPCConfig, plan: _Plan
+) -> tuple[GPCDesign, _Parts]:
     if abs(a[0] - 1.0) > 1e-12:
         msg = f'A: the model denominator must be monic, got {format_poly(np.array(a))}'
         raise DesignError(msg)
@@ -389,6 +418,8 @@ def _design(a: list[float], b: list[float], cfg: GPCConfig, plan: _Plan) -> GPCD
     T = _conv(plan.pd, _add_shifted_list(plan.c, Gsum))  # T = P_d (C + q^-1 Σ h_j Ḡ_j)
     R = [h_sum * x for x in _conv(plan.c, plan.pd)]  # R = P_d C Σ h_j
     V = [0.0]
+    d_tilde: list[float] | None = None
+    Dbar_list: list[list[float]] | None = None
     if plan.d is not None:
         # Feedforward (2.2.12-2.2.13): the same split with D in place of B; future Δv = 0,
         # so f(t+j) gains d̃_{j-1} Δv(t) + D̄_j Δv^f(t-1).
@@ -399,7 +430,7 @@ def _design(a: list[float], b: list[float], cfg: GPCConfig, plan: _Plan) -> GPCD
             for i in range(len(Dbar_list[0]) - 1)
         ]
         V = _conv(plan.pd, _add_shifted_list([dsum * x for x in plan.c], Dsum))
-    return GPCDesign(
+    design = GPCDesign(
         T=tuple(T),
         R=tuple(R),
         S=tuple(S),
@@ -410,6 +441,41 @@ def _design(a: list[float], b: list[float], cfg: GPCConfig, plan: _Plan) -> GPCD
         lam_start=_trace_gr(g, n1, cfg.n2, cfg.nu) / cfg.nu,
         condition=cond,
     )
+    return design, _Parts(g, F_list, Gbar_list, d_tilde, Dbar_list)
+
+
+def constrained_planner(A: Poly, B: Poly, config: GPCConfig) -> ConstrainedPlanner:
+    """The QP of the constrained law for a model and tuning (what the controller builds)."""
+    a, b = _as_list(A, 'A'), _as_list(B, 'B')
+    design, parts = _design_parts(a, b, config, _plan(config))
+    return _planner((a, b), parts, design.lam, config)
+
+
+def _planner(
+    model: tuple[list[float], list[float]], parts: _Parts, lam: float, cfg: GPCConfig
+) -> ConstrainedPlanner:
+    kw = {'n1': cfg.n1, 'n2': cfg.n2, 'nu': cfg.nu}
+    cost = predictions(
+        parts.g,
+        parts.F_list,
+        parts.Gbar_list,
+        d_tilde=parts.d_tilde,
+        Dbar_list=parts.Dbar_list,
+        **kw,
+    )
+    output = cost
+    weighted = not (np.array_equal(cfg.P_normalised, [1.0]) and np.array_equal(cfg.P_d, [1.0]))
+    if weighted and cfg.constraints.has_output:
+        # ŷ of y itself: the same recursion with P_n = P_d = 1 (N = C, Ā' = A Δ).
+        a, b = model
+        c = cfg.C_c.tolist()
+        a_delta = _conv(a, [1.0, -1.0])
+        g, F_list, Gbar_list = _diophantine(a_delta, b, c, c, n2=cfg.n2)
+        d_tilde = Dbar_list = None
+        if cfg.D is not None:
+            d_tilde, _, Dbar_list = _diophantine(a_delta, cfg.D.tolist(), c, c, n2=cfg.n2)
+        output = predictions(g, F_list, Gbar_list, d_tilde=d_tilde, Dbar_list=Dbar_list, **kw)
+    return ConstrainedPlanner(cost, output, lam=lam, constraints=cfg.constraints)
 
 
 def _add_shifted_list(head: list[float], tail: list[float]) -> list[float]:
@@ -582,10 +648,23 @@ class GPCDiagnostics:
     T: tuple[float, ...]
     R: tuple[float, ...]
     S: tuple[float, ...]
+    constraints_active: int = 0
+    """Limits met with equality by the last sample's plan (0 without constraints)."""
+    qp_status: str = ''
+    """The last sample's constrained-law status ('' without constraints; 'fallback' when the
+    QP failed and the clipped unconstrained move was used, see ``qp_detail``)."""
+    qp_detail: str = ''
+    qp_fallbacks: int = 0
+    """Samples since start that fell back to the clipped unconstrained move."""
 
 
 class GPCController(LawController):
-    """Self-tuning GPC: ``set_model`` redesigns, ``step`` runs the law (contract in contracts)."""
+    """Self-tuning GPC: ``set_model`` redesigns, ``step`` runs the law (contract in contracts).
+
+    With ``config.constraints`` set, the move of each sample is planned under those limits
+    (:mod:`gpc_ros.constrained_gpc`) inside the same runtime: the runtime's prefilter,
+    actuator clipping and anti-windup by the applied increment act on the planned move.
+    """
 
     def __init__(self, config: GPCConfig, *, u0: float = 0.0) -> None:
         self._config = config
@@ -598,8 +677,15 @@ class GPCController(LawController):
         self._model: tuple[list[float], list[float]] | None = None
         self._plan = _plan(config)
         self._design: GPCDesign | None = None
+        self._parts: _Parts | None = None
         self._design_error = ''
         self._n_min: int | None = None
+        self._filters: SignalFilters | None = None
+        self._planner: ConstrainedPlanner | None = None
+        self._future: npt.NDArray[np.float64] | None = None
+        self._last_plan: PlanResult | None = None
+        self._fallbacks = 0
+        self._set_constrained(config)
 
     # -- contract -------------------------------------------------------------------------
     @property
@@ -610,20 +696,27 @@ class GPCController(LawController):
     def design(self) -> GPCDesign | None:
         return self._design
 
+    @property
+    def last_plan(self) -> PlanResult | None:
+        """The constrained law's result of the last automatic sample (None without limits)."""
+        return self._last_plan
+
     def set_model(self, A: Poly, B: Poly) -> bool:
         """Redesign for the model; on a :class:`DesignError` keep the last law and report it."""
         try:
             a, b = _as_list(A, 'A'), _as_list(B, 'B')
-            design = _design(a, b, self._config, self._plan)
+            design, parts = _design_parts(a, b, self._config, self._plan)
         except DesignError as exc:
             self._design_error = str(exc)
             return False
         self._model = (a, b)
-        self._install(design)
+        self._install(design, parts)
         return True
 
-    def _install(self, design: GPCDesign) -> None:
+    def _install(self, design: GPCDesign, parts: _Parts) -> None:
         self._design = design
+        self._parts = parts
+        self._planner = None  # rebuilt at the next sample that plans
         self._design_error = ''
         self._n_min = None
         self._runtime.set_coefficients(design.T, design.R, design.S, design.V)
@@ -632,11 +725,37 @@ class GPCController(LawController):
         """Apply a new tuning from the next sample on, keeping the signal history."""
         plan = _plan(config)
         if self._model is not None:
-            self._install(_design(self._model[0], self._model[1], config, plan))
+            self._install(*_design_parts(self._model[0], self._model[1], config, plan))
+        old = self._config
         self._config = config
         self._plan = plan
         self._runtime.set_limits(config.limits)
         self._runtime.set_prefilter((config.fsp_num, config.fsp_den))
+        filters_change = not (
+            np.array_equal(old.C_c, config.C_c) and np.array_equal(old.P_d, config.P_d)
+        )
+        if filters_change or old.constraints != config.constraints:
+            self._set_constrained(config, refilter=filters_change or not old.constraints.active)
+
+    def _set_constrained(self, config: GPCConfig, *, refilter: bool = True) -> None:
+        """Install (or remove) the constrained law's planner hook and its signal filters."""
+        self._planner = None
+        if not config.constraints.active:
+            self._filters = None
+            self._last_plan = None
+            self._runtime.planner = None
+            return
+        if refilter or self._filters is None:
+            filters = SignalFilters(self._plan.c, self._plan.pd, length=HISTORY)
+            filters.refilter(*self._runtime.histories())
+            self._filters = filters
+        self._runtime.planner = self._plan_move
+
+    def reset(self, u: float | None = None, y: float = 0.0) -> None:
+        """Start from rest at output ``u`` with measurement ``y`` (see the runtime's reset)."""
+        self._runtime.reset(u, y)
+        if self._filters is not None:
+            self._filters.reset(y)
 
     def step(
         self,
@@ -649,18 +768,63 @@ class GPCController(LawController):
     ) -> float:
         """``u(t)``; ``w_future`` = known setpoints ``w(t+1) .. w(t+N2)`` (2.1.11)."""
         w_eff = None
+        future = None
         if w_future is not None and self._design is not None:
-            w_eff = self._effective_setpoint(w, np.asarray(w_future, dtype=float))
-        return self._runtime.step(w, y, u_applied=u_applied, v=v, w_eff=w_eff)
+            future = self._future_setpoints(w, np.asarray(w_future, dtype=float))
+            w_eff = None if future is None else self._effective_setpoint(future)
+        filters = self._filters
+        if filters is None:
+            return self._runtime.step(w, y, u_applied=u_applied, v=v, w_eff=w_eff)
+        runtime = self._runtime
+        if u_applied is not None:
+            runtime.track(u_applied)
+        filters.push_du(runtime.last_du)  # Δu(t-1), as applied
+        self._future = future
+        u = runtime.step(w, y, v=v, w_eff=w_eff)
+        filters.push_y(runtime.last_y)
+        filters.push_dv(runtime.last_dv)
+        return u
 
-    def _effective_setpoint(self, w: float, w_future: npt.NDArray[np.float64]) -> float | None:
-        """``Σ h_j w(t+j)/Σ h_j`` so that ``R w_eff = P_d C Σ_j h_j w(t+j)`` (2.3.3 relaxed)."""
-        design = self._design
-        if design is None or not np.all(np.isfinite(w_future)):
+    def _plan_move(self, du_law: float) -> float:
+        """The runtime's planner hook: the constrained Δu(t) for the law's unconstrained one."""
+        filters, parts, design = self._filters, self._parts, self._design
+        if filters is None or parts is None or design is None or self._model is None:
+            return du_law
+        runtime = self._runtime
+        planner = self._planner
+        if planner is None:
+            planner = self._planner = _planner(self._model, parts, design.lam, self._config)
+        cfg = self._config
+        rows = cfg.n2 - cfg.n1 + 1
+        future = self._future
+        w = np.full(rows, runtime.w) if future is None else future[cfg.n1 - 1 : cfg.n2]
+        state = filters.state(runtime.last_y, dv=runtime.last_dv, u_prev=runtime.u, w=w)
+        result = planner.solve(state)
+        self._last_plan = result
+        if result.status == 'unconstrained':
+            return du_law  # the unconstrained law's own move: no rounding difference
+        if result.status == 'fallback':
+            self._fallbacks += 1
+            return planner.clip(du_law, runtime.u)
+        return result.du
+
+    def _future_setpoints(
+        self, w: float, w_future: npt.NDArray[np.float64]
+    ) -> npt.NDArray[np.float64] | None:
+        """``w(t+1) .. w(t+N2)``: the known ones, the last repeated (None if not finite)."""
+        if not np.all(np.isfinite(w_future)):
             return None
         cfg = self._config
         future = np.full(cfg.n2, w_future[-1] if w_future.size else w)
         future[: min(cfg.n2, w_future.size)] = w_future[: cfg.n2]
+        return future
+
+    def _effective_setpoint(self, future: npt.NDArray[np.float64]) -> float | None:
+        """``Σ h_j w(t+j)/Σ h_j`` so that ``R w_eff = P_d C Σ_j h_j w(t+j)`` (2.3.3 relaxed)."""
+        design = self._design
+        if design is None:
+            return None
+        cfg = self._config
         h_sum = sum(design.h)
         if h_sum == 0.0:
             return None
@@ -671,6 +835,7 @@ class GPCController(LawController):
     @property
     def diagnostics(self) -> GPCDiagnostics:
         d = self._design
+        plan = self._last_plan
         if d is not None and self._model is not None and self._n_min is None:
             self._n_min = minimum_horizon(np.array(self._model[0]), np.array(self._model[1]))
         return GPCDiagnostics(
@@ -682,6 +847,10 @@ class GPCController(LawController):
             T=d.T if d else (),
             R=d.R if d else (),
             S=d.S if d else (),
+            constraints_active=plan.active if plan else 0,
+            qp_status=plan.status if plan else '',
+            qp_detail=plan.detail if plan else '',
+            qp_fallbacks=self._fallbacks,
         )
 
 
@@ -692,6 +861,7 @@ __all__ = [
     'GPCDesign',
     'GPCDiagnostics',
     'PIDGains',
+    'constrained_planner',
     'design_gpc',
     'first_order_reference',
     'minimum_horizon',

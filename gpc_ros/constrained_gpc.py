@@ -1,0 +1,508 @@
+"""Constrained GPC: the GPC cost minimised over the NU future moves under limits, a QP a sample.
+
+The predictions are those of :mod:`gpc_ros.gpc` (thesis 2.2.16-2.2.32). For j = N1..N2,
+
+    ψ̂(t+j) = Σ_k g̃_{j-1-k} Δu(t+k) + f_j                                       (2.2.20)
+    f_j = F_j y^f(t) + Ḡ_j Δu^f(t-1) + d̃_{j-1} Δv(t) + D̄_j Δv^f(t-1)          (2.2.12)
+
+with ``y^f = y/(C P_d)``, ``Δu^f = Δu/C``, ``Δv^f = Δv/C`` and ψ = P y. Written with
+``x = [Δu(t) .. Δu(t+NU-1)]`` and ``G_r`` of (2.1.20), the GPC cost (2.1.12)
+
+    J = |G_r x + f - w|² + λ |x|² = xᵀ H x - 2 (G_rᵀ(w - f))ᵀ x + const,  H = G_rᵀG_r + λI
+
+is minimised subject to, for k = 0..NU-1 (beyond NU the moves are zero, 2.1.19):
+
+- ``-du_max <= Δu(t+k) <= du_max``  (rate),
+- ``u_min <= u(t-1) + Σ_{i<=k} Δu(t+i) <= u_max``  (amplitude), and
+- ``y_min <= ŷ(t+j) <= y_max`` for j = N1..N2, soft: when no plan meets it, a second QP adds
+  one slack ε >= 0 to both sides with the cost ``slack_weight ε²``. ŷ is predicted with P = 1
+  (the same recursion with ``P_n = P_d = 1``), so the limit is on y, not on ψ = P y.
+
+The first move is applied (receding horizon). When the unconstrained plan
+``x* = H^-1 G_rᵀ(w - f)`` meets every limit, the unconstrained law's own move is kept (the same
+u, not a nearby one: no QP is solved); otherwise the QP is solved by DAQP (a dual active-set
+solver for small dense QPs), whose workspace holds the factorisation of H and the last active set
+(warm start) and is set up again only when the design changes. When the output of the plant
+starts outside the amplitude range, the bounds of step k are widened to what the rate limit can
+reach, so the hard part is always feasible. If the solver fails, the unconstrained move clipped
+to the limits is used and the sample is reported (:attr:`PlanResult.status` ``'fallback'``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import daqp
+import numpy as np
+import numpy.typing as npt
+
+Array = npt.NDArray[np.float64]
+
+Status = Literal['unconstrained', 'optimal', 'softened', 'fallback']
+
+_ITER_LIMIT = 1000
+_ACTIVE_TOL = 1e-9
+
+
+@dataclass(frozen=True, slots=True)
+class GPCConstraints:
+    """Limits the constrained GPC plans with; all at their defaults = the unconstrained law.
+
+    Attributes
+    ----------
+    u_min, u_max
+        Amplitude limits on u over the control horizon (hard).
+    du_max
+        Rate limit ``|Δu| <= du_max`` per sample over the control horizon (hard).
+    y_min, y_max
+        Output limits on the predicted y over N1..N2 (soft, with a weighted slack).
+    slack_weight
+        Weight of ε² when the output limits cannot be met (larger: softer the violation).
+    """
+
+    u_min: float = field(default=-math.inf, metadata={'doc': 'planned u >= u_min (hard)'})
+    u_max: float = field(default=math.inf, metadata={'doc': 'planned u <= u_max (hard)'})
+    du_max: float = field(
+        default=math.inf, metadata={'doc': 'planned |Δu| <= du_max per sample (hard)'}
+    )
+    y_min: float = field(default=-math.inf, metadata={'doc': 'predicted y >= y_min (soft)'})
+    y_max: float = field(default=math.inf, metadata={'doc': 'predicted y <= y_max (soft)'})
+    slack_weight: float = field(
+        default=1e4,
+        metadata={
+            'doc': 'weight of the squared output-limit slack ε² (used when y limits conflict)',
+            'range': (1e-6, 1e12),
+        },
+    )
+
+    def __post_init__(self) -> None:
+        for name in ('u_min', 'u_max', 'du_max', 'y_min', 'y_max', 'slack_weight'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                msg = f'constraints.{name}: must be a number, got {value!r}'
+                raise ValueError(msg)
+            if math.isnan(value):
+                msg = f'constraints.{name}: must be a number, got nan'
+                raise ValueError(msg)
+        if not self.u_min < self.u_max:
+            msg = f'constraints.u_min: must be below u_max={self.u_max!r}, got {self.u_min!r}'
+            raise ValueError(msg)
+        if not self.du_max > 0:
+            msg = f'constraints.du_max: must be positive, got {self.du_max!r}'
+            raise ValueError(msg)
+        if not self.y_min < self.y_max:
+            msg = f'constraints.y_min: must be below y_max={self.y_max!r}, got {self.y_min!r}'
+            raise ValueError(msg)
+        if not (math.isfinite(self.slack_weight) and self.slack_weight > 0):
+            msg = (
+                f'constraints.slack_weight: must be a positive finite number, '
+                f'got {self.slack_weight!r}'
+            )
+            raise ValueError(msg)
+
+    @property
+    def active(self) -> bool:
+        """True when any limit is set (finite)."""
+        return self.has_input or self.has_output
+
+    @property
+    def has_input(self) -> bool:
+        return math.isfinite(self.du_max) or self.has_amplitude
+
+    @property
+    def has_amplitude(self) -> bool:
+        return math.isfinite(self.u_min) or math.isfinite(self.u_max)
+
+    @property
+    def has_output(self) -> bool:
+        return math.isfinite(self.y_min) or math.isfinite(self.y_max)
+
+
+@dataclass(frozen=True, slots=True)
+class Predictions:
+    """The prediction of rows j = N1..N2 as matrices (see the module docstring).
+
+    ``G`` is G_r (rows x NU); ``F``, ``Gbar``, ``Dbar`` hold the coefficients of F_j, Ḡ_j,
+    D̄_j by row; ``d0`` holds d̃_{j-1} (zeros without feedforward).
+    """
+
+    G: Array
+    F: Array
+    Gbar: Array
+    d0: Array
+    Dbar: Array
+
+    def free_response(self, yf: Array, duf: Array, dv: float, dvf: Array) -> Array:
+        """``f_j`` for j = N1..N2 from histories most-recent-first (2.2.12, 2.2.20)."""
+        f: Array = self.F @ yf[: self.F.shape[1]] + self.Gbar @ duf[: self.Gbar.shape[1]]
+        if dv != 0.0 or self.Dbar.shape[1]:
+            f = f + self.d0 * dv + self.Dbar @ dvf[: self.Dbar.shape[1]]
+        return f
+
+
+def step_matrix(g: npt.ArrayLike, n1: int, n2: int, nu: int) -> Array:
+    """G_r of (2.1.20): row j - N1 holds g̃_{j-1-k} for k = 0..NU-1 (zero below index 0)."""
+    g_arr = np.asarray(g, dtype=float)
+    G = np.zeros((n2 - n1 + 1, nu))
+    for r, j in enumerate(range(n1, n2 + 1)):
+        for k in range(min(nu, j)):
+            G[r, k] = g_arr[j - 1 - k]
+    return G
+
+
+def predictions(
+    g: list[float],
+    F_list: list[list[float]],
+    Gbar_list: list[list[float]],
+    *,
+    n1: int,
+    n2: int,
+    nu: int,
+    d_tilde: list[float] | None = None,
+    Dbar_list: list[list[float]] | None = None,
+) -> Predictions:
+    """The matrices of rows N1..N2 from the Diophantine recursion's output (j = 1..N2 lists)."""
+    rows = slice(n1 - 1, n2)
+    d0 = np.zeros(n2 - n1 + 1) if d_tilde is None else np.asarray(d_tilde[n1 - 1 : n2])
+    Dbar = np.zeros((n2 - n1 + 1, 0)) if Dbar_list is None else np.array(Dbar_list[rows])
+    return Predictions(
+        G=step_matrix(g, n1, n2, nu),
+        F=np.array(F_list[rows]),
+        Gbar=np.array(Gbar_list[rows]),
+        d0=d0,
+        Dbar=Dbar,
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class PlanResult:
+    """One sample of the constrained law.
+
+    ``du`` is the first move Δu(t); ``plan`` all NU moves; ``active`` the number of limits
+    met with equality by the plan (0 when the unconstrained plan is inside all limits);
+    ``slack`` the output-limit slack ε; ``detail`` says why on a fallback.
+    """
+
+    du: float
+    plan: tuple[float, ...]
+    status: Status
+    active: int
+    slack: float = 0.0
+    iterations: int = 0
+    detail: str = ''
+
+
+@dataclass(frozen=True, slots=True)
+class SignalState:
+    """What the plan needs at time t (histories most recent first).
+
+    ``yf`` = y^f(t), y^f(t-1), ... (cost predictor), ``y1f`` the same for the output
+    predictor (y/C), ``duf`` = Δu^f(t-1), ..., ``dv`` = Δv(t), ``dvf`` = Δv^f(t-1), ...,
+    ``u_prev`` = u(t-1), ``w`` = w(t+N1) .. w(t+N2).
+    """
+
+    yf: Array
+    y1f: Array
+    duf: Array
+    dv: float
+    dvf: Array
+    u_prev: float
+    w: Array
+
+
+class ConstrainedPlanner:
+    """The QP of one design (model + tuning); :meth:`solve` runs a sample.
+
+    The matrices depend on the design only; the DAQP workspace (factorisation of H, active
+    set) is built at the first sample that needs a QP and reused while the design is the same.
+    """
+
+    def __init__(
+        self,
+        cost: Predictions,
+        output: Predictions,
+        *,
+        lam: float,
+        constraints: GPCConstraints,
+    ) -> None:
+        self.cost = cost
+        self.output = output
+        self.constraints = constraints
+        G = cost.G
+        nu = G.shape[1]
+        self.nu = nu
+        H = G.T @ G  # G_rᵀG_r + λI                                               (2.1.21)
+        H.flat[:: nu + 1] += lam
+        self.H = H
+        # K = H^-1 G_rᵀ: x* = K (w - f) is the unconstrained plan; its first row is h (2.3.3).
+        L = np.linalg.cholesky(H)
+        self.K: Array = np.linalg.solve(L.T, np.linalg.solve(L, G.T))
+        self._lower = np.tril(np.ones((nu, nu)))  # u(t+k) - u(t-1) = Σ_{i<=k} Δu(t+i)
+        c = constraints
+        self._du_lo = np.full(nu, -c.du_max)
+        self._du_hi = np.full(nu, c.du_max)
+        self._steps = np.arange(1, nu + 1, dtype=float)
+        self._hard: daqp.Model | None = None
+        self._soft: daqp.Model | None = None
+
+    # -- the sample ----------------------------------------------------------------------
+    def unconstrained(self, s: SignalState) -> tuple[Array, Array]:
+        """The unconstrained plan ``x*`` and the cost predictor's free response f."""
+        f = self.cost.free_response(s.yf, s.duf, s.dv, s.dvf)
+        return self.K @ (s.w - f), f
+
+    def _u_bounds(self, u_prev: float) -> tuple[Array, Array]:
+        """Bounds on ``u(t+k) - u(t-1)``, widened to what the rate limit can reach."""
+        c = self.constraints
+        reach = self._steps * c.du_max  # the largest |u(t+k) - u(t-1)| the rate allows
+        lo = np.minimum(c.u_min - u_prev, reach)
+        hi = np.maximum(c.u_max - u_prev, -reach)
+        return lo, hi
+
+    def solve(self, s: SignalState) -> PlanResult:
+        """The constrained plan of one sample (never raises for finite inputs)."""
+        x_unc, f = self.unconstrained(s)
+        c = self.constraints
+        u_lo, u_hi = self._u_bounds(s.u_prev)
+        fy: Array | None = None
+        if c.has_output:
+            fy = self.output.free_response(s.y1f, s.duf, s.dv, s.dvf)
+        if self._inside(x_unc, u_lo, u_hi, fy):
+            return PlanResult(float(x_unc[0]), tuple(x_unc.tolist()), 'unconstrained', 0)
+        grad = self.cost.G.T @ (f - s.w)  # J/2 = ½xᵀHx + gradᵀx + const
+        try:
+            return self._solve_qp(grad, u_lo, u_hi, fy, x_unc)
+        except (ValueError, ArithmeticError, RuntimeError) as exc:  # the solver's own errors
+            return self._fallback(x_unc, u_lo, u_hi, f'solver error: {exc}')
+
+    def _inside(self, x: Array, u_lo: Array, u_hi: Array, fy: Array | None) -> bool:
+        c = self.constraints
+        if math.isfinite(c.du_max) and float(np.max(np.abs(x))) > c.du_max:
+            return False
+        if c.has_amplitude:
+            du_total = np.cumsum(x)
+            if np.any(du_total < u_lo) or np.any(du_total > u_hi):
+                return False
+        if fy is not None:
+            y = fy + self.output.G @ x
+            if float(y.min()) < c.y_min or float(y.max()) > c.y_max:
+                return False
+        return True
+
+    def _solve_qp(
+        self, grad: Array, u_lo: Array, u_hi: Array, fy: Array | None, x_unc: Array
+    ) -> PlanResult:
+        c = self.constraints
+        nu = self.nu
+        A_parts: list[Array] = []
+        lo_parts: list[Array] = [self._du_lo]
+        hi_parts: list[Array] = [self._du_hi]
+        if c.has_amplitude:
+            A_parts.append(self._lower)
+            lo_parts.append(u_lo)
+            hi_parts.append(u_hi)
+        if fy is not None:
+            A_parts.append(self.output.G)
+            lo_parts.append(c.y_min - fy)
+            hi_parts.append(c.y_max - fy)
+        lo, hi = np.concatenate(lo_parts), np.concatenate(hi_parts)
+        if self._hard is None:
+            A = np.vstack(A_parts) if A_parts else np.zeros((0, nu))
+            self._hard = _model(self.H, grad, A, hi, lo)
+        else:
+            self._hard.update(f=grad, bupper=hi, blower=lo)
+        x, _, flag, info = self._hard.solve()
+        if flag > 0:
+            return self._result(
+                np.asarray(x), lo=lo, hi=hi, info=info, A_parts=A_parts, u_bounds=(u_lo, u_hi)
+            )
+        if flag != -1 or fy is None:  # -1: infeasible (only the soft output limits can be)
+            return self._fallback(x_unc, u_lo, u_hi, f'DAQP exit flag {flag}')
+        return self._solve_softened(grad, u_lo, u_hi, fy, x_unc)
+
+    def _solve_softened(
+        self, grad: Array, u_lo: Array, u_hi: Array, fy: Array, x_unc: Array
+    ) -> PlanResult:
+        """Output limits with one slack ε >= 0: ``y_min - ε <= ŷ <= y_max + ε``."""
+        c = self.constraints
+        nu = self.nu
+        Gy = self.output.G
+        ny = Gy.shape[0]
+        inf = np.full(ny, math.inf)
+        lo = np.concatenate([self._du_lo, [0.0], u_lo, -inf, c.y_min - fy])
+        hi = np.concatenate([self._du_hi, [math.inf], u_hi, c.y_max - fy, inf])
+        g_s = np.append(grad, 0.0)
+        if self._soft is None:
+            H_s = np.zeros((nu + 1, nu + 1))
+            H_s[:nu, :nu] = self.H
+            H_s[nu, nu] = c.slack_weight
+            A_u = np.hstack([self._lower, np.zeros((nu, 1))])
+            if not c.has_amplitude:
+                A_u = np.zeros((nu, nu + 1))  # rows kept with infinite bounds
+            minus, plus = -np.ones((ny, 1)), np.ones((ny, 1))
+            A = np.vstack([A_u, np.hstack([Gy, minus]), np.hstack([Gy, plus])])
+            self._soft = _model(H_s, g_s, A, hi, lo)
+        else:
+            self._soft.update(f=g_s, bupper=hi, blower=lo)
+        z, _, flag, info = self._soft.solve()
+        if flag <= 0:
+            return self._fallback(x_unc, u_lo, u_hi, f'DAQP exit flag {flag} (softened)')
+        z = np.asarray(z)
+        x = z[:nu]
+        slack = max(float(z[nu]), 0.0)
+        active = _count_active(x, self._du_lo, self._du_hi)
+        if c.has_amplitude:
+            active += _count_active(self._lower @ x, u_lo, u_hi)
+        y = fy + Gy @ x
+        active += int(np.sum(y >= c.y_max + slack - _ACTIVE_TOL * (1 + abs(c.y_max))))
+        active += int(np.sum(y <= c.y_min - slack + _ACTIVE_TOL * (1 + abs(c.y_min))))
+        return PlanResult(
+            self._clip_first(x, u_lo, u_hi),
+            tuple(x.tolist()),
+            'softened',
+            active,
+            slack=slack,
+            iterations=int(info['iterations']),
+        )
+
+    def _result(
+        self,
+        x: Array,
+        *,
+        lo: Array,
+        hi: Array,
+        info: dict[str, object],
+        A_parts: list[Array],
+        u_bounds: tuple[Array, Array],
+    ) -> PlanResult:
+        rows = np.concatenate([x, *(A @ x for A in A_parts)])
+        iterations = info.get('iterations', 0)
+        return PlanResult(
+            self._clip_first(x, *u_bounds),
+            tuple(x.tolist()),
+            'optimal',
+            _count_active(rows, lo, hi),
+            iterations=int(iterations) if isinstance(iterations, int | np.integer) else 0,
+        )
+
+    def _clip_first(self, x: Array, u_lo: Array, u_hi: Array) -> float:
+        """Δu(t) inside the hard limits exactly (the solver meets them to its tolerance)."""
+        c = self.constraints
+        du = min(max(float(x[0]), -c.du_max), c.du_max)
+        if c.has_amplitude:
+            du = min(max(du, float(u_lo[0])), float(u_hi[0]))
+        return du
+
+    def clip(self, du: float, u_prev: float) -> float:
+        """A move clipped to the rate and amplitude limits (the fallback's move)."""
+        u_lo, u_hi = self._u_bounds(u_prev)
+        return self._clip_first(np.array([du]), u_lo, u_hi)
+
+    def _fallback(self, x_unc: Array, u_lo: Array, u_hi: Array, why: str) -> PlanResult:
+        du = self._clip_first(x_unc, u_lo, u_hi)
+        return PlanResult(du, tuple(x_unc.tolist()), 'fallback', 0, detail=why)
+
+
+def _model(H: Array, f: Array, A: Array, hi: Array, lo: Array) -> daqp.Model:
+    model = daqp.Model()
+    flag, _ = model.setup(H, f, A, hi, lo)
+    if flag < 0:
+        msg = f'DAQP setup failed with exit flag {flag}'
+        raise RuntimeError(msg)
+    model.settings = {'iter_limit': _ITER_LIMIT, 'primal_tol': 1e-10, 'eps_prox': 0.0}
+    return model
+
+
+def _count_active(values: Array, lo: Array, hi: Array) -> int:
+    """Limits met with equality (to a tolerance relative to the bound)."""
+    tol_lo = _ACTIVE_TOL * (1.0 + np.abs(np.where(np.isfinite(lo), lo, 0.0)))
+    tol_hi = _ACTIVE_TOL * (1.0 + np.abs(np.where(np.isfinite(hi), hi, 0.0)))
+    return int(np.sum(values <= lo + tol_lo) + np.sum(values >= hi - tol_hi))
+
+
+class SignalFilters:
+    """``y/(C P_d)``, ``y/C``, ``Δu/C`` and ``Δv/C`` kept sample by sample (most recent first).
+
+    They depend on the tuning (C_c, P_d) only, not on the model, so a model update every sample
+    does not disturb them. ``push_du`` takes Δu(t-1) at the start of sample t (after the
+    actuator's report), ``push_y``/``push_dv`` take y(t) and Δv(t) at its end.
+    """
+
+    def __init__(self, c: list[float], pd: list[float], *, length: int) -> None:
+        cpd = np.convolve(c, pd)
+        self._c_tail = np.asarray(c[1:], dtype=float)
+        self._cpd_tail = np.asarray(cpd[1:], dtype=float)
+        self._c1 = float(sum(c))
+        self._cpd1 = float(cpd.sum())
+        self.length = max(length, self._cpd_tail.size + 1)
+        self.yf = np.zeros(self.length)
+        self.y1f = np.zeros(self.length)
+        self.duf = np.zeros(self.length)
+        self.dvf = np.zeros(self.length)
+
+    def reset(self, y: float) -> None:
+        """At rest at ``y``: the filtered y at their steady values, the increments zero."""
+        self.yf[:] = y / self._cpd1
+        self.y1f[:] = y / self._c1
+        self.duf[:] = 0.0
+        self.dvf[:] = 0.0
+
+    def refilter(self, y: list[float], du: list[float], dv: list[float]) -> None:
+        """Rebuild from raw histories (most recent first; ``du[0]`` = Δu(t-1)), at rest before."""
+        self.reset(y[-1])
+        for k in range(len(y) - 1, -1, -1):
+            self.push_du(du[k])
+            self.push_y(y[k])
+            self.push_dv(dv[k])
+
+    def peek_y(self, y: float) -> tuple[float, float]:
+        """``(y/(C P_d), y/C)`` at t for a new y(t), not yet stored."""
+        n, m = self._cpd_tail.size, self._c_tail.size
+        yf = y - float(self._cpd_tail @ self.yf[:n])
+        y1f = y - float(self._c_tail @ self.y1f[:m])
+        return yf, y1f
+
+    def push_y(self, y: float) -> None:
+        yf, y1f = self.peek_y(y)
+        _shift_in(self.yf, yf)
+        _shift_in(self.y1f, y1f)
+
+    def push_du(self, du: float) -> None:
+        m = self._c_tail.size
+        _shift_in(self.duf, du - float(self._c_tail @ self.duf[:m]))
+
+    def push_dv(self, dv: float) -> None:
+        m = self._c_tail.size
+        _shift_in(self.dvf, dv - float(self._c_tail @ self.dvf[:m]))
+
+    def state(self, y: float, *, dv: float, u_prev: float, w: Array) -> SignalState:
+        """The :class:`SignalState` of sample t for y(t), Δv(t), u(t-1) and the setpoints."""
+        yf, y1f = self.peek_y(y)
+        return SignalState(
+            yf=np.concatenate(([yf], self.yf[:-1])),
+            y1f=np.concatenate(([y1f], self.y1f[:-1])),
+            duf=self.duf,
+            dv=dv,
+            dvf=self.dvf,
+            u_prev=u_prev,
+            w=w,
+        )
+
+
+def _shift_in(history: Array, value: float) -> None:
+    history[1:] = history[:-1]
+    history[0] = value
+
+
+__all__ = [
+    'ConstrainedPlanner',
+    'GPCConstraints',
+    'PlanResult',
+    'Predictions',
+    'SignalFilters',
+    'SignalState',
+    'predictions',
+    'step_matrix',
+]
