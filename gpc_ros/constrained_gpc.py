@@ -450,10 +450,14 @@ class SignalFilters:
         self.dvf[:] = 0.0
 
     def refilter(self, y: list[float], du: list[float], dv: list[float]) -> None:
-        """Rebuild from raw histories (most recent first; ``du[0]`` = Δu(t-1)), at rest before."""
+        """Rebuild after sample t from raw histories, most recent first, at rest before them.
+
+        ``y[0]`` = y(t), ``dv[0]`` = Δv(t), ``du[0]`` = Δu(t): that one is left for the
+        ``push_du`` of sample t+1, as in the sample-by-sample order.
+        """
         self.reset(y[-1])
         for k in range(len(y) - 1, -1, -1):
-            self.push_du(du[k])
+            self.push_du(du[k + 1] if k + 1 < len(du) else 0.0)
             self.push_y(y[k])
             self.push_dv(dv[k])
 

@@ -801,11 +801,15 @@ class GPCController(LawController):
         state = filters.state(runtime.last_y, dv=runtime.last_dv, u_prev=runtime.u, w=w)
         result = planner.solve(state)
         self._last_plan = result
-        if result.status == 'unconstrained':
-            return du_law  # the unconstrained law's own move: no rounding difference
         if result.status == 'fallback':
             self._fallbacks += 1
-            return planner.clip(du_law, runtime.u)
+        elif result.status == 'unconstrained' and abs(du_law - result.du) <= 1e-9 * (
+            1.0 + abs(du_law)
+        ):
+            # The law's own move, bit for bit. They differ only after limits were active with
+            # C P_d != 1: the law's T then remembers the moves it did not make (its C P_d
+            # filter runs on applied increments), the plan does not; the plan's move is used.
+            return du_law
         return result.du
 
     def _future_setpoints(
