@@ -30,6 +30,7 @@ to the limits is used and the sample is reported (:attr:`PlanResult.status` ``'f
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Literal
@@ -192,6 +193,8 @@ class PlanResult:
     slack: float = 0.0
     iterations: int = 0
     detail: str = ''
+    predicted_first: float = math.nan
+    """The first move of the unconstrained plan x* = H^-1 G_rᵀ(w - f) from the predictions."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -261,21 +264,39 @@ class ConstrainedPlanner:
         hi = np.maximum(c.u_max - u_prev, -reach)
         return lo, hi
 
-    def solve(self, s: SignalState) -> PlanResult:
-        """The constrained plan of one sample (never raises for finite inputs)."""
+    def solve(self, s: SignalState, *, law_move: float | None = None) -> PlanResult:
+        """The constrained plan of one sample (never raises for finite inputs).
+
+        ``law_move`` is the unconstrained law's own Δu(t): the plan checked against the limits
+        is then ``x*`` with its first move replaced by it, and that move is kept when the
+        plan is inside them. (They are equal to rounding unless earlier moves were not the
+        law's, after limits or manual mode with C P_d != 1: the law's T then remembers them.)
+        """
         x_unc, f = self.unconstrained(s)
+        first = float(x_unc[0])
+        x_check = x_unc
+        if law_move is not None:
+            x_check = x_unc.copy()
+            x_check[0] = law_move
         c = self.constraints
         u_lo, u_hi = self._u_bounds(s.u_prev)
         fy: Array | None = None
         if c.has_output:
             fy = self.output.free_response(s.y1f, s.duf, s.dv, s.dvf)
-        if self._inside(x_unc, u_lo, u_hi, fy):
-            return PlanResult(float(x_unc[0]), tuple(x_unc.tolist()), 'unconstrained', 0)
+        if self._inside(x_check, u_lo, u_hi, fy):
+            return PlanResult(
+                float(x_check[0]),
+                tuple(x_check.tolist()),
+                'unconstrained',
+                0,
+                predicted_first=first,
+            )
         grad = self.cost.G.T @ (f - s.w)  # J/2 = ½xᵀHx + gradᵀx + const
         try:
-            return self._solve_qp(grad, u_lo, u_hi, fy, x_unc)
+            result = self._solve_qp(grad, u_lo, u_hi, fy, x_check)
         except (ValueError, ArithmeticError, RuntimeError) as exc:  # the solver's own errors
-            return self._fallback(x_unc, u_lo, u_hi, f'solver error: {exc}')
+            result = self._fallback(x_check, u_lo, u_hi, f'solver error: {exc}')
+        return dataclasses.replace(result, predicted_first=first)
 
     def _inside(self, x: Array, u_lo: Array, u_hi: Array, fy: Array | None) -> bool:
         c = self.constraints

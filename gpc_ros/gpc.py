@@ -697,6 +697,13 @@ class GPCController(LawController):
         return self._design
 
     @property
+    def constraints_active(self) -> int | None:
+        """Limits the last sample's plan met with equality; None without ``constraints``."""
+        if self._filters is None:
+            return None
+        return 0 if self._last_plan is None else self._last_plan.active
+
+    @property
     def last_plan(self) -> PlanResult | None:
         """The constrained law's result of the last automatic sample (None without limits)."""
         return self._last_plan
@@ -780,6 +787,7 @@ class GPCController(LawController):
             runtime.track(u_applied)
         filters.push_du(runtime.last_du)  # Δu(t-1), as applied
         self._future = future
+        self._last_plan = None  # stays None when no move is planned (manual, held)
         u = runtime.step(w, y, v=v, w_eff=w_eff)
         filters.push_y(runtime.last_y)
         filters.push_dv(runtime.last_dv)
@@ -799,17 +807,10 @@ class GPCController(LawController):
         future = self._future
         w = np.full(rows, runtime.w) if future is None else future[cfg.n1 - 1 : cfg.n2]
         state = filters.state(runtime.last_y, dv=runtime.last_dv, u_prev=runtime.u, w=w)
-        result = planner.solve(state)
+        result = planner.solve(state, law_move=du_law)  # inside the limits: du_law itself
         self._last_plan = result
         if result.status == 'fallback':
             self._fallbacks += 1
-        elif result.status == 'unconstrained' and abs(du_law - result.du) <= 1e-9 * (
-            1.0 + abs(du_law)
-        ):
-            # The law's own move, bit for bit. They differ only after limits were active with
-            # C P_d != 1: the law's T then remembers the moves it did not make (its C P_d
-            # filter runs on applied increments), the plan does not; the plan's move is used.
-            return du_law
         return result.du
 
     def _future_setpoints(

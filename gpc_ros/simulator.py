@@ -265,6 +265,12 @@ class ClosedLoop:
             if self.supervisor is not None:
                 pending = self.supervisor.observe(w, y, u)
             rec.y[t], rec.u[t] = y, u
+            active = getattr(self.controller, 'constraints_active', None)
+            if active is not None or 'constraints_active' in rec.signals:
+                # the constrained GPC's active limits (from the sample it is first on)
+                counts = rec.signals.setdefault('constraints_active', [])
+                counts.extend([0.0] * (t - len(counts)))
+                counts.append(math.nan if active is None else float(active))
             sample = self.plant.step(u)
             rec.u_applied[t] = sample.u_applied
             u_prev = sample.u_applied

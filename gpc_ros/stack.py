@@ -919,11 +919,15 @@ DIAGNOSTICS_LABELS = (
     'max_pole',
     'design_ok',
     'manual',
+    'constraints_active',
+    'qp_fallback',
 )
 """``controller/diagnostics``: λ used, the λ starting value (4.3.10), the minimum horizon N_min
 (nan if unknown), the design's condition estimate, the largest |closed-loop pole| of the law in
 use on the current model (roots of ``T A Δ + q^-1 B S``; nan without a model), 1.0 when the
-last design succeeded, 1.0 in manual (start-up). Fields a controller does not have are nan."""
+last design succeeded, 1.0 in manual (start-up), the number of limits the constrained GPC's plan
+meets with equality (0 without ``constraints.*``), 1.0 when its QP failed and the clipped
+unconstrained move was used. Fields a controller does not have are nan."""
 
 PERFORMANCE_LABELS = (
     'servo_knob',
@@ -1019,6 +1023,8 @@ def controller_diagnostics(
         max_pole,
         0.0 if getattr(diag, 'design_error', '') else 1.0,
         1.0 if manual else 0.0,
+        float(getattr(diag, 'constraints_active', nan)),
+        1.0 if getattr(diag, 'qp_status', '') == 'fallback' else 0.0,
     ]
 
 

@@ -1671,6 +1671,14 @@ class SupervisedController:
         return (self.backup if self._active == 'backup' else self.adaptive).diagnostics
 
     @property
+    def constraints_active(self) -> int | None:
+        """The constrained GPC's active-limit count while it is the active controller."""
+        if self._active == 'backup':
+            return None
+        count: int | None = getattr(self.adaptive, 'constraints_active', None)
+        return count
+
+    @property
     def runtime(self) -> Any:
         return (self.backup if self._active == 'backup' else self.adaptive).runtime
 

@@ -121,7 +121,7 @@ def test_plan_first_move_is_the_law_move(case: Case, seed: int) -> None:
         u = ctrl.step(1.0 if t > 3 else 0.0, y, v=math.cos(t / 3.0))
         plan = ctrl.last_plan
         assert plan is not None
-        worst = max(worst, abs(plan.plan[0] - (u - u_prev)) / (1.0 + abs(u - u_prev)))
+        worst = max(worst, abs(plan.predicted_first - (u - u_prev)) / (1.0 + abs(u - u_prev)))
         u_prev = u
         y = 0.5 * y + 0.3 * u + 0.1 * rng.normal()
     assert worst <= 1e-10
@@ -508,7 +508,7 @@ def test_retune_switches_the_planner_on_and_off_keeping_the_history() -> None:
             plan = ctrl.last_plan
             assert plan is not None
             # the filters rebuilt from the history give the law's move at once
-            assert abs(plan.plan[0] - (u - prev)) <= 1e-10
+            assert abs(plan.predicted_first - (u - prev)) <= 1e-10
         if t == 5:  # limits far away: the planner is on but the move stays the law's
             ctrl.retune(dataclasses.replace(cfg, constraints=GPCConstraints(u_max=1e6)))
             assert ctrl.runtime.planner is not None

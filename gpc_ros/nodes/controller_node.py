@@ -378,7 +378,27 @@ class ControllerNode(Node):
         diag = controller_diagnostics(self.controller, self.model, manual=manual is not None)
         parts = [(k, [v]) for k, v in zip(DIAGNOSTICS_LABELS, diag, strict=True)]
         self.diag_pub.publish(float_array(parts))
+        if diag[DIAGNOSTICS_LABELS.index('qp_fallback')] == 1.0:
+            self._report_fallback(t, u)
         return u
+
+    def _report_fallback(self, t: int, u: float) -> None:
+        """The constrained GPC's QP failed this sample: the clipped unconstrained move went out."""
+        detail = str(getattr(self.controller.diagnostics, 'qp_detail', ''))
+        msg = (
+            f'sample {t}: constrained GPC QP failed ({detail}); clipped unconstrained move u = {u}'
+        )
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.WARN,
+            name=f'{self.get_fully_qualified_name()}: constrained',
+            message=msg,
+            values=[
+                KeyValue(key='sample', value=str(t)),
+                KeyValue(key='detail', value=detail),
+                KeyValue(key='u', value=repr(u)),
+            ],
+        )
+        self.alarm_pub.publish(DiagnosticArray(status=[status]))
 
 
 def main(args: Sequence[str] | None = None) -> int:
