@@ -19,6 +19,7 @@ sys.path.insert(0, str(ROOT))
 
 SUITES = (
     'benchmarks.bench_control',
+    'benchmarks.bench_constrained',
     'benchmarks.bench_sim',
     'benchmarks.bench_stack',
     'benchmarks.bench_bag',

@@ -31,6 +31,7 @@ to the limits is used and the sample is reported (:attr:`PlanResult.status` ``'f
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Literal
@@ -38,6 +39,10 @@ from typing import Literal
 import daqp
 import numpy as np
 import numpy.typing as npt
+
+from gpc_ros.lazy import lazy_module
+
+_lapack = lazy_module('scipy.linalg.lapack', globals(), '_lapack')
 
 Array = npt.NDArray[np.float64]
 
@@ -145,11 +150,9 @@ class Predictions:
 
 def step_matrix(g: npt.ArrayLike, n1: int, n2: int, nu: int) -> Array:
     """G_r of (2.1.20): row j - N1 holds g̃_{j-1-k} for k = 0..NU-1 (zero below index 0)."""
-    g_arr = np.asarray(g, dtype=float)
-    G = np.zeros((n2 - n1 + 1, nu))
-    for r, j in enumerate(range(n1, n2 + 1)):
-        for k in range(min(nu, j)):
-            G[r, k] = g_arr[j - 1 - k]
+    g0 = np.concatenate(([0.0], np.asarray(g, dtype=float)))  # g0[i + 1] = g̃_i, g0[0] = 0
+    index = np.arange(n1, n2 + 1)[:, None] - np.arange(nu)[None, :]  # j - k = (j-1-k) + 1
+    G: Array = g0[np.maximum(index, 0)]
     return G
 
 
@@ -163,13 +166,17 @@ def predictions(
     nu: int,
     d_tilde: list[float] | None = None,
     Dbar_list: list[list[float]] | None = None,
+    G: Array | None = None,
 ) -> Predictions:
-    """The matrices of rows N1..N2 from the Diophantine recursion's output (j = 1..N2 lists)."""
+    """The matrices of rows N1..N2 from the Diophantine recursion's output (j = 1..N2 lists).
+
+    ``G`` is G_r when the design has already built it.
+    """
     rows = slice(n1 - 1, n2)
     d0 = np.zeros(n2 - n1 + 1) if d_tilde is None else np.asarray(d_tilde[n1 - 1 : n2])
     Dbar = np.zeros((n2 - n1 + 1, 0)) if Dbar_list is None else np.array(Dbar_list[rows])
     return Predictions(
-        G=step_matrix(g, n1, n2, nu),
+        G=step_matrix(g, n1, n2, nu) if G is None else G,
         F=np.array(F_list[rows]),
         Gbar=np.array(Gbar_list[rows]),
         d0=d0,
@@ -229,6 +236,7 @@ class ConstrainedPlanner:
         *,
         lam: float,
         constraints: GPCConstraints,
+        cholesky: Array | None = None,
     ) -> None:
         self.cost = cost
         self.output = output
@@ -240,13 +248,18 @@ class ConstrainedPlanner:
         H.flat[:: nu + 1] += lam
         self.H = H
         # K = H^-1 G_rᵀ: x* = K (w - f) is the unconstrained plan; its first row is h (2.3.3).
-        L = np.linalg.cholesky(H)
-        self.K: Array = np.linalg.solve(L.T, np.linalg.solve(L, G.T))
-        self._lower = np.tril(np.ones((nu, nu)))  # u(t+k) - u(t-1) = Σ_{i<=k} Δu(t+i)
+        # The design's Cholesky factor of H is reused when it has one (NU > 1).
+        L = np.linalg.cholesky(H) if cholesky is None else cholesky
+        K, info = _lapack.dpotrs(L, np.ascontiguousarray(G.T), lower=1)
+        if info != 0:
+            msg = f'H: the Cholesky solve failed (LAPACK info {info})'
+            raise ValueError(msg)
+        self.K: Array = K
         c = constraints
+        self._lower = _lower_ones(nu)  # u(t+k) - u(t-1) = Σ_{i<=k} Δu(t+i)
         self._du_lo = np.full(nu, -c.du_max)
         self._du_hi = np.full(nu, c.du_max)
-        self._steps = np.arange(1, nu + 1, dtype=float)
+        self._steps = _lower_ones(nu).sum(axis=1)  # 1, 2, .., NU
         self._hard: daqp.Model | None = None
         self._soft: daqp.Model | None = None
 
@@ -424,6 +437,13 @@ class ConstrainedPlanner:
     def _fallback(self, x_unc: Array, u_lo: Array, u_hi: Array, why: str) -> PlanResult:
         du = self._clip_first(x_unc, u_lo, u_hi)
         return PlanResult(du, tuple(x_unc.tolist()), 'fallback', 0, detail=why)
+
+
+@functools.cache
+def _lower_ones(nu: int) -> Array:
+    lower = np.tril(np.ones((nu, nu)))
+    lower.setflags(write=False)
+    return lower
 
 
 def _model(H: Array, f: Array, A: Array, hi: Array, lo: Array) -> daqp.Model:

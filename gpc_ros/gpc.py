@@ -280,15 +280,21 @@ def _singular(n1: int, n2: int, nu: int, lam: float, why: str) -> DesignError:
     )
 
 
-def _solve_h(g: list[float], n1: int, n2: int, nu: int, lam: float) -> tuple[list[float], float]:
-    """First row of ``(G_rᵀG_r + λI)^-1 G_rᵀ`` (2.1.21) and a condition estimate."""
+_Factor = tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]] | None
+"""``(G_rᵀ, L)`` with ``L Lᵀ = G_rᵀG_r + λI`` (NU > 1), kept for the constrained law."""
+
+
+def _solve_h(
+    g: list[float], n1: int, n2: int, nu: int, lam: float
+) -> tuple[list[float], float, _Factor]:
+    """First row of ``(G_rᵀG_r + λI)^-1 G_rᵀ`` (2.1.21), a condition estimate, the factor."""
     if nu == 1:
         # G_r is the column g̃_{j-1}, j = N1..N2: a scalar division (thesis after 2.1.21).
         col = g[n1 - 1 : n2]
         m = sum(x * x for x in col) + lam
         if not m > 1e-300:
             raise _singular(n1, n2, nu, lam, 'zero')
-        return [x / m for x in col], 1.0
+        return [x / m for x in col], 1.0, None
     # G_rᵀ (2.1.20): row k holds g̃_{j-1-k} for j = N1..N2, zero below index 0.
     rows = n2 - n1 + 1
     Gr_t = np.zeros((nu, rows))
@@ -312,7 +318,7 @@ def _solve_h(g: list[float], n1: int, n2: int, nu: int, lam: float) -> tuple[lis
     e0[0] = 1.0
     x, info = _lapack.dpotrs(L, e0, lower=1)
     h: list[float] = (x @ Gr_t).tolist()  # h = xᵀ G_rᵀ
-    return h, cond
+    return h, cond, (Gr_t, L)
 
 
 def exact_condition(design: GPCDesign, config: GPCConfig) -> float:
@@ -384,6 +390,7 @@ class _Parts:
     Gbar_list: list[list[float]]
     d_tilde: list[float] | None
     Dbar_list: list[list[float]] | None
+    factor: _Factor
 
 
 def _design(a: list[float], b: list[float], cfg: GPCConfig, plan: _Plan) -> GPCDesign:
@@ -403,7 +410,7 @@ def _design_parts(
     lam = cfg.lam if cfg.lam_rel is None else cfg.lam_rel * b1 * b1  # λ = λ_rel B̂(1)^2 (4.3.9)
     a_bar = _conv(a, plan.pd_delta)  # Ā' = A Δ P_d
     g, F_list, Gbar_list = _diophantine(a_bar, b, plan.c, plan.n_poly, n2=cfg.n2)
-    h, cond = _solve_h(g, cfg.n1, cfg.n2, cfg.nu, lam)
+    h, cond, factor = _solve_h(g, cfg.n1, cfg.n2, cfg.nu, lam)
     n1 = cfg.n1
     # S = Σ h_j F_j and Σ h_j Ḡ_j over j = N1..N2 (2.3.14)
     S = [
@@ -441,7 +448,7 @@ def _design_parts(
         lam_start=_trace_gr(g, n1, cfg.n2, cfg.nu) / cfg.nu,
         condition=cond,
     )
-    return design, _Parts(g, F_list, Gbar_list, d_tilde, Dbar_list)
+    return design, _Parts(g, F_list, Gbar_list, d_tilde, Dbar_list, factor)
 
 
 def constrained_planner(A: Poly, B: Poly, config: GPCConfig) -> ConstrainedPlanner:
@@ -454,14 +461,18 @@ def constrained_planner(A: Poly, B: Poly, config: GPCConfig) -> ConstrainedPlann
 def _planner(
     model: tuple[list[float], list[float]], parts: _Parts, lam: float, cfg: GPCConfig
 ) -> ConstrainedPlanner:
-    kw = {'n1': cfg.n1, 'n2': cfg.n2, 'nu': cfg.nu}
+    n1, n2, nu = cfg.n1, cfg.n2, cfg.nu
+    G_r = None if parts.factor is None else parts.factor[0].T
     cost = predictions(
         parts.g,
         parts.F_list,
         parts.Gbar_list,
         d_tilde=parts.d_tilde,
         Dbar_list=parts.Dbar_list,
-        **kw,
+        G=G_r,
+        n1=n1,
+        n2=n2,
+        nu=nu,
     )
     output = cost
     weighted = not (np.array_equal(cfg.P_normalised, [1.0]) and np.array_equal(cfg.P_d, [1.0]))
@@ -474,8 +485,11 @@ def _planner(
         d_tilde = Dbar_list = None
         if cfg.D is not None:
             d_tilde, _, Dbar_list = _diophantine(a_delta, cfg.D.tolist(), c, c, n2=cfg.n2)
-        output = predictions(g, F_list, Gbar_list, d_tilde=d_tilde, Dbar_list=Dbar_list, **kw)
-    return ConstrainedPlanner(cost, output, lam=lam, constraints=cfg.constraints)
+        output = predictions(
+            g, F_list, Gbar_list, d_tilde=d_tilde, Dbar_list=Dbar_list, n1=n1, n2=n2, nu=nu
+        )
+    chol = None if parts.factor is None else parts.factor[1]
+    return ConstrainedPlanner(cost, output, lam=lam, constraints=cfg.constraints, cholesky=chol)
 
 
 def _add_shifted_list(head: list[float], tail: list[float]) -> list[float]:
