@@ -32,9 +32,10 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import itertools
 import math
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import daqp
 import numpy as np
@@ -49,7 +50,6 @@ Array = npt.NDArray[np.float64]
 Status = Literal['unconstrained', 'optimal', 'softened', 'fallback']
 
 _ITER_LIMIT = 1000
-_ACTIVE_TOL = 1e-9
 
 
 @dataclass(frozen=True, slots=True)
@@ -131,19 +131,19 @@ class Predictions:
     """The prediction of rows j = N1..N2 as matrices (see the module docstring).
 
     ``G`` is G_r (rows x NU); ``F``, ``Gbar``, ``Dbar`` hold the coefficients of F_j, Ḡ_j,
-    D̄_j by row; ``d0`` holds d̃_{j-1} (zeros without feedforward).
+    D̄_j by row; ``d0`` holds d̃_{j-1} (``d0`` and ``Dbar`` are None without feedforward).
     """
 
     G: Array
     F: Array
     Gbar: Array
-    d0: Array
-    Dbar: Array
+    d0: Array | None
+    Dbar: Array | None
 
     def free_response(self, yf: Array, duf: Array, dv: float, dvf: Array) -> Array:
         """``f_j`` for j = N1..N2 from histories most-recent-first (2.2.12, 2.2.20)."""
         f: Array = self.F @ yf[: self.F.shape[1]] + self.Gbar @ duf[: self.Gbar.shape[1]]
-        if dv != 0.0 or self.Dbar.shape[1]:
+        if self.d0 is not None and self.Dbar is not None:
             f = f + self.d0 * dv + self.Dbar @ dvf[: self.Dbar.shape[1]]
         return f
 
@@ -172,16 +172,23 @@ def predictions(
 
     ``G`` is G_r when the design has already built it.
     """
-    rows = slice(n1 - 1, n2)
-    d0 = np.zeros(n2 - n1 + 1) if d_tilde is None else np.asarray(d_tilde[n1 - 1 : n2])
-    Dbar = np.zeros((n2 - n1 + 1, 0)) if Dbar_list is None else np.array(Dbar_list[rows])
+    d0 = None if d_tilde is None else np.asarray(d_tilde[n1 - 1 : n2])
+    Dbar = None if Dbar_list is None else _matrix(Dbar_list, n1, n2)
     return Predictions(
         G=step_matrix(g, n1, n2, nu) if G is None else G,
-        F=np.array(F_list[rows]),
-        Gbar=np.array(Gbar_list[rows]),
+        F=_matrix(F_list, n1, n2),
+        Gbar=_matrix(Gbar_list, n1, n2),
         d0=d0,
         Dbar=Dbar,
     )
+
+
+def _matrix(rows: list[list[float]], n1: int, n2: int) -> Array:
+    """Rows N1..N2 of equal-length lists as a matrix (fromiter: twice np.array's speed)."""
+    width = len(rows[0])
+    flat = itertools.chain.from_iterable(rows[n1 - 1 : n2])
+    out: Array = np.fromiter(flat, dtype=float, count=(n2 - n1 + 1) * width)
+    return out.reshape(n2 - n1 + 1, width)
 
 
 @dataclass(frozen=True, slots=True)
@@ -189,7 +196,7 @@ class PlanResult:
     """One sample of the constrained law.
 
     ``du`` is the first move Δu(t); ``plan`` all NU moves; ``active`` the number of limits
-    met with equality by the plan (0 when the unconstrained plan is inside all limits);
+    in the QP's active set (non-zero multiplier; 0 when the unconstrained plan is inside);
     ``slack`` the output-limit slack ε; ``detail`` says why on a fallback.
     """
 
@@ -237,6 +244,7 @@ class ConstrainedPlanner:
         lam: float,
         constraints: GPCConstraints,
         cholesky: Array | None = None,
+        hessian: Array | None = None,
     ) -> None:
         self.cost = cost
         self.output = output
@@ -244,22 +252,25 @@ class ConstrainedPlanner:
         G = cost.G
         nu = G.shape[1]
         self.nu = nu
-        H = G.T @ G  # G_rᵀG_r + λI                                               (2.1.21)
-        H.flat[:: nu + 1] += lam
-        self.H = H
+        if hessian is None:
+            hessian = G.T @ G  # G_rᵀG_r + λI                                       (2.1.21)
+            hessian.flat[:: nu + 1] += lam
+        self.H: Array = hessian
         # K = H^-1 G_rᵀ: x* = K (w - f) is the unconstrained plan; its first row is h (2.3.3).
         # The design's Cholesky factor of H is reused when it has one (NU > 1).
-        L = np.linalg.cholesky(H) if cholesky is None else cholesky
+        L = np.linalg.cholesky(hessian) if cholesky is None else cholesky
         K, info = _lapack.dpotrs(L, np.ascontiguousarray(G.T), lower=1)
         if info != 0:
             msg = f'H: the Cholesky solve failed (LAPACK info {info})'
             raise ValueError(msg)
         self.K: Array = K
-        c = constraints
+        self.columns = max(
+            p.shape[1]
+            for p in (cost.F, cost.Gbar, output.F, output.Gbar, cost.Dbar, output.Dbar)
+            if p is not None
+        )
+        """History entries the free responses use (:meth:`SignalFilters.state`)."""
         self._lower = _lower_ones(nu)  # u(t+k) - u(t-1) = Σ_{i<=k} Δu(t+i)
-        self._du_lo = np.full(nu, -c.du_max)
-        self._du_hi = np.full(nu, c.du_max)
-        self._steps = _lower_ones(nu).sum(axis=1)  # 1, 2, .., NU
         self._hard: daqp.Model | None = None
         self._soft: daqp.Model | None = None
 
@@ -272,7 +283,7 @@ class ConstrainedPlanner:
     def _u_bounds(self, u_prev: float) -> tuple[Array, Array]:
         """Bounds on ``u(t+k) - u(t-1)``, widened to what the rate limit can reach."""
         c = self.constraints
-        reach = self._steps * c.du_max  # the largest |u(t+k) - u(t-1)| the rate allows
+        reach = _steps(self.nu) * c.du_max  # the largest |u(t+k) - u(t-1)| the rate allows
         lo = np.minimum(c.u_min - u_prev, reach)
         hi = np.maximum(c.u_max - u_prev, -reach)
         return lo, hi
@@ -292,11 +303,10 @@ class ConstrainedPlanner:
             x_check = x_unc.copy()
             x_check[0] = law_move
         c = self.constraints
-        u_lo, u_hi = self._u_bounds(s.u_prev)
         fy: Array | None = None
         if c.has_output:
             fy = self.output.free_response(s.y1f, s.duf, s.dv, s.dvf)
-        if self._inside(x_check, u_lo, u_hi, fy):
+        if self._inside(x_check, s.u_prev, fy):
             return PlanResult(
                 float(x_check[0]),
                 tuple(x_check.tolist()),
@@ -304,6 +314,7 @@ class ConstrainedPlanner:
                 0,
                 predicted_first=first,
             )
+        u_lo, u_hi = self._u_bounds(s.u_prev)
         grad = self.cost.G.T @ (f - s.w)  # J/2 = ½xᵀHx + gradᵀx + const
         try:
             result = self._solve_qp(grad, u_lo, u_hi, fy, x_check)
@@ -311,13 +322,18 @@ class ConstrainedPlanner:
             result = self._fallback(x_check, u_lo, u_hi, f'solver error: {exc}')
         return dataclasses.replace(result, predicted_first=first)
 
-    def _inside(self, x: Array, u_lo: Array, u_hi: Array, fy: Array | None) -> bool:
+    def _inside(self, x: Array, u_prev: float, fy: Array | None) -> bool:
+        """Whether the plan meets every limit (plain floats: NU is small)."""
         c = self.constraints
-        if math.isfinite(c.du_max) and float(np.max(np.abs(x))) > c.du_max:
-            return False
-        if c.has_amplitude:
-            du_total = np.cumsum(x)
-            if np.any(du_total < u_lo) or np.any(du_total > u_hi):
+        du_max = c.du_max
+        lo0, hi0 = c.u_min - u_prev, c.u_max - u_prev
+        total = 0.0
+        for k, dx in enumerate(x.tolist(), 1):
+            if dx > du_max or dx < -du_max:
+                return False
+            total += dx  # u(t+k-1) - u(t-1)
+            reach = k * du_max  # the bounds of _u_bounds, term by term
+            if total < min(lo0, reach) or total > max(hi0, -reach):
                 return False
         if fy is not None:
             y = fy + self.output.G @ x
@@ -331,8 +347,9 @@ class ConstrainedPlanner:
         c = self.constraints
         nu = self.nu
         A_parts: list[Array] = []
-        lo_parts: list[Array] = [self._du_lo]
-        hi_parts: list[Array] = [self._du_hi]
+        du_lo, du_hi = np.full(nu, -c.du_max), np.full(nu, c.du_max)
+        lo_parts: list[Array] = [du_lo]
+        hi_parts: list[Array] = [du_hi]
         if c.has_amplitude:
             A_parts.append(self._lower)
             lo_parts.append(u_lo)
@@ -349,8 +366,13 @@ class ConstrainedPlanner:
             self._hard.update(f=grad, bupper=hi, blower=lo)
         x, _, flag, info = self._hard.solve()
         if flag > 0:
-            return self._result(
-                np.asarray(x), lo=lo, hi=hi, info=info, A_parts=A_parts, u_bounds=(u_lo, u_hi)
+            x = np.asarray(x)
+            return PlanResult(
+                self._clip_first(x, u_lo, u_hi),
+                tuple(x.tolist()),
+                'optimal',
+                _active(info),
+                iterations=int(info.get('iterations', 0)),
             )
         if flag != -1 or fy is None:  # -1: infeasible (only the soft output limits can be)
             return self._fallback(x_unc, u_lo, u_hi, f'DAQP exit flag {flag}')
@@ -365,8 +387,9 @@ class ConstrainedPlanner:
         Gy = self.output.G
         ny = Gy.shape[0]
         inf = np.full(ny, math.inf)
-        lo = np.concatenate([self._du_lo, [0.0], u_lo, -inf, c.y_min - fy])
-        hi = np.concatenate([self._du_hi, [math.inf], u_hi, c.y_max - fy, inf])
+        du_max = np.full(nu, c.du_max)
+        lo = np.concatenate([-du_max, [0.0], u_lo, -inf, c.y_min - fy])
+        hi = np.concatenate([du_max, [math.inf], u_hi, c.y_max - fy, inf])
         g_s = np.append(grad, 0.0)
         if self._soft is None:
             H_s = np.zeros((nu + 1, nu + 1))
@@ -386,39 +409,13 @@ class ConstrainedPlanner:
         z = np.asarray(z)
         x = z[:nu]
         slack = max(float(z[nu]), 0.0)
-        active = _count_active(x, self._du_lo, self._du_hi)
-        if c.has_amplitude:
-            active += _count_active(self._lower @ x, u_lo, u_hi)
-        y = fy + Gy @ x
-        active += int(np.sum(y >= c.y_max + slack - _ACTIVE_TOL * (1 + abs(c.y_max))))
-        active += int(np.sum(y <= c.y_min - slack + _ACTIVE_TOL * (1 + abs(c.y_min))))
         return PlanResult(
             self._clip_first(x, u_lo, u_hi),
             tuple(x.tolist()),
             'softened',
-            active,
+            _active(info, skip=nu),  # not the bound ε >= 0
             slack=slack,
-            iterations=int(info['iterations']),
-        )
-
-    def _result(
-        self,
-        x: Array,
-        *,
-        lo: Array,
-        hi: Array,
-        info: dict[str, object],
-        A_parts: list[Array],
-        u_bounds: tuple[Array, Array],
-    ) -> PlanResult:
-        rows = np.concatenate([x, *(A @ x for A in A_parts)])
-        iterations = info.get('iterations', 0)
-        return PlanResult(
-            self._clip_first(x, *u_bounds),
-            tuple(x.tolist()),
-            'optimal',
-            _count_active(rows, lo, hi),
-            iterations=int(iterations) if isinstance(iterations, int | np.integer) else 0,
+            iterations=int(info.get('iterations', 0)),
         )
 
     def _clip_first(self, x: Array, u_lo: Array, u_hi: Array) -> float:
@@ -440,6 +437,13 @@ class ConstrainedPlanner:
 
 
 @functools.cache
+def _steps(nu: int) -> Array:
+    steps = np.arange(1.0, nu + 1.0)  # 1, 2, .., NU
+    steps.setflags(write=False)
+    return steps
+
+
+@functools.cache
 def _lower_ones(nu: int) -> Array:
     lower = np.tril(np.ones((nu, nu)))
     lower.setflags(write=False)
@@ -456,11 +460,12 @@ def _model(H: Array, f: Array, A: Array, hi: Array, lo: Array) -> daqp.Model:
     return model
 
 
-def _count_active(values: Array, lo: Array, hi: Array) -> int:
-    """Limits met with equality (to a tolerance relative to the bound)."""
-    tol_lo = _ACTIVE_TOL * (1.0 + np.abs(np.where(np.isfinite(lo), lo, 0.0)))
-    tol_hi = _ACTIVE_TOL * (1.0 + np.abs(np.where(np.isfinite(hi), hi, 0.0)))
-    return int(np.sum(values <= lo + tol_lo) + np.sum(values >= hi - tol_hi))
+def _active(info: dict[str, Any], *, skip: int | None = None) -> int:
+    """The limits in the solver's active set: those with a non-zero multiplier."""
+    lam = np.asarray(info.get('lam', ()), dtype=float)
+    if skip is not None and skip < lam.size:
+        lam = np.delete(lam, skip)
+    return int(np.count_nonzero(lam))
 
 
 class SignalFilters:
@@ -468,27 +473,29 @@ class SignalFilters:
 
     They depend on the tuning (C_c, P_d) only, not on the model, so a model update every sample
     does not disturb them. ``push_du`` takes Δu(t-1) at the start of sample t (after the
-    actuator's report), ``push_y``/``push_dv`` take y(t) and Δv(t) at its end.
+    actuator's report), ``push_y``/``push_dv`` take y(t) and Δv(t) at its end. Plain lists:
+    the filters have a few terms, numpy's call overhead would dominate.
     """
 
     def __init__(self, c: list[float], pd: list[float], *, length: int) -> None:
-        cpd = np.convolve(c, pd)
-        self._c_tail = np.asarray(c[1:], dtype=float)
-        self._cpd_tail = np.asarray(cpd[1:], dtype=float)
-        self._c1 = float(sum(c))
-        self._cpd1 = float(cpd.sum())
-        self.length = max(length, self._cpd_tail.size + 1)
-        self.yf = np.zeros(self.length)
-        self.y1f = np.zeros(self.length)
-        self.duf = np.zeros(self.length)
-        self.dvf = np.zeros(self.length)
+        cpd = np.convolve(c, pd).tolist()
+        self._c_tail = [float(x) for x in c[1:]]
+        self._cpd_tail = [float(x) for x in cpd[1:]]
+        self._c1 = math.fsum(c)
+        self._cpd1 = math.fsum(cpd)
+        self.length = max(length, len(self._cpd_tail) + 1)
+        self.yf = [0.0] * self.length
+        self.y1f = [0.0] * self.length
+        self.duf = [0.0] * self.length
+        self.dvf = [0.0] * self.length
 
     def reset(self, y: float) -> None:
         """At rest at ``y``: the filtered y at their steady values, the increments zero."""
-        self.yf[:] = y / self._cpd1
-        self.y1f[:] = y / self._c1
-        self.duf[:] = 0.0
-        self.dvf[:] = 0.0
+        n = self.length
+        self.yf = [y / self._cpd1] * n
+        self.y1f = [y / self._c1] * n
+        self.duf = [0.0] * n
+        self.dvf = [0.0] * n
 
     def refilter(self, y: list[float], du: list[float], dv: list[float]) -> None:
         """Rebuild after sample t from raw histories, most recent first, at rest before them.
@@ -502,12 +509,18 @@ class SignalFilters:
             self.push_y(y[k])
             self.push_dv(dv[k])
 
+    @staticmethod
+    def _filtered(value: float, tail: list[float], history: list[float]) -> float:
+        """``x/D`` at t from x(t): ``x(t) - Σ_i d_i (x/D)(t-i)``."""
+        for d_i, h_i in zip(tail, history, strict=False):
+            value -= d_i * h_i
+        return value
+
     def peek_y(self, y: float) -> tuple[float, float]:
         """``(y/(C P_d), y/C)`` at t for a new y(t), not yet stored."""
-        n, m = self._cpd_tail.size, self._c_tail.size
-        yf = y - float(self._cpd_tail @ self.yf[:n])
-        y1f = y - float(self._c_tail @ self.y1f[:m])
-        return yf, y1f
+        return self._filtered(y, self._cpd_tail, self.yf), self._filtered(
+            y, self._c_tail, self.y1f
+        )
 
     def push_y(self, y: float) -> None:
         yf, y1f = self.peek_y(y)
@@ -515,30 +528,32 @@ class SignalFilters:
         _shift_in(self.y1f, y1f)
 
     def push_du(self, du: float) -> None:
-        m = self._c_tail.size
-        _shift_in(self.duf, du - float(self._c_tail @ self.duf[:m]))
+        _shift_in(self.duf, self._filtered(du, self._c_tail, self.duf))
 
     def push_dv(self, dv: float) -> None:
-        m = self._c_tail.size
-        _shift_in(self.dvf, dv - float(self._c_tail @ self.dvf[:m]))
+        _shift_in(self.dvf, self._filtered(dv, self._c_tail, self.dvf))
 
-    def state(self, y: float, *, dv: float, u_prev: float, w: Array) -> SignalState:
-        """The :class:`SignalState` of sample t for y(t), Δv(t), u(t-1) and the setpoints."""
+    def state(
+        self, y: float, *, dv: float, u_prev: float, w: Array, columns: int | None = None
+    ) -> SignalState:
+        """The :class:`SignalState` of sample t for y(t), Δv(t), u(t-1) and the setpoints;
+        ``columns`` histories' entries (all by default)."""
+        n = self.length if columns is None else min(columns, self.length)
         yf, y1f = self.peek_y(y)
         return SignalState(
-            yf=np.concatenate(([yf], self.yf[:-1])),
-            y1f=np.concatenate(([y1f], self.y1f[:-1])),
-            duf=self.duf,
+            yf=np.array([yf, *self.yf[: n - 1]]),
+            y1f=np.array([y1f, *self.y1f[: n - 1]]),
+            duf=np.array(self.duf[:n]),
             dv=dv,
-            dvf=self.dvf,
+            dvf=np.array(self.dvf[:n]),
             u_prev=u_prev,
             w=w,
         )
 
 
-def _shift_in(history: Array, value: float) -> None:
-    history[1:] = history[:-1]
-    history[0] = value
+def _shift_in(history: list[float], value: float) -> None:
+    history.pop()
+    history.insert(0, value)
 
 
 __all__ = [

@@ -280,8 +280,8 @@ def _singular(n1: int, n2: int, nu: int, lam: float, why: str) -> DesignError:
     )
 
 
-_Factor = tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]] | None
-"""``(G_rᵀ, L)`` with ``L Lᵀ = G_rᵀG_r + λI`` (NU > 1), kept for the constrained law."""
+_Factor = tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]] | None
+"""``(G_rᵀ, L, M)``, ``M = L Lᵀ = G_rᵀG_r + λI`` (NU > 1), kept for the constrained law."""
 
 
 def _solve_h(
@@ -318,7 +318,7 @@ def _solve_h(
     e0[0] = 1.0
     x, info = _lapack.dpotrs(L, e0, lower=1)
     h: list[float] = (x @ Gr_t).tolist()  # h = xᵀ G_rᵀ
-    return h, cond, (Gr_t, L)
+    return h, cond, (Gr_t, L, M)
 
 
 def exact_condition(design: GPCDesign, config: GPCConfig) -> float:
@@ -458,6 +458,11 @@ def constrained_planner(A: Poly, B: Poly, config: GPCConfig) -> ConstrainedPlann
     return _planner((a, b), parts, design.lam, config)
 
 
+def _weighted(cfg: GPCConfig) -> bool:
+    """P != 1: ψ = P y is not y, the output limits need their own predictions."""
+    return not (np.array_equal(cfg.P_normalised, [1.0]) and np.array_equal(cfg.P_d, [1.0]))
+
+
 def _planner(
     model: tuple[list[float], list[float]], parts: _Parts, lam: float, cfg: GPCConfig
 ) -> ConstrainedPlanner:
@@ -475,8 +480,7 @@ def _planner(
         nu=nu,
     )
     output = cost
-    weighted = not (np.array_equal(cfg.P_normalised, [1.0]) and np.array_equal(cfg.P_d, [1.0]))
-    if weighted and cfg.constraints.has_output:
+    if cfg.constraints.has_output and _weighted(cfg):
         # ŷ of y itself: the same recursion with P_n = P_d = 1 (N = C, Ā' = A Δ).
         a, b = model
         c = cfg.C_c.tolist()
@@ -488,8 +492,10 @@ def _planner(
         output = predictions(
             g, F_list, Gbar_list, d_tilde=d_tilde, Dbar_list=Dbar_list, n1=n1, n2=n2, nu=nu
         )
-    chol = None if parts.factor is None else parts.factor[1]
-    return ConstrainedPlanner(cost, output, lam=lam, constraints=cfg.constraints, cholesky=chol)
+    chol, hessian = (None, None) if parts.factor is None else parts.factor[1:]
+    return ConstrainedPlanner(
+        cost, output, lam=lam, constraints=cfg.constraints, cholesky=chol, hessian=hessian
+    )
 
 
 def _add_shifted_list(head: list[float], tail: list[float]) -> list[float]:
@@ -820,7 +826,9 @@ class GPCController(LawController):
         rows = cfg.n2 - cfg.n1 + 1
         future = self._future
         w = np.full(rows, runtime.w) if future is None else future[cfg.n1 - 1 : cfg.n2]
-        state = filters.state(runtime.last_y, dv=runtime.last_dv, u_prev=runtime.u, w=w)
+        state = filters.state(
+            runtime.last_y, dv=runtime.last_dv, u_prev=runtime.u, w=w, columns=planner.columns
+        )
         result = planner.solve(state, law_move=du_law)  # inside the limits: du_law itself
         self._last_plan = result
         if result.status == 'fallback':
