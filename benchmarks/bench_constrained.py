@@ -20,9 +20,9 @@ import scipy.optimize
 
 from benchmarks.bench_control import _models
 from benchmarks.timing import median_seconds
-from gpc_ros import gpc as gpc_module
-from gpc_ros.constrained_gpc import ConstrainedPlanner, GPCConstraints, PlanResult
-from gpc_ros.gpc import GPCConfig, GPCController
+from gpc_ros.control import gpc as gpc_module
+from gpc_ros.control.constrained_gpc import ConstrainedPlanner, GPCConstraints, PlanResult
+from gpc_ros.control.gpc import GPCConfig, GPCController
 
 Row = dict[str, object]
 

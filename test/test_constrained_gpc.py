@@ -22,9 +22,9 @@ import scipy.optimize
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from gpc_ros.constrained_gpc import ConstrainedPlanner, GPCConstraints, SignalState
-from gpc_ros.gpc import GPCConfig, GPCController, constrained_planner
-from gpc_ros.poly import Poly, at_one, from_roots
+from gpc_ros.control.constrained_gpc import ConstrainedPlanner, GPCConstraints, SignalState
+from gpc_ros.control.gpc import GPCConfig, GPCController, constrained_planner
+from gpc_ros.core.poly import Poly, at_one, from_roots
 
 # ------------------------------------------------------------------------------------------
 # Strategies.
@@ -314,13 +314,16 @@ def _reference(planner: ConstrainedPlanner, s: SignalState, *, softened: bool) -
         Aa = A[active]
         k = Aa.shape[0]
         kkt = np.block([[hessian, -Aa.T], [Aa, np.zeros((k, k))]])
-        try:
-            sol = np.linalg.solve(kkt, np.concatenate([-g0, b[active]]))
-        except np.linalg.LinAlgError:
-            continue
+        rhs = np.concatenate([-g0, b[active]])
+        # least squares: several limits can be active and dependent (a degenerate optimum)
+        sol: np.ndarray = np.linalg.lstsq(kkt, rhs, rcond=None)[0]
         z_pol, mu = sol[:nz], sol[nz:]
+        scale = 1.0 + float(np.abs(rhs).max())
+        stationary = np.max(np.abs(hessian @ z_pol + g0 - Aa.T @ mu)) <= 1e-9 * scale
+        on_limits = np.max(np.abs(Aa @ z_pol - b[active]), initial=0.0) <= 1e-9 * scale
         feasible = np.all(A @ z_pol - b >= -1e-10 * (1.0 + np.abs(b)))
-        if feasible and np.all(mu >= -1e-8 * (1.0 + np.abs(mu).max(initial=0.0))):
+        signs = np.all(mu >= -1e-8 * (1.0 + np.abs(mu).max(initial=0.0)))
+        if stationary and on_limits and feasible and signs:
             return z_pol
     return z
 

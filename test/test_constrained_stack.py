@@ -8,14 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gpc_ros.stack import (
-    DIAGNOSTICS_LABELS,
-    build_controller,
-    build_stack,
-    controller_diagnostics,
-    load_params_file,
-    run_in_process,
-)
+from gpc_ros.scenario.layouts import DIAGNOSTICS_LABELS, controller_diagnostics
+from gpc_ros.scenario.params_files import load_params_file
+from gpc_ros.scenario.stack import build_controller, build_stack, run_in_process
 
 PARAMS = Path(__file__).resolve().parents[1] / 'params'
 
@@ -29,8 +24,8 @@ def _demo(duration_samples: int = 150, **constraints: float) -> dict[str, dict[s
 
 
 def test_constraints_are_parameters_with_descriptions_and_ranges() -> None:
-    from gpc_ros.gpc import GPCConfig
-    from gpc_ros.settings import field_specs
+    from gpc_ros.control.gpc import GPCConfig
+    from gpc_ros.core.settings import field_specs
 
     specs, _ = field_specs(GPCConfig())
     names = {'u_min', 'u_max', 'du_max', 'y_min', 'y_max', 'slack_weight'}
