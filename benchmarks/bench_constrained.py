@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import statistics
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -83,10 +84,25 @@ def _loop(ctrl: GPCController, *, w_amp: float, period: int) -> tuple[Callable[[
     return step, st
 
 
-def _step_time(constraints: GPCConstraints | None, *, w_amp: float, period: int) -> float:
+def _step_time(
+    constraints: GPCConstraints | None, *, w_amp: float, period: int, cpu: bool = False
+) -> float:
     cfg = CONFIG if constraints is None else dataclasses.replace(CONFIG, constraints=constraints)
     step, _ = _loop(GPCController(cfg), w_amp=w_amp, period=period)
-    return median_seconds(step)
+    return _cpu_seconds(step) if cpu else median_seconds(step)
+
+
+def _cpu_seconds(fn: Callable[[], None], *, batch: int = 200, repeats: int = 15) -> float:
+    """Like median_seconds, in this thread's CPU time (robust to a loaded machine)."""
+    for _ in range(50):
+        fn()
+    samples = []
+    for _ in range(repeats):
+        start = time.thread_time()
+        for _ in range(batch):
+            fn()
+        samples.append((time.thread_time() - start) / batch)
+    return statistics.median(samples)
 
 
 def _plans(constraints: GPCConstraints, *, w_amp: float, period: int) -> list[PlanResult]:
@@ -114,7 +130,13 @@ def run() -> list[Row]:
         namespace['ConstrainedPlanner'] = original
     plans = _plans(ACTIVE, w_amp=5.0, period=40)
     solved = [p for p in plans if p.status != 'unconstrained']
+    cpu = {
+        'cpu us unconstrained': _step_time(None, w_amp=1.0, period=40, cpu=True) * 1e6,
+        'cpu us inactive': _step_time(INACTIVE, w_amp=1.0, period=40, cpu=True) * 1e6,
+        'cpu us active': _step_time(ACTIVE, w_amp=5.0, period=40, cpu=True) * 1e6,
+    }
     detail = {
+        **cpu,
         'unconstrained step us': unconstrained * 1e6,
         'share of samples with a QP': len(solved) / max(len(plans), 1),
         'median active limits': statistics.median([p.active for p in solved]) if solved else 0,
@@ -132,6 +154,7 @@ def run() -> list[Row]:
             'baseline': unconstrained * 1e6,
             'baseline_name': 'the unconstrained GPC step',
             'goal': '<= 1.5x the unconstrained step (ratio >= 0.67)',
+            'detail': cpu,
         },
         {
             'name': f'constrained GPC step, limits active {name}',
