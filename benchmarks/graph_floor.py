@@ -103,7 +103,7 @@ GRAPHS: dict[str, dict[str, NodeSpec]] = {
                 outputs={
                     'u': 'f64',
                     'controller/done': 'u64',
-                    'controller/diagnostics': 'array:1,1,1,1,1,1,1',
+                    'controller/diagnostics': 'array:1,1,1,1,1,1,1,1,1',
                 },
                 inputs=('y', 'u_applied', 'setpoint', 'scenario/done', 'model', 'estimator/done'),
             ),
@@ -131,7 +131,7 @@ GRAPHS: dict[str, dict[str, NodeSpec]] = {
                 inputs=('y', 'u_applied', 'setpoint'),
             ),
             'controller': NodeSpec(
-                outputs={'u': 'f64', 'controller/diagnostics': 'array:1,1,1,1,1,1,1'},
+                outputs={'u': 'f64', 'controller/diagnostics': 'array:1,1,1,1,1,1,1,1,1'},
                 inputs=('y', 'u_applied', 'setpoint', 'model'),
                 previous=('supervisor/performance',),
             ),
