@@ -1,4 +1,5 @@
 """The control laws: the incremental law every controller runs (``control_law``), GPC (``gpc``),
-pole placement (``pole_placement``) and velocity PID (``pid``). ROS-free; may import only
+constrained GPC's QP under amplitude, rate and output limits (``constrained_gpc``), pole
+placement (``pole_placement``) and velocity PID (``pid``). ROS-free; may import only
 ``gpc_ros.core``.
 """
