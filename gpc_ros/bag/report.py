@@ -9,10 +9,11 @@ parameter: first, last, last - first, range), the supervisor's decisions
 and end parameter snapshots).
 
 How the run is cut (the same rules as ``gpc-ros run``'s results table): the scenario's length
-``scenario.duration_s / Ts`` (from the parameter snapshot; the plant also publishes the sample
-after its last step) and only complete samples (``y``, ``u`` and ``setpoint`` all recorded);
-the scenario's plant events (``scenario.events``) start regulatory periods, so a load step is
-not counted as the overshoot of the setpoint step before it. ``--start``/``--end`` keep the
+``scenario.duration_s / Ts`` (from the parameter snapshot; a bag of an older version, whose
+plant also published the sample after its last step, is cut to it) and only complete samples
+(``y``, ``u`` and ``setpoint`` all recorded); the scenario's plant events (``scenario.events``)
+start regulatory periods, so a load step is not counted as the overshoot of the setpoint step
+before it. ``--start``/``--end`` keep the
 samples with ``start <= k Ts <= end`` (seconds on the sample clock): the run's segments clipped
 to that range (:func:`gpc_ros.sim.metrics.segment_metrics`'s ``window``; a segment the range cuts
 into is measured from the range's start as a regulatory period).
@@ -49,6 +50,7 @@ from gpc_ros.bag.io import (
     BagError,
     FloatArray,
     read_bag,
+    same_parameter_value,
 )
 from gpc_ros.sim.metrics import SegmentMetrics, format_table, segment_metrics
 
@@ -407,21 +409,12 @@ def _tuning(data: BagData, k0: int, k1: int) -> list[dict[str, Any]]:
     return rows
 
 
-def _same_value(a: Any, b: Any) -> bool:
-    """Parameter values equal, NaN equal to NaN (a NaN parameter is not a change)."""
-    if isinstance(a, float) and isinstance(b, float):
-        return a == b or (math.isnan(a) and math.isnan(b))
-    if isinstance(a, list) and isinstance(b, list):
-        return len(a) == len(b) and all(_same_value(x, y) for x, y in zip(a, b, strict=True))
-    return bool(a == b)
-
-
 def _snapshot_changes(data: BagData) -> list[dict[str, Any]]:
     rows = []
     for node in sorted(data.params_end):
         start, end = data.params.get(node, {}), data.params_end[node]
         for name in sorted(set(start) | set(end)):
-            if not _same_value(start.get(name), end.get(name)):
+            if not same_parameter_value(start.get(name), end.get(name)):
                 rows.append(
                     {
                         'node': node,
