@@ -324,6 +324,7 @@ def _gpc(args: argparse.Namespace, A: Poly, B: Poly, ts: float) -> _Built:
                 dead_time=int(nonzero[0]) if nonzero.size else 0,
                 n2=args.n2,
                 lam_rel=args.lam_rel,
+                model=(A, B),
                 P=P,
                 **common,
             )

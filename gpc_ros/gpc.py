@@ -17,6 +17,7 @@ One Diophantine recursion gives everything. With ``N = C P_n`` and ``Ā' = A Δ 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Literal
@@ -441,6 +442,7 @@ def preset(
     n2: int | None = None,
     lam_rel: float | None = None,
     P: Poly | None = None,
+    model: tuple[Poly, Poly] | None = None,
     **overrides: object,
 ) -> GPCConfig:
     """The three tuning configurations of the thesis (4.2.1a, 4.3.1a, 4.4.1a; table 4.8).
@@ -459,6 +461,12 @@ def preset(
         Physical dead time d in samples (DMF needs N2 > d + NU).
     n2
         Maximum horizon; defaults to 10 (Clarke's default) or the smallest valid value.
+    lam_rel
+        LW only: λ_rel. When None, LW takes a constant ``lam`` if one is given in
+        ``overrides``, otherwise λ_rel = λ_start/B̂(1)^2 on ``model`` (4.3.9-4.3.10,
+        :func:`lambda_rel_start`).
+    model
+        ``(A, B)``, the model LW derives its starting λ_rel from.
     overrides
         Any further :class:`GPCConfig` field (C_c, limits, ...).
     """
@@ -472,7 +480,18 @@ def preset(
     elif configuration == 'lw':
         nu, n1 = na + 1, nb + 1
         kwargs.update(n1=n1, nu=nu, P=np.array([1.0]), n2=max(n2 or 10, nu + n1 - 1))
-        kwargs['lam_rel'] = 1.0 if lam_rel is None else lam_rel
+        if lam_rel is not None:
+            kwargs['lam_rel'] = lam_rel
+        elif 'lam' in kwargs:
+            kwargs['lam_rel'] = None  # constant λ, as given
+        elif model is not None:
+            kwargs['lam_rel'] = lambda_rel_start(*model, GPCConfig(**kwargs))  # type: ignore[arg-type]
+        else:
+            msg = (
+                'lam_rel: LW needs λ_rel, a constant lam, or the model (A, B) to derive '
+                'λ_rel = λ_start/B(1)^2 from (4.3.9-4.3.10); got none of them'
+            )
+            raise ValueError(msg)
     elif configuration == 'dmf':
         nu = na + 1
         kwargs.update(n1=1, nu=nu, lam=0.0, lam_rel=None, n2=max(n2 or 10, dead_time + nu + 1))
@@ -484,6 +503,31 @@ def preset(
         msg = f'P: only the DMF configuration has P active, got P for {configuration!r}'
         raise ValueError(msg)
     return GPCConfig(**kwargs)  # type: ignore[arg-type]
+
+
+def lambda_rel_start(A: Poly, B: Poly, config: GPCConfig) -> float:
+    """The starting λ_rel of Lambda Weighting on the model ``(A, B)`` (4.3.9-4.3.10).
+
+    ``λ_start = trace(G_rᵀG_r)/NU`` (4.3.10, the digest's reconstruction with m = 1: it
+    roughly halves the deadbeat increments), and ``λ_rel = λ_start/B̂(1)^2`` (4.3.9).
+
+    Notes
+    -----
+    On Process C with N1 = 3, NU = 4, N2 = 10, trace(G_rᵀG_r) = 3.79 and λ_rel = 898. The
+    thesis' 948 is λ_start rounded to 1 ("trace is on the order of 4", [L2389]) divided by
+    B(1)^2 = 0.03248^2.
+
+    Raises
+    ------
+    DesignError
+        When the model has B(1) = 0 (λ_rel undefined) or is not a valid model.
+    """
+    design = design_gpc(A, B, dataclasses.replace(config, lam=0.0, lam_rel=None))
+    b1 = float(np.sum(B))
+    if b1 == 0.0 or not math.isfinite(b1):
+        msg = f'B: λ_rel = λ_start/B(1)^2 needs B(1) != 0, got B(1) = {b1!r}'
+        raise DesignError(msg)
+    return design.lam_start / (b1 * b1)
 
 
 def first_order_reference(tau_cl_s: float, sample_time_s: float) -> Poly:

@@ -247,7 +247,7 @@ def test_bisection_needs_a_change_of_stability() -> None:
 
 def test_design_report_is_json_ready(process_c: tuple[Poly, Poly]) -> None:
     A, B = process_c
-    design = design_gpc(A, B, preset('lw', na=3, nb=2))
+    design = design_gpc(A, B, preset('lw', na=3, nb=2, lam_rel=1.0))
     report = analysis.design_report(design.law, A, B, lam=design.lam, lam_start=design.lam_start)
     decoded = json.loads(json.dumps(report))
     assert decoded['stable'] is True

@@ -19,6 +19,7 @@ from gpc_ros.control_law import RSTLaw
 from gpc_ros.gpc import (
     GPCConfig,
     design_gpc,
+    lambda_rel_start,
     minimum_horizon,
     preset,
     second_order_reference,
@@ -178,8 +179,25 @@ def test_process_c_gain_and_lambda_rel() -> None:
 def test_lambda_start_guide_on_process_c_lw() -> None:
     # trace(G_rᵀG_r) ≈ 3.79 ("of order 4" [L2389]) with NU = 4, N1 = 3, N2 = 10; lam_start is
     # trace/NU (4.3.10, reconstruction m = 1). 3 digits printed: atol 5e-3.
-    design = design_gpc(A_C, B_C, preset('lw', na=3, nb=2))
+    design = design_gpc(A_C, B_C, preset('lw', na=3, nb=2, model=(A_C, B_C)))
     assert design.lam_start * 4 == pytest.approx(3.79, abs=5e-3)
+
+
+def test_lw_lambda_rel_default_on_process_c() -> None:
+    # Issue 15 item 5: λ_rel defaults to λ_start/B(1)^2 (4.3.9-4.3.10) on the model instead of
+    # 1.0 (λ ≈ 0.001, nearly deadbeat). trace/NU = 3.788/4 = 0.947 and B(1)^2 = 0.03248^2 give
+    # 897.7 (3 digits of the trace: 0.2 %). The thesis' 948 is λ_start rounded to 1 ("trace of
+    # order 4", [L2389]), 5.3 % above this: the issue's 948 ± 5 % is missed by 0.3 points.
+    config = preset('lw', na=3, nb=2, model=(A_C, B_C))
+    assert config.lam_rel == pytest.approx(897.7, rel=2e-3)
+    assert design_gpc(A_C, B_C, config).lam == pytest.approx(0.947, rel=2e-3)
+    assert config.lam_rel == pytest.approx(lambda_rel_start(A_C, B_C, config), rel=1e-12)
+
+
+def test_lw_without_lambda_or_model_is_an_error() -> None:
+    with pytest.raises(ValueError, match='lam_rel'):
+        preset('lw', na=3, nb=2)
+    assert preset('lw', na=3, nb=2, lam=1.0).lam_rel is None  # constant λ = 1 (Fig 5.7a)
 
 
 # ------------------------------------------------------------------------------------------

@@ -258,7 +258,7 @@ def run_time_varying(case: str) -> dict[str, tuple[float, float]]:
         'dmf': preset('dmf', na=3, nb=2, n2=10, P=second_order_reference(3.0, 0.99, 1.0)),
         # LW (N1 = nb + 1 = 3, NU = 4, N2 = 10): λ = 948 B(1)^2 (Fig 5.7b) or λ = 1 (Fig 5.7a).
         'lw_rel': preset('lw', na=3, nb=2, lam_rel=948.0),
-        'lw_const': replace(preset('lw', na=3, nb=2), lam_rel=None, lam=1.0),
+        'lw_const': preset('lw', na=3, nb=2, lam=1.0),
     }[case]
     plant = make_linear_process('C_time_varying')
     loop = ClosedLoop(plant, GPCController(config), model=plant.true_model)
@@ -347,8 +347,8 @@ def run_mismatch(process: str, config: str, c1: float) -> Record:
     if config == 'oh':
         controller = GPCController(preset('oh', na=1, nb=0, n2=10, C_c=C_c, limits=limits))
     elif config == 'lw':
-        cfg = preset('lw', na=1, nb=0, C_c=C_c, limits=limits)  # N1 = 1, NU = 2, N2 = 10
-        controller = GPCController(replace(cfg, lam_rel=None, lam=1.0))
+        cfg = preset('lw', na=1, nb=0, lam=1.0, C_c=C_c, limits=limits)  # N1 = 1, NU = 2, N2 = 10
+        controller = GPCController(cfg)
     elif config == 'dmf':
         controller = GPCController(preset('dmf', na=1, nb=0, P=P, C_c=C_c, limits=limits))
     else:

@@ -10,7 +10,6 @@ the test is marked ``xfail(strict=True)`` with the reason.
 from __future__ import annotations
 
 import functools
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -206,7 +205,7 @@ def run_tanks(controller: str, nb: int = 1) -> Record:
     elif controller == 'lw_rel':  # λ = 300 B̂(1)^2 (Fig 7.20)
         ctrl = GPCController(preset('lw', na=2, nb=nb, lam_rel=300.0, **kwargs), u0=52.0)
     elif controller == 'lw_const':  # λ = 1 (Fig 7.19)
-        cfg = replace(preset('lw', na=2, nb=nb, **kwargs), lam_rel=None, lam=1.0)
+        cfg = preset('lw', na=2, nb=nb, lam=1.0, **kwargs)
         ctrl = GPCController(cfg, u0=52.0)
     elif controller == 'pp':
         ctrl = PPController(PPConfig(P=C_08, C_c=C_08, limits=VALVE, sample_time_s=8.0), u0=52.0)
