@@ -239,6 +239,11 @@ class ClosedLoop:
         sample: PlantSample = self.plant.reset()
         u_prev = sample.u_applied
         pending: Mapping[str, object] | None = None
+        # the supervisor judges its targets on the model in use (a SupervisedController linked
+        # to it tells it from set_model already)
+        observe_model = getattr(self.supervisor, 'observe_model', None)
+        if getattr(self.controller, 'supervisor', None) is self.supervisor:
+            observe_model = None
         for t in range(n):
             for ev in events.get(t, ()):
                 self.apply_event(ev)
@@ -247,15 +252,20 @@ class ClosedLoop:
                 rec.tuning.append({'sample': t, **pending})
                 pending = None
             w, y = float(w_all[t]), sample.y
+            model: tuple[Poly, Poly] | None = None
             if self.estimator is not None:
                 est: ModelEstimate = self.estimator.update(u_prev, y, setpoint=w)
                 if est.accepted:
-                    self.controller.set_model(est.A, est.B)
+                    model = (est.A, est.B)
                 rec.theta.append((tuple(est.A.tolist()), tuple(est.B.tolist())))
                 rec.accepted.append(est.accepted)
                 rec.prediction_error.append(est.prediction_error)
             elif self._model_source is not None:
-                self.controller.set_model(*self._model_source(t))
+                model = self._model_source(t)
+            if model is not None:
+                self.controller.set_model(*model)
+                if observe_model is not None:
+                    observe_model(*model)
             manual = self.startup.manual_output(t)
             if manual is not None:
                 self.controller.set_mode('manual', manual)

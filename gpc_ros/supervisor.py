@@ -48,6 +48,7 @@ from typing import Any, Literal, Protocol, get_args
 import numpy as np
 import numpy.typing as npt
 
+from gpc_ros import reach
 from gpc_ros.contracts import Plant, PlantSample
 from gpc_ros.poly import Poly, max_abs_root
 
@@ -850,6 +851,7 @@ class Supervisor:
 
     def __init__(self, config: SupervisorConfig, controller_config: Any) -> None:
         self._config = config
+        self._controller_config = controller_config
         self._initial = knobs_from_config(controller_config, config)
         self.reset()
 
@@ -925,6 +927,7 @@ class Supervisor:
         self._y_hist: deque[float] = deque(maxlen=_HISTORY)
         self._u_hist: deque[float] = deque(maxlen=_HISTORY)
         self._pred_ms = math.nan
+        self._out_of_reach: str | None = None  # the last 'target out of reach' decision
 
     def reset_screen(self) -> None:
         """Reset only the measurement screen (called by :class:`ScreenedPlant.reset`)."""
@@ -970,10 +973,37 @@ class Supervisor:
         )
 
     # -- knobs -------------------------------------------------------------------------------
+    def _n2_floor(self) -> int:
+        """Lowest N2: ``max(n2_bounds low, N_min of 4.2.6, dead time + 1)`` on the model."""
+        low = self._config.n2_bounds[0]
+        if self._model is None:
+            return low
+        a, b = self._model
+        return min(reach.n2_floor(np.array(a), np.array(b), low), self._config.n2_bounds[1])
+
+    def knob_range(self) -> reach.KnobRange | None:
+        """The servo knob's reachable rise times on the current model (OH only), or None.
+
+        None without a model (:meth:`observe_model`), for other knobs, or when the
+        controller's config is not a GPC config the range can be designed with.
+        """
+        cfg = self._config
+        if cfg.servo_knob != 'n2' or self._model is None:
+            return None
+        if not all(hasattr(self._controller_config, f) for f in ('n1', 'nu', 'lam', 'C_c')):
+            return None
+        a, b = self._model
+        try:
+            return reach.oh_range(
+                np.array(a), np.array(b), self._controller_config, cfg.n2_bounds, cfg.sample_time_s
+            )
+        except (ValueError, TypeError, np.linalg.LinAlgError):
+            return None
+
     def _servo_limits(self) -> tuple[float, float]:
         cfg = self._config
         if cfg.servo_knob == 'n2':
-            return float(cfg.n2_bounds[0]), float(cfg.n2_bounds[1])
+            return float(self._n2_floor()), float(cfg.n2_bounds[1])
         if cfg.servo_knob == 'lam_rel':
             return cfg.lam_rel_bounds
         ts = cfg.sample_time_s
@@ -992,7 +1022,7 @@ class Supervisor:
     def _servo_changes(self) -> dict[str, object]:
         cfg = self._config
         if cfg.servo_knob == 'n2':
-            n_lo, n_hi = cfg.n2_bounds
+            n_lo, n_hi = self._n2_floor(), cfg.n2_bounds[1]
             return {'n2': min(max(round(self._servo), n_lo), n_hi)}
         if cfg.servo_knob == 'lam_rel':
             return {'lam_rel': self._servo}
@@ -1190,6 +1220,8 @@ class Supervisor:
         window_s = cfg.servo_window * cfg.sample_time_s
         rel: float | None = None
         why = ''
+        rise = math.nan
+        overshoot_high = False
         if cfg.servo_objective == 'rise_time' and cfg.rise_time_target_s is not None:
             # A rise time not reached in the window counts as the window length (a lower
             # bound of the true value): the loop is too slow, the knob decreases.
@@ -1203,6 +1235,7 @@ class Supervisor:
                 if rel_ov > rel:
                     rel = rel_ov
                     why = f'overshoot {meas.overshoot:.3g} above the limit {lim:.3g}'
+                    overshoot_high = True
         elif (
             cfg.servo_objective == 'min_rise_time'
             and cfg.overshoot_limit is not None
@@ -1214,7 +1247,20 @@ class Supervisor:
         if rel is None or not math.isfinite(rel):
             return
         before = self._servo_command()
-        self._servo = self._adjust(self._servo, self._servo_limits(), rel)
+        proposed = self._adjust(self._servo, self._servo_limits(), rel)
+        held = None
+        if cfg.rise_time_target_s is not None and math.isfinite(rise) and not overshoot_high:
+            held = self._out_of_reach_end(cfg.rise_time_target_s, rise, proposed)
+        if held is not None:
+            self._servo, reach_why = held
+            new = self._servo_changes()
+            if reach_why != self._out_of_reach or self._servo_command() != before:
+                changes.update(new)
+                self._log('servo', f'{reach_why} (measured τ63 {rise:.4g} s)', new)
+            self._out_of_reach = reach_why
+            return
+        self._out_of_reach = None
+        self._servo = proposed
         new = self._servo_changes()
         changes.update(new)
         self._log(
@@ -1223,6 +1269,27 @@ class Supervisor:
             f'{self._servo_command():.4g} (relative change {rel:+.3g} before bounds)',
             new,
         )
+
+    def _out_of_reach_end(
+        self, target_s: float, rise_s: float, proposed: float
+    ) -> tuple[float, str] | None:
+        """``(held knob, decision)`` when the law would walk the knob past the end of its range.
+
+        The range is that of the current model (:meth:`knob_range`, OH only); the target is
+        out of reach when it lies outside it and the model explains the measurement
+        (:meth:`gpc_ros.reach.KnobRange.hold`). The knob is then held at the nearest end
+        instead of following (10.2.2) beyond it: a proposal that stays inside the range is
+        left to the law (an immature early model is thus never enforced), and an overshoot
+        above its limit still detunes (the caller skips this then).
+        """
+        span = self.knob_range()
+        held = None if span is None else span.hold(target_s, rise_s)
+        if held is None or span is None:
+            return None
+        value, why = held
+        beyond_slow = value == span.slow_knob and proposed >= value
+        beyond_fast = value == span.fast_knob and proposed <= value
+        return (value, why) if beyond_slow or beyond_fast else None
 
     # -- regulatory ----------------------------------------------------------------------------
     def _regulatory(self, e: float, tuning: bool, changes: dict[str, object]) -> None:
