@@ -244,9 +244,12 @@ class ClosedLoop:
         observe_model = getattr(self.supervisor, 'observe_model', None)
         if getattr(self.controller, 'supervisor', None) is self.supervisor:
             observe_model = None
+        note_disturbance = getattr(self.supervisor, 'note_disturbance', None)
         for t in range(n):
             for ev in events.get(t, ()):
                 self.apply_event(ev)
+                if ev.target == 'plant' and note_disturbance is not None:
+                    note_disturbance()  # a load change: the monitor's trend restarts
             if pending:
                 self.controller.retune(apply_changes(self.controller.config, pending))
                 rec.tuning.append({'sample': t, **pending})

@@ -50,6 +50,7 @@ import numpy.typing as npt
 
 from gpc_ros import reach
 from gpc_ros.contracts import Plant, PlantSample
+from gpc_ros.noise_floor import NoiseLevel, block_probability
 from gpc_ros.poly import Poly, max_abs_root
 
 __all__ = [
@@ -176,8 +177,16 @@ class SupervisorConfig:
         During a setpoint transient: ``|e| > transient_error_factor·|Δw| + error_floor`` is an
         instability (a stable response stays within the step plus its overshoot).
     error_floor, du_floor
-        Levels of ``|e|`` and ``|Δu|`` that are noise, never a growing oscillation (block
-        means below them do not count as growth; the slow levels are floored at them).
+        Least levels of ``|e|`` and ``|Δu|`` that are noise, never a growing oscillation
+        (block means below them do not count as growth; the slow levels are floored at
+        them). With ``false_alarm_per_hour`` the floors in use are the larger of these and
+        the floors measured on the loop (:mod:`gpc_ros.noise_floor`); the defaults (1e-6)
+        only keep numerical dust of a noise-free loop from counting.
+    false_alarm_per_hour
+        The floors are measured in settled regulation (outside setpoint transients and
+        disturbance events, in normal mode, no level alarm in the block) so that white noise
+        of the measured σ gives a growth alarm with probability below this per hour of
+        operation (:mod:`gpc_ros.noise_floor`); None: ``error_floor`` and ``du_floor`` only.
     settle_before_level
         After a setpoint transient, keep the level test (fast against slow ``|e|``, ``|Δu|``)
         off until the filtered levels have first come back below their thresholds, and apply
@@ -192,7 +201,8 @@ class SupervisorConfig:
     detune_regulatory
         On an instability, also move c1 toward its upper bound (besides the servo knob).
     detune_step
-        None: a detection moves the knobs straight to their safe ends. A number: each detection
+        None: a detection moves the knobs straight to their safe ends. A number (default 0.5,
+        the incremental detuning the thesis proposes): each detection
         moves them one step toward the safe end, ``t_p <- t_p (1 + detune_step)`` (N2 by at least
         1), and a detection or a failed recovery while recovering takes a further step; only
         with every knob at its safe end does the supervisor escalate (backup or alarm). This is
@@ -267,12 +277,13 @@ class SupervisorConfig:
     slow_forgetting: float = 0.98
     fast_slow_ratio: float = 4.0
     transient_error_factor: float = 1.5
-    error_floor: float = 0.1
-    du_floor: float = 0.1
+    error_floor: float = 1e-6
+    du_floor: float = 1e-6
+    false_alarm_per_hour: float | None = 1e-4
     settle_before_level: bool = False
     error_limit: float | None = None
     detune_regulatory: bool = True
-    detune_step: float | None = None
+    detune_step: float | None = 0.5
     recovery_samples: int = 60
     restore_ratio: float = 0.5
     backup: bool = False
@@ -404,6 +415,9 @@ class SupervisorConfig:
         positive('transient_error_factor')
         positive('error_floor')
         positive('du_floor', inf_ok=True)
+        positive('false_alarm_per_hour', optional=True)
+        if self.false_alarm_per_hour is not None and self.false_alarm_per_hour >= 1.0:
+            fail('false_alarm_per_hour', 'must be a probability below 1')
         positive('error_limit', optional=True)
         positive('detune_step', optional=True)
         integer('recovery_samples', 1)
@@ -913,7 +927,13 @@ class Supervisor:
         self._slow_n = 0
         self._level_armed = True
         self._settled = True  # no setpoint response is decaying
+        self._disturbed = False  # a disturbance event's response has not settled yet
         self._last_block_e = 0.0
+        self._noise_e = NoiseLevel()
+        self._noise_du = NoiseLevel()
+        self._floors = (cfg.error_floor, cfg.du_floor)
+        self._block_level = False  # a level alarm condition held in the current block
+        self._pending_noise: deque[tuple[list[float], list[float]]] = deque()
         self._block_transient = False  # the current block holds setpoint-transient samples
         self._last_block_clean = False  # the last completed block lies outside any transient
         self._detect_level = 0.0
@@ -928,6 +948,33 @@ class Supervisor:
         self._u_hist: deque[float] = deque(maxlen=_HISTORY)
         self._pred_ms = math.nan
         self._out_of_reach: str | None = None  # the last 'target out of reach' decision
+
+    @property
+    def monitor_floors(self) -> tuple[float, float]:
+        """The floors of ``|e|`` and ``|Δu|`` block means in use (measured or configured)."""
+        return self._floors
+
+    @property
+    def measured_noise(self) -> tuple[float, float, int]:
+        """``(σ of e, σ of Δu, samples)`` measured in settled regulation."""
+        return self._noise_e.sigma, self._noise_du.sigma, self._noise_e.samples
+
+    def note_disturbance(self) -> None:
+        """A scenario disturbance event (a load step): the trend analyser restarts.
+
+        As after a setpoint step, the block history is cleared and the level test waits
+        until the response has settled; the noise floors learn nothing until then.
+        """
+        self._restart_trend()
+        self._settled = False
+        self._disturbed = True
+        self._block_transient = True
+
+    def _restart_trend(self) -> None:
+        self._block_e.clear()
+        self._block_du.clear()
+        self._prev_block = None
+        self._blocks = []
 
     def reset_screen(self) -> None:
         """Reset only the measurement screen (called by :class:`ScreenedPlant.reset`)."""
@@ -1135,10 +1182,7 @@ class Supervisor:
             self._load = None
             self._settled = not cfg.settle_before_level
             # the trend analyser restarts: the step itself is not a growing error
-            self._block_e.clear()
-            self._block_du.clear()
-            self._prev_block = None
-            self._blocks = []
+            self._restart_trend()
         self._w_prev = w
         # -- prediction error of the model (before y enters the history) --
         if self._u_hist and len(self._u_hist) == len(self._y_hist):
@@ -1365,8 +1409,9 @@ class Supervisor:
         self._du_fast_m = lf * self._du_fast_m + (1 - lf) * abs(du)
         step = abs(self._step[1] - self._step[0])
         level = ''
+        e_floor, du_floor = self._floors
         # a stable response keeps |e| within the step plus its overshoot
-        bound = cfg.transient_error_factor * step + cfg.error_floor
+        bound = cfg.transient_error_factor * step + e_floor
         if in_transient:
             if abs(e) > bound:
                 level = (
@@ -1374,8 +1419,8 @@ class Supervisor:
                     f'step {step:.4g} during its transient'
                 )
         else:
-            e_ref = max(self._e_slow_m, cfg.error_floor)
-            du_ref = max(self._du_slow_m, cfg.du_floor)
+            e_ref = max(self._e_slow_m, e_floor)
+            du_ref = max(self._du_slow_m, du_floor)
             warm = self._slow_n >= 1.0 / (1.0 - cfg.slow_forgetting)
             if warm and self._e_fast_m > cfg.fast_slow_ratio * e_ref:
                 level = (
@@ -1390,15 +1435,17 @@ class Supervisor:
             if level and not self._settled:
                 # Just after a setpoint transient a slow or lightly damped response may still
                 # hold |e| well above the noise level: not a burst. Until the filtered levels
-                # are first back below their thresholds the transient's bound applies instead.
+                # are first back below their thresholds the transient's bound applies instead
+                # (after a disturbance event, whose size is unknown, no bound).
                 level = ''
-                if abs(e) > bound:
+                if abs(e) > bound and not self._disturbed:
                     level = (
                         f'|e| = {abs(e):.4g} beyond {cfg.transient_error_factor:g} x the '
                         f'setpoint step {step:.4g} before the response settled'
                     )
             elif not level:
                 self._settled = True
+                self._disturbed = False
             if not level and self._settled:
                 # the slow level learns only in settled regulation, not from alarm levels
                 self._e_slow_m = ls * self._e_slow_m + (1 - ls) * abs(e)
@@ -1410,23 +1457,31 @@ class Supervisor:
             self._level_armed = False
         elif not level:
             self._level_armed = True
+        self._block_level = self._block_level or bool(level) or not self._settled
         if cfg.error_limit is not None and not in_transient and abs(e) > cfg.error_limit:
             alarm = f'|e| = {abs(e):.4g} beyond error_limit {cfg.error_limit:.4g}'
         if len(self._block_e) >= cfg.monitor_block:
             m_e = sum(self._block_e) / len(self._block_e)
             m_du = sum(self._block_du) / len(self._block_du)
+            if not (self._block_transient or self._block_level) and self._mode == 'normal':
+                self._pending_noise.append((list(self._block_e), list(self._block_du)))
+                if len(self._pending_noise) > cfg.growth_blocks + 1:
+                    self._learn_noise(*self._pending_noise.popleft())
+                elif self._noise_e.samples == 0:
+                    self._provisional_floors()
             self._block_e.clear()
             self._block_du.clear()
             self._last_block_e = m_e
             self._last_block_clean = not self._block_transient
             self._block_transient = False
+            self._block_level = False
             if self._prev_block is not None:
                 pe, pdu = self._prev_block
                 self._blocks.append((m_e, m_du))
                 n_hist = cfg.growth_blocks + 1
                 del self._blocks[:-n_hist]
                 if not alarm and len(self._blocks) == n_hist:
-                    for i, floor in ((0, cfg.error_floor), (1, cfg.du_floor)):
+                    for i, floor in ((0, e_floor), (1, du_floor)):
                         seq = [b[i] for b in self._blocks]
                         grew = all(
                             b > floor and b > cfg.growth_ratio * a
@@ -1437,7 +1492,8 @@ class Supervisor:
                             alarm = (
                                 f'{which} block means grew x{cfg.growth_ratio:g} or more for '
                                 f'{cfg.growth_blocks} blocks in a row (|e| {pe:.3g} -> '
-                                f'{m_e:.3g}, |Δu| {pdu:.3g} -> {m_du:.3g})'
+                                f'{m_e:.3g}, |Δu| {pdu:.3g} -> {m_du:.3g}; floors |e| '
+                                f'{e_floor:.3g}, |Δu| {du_floor:.3g})'
                             )
                             break
             else:
@@ -1453,10 +1509,11 @@ class Supervisor:
             )
         if alarm:
             self._blocks = []
+            self._pending_noise.clear()
             self._on_instability(alarm, changes)
         elif self._mode == 'recovering' and t - self._mode_since >= cfg.recovery_samples:
             last = self._last_block_e
-            if last <= max(cfg.restore_ratio * self._detect_level, cfg.error_floor):
+            if last <= max(cfg.restore_ratio * self._detect_level, e_floor):
                 self._set_mode('normal')
                 self._log(
                     'recovered',
@@ -1477,6 +1534,43 @@ class Supervisor:
                     changes,
                 )
 
+    def _learn_noise(self, block_e: list[float], block_du: list[float]) -> None:
+        """Add a settled block to the noise measurements and update the floors in use.
+
+        A block is learned only once ``growth_blocks + 1`` later blocks have passed without
+        an alarm (an alarm drops the blocks still waiting): a growing oscillation is never
+        learned as noise before the growth test has had its chance to see it.
+        """
+        self._noise_e.add_block(block_e)
+        self._noise_du.add_block(block_du)
+        self._update_floors(self._noise_e, self._noise_du)
+
+    def _provisional_floors(self) -> None:
+        """Before any block is learned: the floors of the first settled block alone.
+
+        One block of ``n`` samples gives the upper confidence bound of σ a large factor
+        (``sqrt(n/χ²_n(p_block))``, about 6 for n = 8 at p_block = 2e-7): safe against noise,
+        and 0 on a noise-free loop (Rohrs' example), whose growth is then seen at once.
+        """
+        first_e, first_du = self._pending_noise[0]
+        level_e, level_du = NoiseLevel(), NoiseLevel()
+        level_e.add_block(first_e)
+        level_du.add_block(first_du)
+        self._update_floors(level_e, level_du)
+
+    def _update_floors(self, level_e: NoiseLevel, level_du: NoiseLevel) -> None:
+        cfg = self._config
+        if cfg.false_alarm_per_hour is None:
+            return
+        n = cfg.monitor_block
+        p = block_probability(cfg.false_alarm_per_hour, n, cfg.sample_time_s)
+        e_floor = level_e.floor(n, p)
+        du_floor = level_du.floor(n, p)
+        self._floors = (
+            cfg.error_floor if e_floor is None else max(cfg.error_floor, e_floor),
+            cfg.du_floor if du_floor is None else max(cfg.du_floor, du_floor),
+        )
+
     def _set_mode(self, mode: Mode) -> None:
         self._mode = mode
         self._mode_since = self._t
@@ -1485,7 +1579,7 @@ class Supervisor:
 
     def _on_instability(self, why: str, changes: dict[str, object]) -> None:
         cfg = self._config
-        self._detect_level = max(self._last_block_e, cfg.error_floor)
+        self._detect_level = max(self._last_block_e, self._floors[0])
         self._log('instability', why)
         if self._mode == 'backup':
             self._log('alarm', 'instability under the backup controller: operator attention')

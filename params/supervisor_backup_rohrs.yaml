@@ -39,6 +39,7 @@ supervisor:
     regulatory_objective: none
     n2_bounds: [2, 20]
     detune_regulatory: false
+    detune_step: .nan  # straight to the safe end N2 = 20 (the default: one step per detection)
     recovery_samples: 30
     growth_blocks: 2
     backup: true

@@ -594,6 +594,7 @@ def rohrs_run(
         detune_regulatory=False,
         recovery_samples=30,
         growth_blocks=2,  # blocks of 0.8 s: two growing blocks are two oscillation periods
+        detune_step=None,  # straight to the safe end (the default detunes one step at a time)
         backup=backup,
         max_returns=1,
     )
