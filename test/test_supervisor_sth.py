@@ -24,6 +24,11 @@ Not given by the thesis, chosen here:
   window were read as bursts: OH median τ63 47 s, S_u² 0.17); other monitor settings at
   their defaults; λ_um = λ_uv = 0.5.
 
+Issue 15: the estimator takes the remedy of docs/supervisor.md (forgetting factor >= 0.98, no
+x10 inflation at setpoint changes, poles <= 0.97: ``ESTIMATES_ON_THE_NOISY_TANK``), and the
+monitor's floors are measured on the loop, ``error_floor`` and ``du_floor`` above being their
+least values. The measured numbers in the docstrings below predate both unless stated.
+
 Tolerances: a target is met when the median of the pooled measurements of the last third of
 the runs lies within ±30 % of it; single 96 s windows at σ = 0.6 degC and 120 s variance periods
 scatter by a factor of 2 and more, and the tuner (k = 1) follows each one.
@@ -65,6 +70,15 @@ VALVE = ActuatorLimits(0.0, 100.0)
 C_E = tuple(np.convolve([1.0, -0.8], [1.0, -0.8]))  # (1 - 0.8q^-1)^2
 STARTUP = StartupSequence(levels=(55.0, 45.0), period=5, n_samples=25)
 RISE_TARGET_S, VARIANCE_TARGET = 30.0, 0.25
+# Issue 15 item 4 (docs/supervisor.md): trace 0.1 in degC and % gives the constant-trace
+# forgetting factor a median of 0.76 here (a 4-sample memory) and b0 wanders 0.0001-0.5; the
+# forgetting factor bounded at 0.98, no x10 inflation at setpoint changes, poles beyond 0.97
+# rejected (as params/demo_stirred_tank.yaml).
+ESTIMATES_ON_THE_NOISY_TANK: dict[str, Any] = {
+    'forgetting_min': 0.98,
+    'setpoint_factor': 1.0,
+    'stable_radius': 0.97,
+}
 
 
 def scenario() -> tuple[Schedule, list[PlantChange]]:
@@ -127,7 +141,15 @@ def run(controller: str, objective: str, seed: int) -> Run:
     )
     sup = Supervisor(cfg, cc)
     est = RecursiveEstimator(
-        EstimatorConfig(na=1, nb=0, C_e=C_E, trace=0.1, gain_sign=1, require_stable_A=True)
+        EstimatorConfig(
+            na=1,
+            nb=0,
+            C_e=C_E,
+            trace=0.1,
+            gain_sign=1,
+            require_stable_A=True,
+            **ESTIMATES_ON_THE_NOISY_TANK,
+        )
     )
     ClosedLoop(plant, ctrl, estimator=est, supervisor=sup, startup=STARTUP).run(schedule)
 
@@ -250,22 +272,10 @@ def test_overshoot_objective_first_adjustment_tightens(controller: str) -> None:
     assert tightened >= 4
 
 
-@pytest.mark.parametrize(
-    'controller',
-    [
-        'oh',
-        pytest.param(
-            'pp',
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason='the rise time does not shorten: median τ63 of the last third 54.7 s '
-                'against 52.0 s in the first two windows, although the median p1 of all servo '
-                'adjustments fell to 0.81 (start 0.9); 7-21 monitor detunes per run and 3 of 6 '
-                'runs reach the T/C span (22/54 degC) in the last third',
-            ),
-        ),
-    ],
-)
+# PP was a strict xfail here (median τ63 of the last third 54.7 s against 52.0 s in the first
+# two windows, 7-21 monitor detunes per run); with the estimator remedy of issue 15 item 4 and
+# the monitor's measured floors it passes.
+@pytest.mark.parametrize('controller', ['oh', 'pp'])
 def test_overshoot_objective_tightens_the_loop(controller: str) -> None:
     """Figs 10.8, 10.10: the knob decreases and the rise time shortens: the median knob of the
     tuner's adjustments lies below the start and the median τ63 of the last third below the
