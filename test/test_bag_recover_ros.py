@@ -20,8 +20,8 @@ import pytest
 import yaml
 from ros_helpers import VENV_BIN, observer, process_group, shm_clean, wait_until
 
-from gpc_ros.bag_io import BagError, read_bag
-from gpc_ros.bag_recover import recover
+from gpc_ros.bag.io import BagError, read_bag
+from gpc_ros.bag.recover import recover
 
 pytest.importorskip('rclpy')
 
@@ -35,7 +35,7 @@ def test_recover_after_sigkill_returns_every_flushed_message(
 ) -> None:
     from std_msgs.msg import Float64
 
-    from gpc_ros.nodes.lockstep import lockstep_qos
+    from gpc_ros.nodes.qos import lockstep_qos
 
     bag = tmp_path / 'killed'
     sent: list[tuple[float, float]] = []  # (monotonic send time, value)

@@ -21,7 +21,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gpc_ros.stack import build_stack, load_params_file, run_in_process
+from gpc_ros.scenario.params_files import load_params_file
+from gpc_ros.scenario.stack import build_stack, run_in_process
 
 DEMO = Path(__file__).resolve().parents[1] / 'params' / 'demo_stirred_tank.yaml'
 SEEDS = tuple(range(10))

@@ -1,7 +1,7 @@
 """The instability monitor's floors measured on the loop it watches (issue 15 item 2).
 
-The false-alarm test (:mod:`gpc_ros.noise_floor`): the growth test fires only above a floor
-that a block mean of white noise of the measured σ exceeds with probability below
+The false-alarm test (:mod:`gpc_ros.supervision.noise_floor`): the growth test fires only
+above a floor that a block mean of white noise of the measured σ exceeds with probability below
 ``p_hour · n T_s/3600`` per block, so below ``p_hour`` = 1e-4 per hour of operation.
 """
 
@@ -14,14 +14,16 @@ from typing import Any
 import numpy as np
 import pytest
 
-from gpc_ros import analysis
-from gpc_ros.contracts import PlantSample
-from gpc_ros.gpc import GPCController, design_gpc, preset
-from gpc_ros.noise_floor import NoiseLevel, block_probability, white_noise_floor
-from gpc_ros.pid import PIDConfig, PIDController
-from gpc_ros.poly import zoh_discretize
-from gpc_ros.simulator import ClosedLoop, Event, Schedule
-from gpc_ros.supervisor import SupervisedController, Supervisor, SupervisorConfig
+from gpc_ros.control.gpc import GPCController, design_gpc, preset
+from gpc_ros.control.pid import PIDConfig, PIDController
+from gpc_ros.core.contracts import PlantSample
+from gpc_ros.core.poly import zoh_discretize
+from gpc_ros.sim import analysis
+from gpc_ros.sim.simulator import ClosedLoop, Event, Schedule
+from gpc_ros.supervision.config import SupervisorConfig
+from gpc_ros.supervision.noise_floor import NoiseLevel, block_probability, white_noise_floor
+from gpc_ros.supervision.supervised import SupervisedController
+from gpc_ros.supervision.supervisor import Supervisor
 from plant_sim.linear import LinearPlant, LinearPlantConfig
 
 A_C, B_C, _ = analysis.thesis_process('C')

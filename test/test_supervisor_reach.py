@@ -11,11 +11,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gpc_ros import reach
-from gpc_ros.contracts import PlantSample
-from gpc_ros.gpc import GPCController, minimum_horizon, preset
-from gpc_ros.simulator import ClosedLoop, Schedule
-from gpc_ros.supervisor import Supervisor, SupervisorConfig
+from gpc_ros.control.gpc import GPCController, minimum_horizon, preset
+from gpc_ros.core.contracts import PlantSample
+from gpc_ros.sim.simulator import ClosedLoop, Schedule
+from gpc_ros.supervision import reach
+from gpc_ros.supervision.config import SupervisorConfig
+from gpc_ros.supervision.supervisor import Supervisor
 
 # Process A (Table 5.1): 1/(1 + 10 s), T_s = 1 s; open-loop τ63 = 10 s (+1 sample of the
 # q^-1 of B u(t-1)), so OH's slowest (mean-level) rise time is about 11 s.
