@@ -25,7 +25,7 @@ from gpc_ros.sim.metrics import segment_metrics
 from gpc_ros.sim.simulator import Record
 
 ROOT = Path(__file__).resolve().parents[1]
-SCENARIO = ROOT / 'params' / 'demo_stirred_tank.yaml'
+SCENARIO = ROOT / 'test' / 'data' / 'stirred_tank_2400s.yaml'
 GPC_ROS = [sys.executable, '-c', 'import sys; from gpc_ros.cli.main import main; sys.exit(main())']
 
 

@@ -23,6 +23,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PROCESS_A = ROOT / 'test' / 'data' / 'process_a_gpc.yaml'
 GPC_ROS = [sys.executable, '-c', 'import sys; from gpc_ros.cli.main import main; sys.exit(main())']
 DEMO_DURATION_S = '720'
+# the demo before issue 15 (2400 s, second-order model): these tests' assertions are about it
+STIRRED_TANK = str(Path(__file__).resolve().parent / 'data' / 'stirred_tank_2400s.yaml')
 """90 samples of the demo (Ts = 8 s): the supervisor's first retunes come at samples 70, 79."""
 
 
@@ -40,7 +42,7 @@ def demo_bags(base: Path) -> tuple[Path, Path]:
     in_process, stack = base / 'demo_in_process', base / 'demo_stack'
     if not in_process.exists():
         code = gpc_ros_main(
-            ['run', 'demo_stirred_tank', '--duration', DEMO_DURATION_S, '--in-process',
+            ['run', STIRRED_TANK, '--duration', DEMO_DURATION_S, '--in-process',
              '--out', str(in_process), '--quiet']
         )  # fmt: skip
         assert code == 0
@@ -50,7 +52,7 @@ def demo_bags(base: Path) -> tuple[Path, Path]:
 
         domain = _module_domain_id()
         done = subprocess.run(
-            [*GPC_ROS, 'run', 'demo_stirred_tank', '--duration', DEMO_DURATION_S, '--out',
+            [*GPC_ROS, 'run', STIRRED_TANK, '--duration', DEMO_DURATION_S, '--out',
              str(stack), '--quiet', '--domain-id', str(domain)],
             env=ros_env(domain, base / 'roslog'), capture_output=True, text=True, timeout=120,
             check=False,
