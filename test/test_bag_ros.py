@@ -45,7 +45,8 @@ from gpc_ros.scenario.stack import build_stack, run_in_process
 from gpc_ros.sim.metrics import segment_metrics
 
 ROOT = Path(__file__).resolve().parents[1]
-SCENARIO = ROOT / 'params' / 'demo_stirred_tank.yaml'
+# the demo before issue 15: these tests' assertions are about that run (decisions at 70, 79)
+SCENARIO = ROOT / 'test' / 'data' / 'stirred_tank_2400s.yaml'
 DURATION_S = 960.0  # 120 samples; the supervisor's first retunes come at samples 70 and 79
 
 

@@ -29,6 +29,9 @@ from gpc_ros.supervision.measurement_screen import ScreenedPlant
 from gpc_ros.supervision.screen import MeasurementConfig, ScreenConfig, SensorFault
 
 PARAMS = Path(__file__).resolve().parents[1] / 'params'
+# the demo before issue 15 (N2 from 10, a smooth start): these tests' screen counts are
+# about that run; the Figure 10.7 demo's poor start on purpose swings y beyond the screen
+STIRRED_TANK = Path(__file__).resolve().parent / 'data' / 'stirred_tank_2400s.yaml'
 SAMPLES = 260
 TS = 8.0
 SPAN = ScreenConfig(enabled=True, max_rate=6.0, frozen_samples=5, y_min=22.0, y_max=54.0)
@@ -52,7 +55,7 @@ def fault_params(
     faults: Mapping[int, SensorFault], screen: ScreenConfig | None
 ) -> dict[str, dict[str, object]]:
     """The demo scenario with ``faults`` as events and ``screen`` as plant parameters."""
-    params = load_params_file(PARAMS / 'demo_stirred_tank.yaml')
+    params = load_params_file(STIRRED_TANK)
     params['scenario']['duration_s'] = SAMPLES * TS
     params['scenario']['events'] = fault_events(faults)
     if screen is not None:

@@ -54,12 +54,15 @@ from gpc_ros.scenario.stack import Stack, build_stack, run_in_process
 from gpc_ros.supervision.screen import SensorFault
 
 PARAMS = Path(__file__).resolve().parents[1] / 'params'
+# the demo before issue 15 (N2 from 10, a smooth start): these tests' screen counts are
+# about that run; the Figure 10.7 demo's poor start on purpose swings y beyond the screen
+STIRRED_TANK = Path(__file__).resolve().parent / 'data' / 'stirred_tank_2400s.yaml'
 RELAY = 'gpc_ros.nodes.relay_node'
 TS = 8.0  # demo_stirred_tank
 
 
 def _demo(samples: int, *, supervisor: bool = True) -> dict[str, dict[str, object]]:
-    params = load_params_file(PARAMS / 'demo_stirred_tank.yaml')
+    params = load_params_file(STIRRED_TANK)
     params['scenario']['duration_s'] = samples * TS
     params['scenario']['events'] = []
     if not supervisor:

@@ -1,8 +1,9 @@
-# The default demo before issue 15 (test/test_bag_cli.py reads it: its assertions are about
-# this run, 2400 s, N2 from 10, second-order model), kept as test data.
 # The default demo: stirred tank heater without the inlet deflector (thesis 7.1, 10.4),
 # self-tuning GPC Output Horizon with C_e = (1-0.8q^-1)^2 and C_c = 1-0.8q^-1, the performance
 # supervisor on, setpoint steps and inlet-flow steps 53 <-> 66 cm3/s. Ts = 8 s, 2400 s.
+#
+# The default demo before issue 15, kept as test data (test_bag_cli, test_bag_ros, the fault
+# tests and test_bag_reestimate assert on this run: 2400 s, N2 from 10, second-order model).
 /**:
   ros__parameters:
     sample_time_s: 8.0
