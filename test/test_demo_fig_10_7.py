@@ -81,6 +81,7 @@ def test_no_instability_alarm_and_the_rise_time_target_met(seed: int) -> None:
 
 @pytest.mark.xfail(
     strict=True,
+    raises=AssertionError,
     reason='issue 15 targets not met on every seed: b0 within x2 of its median in 88-99.9 % of '
     'the samples (>= 95 % on 3 of 10 seeds); S_u² medians 0.27-0.46 against 0.25 ± 20 % (3 of '
     '10 within, c1 near its 0.95 clamp); largest step IAE over 2x the median step on 4 of 10',
