@@ -118,8 +118,17 @@ class SupervisorConfig:
         During a setpoint transient: ``|e| > transient_error_factor·|Δw| + error_floor`` is an
         instability (a stable response stays within the step plus its overshoot).
     error_floor, du_floor
-        Levels of ``|e|`` and ``|Δu|`` that are noise, never a growing oscillation (block
-        means below them do not count as growth; the slow levels are floored at them).
+        Least levels of ``|e|`` and ``|Δu|`` that are noise, never a growing oscillation
+        (block means below them do not count as growth; the slow levels are floored at
+        them). With ``false_alarm_per_hour`` the floors in use are the larger of these and
+        the floors measured on the loop (:mod:`gpc_ros.supervision.noise_floor`); the
+        defaults (1e-6) only keep numerical dust of a noise-free loop from counting.
+    false_alarm_per_hour
+        The floors are measured in settled regulation (outside setpoint transients and
+        disturbance events, in normal mode, no level alarm in the block) so that white noise
+        of the measured σ gives a growth alarm with probability below this per hour of
+        operation (:mod:`gpc_ros.supervision.noise_floor`); None: ``error_floor`` and
+        ``du_floor`` only.
     settle_before_level
         After a setpoint transient, keep the level test (fast against slow ``|e|``, ``|Δu|``)
         off until the filtered levels have first come back below their thresholds, and apply
@@ -134,7 +143,8 @@ class SupervisorConfig:
     detune_regulatory
         On an instability, also move c1 toward its upper bound (besides the servo knob).
     detune_step
-        None: a detection moves the knobs straight to their safe ends. A number: each detection
+        None: a detection moves the knobs straight to their safe ends. A number (default 0.5,
+        the incremental detuning the thesis proposes): each detection
         moves them one step toward the safe end, ``t_p <- t_p (1 + detune_step)`` (N2 by at least
         1), and a detection or a failed recovery while recovering takes a further step; only
         with every knob at its safe end does the supervisor escalate (backup or alarm). This is
@@ -210,12 +220,13 @@ class SupervisorConfig:
     slow_forgetting: float = 0.98
     fast_slow_ratio: float = 4.0
     transient_error_factor: float = 1.5
-    error_floor: float = 0.1
-    du_floor: float = 0.1
+    error_floor: float = 1e-6
+    du_floor: float = 1e-6
+    false_alarm_per_hour: float | None = 1e-4
     settle_before_level: bool = False
     error_limit: float | None = None
     detune_regulatory: bool = True
-    detune_step: float | None = None
+    detune_step: float | None = 0.5
     recovery_samples: int = 60
     restore_ratio: float = 0.5
     backup: bool = False
@@ -347,6 +358,9 @@ class SupervisorConfig:
         positive('transient_error_factor')
         positive('error_floor')
         positive('du_floor', inf_ok=True)
+        positive('false_alarm_per_hour', optional=True)
+        if self.false_alarm_per_hour is not None and self.false_alarm_per_hour >= 1.0:
+            fail('false_alarm_per_hour', 'must be a probability below 1')
         positive('error_limit', optional=True)
         positive('detune_step', optional=True)
         integer('recovery_samples', 1)

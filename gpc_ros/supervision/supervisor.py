@@ -48,6 +48,7 @@ from typing import Any
 import numpy as np
 
 from gpc_ros.core.poly import Poly
+from gpc_ros.supervision import reach
 from gpc_ros.supervision.config import (
     Active,
     Mode,
@@ -58,6 +59,7 @@ from gpc_ros.supervision.config import (
     knobs_from_config,
 )
 from gpc_ros.supervision.measurement_screen import MeasurementScreen
+from gpc_ros.supervision.noise_floor import NoiseLevel, block_probability
 from gpc_ros.supervision.step_response import (
     ServoMeasurement,
     _fit_measures,
@@ -136,6 +138,7 @@ class Supervisor:
 
     def __init__(self, config: SupervisorConfig, controller_config: Any) -> None:
         self._config = config
+        self._controller_config = controller_config
         self._initial = knobs_from_config(controller_config, config)
         self.reset()
 
@@ -197,7 +200,13 @@ class Supervisor:
         self._slow_n = 0
         self._level_armed = True
         self._settled = True  # no setpoint response is decaying
+        self._disturbed = False  # a disturbance event's response has not settled yet
         self._last_block_e = 0.0
+        self._noise_e = NoiseLevel()
+        self._noise_du = NoiseLevel()
+        self._floors = (cfg.error_floor, cfg.du_floor)
+        self._block_level = False  # a level alarm condition held in the current block
+        self._pending_noise: deque[tuple[list[float], list[float]]] = deque()
         self._block_transient = False  # the current block holds setpoint-transient samples
         self._last_block_clean = False  # the last completed block lies outside any transient
         self._detect_level = 0.0
@@ -211,6 +220,34 @@ class Supervisor:
         self._y_hist: deque[float] = deque(maxlen=_HISTORY)
         self._u_hist: deque[float] = deque(maxlen=_HISTORY)
         self._pred_ms = math.nan
+        self._out_of_reach: str | None = None  # the last 'target out of reach' decision
+
+    @property
+    def monitor_floors(self) -> tuple[float, float]:
+        """The floors of ``|e|`` and ``|Δu|`` block means in use (measured or configured)."""
+        return self._floors
+
+    @property
+    def measured_noise(self) -> tuple[float, float, int]:
+        """``(σ of e, σ of Δu, samples)`` measured in settled regulation."""
+        return self._noise_e.sigma, self._noise_du.sigma, self._noise_e.samples
+
+    def note_disturbance(self) -> None:
+        """A scenario disturbance event (a load step): the trend analyser restarts.
+
+        As after a setpoint step, the block history is cleared and the level test waits
+        until the response has settled; the noise floors learn nothing until then.
+        """
+        self._restart_trend()
+        self._settled = False
+        self._disturbed = True
+        self._block_transient = True
+
+    def _restart_trend(self) -> None:
+        self._block_e.clear()
+        self._block_du.clear()
+        self._prev_block = None
+        self._blocks = []
 
     def reset_screen(self) -> None:
         """Reset only the measurement screen (called by :class:`ScreenedPlant.reset`)."""
@@ -256,10 +293,37 @@ class Supervisor:
         )
 
     # -- knobs -------------------------------------------------------------------------------
+    def _n2_floor(self) -> int:
+        """Lowest N2: ``max(n2_bounds low, N_min of 4.2.6, dead time + 1)`` on the model."""
+        low = self._config.n2_bounds[0]
+        if self._model is None:
+            return low
+        a, b = self._model
+        return min(reach.n2_floor(np.array(a), np.array(b), low), self._config.n2_bounds[1])
+
+    def knob_range(self) -> reach.KnobRange | None:
+        """The servo knob's reachable rise times on the current model (OH only), or None.
+
+        None without a model (:meth:`observe_model`), for other knobs, or when the
+        controller's config is not a GPC config the range can be designed with.
+        """
+        cfg = self._config
+        if cfg.servo_knob != 'n2' or self._model is None:
+            return None
+        if not all(hasattr(self._controller_config, f) for f in ('n1', 'nu', 'lam', 'C_c')):
+            return None
+        a, b = self._model
+        try:
+            return reach.oh_range(
+                np.array(a), np.array(b), self._controller_config, cfg.n2_bounds, cfg.sample_time_s
+            )
+        except (ValueError, TypeError, np.linalg.LinAlgError):
+            return None
+
     def _servo_limits(self) -> tuple[float, float]:
         cfg = self._config
         if cfg.servo_knob == 'n2':
-            return float(cfg.n2_bounds[0]), float(cfg.n2_bounds[1])
+            return float(self._n2_floor()), float(cfg.n2_bounds[1])
         if cfg.servo_knob == 'lam_rel':
             return cfg.lam_rel_bounds
         ts = cfg.sample_time_s
@@ -278,7 +342,7 @@ class Supervisor:
     def _servo_changes(self) -> dict[str, object]:
         cfg = self._config
         if cfg.servo_knob == 'n2':
-            n_lo, n_hi = cfg.n2_bounds
+            n_lo, n_hi = self._n2_floor(), cfg.n2_bounds[1]
             return {'n2': min(max(round(self._servo), n_lo), n_hi)}
         if cfg.servo_knob == 'lam_rel':
             return {'lam_rel': self._servo}
@@ -391,10 +455,7 @@ class Supervisor:
             self._load = None
             self._settled = not cfg.settle_before_level
             # the trend analyser restarts: the step itself is not a growing error
-            self._block_e.clear()
-            self._block_du.clear()
-            self._prev_block = None
-            self._blocks = []
+            self._restart_trend()
         self._w_prev = w
         # -- prediction error of the model (before y enters the history) --
         if self._u_hist and len(self._u_hist) == len(self._y_hist):
@@ -476,6 +537,8 @@ class Supervisor:
         window_s = cfg.servo_window * cfg.sample_time_s
         rel: float | None = None
         why = ''
+        rise = math.nan
+        overshoot_high = False
         if cfg.servo_objective == 'rise_time' and cfg.rise_time_target_s is not None:
             # A rise time not reached in the window counts as the window length (a lower
             # bound of the true value): the loop is too slow, the knob decreases.
@@ -489,6 +552,7 @@ class Supervisor:
                 if rel_ov > rel:
                     rel = rel_ov
                     why = f'overshoot {meas.overshoot:.3g} above the limit {lim:.3g}'
+                    overshoot_high = True
         elif (
             cfg.servo_objective == 'min_rise_time'
             and cfg.overshoot_limit is not None
@@ -500,7 +564,20 @@ class Supervisor:
         if rel is None or not math.isfinite(rel):
             return
         before = self._servo_command()
-        self._servo = self._adjust(self._servo, self._servo_limits(), rel)
+        proposed = self._adjust(self._servo, self._servo_limits(), rel)
+        held = None
+        if cfg.rise_time_target_s is not None and math.isfinite(rise) and not overshoot_high:
+            held = self._out_of_reach_end(cfg.rise_time_target_s, rise, proposed)
+        if held is not None:
+            self._servo, reach_why = held
+            new = self._servo_changes()
+            if reach_why != self._out_of_reach or self._servo_command() != before:
+                changes.update(new)
+                self._log('servo', f'{reach_why} (measured τ63 {rise:.4g} s)', new)
+            self._out_of_reach = reach_why
+            return
+        self._out_of_reach = None
+        self._servo = proposed
         new = self._servo_changes()
         changes.update(new)
         self._log(
@@ -509,6 +586,27 @@ class Supervisor:
             f'{self._servo_command():.4g} (relative change {rel:+.3g} before bounds)',
             new,
         )
+
+    def _out_of_reach_end(
+        self, target_s: float, rise_s: float, proposed: float
+    ) -> tuple[float, str] | None:
+        """``(held knob, decision)`` when the law would walk the knob past the end of its range.
+
+        The range is that of the current model (:meth:`knob_range`, OH only); the target is
+        out of reach when it lies outside it and the model explains the measurement
+        (:meth:`gpc_ros.supervision.reach.KnobRange.hold`). The knob is then held at the
+        nearest end instead of following (10.2.2) beyond it: a proposal that stays inside the
+        range is left to the law (an immature early model is thus never enforced), and an
+        overshoot above its limit still detunes (the caller skips this then).
+        """
+        span = self.knob_range()
+        held = None if span is None else span.hold(target_s, rise_s)
+        if held is None or span is None:
+            return None
+        value, why = held
+        beyond_slow = value == span.slow_knob and proposed >= value
+        beyond_fast = value == span.fast_knob and proposed <= value
+        return (value, why) if beyond_slow or beyond_fast else None
 
     # -- regulatory ----------------------------------------------------------------------------
     def _regulatory(self, e: float, tuning: bool, changes: dict[str, object]) -> None:
@@ -584,8 +682,9 @@ class Supervisor:
         self._du_fast_m = lf * self._du_fast_m + (1 - lf) * abs(du)
         step = abs(self._step[1] - self._step[0])
         level = ''
+        e_floor, du_floor = self._floors
         # a stable response keeps |e| within the step plus its overshoot
-        bound = cfg.transient_error_factor * step + cfg.error_floor
+        bound = cfg.transient_error_factor * step + e_floor
         if in_transient:
             if abs(e) > bound:
                 level = (
@@ -593,8 +692,8 @@ class Supervisor:
                     f'step {step:.4g} during its transient'
                 )
         else:
-            e_ref = max(self._e_slow_m, cfg.error_floor)
-            du_ref = max(self._du_slow_m, cfg.du_floor)
+            e_ref = max(self._e_slow_m, e_floor)
+            du_ref = max(self._du_slow_m, du_floor)
             warm = self._slow_n >= 1.0 / (1.0 - cfg.slow_forgetting)
             if warm and self._e_fast_m > cfg.fast_slow_ratio * e_ref:
                 level = (
@@ -609,15 +708,17 @@ class Supervisor:
             if level and not self._settled:
                 # Just after a setpoint transient a slow or lightly damped response may still
                 # hold |e| well above the noise level: not a burst. Until the filtered levels
-                # are first back below their thresholds the transient's bound applies instead.
+                # are first back below their thresholds the transient's bound applies instead
+                # (after a disturbance event, whose size is unknown, no bound).
                 level = ''
-                if abs(e) > bound:
+                if abs(e) > bound and not self._disturbed:
                     level = (
                         f'|e| = {abs(e):.4g} beyond {cfg.transient_error_factor:g} x the '
                         f'setpoint step {step:.4g} before the response settled'
                     )
             elif not level:
                 self._settled = True
+                self._disturbed = False
             if not level and self._settled:
                 # the slow level learns only in settled regulation, not from alarm levels
                 self._e_slow_m = ls * self._e_slow_m + (1 - ls) * abs(e)
@@ -629,23 +730,31 @@ class Supervisor:
             self._level_armed = False
         elif not level:
             self._level_armed = True
+        self._block_level = self._block_level or bool(level) or not self._settled
         if cfg.error_limit is not None and not in_transient and abs(e) > cfg.error_limit:
             alarm = f'|e| = {abs(e):.4g} beyond error_limit {cfg.error_limit:.4g}'
         if len(self._block_e) >= cfg.monitor_block:
             m_e = sum(self._block_e) / len(self._block_e)
             m_du = sum(self._block_du) / len(self._block_du)
+            if not (self._block_transient or self._block_level) and self._mode == 'normal':
+                self._pending_noise.append((list(self._block_e), list(self._block_du)))
+                if len(self._pending_noise) > cfg.growth_blocks + 1:
+                    self._learn_noise(*self._pending_noise.popleft())
+                elif self._noise_e.samples == 0:
+                    self._provisional_floors()
             self._block_e.clear()
             self._block_du.clear()
             self._last_block_e = m_e
             self._last_block_clean = not self._block_transient
             self._block_transient = False
+            self._block_level = False
             if self._prev_block is not None:
                 pe, pdu = self._prev_block
                 self._blocks.append((m_e, m_du))
                 n_hist = cfg.growth_blocks + 1
                 del self._blocks[:-n_hist]
                 if not alarm and len(self._blocks) == n_hist:
-                    for i, floor in ((0, cfg.error_floor), (1, cfg.du_floor)):
+                    for i, floor in ((0, e_floor), (1, du_floor)):
                         seq = [b[i] for b in self._blocks]
                         grew = all(
                             b > floor and b > cfg.growth_ratio * a
@@ -656,7 +765,8 @@ class Supervisor:
                             alarm = (
                                 f'{which} block means grew x{cfg.growth_ratio:g} or more for '
                                 f'{cfg.growth_blocks} blocks in a row (|e| {pe:.3g} -> '
-                                f'{m_e:.3g}, |Δu| {pdu:.3g} -> {m_du:.3g})'
+                                f'{m_e:.3g}, |Δu| {pdu:.3g} -> {m_du:.3g}; floors |e| '
+                                f'{e_floor:.3g}, |Δu| {du_floor:.3g})'
                             )
                             break
             else:
@@ -672,10 +782,11 @@ class Supervisor:
             )
         if alarm:
             self._blocks = []
+            self._pending_noise.clear()
             self._on_instability(alarm, changes)
         elif self._mode == 'recovering' and t - self._mode_since >= cfg.recovery_samples:
             last = self._last_block_e
-            if last <= max(cfg.restore_ratio * self._detect_level, cfg.error_floor):
+            if last <= max(cfg.restore_ratio * self._detect_level, e_floor):
                 self._set_mode('normal')
                 self._log(
                     'recovered',
@@ -696,6 +807,43 @@ class Supervisor:
                     changes,
                 )
 
+    def _learn_noise(self, block_e: list[float], block_du: list[float]) -> None:
+        """Add a settled block to the noise measurements and update the floors in use.
+
+        A block is learned only once ``growth_blocks + 1`` later blocks have passed without
+        an alarm (an alarm drops the blocks still waiting): a growing oscillation is never
+        learned as noise before the growth test has had its chance to see it.
+        """
+        self._noise_e.add_block(block_e)
+        self._noise_du.add_block(block_du)
+        self._update_floors(self._noise_e, self._noise_du)
+
+    def _provisional_floors(self) -> None:
+        """Before any block is learned: the floors of the first settled block alone.
+
+        One block of ``n`` samples gives the upper confidence bound of σ a large factor
+        (``sqrt(n/χ²_n(p_block))``, about 6 for n = 8 at p_block = 2e-7): safe against noise,
+        and 0 on a noise-free loop (Rohrs' example), whose growth is then seen at once.
+        """
+        first_e, first_du = self._pending_noise[0]
+        level_e, level_du = NoiseLevel(), NoiseLevel()
+        level_e.add_block(first_e)
+        level_du.add_block(first_du)
+        self._update_floors(level_e, level_du)
+
+    def _update_floors(self, level_e: NoiseLevel, level_du: NoiseLevel) -> None:
+        cfg = self._config
+        if cfg.false_alarm_per_hour is None:
+            return
+        n = cfg.monitor_block
+        p = block_probability(cfg.false_alarm_per_hour, n, cfg.sample_time_s)
+        e_floor = level_e.floor(n, p)
+        du_floor = level_du.floor(n, p)
+        self._floors = (
+            cfg.error_floor if e_floor is None else max(cfg.error_floor, e_floor),
+            cfg.du_floor if du_floor is None else max(cfg.du_floor, du_floor),
+        )
+
     def _set_mode(self, mode: Mode) -> None:
         self._mode = mode
         self._mode_since = self._t
@@ -704,7 +852,7 @@ class Supervisor:
 
     def _on_instability(self, why: str, changes: dict[str, object]) -> None:
         cfg = self._config
-        self._detect_level = max(self._last_block_e, cfg.error_floor)
+        self._detect_level = max(self._last_block_e, self._floors[0])
         self._log('instability', why)
         if self._mode == 'backup':
             self._log('alarm', 'instability under the backup controller: operator attention')
