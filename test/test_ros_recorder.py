@@ -10,8 +10,10 @@ from typing import Any
 
 import pytest
 import yaml
+from rcl_interfaces.msg import Log
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from ros_helpers import VENV_BIN, Recording, observer, process_group, ros_env, wait_until
 from test_ros_lockstep import ECHO
 
@@ -130,22 +132,50 @@ def test_records_echo_loop_snapshot_and_parameter_events(
     assert y_mcap == [m.data for m in messages['/y']]
 
 
-def test_sigterm_closes_the_bag_and_existing_path_is_an_error(
-    ros_domain_id: int, tmp_path: Path
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_a_stop_signal_closes_the_bag_and_its_last_log_line_goes_out(
+    ros_domain_id: int, tmp_path: Path, sig: int
 ) -> None:
+    """The bag is closed and the recorder's last log line ("closed ... with N messages") is
+    published on /rosout, not refused with "Failed to publish log message to rosout:
+    publisher's context is invalid" (the context was shut down by rclpy's signal handler
+    before the node's own shutdown logged)."""
     bag = tmp_path / 'empty'
-    with process_group(ros_domain_id, tmp_path) as group:
+    lines: list[str] = []
+    with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
+        qos = QoSProfile(
+            depth=1000,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
+
+        def on_log(msg: Any) -> None:
+            lines.append(f'{msg.name}: {msg.msg}')
+
+        obs.node.create_subscription(Log, '/rosout', on_log, qos)
         recorder = group.start(
             'recorder', [str(VENV_BIN / 'recorder'), '--ros-args', '-p', f'bag_path:={bag}']
         )
-        wait_until((bag / 'empty.mcap').exists, 15.0, 'the bag file')
-        time.sleep(0.3)
-        recorder.popen.send_signal(signal.SIGTERM)
+        wait_until(
+            lambda: any(line.startswith('recorder: recording into') for line in lines),
+            30.0,
+            'the recorder on /rosout',
+        )
+        recorder.popen.send_signal(sig)
         assert recorder.popen.wait(timeout=10) == 0, group.outputs()
+        wait_until(
+            lambda: f'recorder: closed {bag} with 0 messages' in lines, 5.0, 'the last log line'
+        )
+    assert 'Failed to publish log message' not in recorder.output()
+    assert 'context is invalid' not in recorder.output()
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert meta['version'] == 9
     _read_bag(bag)
 
+
+def test_an_existing_bag_path_is_an_error(ros_domain_id: int, tmp_path: Path) -> None:
+    bag = tmp_path / 'bag'
+    bag.mkdir()
     result = subprocess.run(
         [str(VENV_BIN / 'recorder'), '--ros-args', '-p', f'bag_path:={bag}'],
         env=ros_env(ros_domain_id, tmp_path),

@@ -17,6 +17,7 @@ from typing import Any
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import ok, try_shutdown
 
 EXECUTOR_ENV = 'GPC_ROS_EXECUTOR'
@@ -47,12 +48,15 @@ def make_executor() -> Any:
     return SingleThreadedExecutor()
 
 
-def spin(executor: Any, period_s: float = 0.1) -> None:
-    """Spin ``executor`` until the context shuts down (SIGINT/SIGTERM) or a callback raises."""
-    if isinstance(executor, SingleThreadedExecutor):
-        executor.spin()
-        return
-    while ok():
+def spin(executor: Any, stop: threading.Event | None = None, period_s: float = 0.1) -> None:
+    """Spin ``executor`` until ``stop`` is set (a stop signal, see :class:`StopSignals`), the
+    context shuts down, or a callback raises.
+
+    One ``spin_once`` at a time, so a stop request is seen within ``period_s`` (the events
+    executor's ``spin_once`` returns after one callback; its ``spin()`` does not return on
+    shutdown in rclpy 7.1.6, and ``SingleThreadedExecutor.spin()`` looks only at the context).
+    """
+    while ok() and not (stop is not None and stop.is_set()):
         executor.spin_once(period_s)
 
 
@@ -72,31 +76,64 @@ def preload(*modules: str) -> threading.Thread:
 
 
 STOP_GRACE_S = 5.0
-"""Seconds a node process may take to return from its executor and clean up after the context
-shut down (SIGINT/SIGTERM) before :func:`run_node`'s watchdog ends it."""
+"""Seconds a node process may take to leave its executor and clean up after a stop signal
+(SIGINT/SIGTERM) before :func:`run_node`'s watchdog ends it."""
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
-def _stop_watchdog(name: str, grace_s: float) -> None:
+class StopSignals:
+    """SIGINT and SIGTERM ask the node to stop: :attr:`requested` is set, nothing else.
+
+    rclpy's own handlers are not used (``SignalHandlerOptions.NO``): they shut every context
+    down from a thread of their own at the moment the signal comes, under whatever the main
+    thread is doing (a publish, a ``take_message``, the node's construction: errors from the
+    bindings), and before the node's own shutdown could log (the recorder's last line: "Failed
+    to publish log message to rosout: publisher's context is invalid"). Here the node leaves
+    its executor (:func:`spin` looks at :attr:`requested` between callbacks), is destroyed
+    while the context is valid, and the context is shut down last.
+
+    A signal ignored when the process started (a parent started in the background without
+    job control: ``cmd &`` in a script) is taken over too: a node always stops on SIGINT (so
+    did rclpy's handler, but only from ``rclpy.init()`` on). A SIGINT sent before that was
+    discarded by the kernel: the processes this package starts reset SIGINT to its default in
+    the child (:func:`gpc_ros.launcher.node_child_setup`).
+
+    :attr:`requested` is set by the Python-level handler, which runs in the main thread between
+    bytecodes; the watchdog of :func:`run_node` also learns of the signal from
+    :func:`signal.set_wakeup_fd` (written by the C-level handler at once), so a main thread
+    that never returns to Python is still ended.
+    """
+
+    def __init__(self) -> None:
+        self.requested = threading.Event()
+        self.signal: int | None = None
+        if threading.current_thread() is threading.main_thread():  # else: signal.signal raises
+            for signum in STOP_SIGNALS:
+                signal.signal(signum, self._handle)
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        self.signal = signum
+        self.requested.set()
+
+
+def _stop_watchdog(name: str, grace_s: float, stop: threading.Event) -> None:
     """End the process ``grace_s`` after a stop request, if it is still here.
 
-    A stop request is the context shutting down (SIGINT, SIGTERM) or a SIGINT reaching the
-    process (seen through :func:`signal.set_wakeup_fd`, so also when rclpy's own handling of
-    the signal never shuts the context down). Seen about once in 50 runs of the suite, and
-    once in 7 runs of a test that stops and continues the controller (SIGSTOP/SIGCONT): a
-    node did not return from the events executor after SIGINT and hung until SIGKILL, the
-    second time without its context shutting down. The cause is not found; the watchdog makes
-    a stop request always end the process, says so, and prints every thread's stack (where
-    it hung) to stderr.
+    A stop request is ``stop`` (:class:`StopSignals`), the context shutting down, or a stop
+    signal seen through :func:`signal.set_wakeup_fd` (written by the C-level handler, so also
+    when the main thread never gets back to Python to run the handler). The watchdog makes a
+    stop request always end the process, says so, and prints every thread's stack (where it
+    hung) to stderr.
     """
-    stop = threading.Event()
     if threading.current_thread() is threading.main_thread():
         read_fd, write_fd = os.pipe()
         os.set_blocking(write_fd, False)
-        # rclpy's handler calls Python's (SIGINT's default), which writes the wakeup byte
         signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
+        wanted = set(STOP_SIGNALS)
 
         def on_signal() -> None:
-            while signal.SIGINT not in os.read(read_fd, 64):
+            while not wanted & set(os.read(read_fd, 64)):
                 pass
             stop.set()
 
@@ -107,7 +144,8 @@ def _stop_watchdog(name: str, grace_s: float) -> None:
             pass
         time.sleep(grace_s)
         print(
-            f'{name}: still running {grace_s} s after shutdown (stuck in the executor); exiting',
+            f'{name}: still running {grace_s} s after the stop request (stuck in the '
+            'executor); exiting',
             file=sys.stderr,
             flush=True,
         )
@@ -135,7 +173,8 @@ def run_node(
     """Init rclpy, build the node, spin until SIGINT/SIGTERM/:class:`StopNode`, clean up.
 
     A node that cannot be built (a bad parameter value, an existing bag) prints
-    ``<node>: error: <reason>`` and the exit code is 1.
+    ``<node>: error: <reason>`` and the exit code is 1. A stop signal (:class:`StopSignals`)
+    that comes while the node is being built stops it once it is built.
 
     Parameters
     ----------
@@ -146,11 +185,16 @@ def run_node(
     linger_s
         After :class:`StopNode`, keep spinning this long so reliable messages get delivered.
     stop_grace_s
-        After the context shut down, end the process if it is still here this much later
+        After a stop request, end the process if it is still here this much later
         (see :func:`_stop_watchdog`; the recorder gives its bag's close longer).
     """
-    rclpy.init(args=list(args) if args is not None else None)
+    stop = StopSignals().requested
+    rclpy.init(
+        args=list(args) if args is not None else None,
+        signal_handler_options=SignalHandlerOptions.NO,
+    )
     node: Node | None = None
+    executor: Any = None
     code = 0
     try:
         try:
@@ -160,38 +204,34 @@ def run_node(
             print(f'{getattr(factory, "__name__", "node")}: error: {exc}', file=sys.stderr)
             return 1
         executor.add_node(node)
-        _stop_watchdog(node.get_name(), stop_grace_s)
+        _stop_watchdog(node.get_name(), stop_grace_s, stop)
         try:
-            spin(executor)
+            spin(executor, stop)
         except NodeFailure as exc:
             print(f'{type(node).__name__}: error: {exc}', file=sys.stderr)
             code = 1
         except StopNode:
             end = node.get_clock().now().nanoseconds + int(linger_s * 1e9)
-            while ok() and node.get_clock().now().nanoseconds < end:
+            while ok() and not stop.is_set() and node.get_clock().now().nanoseconds < end:
                 executor.spin_once(0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RuntimeError:
-        # A SIGINT can shut the context down while the executor is inside take_message, which
-        # then raises a RuntimeError from the bindings: that is the shutdown, not a failure.
-        # The signal handler may not have finished shutting the context down yet when the
-        # error surfaces ('Unable to convert call argument ...'): give it a moment.
-        deadline = time.monotonic() + 1.0
-        while ok() and time.monotonic() < deadline:
-            time.sleep(0.01)
-        if ok():
-            raise
+        pass  # a KeyboardInterrupt raised by hand; the context shut down by someone else
     finally:
+        if executor is not None:
+            executor.shutdown()  # its callbacks off the node's entities before they go
         if node is not None:
-            node.destroy_node()
-        shutdown_context()
+            node.destroy_node()  # the context still valid: its last log lines go out
+        try_shutdown()
     return code
 
 
 def shutdown_context() -> None:
     """``try_shutdown``, but a SIGINT that shuts the context down between its check and its
-    shutdown (rclpy's signal handling runs in a thread of its own) is not a failure."""
+    shutdown (rclpy's signal handling runs in a thread of its own) is not a failure.
+
+    For processes that keep rclpy's signal handlers (``gpc-ros bag play``); :func:`run_node`
+    does not use them.
+    """
     try:
         try_shutdown()
     except RuntimeError:  # RCLError: 'rcl_shutdown already called on the given context'
