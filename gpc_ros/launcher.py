@@ -572,8 +572,18 @@ class Spinner:
 
 
 # -- processes ------------------------------------------------------------------------------
-def _parent_death_signal() -> None:
-    """In the child: SIGTERM when the launcher dies (Linux), so no node outlives it."""
+def node_child_setup() -> None:
+    """In a node's child process, before it execs (``Popen(preexec_fn=...)``).
+
+    SIGINT and SIGTERM at their defaults: a launcher that ignores SIGINT (started in the
+    background by a script without job control, ``gpc-ros run ... &``, which also hands every
+    child an ignored SIGINT) would otherwise start nodes in which a SIGINT sent during their
+    imports is discarded, and such a node ran on until SIGTERM (see
+    :class:`gpc_ros.nodes.common.StopSignals`). And SIGTERM when the launcher dies (Linux), so
+    no node outlives it.
+    """
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, signal.SIG_DFL)
     with contextlib.suppress(Exception):
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
 
@@ -592,7 +602,7 @@ class NodeProcess:
                 stdout=log,
                 stderr=subprocess.STDOUT,
                 start_new_session=True,  # a terminal's Ctrl-C reaches the launcher only
-                preexec_fn=_parent_death_signal,  # noqa: PLW1509  (no threads exist yet)
+                preexec_fn=node_child_setup,  # noqa: PLW1509  (no threads exist yet)
             )
         self.killed = False
 

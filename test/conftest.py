@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import signal
 import tempfile
 from collections.abc import Iterator
 
@@ -11,6 +12,15 @@ import pytest
 from hypothesis import HealthCheck, settings
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+
+# A suite started in the background without job control (`make test &` in a script) inherits
+# an ignored SIGINT and hands it on to every process it starts: a node SIGINTed by a test
+# during its imports never learns of it and runs on, its log empty (reproduced with every node
+# executable). With a handler here, children start with SIGINT at its default (exec resets
+# handled signals, not ignored ones); gpc_ros.launcher.node_child_setup does the same for the
+# nodes of `gpc-ros run`.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 os.environ.setdefault('ROS_LOG_DIR', tempfile.mkdtemp(prefix='gpc_ros_roslog_'))
 
 settings.register_profile(
