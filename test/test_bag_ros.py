@@ -4,8 +4,8 @@ give back, for every message type of the stack; ``bag report`` equals the in-pro
 One run of the demo (stirred tank, supervisor on, inlet-flow steps) shortened to 120 samples:
 Float64, Float64MultiArray, String (supervisor decisions), UInt64 (acks), rosgraph_msgs/Clock,
 diagnostic_msgs/DiagnosticArray and rcl_interfaces/ParameterEvent (the supervisor's retunes
-of the controller). An observer in the launcher's process subscribes to every topic with
-``raw=True`` and keeps the serialised bytes the publishers sent.
+of the controller). An observer (a node of its own beside the launcher) subscribes to every
+topic with ``raw=True`` and keeps the serialised bytes the publishers sent.
 """
 
 from __future__ import annotations
@@ -71,6 +71,10 @@ class Tap:
                 message_class(msgtype), topic, self._keep(topic), qos, raw=True
             )
 
+    def count(self) -> int:
+        with self.lock:
+            return sum(len(v) for v in self.raw.values())
+
     def _keep(self, topic: str) -> Any:
         def keep(data: bytes) -> None:
             with self.lock:
@@ -79,17 +83,73 @@ class Tap:
         return keep
 
 
+class TapNode:
+    """A :class:`Tap` on a node of its own (own context and executor, spun in a thread).
+
+    Not on the launcher's monitor node: the launcher destroys that node 0.5 s after the
+    plant's final report, and what the tap's readers had received but the launcher's one spin
+    thread had not yet taken was lost (reproduced under load: "/supervisor/performance: 121
+    recorded, 60 seen by the observer; first difference at 60: ... seen []"; the earlier "the
+    observer saw nothing on /clock" was not reproduced: it is this loss if that thread had
+    taken none yet). This tap is drained after the run (:meth:`drain`), when every writer is
+    gone.
+    """
+
+    def __init__(self, domain_id: int, topics: dict[str, str]) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = Node('test_bag_tap', context=self.context)
+        self.tap = Tap(self.node, topics)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def drain(self) -> None:
+        """Take every message the readers hold: spin until a wait finds nothing ready.
+
+        Called once the run's processes are stopped, so nothing new comes; a message already
+        received makes the wait return at once, so a wait that times out means none is left.
+        """
+        self._stop.set()
+        self._thread.join()
+        while True:
+            before = self.tap.count()
+            self.executor.spin_once(timeout_sec=0.5)
+            if self.tap.count() == before:
+                return
+
+    def close(self) -> None:
+        from rclpy.utilities import try_shutdown
+
+        self._stop.set()
+        self._thread.join()
+        self.executor.shutdown()
+        self.node.destroy_node()
+        try_shutdown(context=self.context)
+
+
 def run_tapped(work: Path) -> tuple[Path, dict[str, list[bytes]], str]:
-    """The demo through :func:`gpc_ros.launcher.run_stack` with a :class:`Tap` on the
-    monitor's node: ``(bag, the tap's raw bytes per topic, the failures and node logs)``."""
+    """The demo through :func:`gpc_ros.launcher.run_stack` with a :class:`TapNode` beside
+    it: ``(bag, the tap's raw bytes per topic, the failures and node logs)``."""
     bag = work / 'bag'
     stack = _stack()
     plan = launcher.make_plan(
         stack, scenario_file=SCENARIO, bag_path=bag,
         overrides={'scenario': {'duration_s': DURATION_S}},
     )  # fmt: skip
-    # The observer is one more subscriber of every topic: the start handshake counts matched
-    # subscribers, so each count goes up by one (else the observer could stand in for the
+    # The tap is one more subscriber of every topic: the start handshake counts matched
+    # subscribers, so each count goes up by one (else the tap could stand in for the
     # recorder and the run start before the recorder listens).
     overrides = {node: dict(values) for node, values in plan.overrides.items()}
     for values in overrides.values():
@@ -102,27 +162,24 @@ def run_tapped(work: Path) -> tuple[Path, dict[str, list[bytes]], str]:
         '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
         '/parameter_events': 'rcl_interfaces/msg/ParameterEvent',
     }
-    taps: list[Tap] = []
+    graph = {t: types.get(t) or _type_of(t) for t in ('/' + t.lstrip('/') for t in stack.topics)}
+    graph.update(types)
     lease = launcher.lease_domain('free')
     try:
-
-        def observe(node: Any) -> None:
-            wanted = {'/' + t.lstrip('/') for t in stack.topics}
-            graph: dict[str, str] = {}
-            for topic in wanted:
-                graph[topic] = types.get(topic) or _type_of(topic)
-            graph.update(types)
-            taps.append(Tap(node, graph))
-
-        run_dir = Path(tempfile.mkdtemp(dir=work))
-        result = launcher.run_stack(
-            plan, domain_id=lease.domain_id, work_dir=run_dir, observe=observe
-        )
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        tap = TapNode(lease.domain_id, graph)
+        try:
+            run_dir = Path(tempfile.mkdtemp(dir=work))
+            result = launcher.run_stack(plan, domain_id=lease.domain_id, work_dir=run_dir)
+            tap.drain()
+            raw = dict(tap.tap.raw)
+        finally:
+            tap.close()
     finally:
         lease.release()
     logs = '\n'.join(f'--- {p.name}\n{p.read_text()}' for p in sorted(run_dir.glob('*.log')))
     failures = '' if result.ok else f'{result.failures}\n{logs}'
-    return bag, dict(taps[0].raw), failures
+    return bag, raw, failures
 
 
 TAPPED_RUN = """
