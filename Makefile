@@ -76,6 +76,14 @@ check-latest:
 clean:
 	rm -rf build install log .pytest_cache .mypy_cache .ruff_cache
 
+# `make stop-cycles` (issue 13): 200 start/SIGINT cycles of every node executable, each back
+# within 2 s (stacks of any that is not); `make test` runs 6 cycles of each (test_node_stop.py).
+# Fewer: STOP_CYCLES=50 make stop-cycles.
+STOP_CYCLES ?= 200
+.PHONY: stop-cycles
+stop-cycles: $(STAMP)
+	ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-7} bash test/run_isolated.sh $(PY) test/node_stop_cycles.py --cycles $(STOP_CYCLES)
+
 # `make soak` (issue 7): 2 million in-process samples of self-tuning GPC on every plant (2
 # workers) and 20 minutes of the real-time stack at 10 Hz (RSS of every node sampled); a table,
 # and soak/results.json. Shorter: GPC_SOAK_SAMPLES=20000 GPC_SOAK_REALTIME_S=60 make soak.

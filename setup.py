@@ -33,6 +33,8 @@ setup(
             'types-PyYAML',
             'colcon-common-extensions',
             'mcap-ros2-support',
+            # stacks (Python and native) of a node that does not stop: test/node_stop_cycles.py
+            'py-spy>=0.3',
         ],
     },
     zip_safe=True,
