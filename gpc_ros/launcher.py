@@ -428,13 +428,19 @@ class Progress:
 
 
 class Monitor:
-    """A node following ``/clock`` and ``/diagnostics`` (add ``node`` to an executor).
+    """A node following ``plant/sample``, ``/clock`` and ``/diagnostics`` (add ``node`` to an
+    executor).
 
-    ``clock_readers``: subscribe to ``/clock`` only once the graph has this many other
-    readers of it. The plant starts when its ``/clock`` writer has the readers its handshake
-    names (``lockstep.wait_for_subscribers``); the monitor must not stand in for one of them
+    Sample 0 is seen on ``plant/sample`` (:data:`gpc_ros.nodes.lockstep.PLANT_SAMPLE_TOPIC`:
+    the plant's first sample, transient local, so a reader matched later still gets it), read
+    from the start: no handshake counts its readers. The progress (simulated time) is read
+    from ``/clock``, subscribed only once the graph has ``clock_readers`` other readers of it:
+    the plant starts when its ``/clock`` writer has the readers its handshake names
+    (``lockstep.wait_for_subscribers``), and the monitor must not stand in for one of them
     (the recorder subscribes ``/clock`` only after its parameter snapshot, which takes long
-    across a network, so the plant would start before the recorder reads ``/clock``).
+    across a network, so the plant would start before the recorder reads ``/clock``). Sample 0
+    was taken from ``/clock`` alone before: across a network the monitor could subscribe it
+    only after the 60 s first-sample limit and ended a run that had started with "no sample".
     """
 
     def __init__(self, clock_readers: int = 0) -> None:
@@ -445,8 +451,9 @@ class Monitor:
         from rclpy.node import Node
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from rosgraph_msgs.msg import Clock
+        from std_msgs.msg import UInt64
 
-        from gpc_ros.nodes.lockstep import diagnostics_qos
+        from gpc_ros.nodes.lockstep import PLANT_SAMPLE_TOPIC, diagnostics_qos, plant_sample_qos
 
         self._ok, self._error, self._warn = (
             DiagnosticStatus.OK,
@@ -466,6 +473,9 @@ class Monitor:
         self._best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
         self._clock_timer = self.node.create_timer(0.02, self._subscribe_clock)
         self._subscribe_clock()
+        self.node.create_subscription(
+            UInt64, PLANT_SAMPLE_TOPIC, self._on_first_sample, plant_sample_qos()
+        )
 
     def _subscribe_clock(self) -> None:
         if self._clock_sub is not None:
@@ -476,6 +486,11 @@ class Monitor:
         self._clock_sub = self.node.create_subscription(
             self._clock_type, '/clock', self._on_clock, self._best_effort
         )
+
+    def _on_first_sample(self, msg: Any) -> None:
+        with self.lock:
+            if self.progress.first_sample_at is None:
+                self.progress.first_sample_at = time.monotonic()
 
     def _on_clock(self, msg: Any) -> None:
         with self.lock:

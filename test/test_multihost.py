@@ -307,13 +307,6 @@ def test_link_cut_holds_u_and_the_loop_resumes(
     print(f'link cut at sample {cut_at} for {cut_s} s: samples held {samples}')
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="known race, seen once in a fresh-clone suite run under load: the control side's "
-    "monitor subscribes /clock only once the plant's other /clock readers are in its graph; "
-    'across the link that can take longer than its 60 s first-sample limit, and it then '
-    'reports "no sample" instead of "plant left the ROS graph"',
-)
 def test_plant_side_stopped_ends_the_control_side_in_realtime_mode(
     network: TestNetwork, domains: tuple[int, int], tmp_path: Path
 ) -> None:
