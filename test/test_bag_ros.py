@@ -86,13 +86,16 @@ class Tap:
 class TapNode:
     """A :class:`Tap` on a node of its own (own context and executor, spun in a thread).
 
-    Not on the launcher's monitor node: the launcher destroys that node 0.5 s after the
-    plant's final report, and what the tap's readers had received but the launcher's one spin
-    thread had not yet taken was lost (reproduced under load: "/supervisor/performance: 121
-    recorded, 60 seen by the observer; first difference at 60: ... seen []"; the earlier "the
-    observer saw nothing on /clock" was not reproduced: it is this loss if that thread had
-    taken none yet). This tap is drained after the run (:meth:`drain`), when every writer is
-    gone.
+    The tap has no flow control (the recorder has: the plant ends the run only once the
+    recorder has written every sample) and lags behind under load; a datagram it then loses
+    is sent again only at the writer's next heartbeat (Fast DDS: every 3 s), and the
+    reliable reader holds every later message until then. The launcher
+    stopped the nodes 0.5 s after the plant's final report, so the tap lost the rest of the
+    run from the gap on (reproduced under load: "/clock: 121 recorded, 50 seen by the
+    observer; first difference at 50: ... seen []"; a gap at sample 0 is the earlier "the
+    observer saw nothing on /clock"). So the run lingers one heartbeat period
+    (:data:`gpc_ros.launcher.REMOTE_LINGER_S`, the same repair wait as across machines) and
+    the tap, on a node of its own, is drained after the run (:meth:`drain`).
     """
 
     def __init__(self, domain_id: int, topics: dict[str, str]) -> None:
@@ -170,7 +173,12 @@ def run_tapped(work: Path) -> tuple[Path, dict[str, list[bytes]], str]:
         tap = TapNode(lease.domain_id, graph)
         try:
             run_dir = Path(tempfile.mkdtemp(dir=work))
-            result = launcher.run_stack(plan, domain_id=lease.domain_id, work_dir=run_dir)
+            result = launcher.run_stack(
+                plan,
+                domain_id=lease.domain_id,
+                work_dir=run_dir,
+                linger_s=launcher.REMOTE_LINGER_S,  # the writers' repair of the tap's losses
+            )
             tap.drain()
             raw = dict(tap.tap.raw)
         finally:
