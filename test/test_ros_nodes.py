@@ -156,14 +156,11 @@ def test_controller_killed_and_restarted(ros_domain_id: int, tmp_path: Path) -> 
 STUCK_NODE = """
 import sys, time
 from rclpy.node import Node
-from rclpy.signals import uninstall_signal_handlers
 from gpc_ros.nodes.common import run_node
 
 class Stuck(Node):
     def __init__(self):
         super().__init__('stuck')
-        if 'no-rclpy-handler' in sys.argv:  # SIGINT then never shuts the context down
-            uninstall_signal_handlers()
         self.create_timer(0.05, self.hang)
 
     def hang(self):
@@ -178,22 +175,21 @@ sys.exit(run_node(Stuck, sys.argv, stop_grace_s=1.0))
 """
 
 
-@pytest.mark.parametrize('handler', ['rclpy', 'no-rclpy-handler'])
-def test_a_node_stuck_after_sigint_still_exits(
-    ros_domain_id: int, tmp_path: Path, handler: str
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_a_node_stuck_after_a_stop_signal_still_exits(
+    ros_domain_id: int, tmp_path: Path, sig: int
 ) -> None:
-    """SIGINT shuts the context down; a node that does not get out of its executor is ended by
-    the stop watchdog after its grace time, exit code 0, with a message and every thread's
-    stack (where it hung). Also when the signal never shuts the context down (rclpy's handler
-    removed: only Python's, whose KeyboardInterrupt the callback swallows)."""
+    """A stop signal only asks the node to leave its executor (between callbacks); a node
+    stuck in a callback that never returns is ended by the stop watchdog after its grace
+    time, exit code 0, with a message and every thread's stack (where it hung)."""
     script = tmp_path / 'stuck.py'
     script.write_text(STUCK_NODE, encoding='utf-8')
     with process_group(ros_domain_id, tmp_path) as group:
         import sys
 
-        stuck = group.start('stuck', [sys.executable, str(script), handler])
+        stuck = group.start('stuck', [sys.executable, str(script)])
         wait_until(lambda: 'in the callback' in stuck.output(), 30.0, 'the stuck callback')
-        os.kill(stuck.pid, signal.SIGINT)
+        os.kill(stuck.pid, sig)
         assert stuck.popen.wait(timeout=15) == 0, stuck.output()
     assert 'stuck in the executor' in stuck.output()
     assert 'in hang' in stuck.output()  # the stuck callback's frame in the stack dump
