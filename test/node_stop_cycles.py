@@ -13,8 +13,8 @@ a script started in the background without job control does, and starts every no
 ignored SIGINT lost a SIGINT sent during its imports and ran on (every node, 5 cycles of 5).
 
 Acceptable ends: exit code 0 (the node stopped), -SIGINT (Python's default handler, before
-the interpreter installed its own), or 1 with ``KeyboardInterrupt`` as the last line (a SIGINT
-during the imports: Python's own report). Output must never hold an ``error:`` line (the node's
+the interpreter installed its own), or 1 with a ``KeyboardInterrupt`` traceback (a SIGINT during
+the imports: Python's own report). Output must never hold an ``error:`` line (the node's
 verdict on a failure) or "Failed to publish log message". Prints one JSON line of results.
 """
 
@@ -60,7 +60,10 @@ def verdict(code: int, output: str) -> str | None:
         return 'an error line'
     if code in (0, -signal.SIGINT):
         return None
-    if code == 1 and lines and lines[-1].strip() == 'KeyboardInterrupt':
+    if code == 1 and any(line.strip() == 'KeyboardInterrupt' for line in lines):
+        # Python's report of a SIGINT during the imports (an extension module's init turns it
+        # into "ImportError: initialization failed", its direct cause); after run_node has
+        # taken the signals over, a SIGINT raises nothing
         return None
     return f'exit code {code}'
 
