@@ -107,13 +107,11 @@ class StopSignals:
 
     def __init__(self) -> None:
         self.requested = threading.Event()
-        self.signal: int | None = None
         if threading.current_thread() is threading.main_thread():  # else: signal.signal raises
             for signum in STOP_SIGNALS:
                 signal.signal(signum, self._handle)
 
     def _handle(self, signum: int, frame: Any) -> None:
-        self.signal = signum
         self.requested.set()
 
 
