@@ -44,6 +44,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': ['gpc-ros = gpc_ros.cli:main']
-        + [f'{node} = gpc_ros.nodes.{node}_node:main' for node in NODES],
+        # gpc_ros.nodes.entry takes the stop signals over before it imports the node module
+        + [f'{node} = gpc_ros.nodes.entry:{node}' for node in NODES],
     },
 )

@@ -20,6 +20,8 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import ok, try_shutdown
 
+from gpc_ros.nodes.stop import STOP_SIGNALS, take_signals
+
 EXECUTOR_ENV = 'GPC_ROS_EXECUTOR'
 """Environment variable choosing the executor of node processes: ``events`` (default) or
 ``single`` (rclpy's ``SingleThreadedExecutor``)."""
@@ -79,11 +81,10 @@ STOP_GRACE_S = 5.0
 """Seconds a node process may take to leave its executor and clean up after a stop signal
 (SIGINT/SIGTERM) before :func:`run_node`'s watchdog ends it."""
 
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
 
 class StopSignals:
-    """SIGINT and SIGTERM ask the node to stop: :attr:`requested` is set, nothing else.
+    """SIGINT and SIGTERM ask the node to stop (:func:`gpc_ros.nodes.stop.take_signals`):
+    :attr:`requested` is set, nothing else.
 
     rclpy's own handlers are not used (``SignalHandlerOptions.NO``): they shut every context
     down from a thread of their own at the moment the signal comes, under whatever the main
@@ -106,13 +107,7 @@ class StopSignals:
     """
 
     def __init__(self) -> None:
-        self.requested = threading.Event()
-        if threading.current_thread() is threading.main_thread():  # else: signal.signal raises
-            for signum in STOP_SIGNALS:
-                signal.signal(signum, self._handle)
-
-    def _handle(self, signum: int, frame: Any) -> None:
-        self.requested.set()
+        self.requested = take_signals()
 
 
 def _stop_watchdog(name: str, grace_s: float, stop: threading.Event) -> None:
@@ -187,6 +182,8 @@ def run_node(
         (see :func:`_stop_watchdog`; the recorder gives its bag's close longer).
     """
     stop = StopSignals().requested
+    if stop.is_set():  # a stop signal during the imports (gpc_ros.nodes.entry)
+        return 0
     rclpy.init(
         args=list(args) if args is not None else None,
         signal_handler_options=SignalHandlerOptions.NO,
