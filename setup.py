@@ -43,7 +43,7 @@ setup(
     description='Self-tuning GPC, pole placement and PID for process control (McIntosh 1988).',
     license='Apache-2.0',
     entry_points={
-        'console_scripts': ['gpc-ros = gpc_ros.cli:main']
+        'console_scripts': ['gpc-ros = gpc_ros.cli.main:main']
         # gpc_ros.nodes.entry takes the stop signals over before it imports the node module
         + [f'{node} = gpc_ros.nodes.entry:{node}' for node in NODES],
     },

@@ -9,8 +9,9 @@ installed: every thread's Python and native stack) and then killed; the run fail
 
 The driver itself ignores SIGINT (``--parent-ignores-sigint``, on by default), as a suite or
 a script started in the background without job control does, and starts every node through
-:class:`gpc_ros.launcher.NodeProcess`, the way ``gpc-ros run`` does: a node that inherited the
-ignored SIGINT lost a SIGINT sent during its imports and ran on (every node, 5 cycles of 5).
+:class:`gpc_ros.nodes.processes.NodeProcess`, the way ``gpc-ros run`` does: a node that
+inherited the ignored SIGINT lost a SIGINT sent during its imports and ran on (every node, 5
+cycles of 5).
 
 Acceptable ends: exit code 0 (the node stopped), -SIGINT (Python's default handler, before
 the interpreter installed its own), or 1 with a ``KeyboardInterrupt`` traceback (a SIGINT during
@@ -35,7 +36,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gpc_ros.launcher import NodeProcess  # noqa: E402
+from gpc_ros.nodes.processes import NodeProcess  # noqa: E402
 
 NODES = ('plant', 'estimator', 'controller', 'supervisor', 'scenario', 'recorder', 'relay')
 BIN = Path(sys.executable).parent

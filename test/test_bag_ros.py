@@ -34,14 +34,15 @@ from rclpy.serialization import deserialize_message
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from gpc_ros import launcher
-from gpc_ros.bag_export import message_dict, write_csv
-from gpc_ros.bag_io import read_bag
-from gpc_ros.bag_report import load, report_bag
-from gpc_ros.metrics import segment_metrics
-from gpc_ros.nodes.lockstep import diagnostics_qos, lockstep_qos
+from gpc_ros.bag.export import message_dict, write_csv
+from gpc_ros.bag.io import read_bag
+from gpc_ros.bag.report import load, report_bag
+from gpc_ros.nodes import launch_env, launcher, run_plan
+from gpc_ros.nodes.qos import diagnostics_qos, lockstep_qos
 from gpc_ros.nodes.recorder_node import message_class
-from gpc_ros.stack import build_stack, load_params_file, run_in_process
+from gpc_ros.scenario.params_files import load_params_file
+from gpc_ros.scenario.stack import build_stack, run_in_process
+from gpc_ros.sim.metrics import segment_metrics
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / 'params' / 'demo_stirred_tank.yaml'
@@ -94,7 +95,7 @@ class TapNode:
     run from the gap on (reproduced under load: "/clock: 121 recorded, 50 seen by the
     observer; first difference at 50: ... seen []"; a gap at sample 0 is the earlier "the
     observer saw nothing on /clock"). So the run lingers one heartbeat period
-    (:data:`gpc_ros.launcher.REMOTE_LINGER_S`, the same repair wait as across machines) and
+    (:data:`gpc_ros.nodes.launcher.REMOTE_LINGER_S`, the same repair wait as across machines) and
     the tap, on a node of its own, is drained after the run (:meth:`drain`).
     """
 
@@ -143,11 +144,11 @@ class TapNode:
 
 
 def run_tapped(work: Path) -> tuple[Path, dict[str, list[bytes]], str]:
-    """The demo through :func:`gpc_ros.launcher.run_stack` with a :class:`TapNode` beside
-    it: ``(bag, the tap's raw bytes per topic, the failures and node logs)``."""
+    """The demo through :func:`gpc_ros.nodes.launcher.run_stack` with a :class:`TapNode`
+    beside it: ``(bag, the tap's raw bytes per topic, the failures and node logs)``."""
     bag = work / 'bag'
     stack = _stack()
-    plan = launcher.make_plan(
+    plan = run_plan.make_plan(
         stack, scenario_file=SCENARIO, bag_path=bag,
         overrides={'scenario': {'duration_s': DURATION_S}},
     )  # fmt: skip
@@ -167,7 +168,7 @@ def run_tapped(work: Path) -> tuple[Path, dict[str, list[bytes]], str]:
     }
     graph = {t: types.get(t) or _type_of(t) for t in ('/' + t.lstrip('/') for t in stack.topics)}
     graph.update(types)
-    lease = launcher.lease_domain('free')
+    lease = launch_env.lease_domain('free')
     try:
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
         tap = TapNode(lease.domain_id, graph)
@@ -258,7 +259,7 @@ def _one_more(entry: str) -> str:
 
 
 def _type_of(topic: str) -> str:
-    from gpc_ros.bag_io import RECORD_TOPICS
+    from gpc_ros.bag.io import RECORD_TOPICS
 
     extra = {
         '/estimator/health': 'std_msgs/msg/Float64MultiArray',

@@ -98,7 +98,7 @@ class StopSignals:
     job control: ``cmd &`` in a script) is taken over too: a node always stops on SIGINT (so
     did rclpy's handler, but only from ``rclpy.init()`` on). A SIGINT sent before that was
     discarded by the kernel: the processes this package starts reset SIGINT to its default in
-    the child (:func:`gpc_ros.launcher.node_child_setup`).
+    the child (:func:`gpc_ros.nodes.processes.node_child_setup`).
 
     :attr:`requested` is set by the Python-level handler, which runs in the main thread between
     bytecodes; the watchdog of :func:`run_node` also learns of the signal from
