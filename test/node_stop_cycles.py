@@ -84,8 +84,13 @@ def dump_stacks(pid: int) -> str:
     return done.stdout + done.stderr
 
 
-def run(
-    nodes: tuple[str, ...], cycles: int, limit_s: float, max_delay_s: float, seed: int
+def run(  # noqa: PLR0917  (the command line's options)
+    nodes: tuple[str, ...],
+    cycles: int,
+    limit_s: float,
+    min_delay_s: float,
+    max_delay_s: float,
+    seed: int,
 ) -> dict[str, object]:
     """The cycles, node by node; the results (``failures`` empty when every node was back
     within ``limit_s`` and ended acceptably)."""
@@ -102,7 +107,7 @@ def run(
         for cycle in range(cycles):
             index += 1
             process = NodeProcess(f'{node}{cycle}', node_argv(node, work, index), env, work)
-            delay = rng.uniform(0.0, max_delay_s)
+            delay = rng.uniform(min_delay_s, max_delay_s)
             time.sleep(delay)
             process.signal(signal.SIGINT)
             sent = time.monotonic()
@@ -141,6 +146,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--nodes', default=','.join(NODES), help='comma-separated executables')
     parser.add_argument('--limit', type=float, default=2.0, help='seconds to be back (2.0)')
     parser.add_argument(
+        '--min-delay', type=float, default=0.0, help='SIGINT at least this long after start (0)'
+    )
+    parser.add_argument(
         '--max-delay', type=float, default=1.5, help='SIGINT up to this long after start (1.5)'
     )
     parser.add_argument('--seed', type=int, default=1)
@@ -157,7 +165,9 @@ def main(argv: list[str] | None = None) -> int:
     unknown = sorted(set(nodes) - set(NODES))
     if unknown:
         parser.error(f'--nodes: not node executables: {", ".join(unknown)}')
-    result = run(nodes, options.cycles, options.limit, options.max_delay, options.seed)
+    result = run(
+        nodes, options.cycles, options.limit, options.min_delay, options.max_delay, options.seed
+    )
     print(json.dumps(result))
     for failure in result['failures']:  # type: ignore[attr-defined]
         print(failure, file=sys.stderr)
