@@ -42,6 +42,8 @@ setup(
             'types-PyYAML',
             'colcon-common-extensions',
             'mcap-ros2-support',
+            # stacks (Python and native) of a node that does not stop: test/node_stop_cycles.py
+            'py-spy>=0.3',
         ],
     },
     zip_safe=True,
@@ -51,6 +53,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': ['gpc-ros = gpc_ros.cli.main:main']
-        + [f'{node} = gpc_ros.nodes.{node}_node:main' for node in NODES],
+        # gpc_ros.nodes.entry takes the stop signals over before it imports the node module
+        + [f'{node} = gpc_ros.nodes.entry:{node}' for node in NODES],
     },
 )
