@@ -35,6 +35,13 @@ unit: $(STAMP)
 
 test: lint types unit
 
+# `make explore`: the property tests (Hypothesis) with new random examples, 300 each; `make test`
+# runs a fixed set (see test/conftest.py).
+PROPERTY_TESTS = $(shell grep -l '@given' test/test_*.py)
+.PHONY: explore
+explore: $(STAMP)
+	HYPOTHESIS_PROFILE=explore bash test/run_isolated.sh $(PY) -m pytest -q -n 2 $(PROPERTY_TESTS)
+
 bench: $(STAMP)
 	$(PY) benchmarks/run.py
 

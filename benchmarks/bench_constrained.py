@@ -21,9 +21,10 @@ import scipy.optimize
 
 from benchmarks.bench_control import _models
 from benchmarks.timing import median_seconds
-from gpc_ros.control import gpc as gpc_module
+from gpc_ros.control import gpc_controller as gpc_module
 from gpc_ros.control.constrained_gpc import ConstrainedPlanner, GPCConstraints, PlanResult
-from gpc_ros.control.gpc import GPCConfig, GPCController
+from gpc_ros.control.gpc import GPCConfig
+from gpc_ros.control.gpc_controller import GPCController
 
 Row = dict[str, object]
 

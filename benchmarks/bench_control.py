@@ -8,7 +8,8 @@ import numpy as np
 
 from benchmarks.reference_gpc import reference_design, reference_move
 from benchmarks.timing import median_seconds
-from gpc_ros.control.gpc import GPCConfig, GPCController
+from gpc_ros.control.gpc import GPCConfig
+from gpc_ros.control.gpc_controller import GPCController
 from gpc_ros.control.pole_placement import PPConfig, PPController
 from gpc_ros.core.poly import Poly
 

@@ -15,7 +15,8 @@ import numpy.typing as npt
 
 from benchmarks.reference_gpc import reference_design, reference_move
 from benchmarks.timing import median_seconds
-from gpc_ros.control.gpc import GPCController, preset
+from gpc_ros.control.gpc_controller import GPCController
+from gpc_ros.control.gpc_tuning import preset
 from gpc_ros.estimation.config import EstimatorConfig
 from gpc_ros.estimation.recursive import RecursiveEstimator
 from gpc_ros.sim.simulator import ClosedLoop, Schedule

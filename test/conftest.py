@@ -23,10 +23,20 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 os.environ.setdefault('ROS_LOG_DIR', tempfile.mkdtemp(prefix='gpc_ros_roslog_'))
 
+# `make test` runs the same examples every time (derandomize): green means green, and a
+# failure reproduces. `make explore` (HYPOTHESIS_PROFILE=explore) draws new random examples,
+# more of them, to look for what the fixed ones miss; what it finds is a bug to fix, not noise.
 settings.register_profile(
-    'gpc_ros', deadline=None, max_examples=60, suppress_health_check=[HealthCheck.too_slow]
+    'gpc_ros',
+    deadline=None,
+    max_examples=60,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow],
 )
-settings.load_profile('gpc_ros')
+settings.register_profile(
+    'explore', deadline=None, max_examples=300, suppress_health_check=[HealthCheck.too_slow]
+)
+settings.load_profile(os.environ.get('HYPOTHESIS_PROFILE', 'gpc_ros'))
 
 _worker = os.environ.get('PYTEST_XDIST_WORKER', 'gw0')
 _WORKER_INDEX = int(_worker[2:]) if _worker.startswith('gw') and _worker[2:].isdigit() else 0

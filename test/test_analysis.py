@@ -11,7 +11,8 @@ import numpy.typing as npt
 import pytest
 
 from gpc_ros.control.control_law import IncrementalController, RSTLaw
-from gpc_ros.control.gpc import GPCConfig, design_gpc, preset
+from gpc_ros.control.gpc import GPCConfig, design_gpc
+from gpc_ros.control.gpc_tuning import preset
 from gpc_ros.control.pid import PIDConfig, pid_law
 from gpc_ros.control.pole_placement import PPConfig, closed_loop_characteristic, design_pp
 from gpc_ros.core.poly import Poly, mul, to_dlti

@@ -23,7 +23,8 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from gpc_ros.control.constrained_gpc import ConstrainedPlanner, GPCConstraints, SignalState
-from gpc_ros.control.gpc import GPCConfig, GPCController, constrained_planner
+from gpc_ros.control.gpc import GPCConfig
+from gpc_ros.control.gpc_controller import GPCController, constrained_planner
 from gpc_ros.core.poly import Poly, at_one, from_roots
 
 # ------------------------------------------------------------------------------------------
@@ -117,14 +118,22 @@ def test_plan_first_move_is_the_law_move(case: Case, seed: int) -> None:
     u_prev = 0.0
     y = 0.0
     worst = 0.0
+    compared = 0
     for t in range(40):
         u = ctrl.step(1.0 if t > 3 else 0.0, y, v=math.cos(t / 3.0))
         plan = ctrl.last_plan
         assert plan is not None
+        if plan.status != 'unconstrained':
+            # the model is not this plant: a loop it destabilises reaches even these far
+            # limits (|u| = 1e9 by sample 39 for A = 1 + 0.5q^-1, B = 0.25 - 0.5q^-1), and a
+            # constrained plan's first move is not the law's
+            assert abs(u) >= 1e8, (t, u, plan.status)
+            break
+        compared += 1
         worst = max(worst, abs(plan.predicted_first - (u - u_prev)) / (1.0 + abs(u - u_prev)))
         u_prev = u
         y = 0.5 * y + 0.3 * u + 0.1 * rng.normal()
-    assert worst <= 1e-10
+    assert compared >= 10 and worst <= 1e-10
 
 
 # ------------------------------------------------------------------------------------------

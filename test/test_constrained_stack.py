@@ -41,7 +41,8 @@ def test_self_tuning_run_meets_the_limits_and_reports_active_counts() -> None:
     stack = build_stack(params)
     rec = run_in_process(stack)
     u = np.concatenate([[rec.u_applied[0]], rec.u])
-    auto = slice(20, None)  # after the open-loop start-up
+    # after the open-loop start-up (its levels are set, not planned)
+    auto = slice(int(params['controller']['startup.n_samples']), None)
     assert np.all(rec.u[auto] >= 0.0) and np.all(rec.u[auto] <= 70.0)
     assert np.all(np.abs(np.diff(u)[auto]) <= 4.0 + 1e-9)
     counts = np.array(rec.signals['constraints_active'])
@@ -91,7 +92,9 @@ def test_bad_constraints_name_the_parameter(values: dict[str, float], name: str)
 def test_backup_pi_and_constrained_gpc_share_the_loop() -> None:
     """Rohrs' loop with the backup PI: the constrained GPC tracks the PI's applied output."""
     params = load_params_file(PARAMS / 'supervisor_backup_rohrs.yaml')
-    params['controller'].update({'constraints.u_min': -2.0, 'constraints.u_max': 2.0})
+    # +-5 leaves room for the unmodelled dynamics to grow, so the monitor switches to the backup
+    # (at +-2 or +-3 the limits bound the oscillation, y within 1.2, and no switch is needed)
+    params['controller'].update({'constraints.u_min': -5.0, 'constraints.u_max': 5.0})
     stack = build_stack(params)
     rec = run_in_process(stack)
     assert np.all(np.isfinite(rec.u))

@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from gpc_ros.control.control_law import ActuatorLimits
-from gpc_ros.control.gpc import GPCController, preset
+from gpc_ros.control.gpc_controller import GPCController
+from gpc_ros.control.gpc_tuning import preset
 from gpc_ros.control.pid import PIDConfig, PIDController
 from gpc_ros.control.pole_placement import PPConfig, PPController
 from gpc_ros.core.contracts import ModelEstimate

@@ -12,10 +12,9 @@ import pytest
 from scipy import signal
 
 from gpc_ros.control.control_law import ActuatorLimits, DesignError, IncrementalController, RSTLaw
-from gpc_ros.control.gpc import (
-    GPCConfig,
-    GPCController,
-    design_gpc,
+from gpc_ros.control.gpc import GPCConfig, design_gpc
+from gpc_ros.control.gpc_controller import GPCController
+from gpc_ros.control.gpc_tuning import (
     first_order_reference,
     overshoot_from_zeta,
     preset,

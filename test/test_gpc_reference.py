@@ -15,11 +15,9 @@ import pytest
 from scipy.optimize import linear_sum_assignment
 
 from gpc_ros.control.control_law import RSTLaw
-from gpc_ros.control.gpc import (
-    GPCConfig,
-    design_gpc,
+from gpc_ros.control.gpc import GPCConfig, design_gpc, minimum_horizon
+from gpc_ros.control.gpc_tuning import (
     lambda_rel_start,
-    minimum_horizon,
     preset,
     second_order_reference,
     zeta_from_overshoot,

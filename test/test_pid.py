@@ -15,7 +15,9 @@ import pytest
 from numpy.testing import assert_allclose
 
 from gpc_ros.control.control_law import ActuatorLimits
-from gpc_ros.control.gpc import GPCConfig, GPCController, design_gpc, pid_equivalent
+from gpc_ros.control.gpc import GPCConfig, design_gpc
+from gpc_ros.control.gpc_controller import GPCController
+from gpc_ros.control.gpc_tuning import pid_equivalent
 from gpc_ros.control.pid import PIDConfig, PIDController, pid_law
 from gpc_ros.core.poly import Poly, from_roots
 
@@ -323,7 +325,7 @@ def test_gpc_na2_nb0_is_an_i_on_sp_pid(config: GPCConfig) -> None:
 
 
 def test_from_gains_rejects_negative_derivative_time() -> None:
-    from gpc_ros.control.gpc import PIDGains
+    from gpc_ros.control.gpc_tuning import PIDGains
 
     with pytest.raises(ValueError, match=r'tau_d_s: .*got -1\.0'):
         PIDConfig.from_gains(PIDGains(K_c=1.0, tau_i_s=2.0, tau_d_s=-1.0))

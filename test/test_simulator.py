@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gpc_ros.control.gpc import GPCConfig, GPCController
+from gpc_ros.control.gpc import GPCConfig
+from gpc_ros.control.gpc_controller import GPCController
 from gpc_ros.estimation.config import EstimatorConfig
 from gpc_ros.estimation.recursive import RecursiveEstimator
 from gpc_ros.sim.simulator import ClosedLoop, Event, Schedule, StartupSequence, apply_changes

@@ -33,7 +33,8 @@ from study_helpers import (
 )
 
 from gpc_ros.control.control_law import ActuatorLimits
-from gpc_ros.control.gpc import GPCController, preset, second_order_reference
+from gpc_ros.control.gpc_controller import GPCController
+from gpc_ros.control.gpc_tuning import preset, second_order_reference
 from gpc_ros.control.pole_placement import PPConfig, PPController
 from gpc_ros.core.contracts import ModelEstimate
 from gpc_ros.core.poly import Poly

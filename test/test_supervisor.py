@@ -16,7 +16,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from gpc_ros.control.gpc import GPCController, preset, zeta_from_overshoot
+from gpc_ros.control.gpc_controller import GPCController
+from gpc_ros.control.gpc_tuning import preset, zeta_from_overshoot
 from gpc_ros.control.pid import PIDConfig, PIDController
 from gpc_ros.control.pole_placement import PPConfig
 from gpc_ros.core.contracts import PlantSample

@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gpc_ros.control.gpc import GPCConfig, GPCController
+from gpc_ros.control.gpc import GPCConfig
+from gpc_ros.control.gpc_controller import GPCController
 from gpc_ros.core.settings import field_specs, poly_to_text
 from gpc_ros.scenario.handshake import handshake_parameters
 from gpc_ros.scenario.params_files import load_params_file

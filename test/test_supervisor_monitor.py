@@ -14,7 +14,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from gpc_ros.control.gpc import GPCController, design_gpc, preset
+from gpc_ros.control.gpc import design_gpc
+from gpc_ros.control.gpc_controller import GPCController
+from gpc_ros.control.gpc_tuning import preset
 from gpc_ros.control.pid import PIDConfig, PIDController
 from gpc_ros.core.contracts import PlantSample
 from gpc_ros.core.poly import zoh_discretize

@@ -11,7 +11,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gpc_ros.control.gpc import GPCController, minimum_horizon, preset
+from gpc_ros.control.gpc import minimum_horizon
+from gpc_ros.control.gpc_controller import GPCController
+from gpc_ros.control.gpc_tuning import preset
 from gpc_ros.core.contracts import PlantSample
 from gpc_ros.sim.simulator import ClosedLoop, Schedule
 from gpc_ros.supervision import reach

@@ -37,7 +37,9 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from gpc_ros.control.gpc import GPCController, design_gpc, preset
+from gpc_ros.control.gpc import design_gpc
+from gpc_ros.control.gpc_controller import GPCController
+from gpc_ros.control.gpc_tuning import preset
 from gpc_ros.control.pole_placement import PPConfig, PPController, design_pp
 from gpc_ros.core.contracts import PlantSample
 from gpc_ros.core.poly import zoh_discretize

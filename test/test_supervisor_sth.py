@@ -52,7 +52,8 @@ import pytest
 from study_helpers import PlantChange, ScheduledPlant
 
 from gpc_ros.control.control_law import ActuatorLimits
-from gpc_ros.control.gpc import GPCController, preset
+from gpc_ros.control.gpc_controller import GPCController
+from gpc_ros.control.gpc_tuning import preset
 from gpc_ros.control.pole_placement import PPConfig, PPController
 from gpc_ros.estimation.config import EstimatorConfig
 from gpc_ros.estimation.recursive import RecursiveEstimator

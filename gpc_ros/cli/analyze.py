@@ -32,7 +32,8 @@ from scipy.optimize import linear_sum_assignment
 
 from gpc_ros.cli.main import UsageError
 from gpc_ros.control.control_law import RSTLaw
-from gpc_ros.control.gpc import GPCConfig, design_gpc, preset
+from gpc_ros.control.gpc import GPCConfig, design_gpc
+from gpc_ros.control.gpc_tuning import preset
 from gpc_ros.control.pid import PIDConfig, pid_law
 from gpc_ros.control.pole_placement import PPConfig, design_pp
 from gpc_ros.core.poly import Poly, format_poly, parse_poly, roots

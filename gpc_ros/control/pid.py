@@ -39,7 +39,7 @@ from gpc_ros.control.control_law import (
     LawController,
     RSTLaw,
 )
-from gpc_ros.control.gpc import PIDGains
+from gpc_ros.control.gpc_tuning import PIDGains
 from gpc_ros.core.poly import Poly
 
 PIDForm = Literal['error', 'i_on_sp', 'pi_on_sp', 'pid_on_sp']
@@ -158,7 +158,7 @@ def pid_law(config: PIDConfig) -> RSTLaw:
     -----
     Inverting the matching of coefficients gives back the constants: ``K_c = -(s1 + 2 s2)``,
     ``τ_I = -T_s (s1 + 2 s2)/(s0 + s1 + s2)``, ``τ_D = -T_s s2/(s1 + 2 s2)`` (2.4.10),
-    which :func:`gpc_ros.control.gpc.pid_equivalent` implements.
+    which :func:`gpc_ros.control.gpc_tuning.pid_equivalent` implements.
     """
     k = config.K_c
     a = config.sample_time_s / config.tau_i_s  # T_s/τ_I
@@ -190,7 +190,8 @@ class PIDDiagnostics:
 
 
 class PIDController(LawController):
-    """Velocity PID with the controller contract of :class:`gpc_ros.control.gpc.GPCController`.
+    """Velocity PID with the controller contract of
+    :class:`gpc_ros.control.gpc_controller.GPCController`.
 
     ``set_model`` is a no-op that returns True, so the PID can sit in the same adaptive loop as
     GPC and pole placement for comparison runs.

@@ -47,7 +47,7 @@ from gpc_ros.control.control_law import (
     RSTLaw,
     validate_prefilter,
 )
-from gpc_ros.control.gpc import PIDGains, pid_equivalent
+from gpc_ros.control.gpc_tuning import PIDGains, pid_equivalent
 from gpc_ros.core.lazy import lazy_module
 from gpc_ros.core.poly import (
     Poly,
@@ -499,8 +499,8 @@ class PPDiagnostics:
 class PPController(LawController):
     """Self-tuning pole placement: ``set_model`` redesigns, ``step`` runs the law.
 
-    The contract is that of :class:`gpc_ros.control.gpc.GPCController`. A model whose Sylvester
-    matrix
+    The contract is that of :class:`gpc_ros.control.gpc_controller.GPCController`. A model
+    whose Sylvester matrix
     has a condition number above ``cond_limit`` is not used: the last well-conditioned law is
     kept (Tzouanas and Shah, 1985) and :attr:`diagnostics` reports it. Before the first good
     model there is no law and the runtime holds its output.

@@ -12,7 +12,8 @@ from typing import Any
 
 import yaml
 
-from gpc_ros.control.gpc import GPCConfig, GPCController
+from gpc_ros.control.gpc import GPCConfig
+from gpc_ros.control.gpc_controller import GPCController
 from gpc_ros.control.pid import PIDConfig, PIDController
 from gpc_ros.control.pole_placement import PPConfig, PPController
 from gpc_ros.core.settings import apply_values, field_specs
