@@ -42,7 +42,7 @@ def test_self_tuning_run_meets_the_limits_and_reports_active_counts() -> None:
     rec = run_in_process(stack)
     u = np.concatenate([[rec.u_applied[0]], rec.u])
     # after the open-loop start-up (its levels are set, not planned)
-    auto = slice(int(params['controller']['startup.n_samples']), None)
+    auto = slice(int(str(params['controller']['startup.n_samples'])), None)
     assert np.all(rec.u[auto] >= 0.0) and np.all(rec.u[auto] <= 70.0)
     assert np.all(np.abs(np.diff(u)[auto]) <= 4.0 + 1e-9)
     counts = np.array(rec.signals['constraints_active'])
