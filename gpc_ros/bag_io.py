@@ -24,6 +24,7 @@ node, the YAML of ``{'/node': {'ros__parameters': {...}}}`` (loadable as a param
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import struct
 import time
@@ -353,6 +354,12 @@ def _read_messages(  # noqa: PLR0917  (a private helper of read_bag, filling its
     return available
 
 
+SAMPLED_TOPICS = {'/y': '/sample/y', '/u_applied': '/sample/u_applied'}
+"""An outside plant's bag: the sampler's topics, read as the loop's ``y`` and ``u_applied``
+(the plant's own ``/y`` and ``/u_applied``, at its own rate, become ``/y_plant`` and
+``/u_applied_plant``)."""
+
+
 def read_bag(
     path: str | Path,
     *,
@@ -378,6 +385,8 @@ def read_bag(
     """
     bag_path = Path(path)
     wanted = None if topics is None else {_absolute(t) for t in topics} | {CLOCK, *META_TOPICS}
+    if wanted is not None:
+        wanted |= {sampled for raw, sampled in SAMPLED_TOPICS.items() if raw in wanted}
     stamps: dict[str, list[int]] = {}
     raw_values: dict[str, list[Any]] = {}
     types: dict[str, str] = {}
@@ -429,6 +438,12 @@ def read_bag(
         series[topic] = TopicSeries(
             topic, msgtype, topic_stamps, samples, values, part_columns(topic_parts), topic_parts
         )
+    for raw, sampled in SAMPLED_TOPICS.items():
+        # an outside plant's bag: the loop's y is the sampled one, the plant's own is kept
+        if sampled in series:
+            if raw in series:
+                series[raw + '_plant'] = dataclasses.replace(series[raw], topic=raw + '_plant')
+            series[raw] = dataclasses.replace(series.pop(sampled), topic=raw)
     return BagData(
         bag_path,
         series,

@@ -254,6 +254,16 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(msg)
     n_samples = stack.schedule.n_samples
     ts = stack.sample_time_s
+    external = stack.plant.name == 'external'
+    if external and (args.in_process or args.single_process):
+        option = '--in-process' if args.in_process else '--single-process'
+        msg = (
+            f'{option}: not with an outside plant (plant: external, or no plant section in '
+            f'{scenario_file}): it runs on the node stack, in real time'
+        )
+        raise UsageError(msg)
+    if external:
+        _announce_external(stack, scenario_file)
     if args.in_process:
         if args.nodes is not None:
             msg = '--nodes: not with --in-process (the in-process loop has no nodes)'
@@ -280,6 +290,18 @@ def run(args: argparse.Namespace) -> int:
         plot(args.plot, signals, scenario_file.stem)
         print(f'plot: {args.plot}')
     return code
+
+
+def _announce_external(stack: Any, scenario_file: Path) -> None:
+    """What an outside-plant run does and waits for (docs/outside-plant.md)."""
+    duration = stack.params.get('scenario', {}).get('duration_s')
+    until = f'for {duration} s' if duration is not None else 'until Ctrl-C'
+    print(
+        f'gpc-ros run: outside plant ({scenario_file.name}): every node but the plant, in real '
+        f'time, Ts = {stack.sample_time_s} s, {until}; your plant publishes std_msgs/Float64 '
+        "'y' (and optionally 'u_applied') and applies 'u'",
+        file=sys.stderr,
+    )
 
 
 def _run_in_process(
@@ -330,6 +352,9 @@ def _run_stack(  # noqa: PLR0917  (a private helper of run)
         raise UsageError(msg) from None
     finally:
         lease.release()
+    if result.interrupted and plan.external and not result.failures:
+        print('gpc-ros run: stopped (Ctrl-C); every node stopped', file=sys.stderr)
+        return 0, result.first_sample_s
     if result.interrupted:
         print('gpc-ros run: interrupted; every node stopped', file=sys.stderr)
     for failure in result.failures:

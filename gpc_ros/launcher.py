@@ -250,6 +250,11 @@ class RunPlan:
     local: tuple[str, ...] | None = None
     """The nodes this launcher starts (the recorder is one of them); None: all of them. The
     others run elsewhere (another machine) with the same scenario and run params."""
+    external: bool = False
+    """An outside plant (``plant: external``): the ``plant`` node is the sampler
+    (:mod:`gpc_ros.nodes.sampler_node`), the other nodes read its ``sample/y`` and
+    ``sample/u_applied`` as their ``y`` and ``u_applied`` (remapped), and the run is real time,
+    until Ctrl-C unless the scenario gives ``duration_s``."""
 
     @property
     def started(self) -> tuple[str, ...]:
@@ -274,7 +279,7 @@ class RunPlan:
         def put(node: str, name: str, value: Any) -> None:
             doc.setdefault(node, {})[name] = value
 
-        # The plant ends the run: it reports and stops after max_samples steps.
+        # The plant ends the run: it reports and stops after max_samples steps (0: never).
         put('plant', 'lockstep.max_samples', self.n_samples)
         wait = list(existing.get('plant', {}).get('lockstep.wait_for_nodes', []) or [])
         for name in (*self.nodes, RECORDER):
@@ -326,6 +331,12 @@ def make_plan(
     )
     local = select_nodes((RECORDER, *every), nodes)
     merged = handshake_parameters(stack, recorder=True)
+    external = getattr(stack.plant, 'name', '') == 'external'
+    realtime = realtime or external
+    n_samples = stack.schedule.n_samples
+    if external and 'duration_s' not in stack.params.get('scenario', {}):
+        n_samples = 0  # until Ctrl-C
+        merged['plant']['lockstep.max_samples'] = 0
     if realtime:
         # The controller on its own wall-clock timer, one tick per plant sample.
         plant = {**stack.params.get('plant', {}), **(overrides or {}).get('plant', {})}
@@ -341,11 +352,12 @@ def make_plan(
         nodes=every,
         bag_path=bag_path,
         topics=tuple(stack.topics),
-        n_samples=stack.schedule.n_samples,
+        n_samples=n_samples,
         sample_time_s=stack.sample_time_s,
         overrides=merged,
         realtime=realtime,
         local=local,
+        external=external,
     )
 
 
@@ -407,10 +419,18 @@ def node_commands(plan: RunPlan, run_file: Path) -> list[tuple[str, list[str]]]:
     """``(name, argv)`` of every process started here (:attr:`RunPlan.started`), the recorder
     first."""
     files = ['--params-file', str(plan.scenario_file), '--params-file', str(run_file)]
-    return [
-        (name, [sys.executable, '-m', f'gpc_ros.nodes.{name}_node', '--ros-args', *files])
-        for name in plan.started
-    ]
+    out = []
+    for name in plan.started:
+        module, extra = f'{name}_node', []
+        if plan.external and name == 'plant':
+            module = 'sampler_node'
+        elif plan.external and name != RECORDER:
+            from gpc_ros.sampling import REMAPS
+
+            extra = [arg for rule in REMAPS for arg in ('-r', rule)]
+        out.append((name, [sys.executable, '-m', f'gpc_ros.nodes.{module}', '--ros-args']))
+        out[-1][1].extend([*files, *extra])
+    return out
 
 
 # -- watching -------------------------------------------------------------------------------
@@ -759,6 +779,9 @@ def run_stack(
     interrupted = False
     ros_args = ['--ros-args', '--params-file', str(plan.scenario_file), '--params-file']
     ros_args.append(str(run_file))
+    if single_process and plan.external:
+        msg = '--single-process: not with an outside plant (its nodes read remapped topics)'
+        raise LaunchError(msg)
     if not single_process:
         for name, argv in node_commands(plan, run_file):
             processes.append(NodeProcess(name, argv, env, work_dir))

@@ -55,6 +55,7 @@ from gpc_ros.gpc import GPCConfig, GPCController
 from gpc_ros.pid import PIDConfig, PIDController
 from gpc_ros.pole_placement import PPConfig, PPController
 from gpc_ros.poly import Poly, parse_poly
+from gpc_ros.sampling import EXTERNAL, ExternalPlant, SamplerConfig
 from gpc_ros.screen import Measurement, MeasurementChain, MeasurementConfig
 from gpc_ros.settings import apply_values, field_specs, parse_event
 from gpc_ros.simulator import ClosedLoop, Event, Record, Schedule, StartupSequence
@@ -647,6 +648,20 @@ def build_supervisor(p: Params, controller_config: Any) -> Supervisor | None:
     return Supervisor(config, controller_config)
 
 
+def is_external(params: Mapping[str, Params]) -> bool:
+    """True for an outside plant: ``plant: external`` in the ``plant`` section, or no
+    ``plant`` section at all."""
+    return 'plant' not in params or params['plant'].get('plant') == EXTERNAL
+
+
+def build_external_plant(p: Params) -> ExternalPlant:
+    """The outside plant of the ``plant`` node's parameters (the sampler's: ``sample_time_s``
+    (from ``/**`` too), ``max_age_s``, ``fault.*``, ``screen.*``, ``lockstep.*``)."""
+    values = {k: v for k, v in p.items() if k != 'plant' and k not in _MEASUREMENT_NAMES}
+    config: SamplerConfig = _apply(SamplerConfig(), values, 'plant')
+    return ExternalPlant(config, measurement_config(p))
+
+
 # ------------------------------------------------------------------------------------------
 # Scenario
 
@@ -728,7 +743,9 @@ def build_schedule(p: Params) -> Schedule:
 class Stack:
     """The cores of one run, built from the parameters of its nodes."""
 
-    plant: LivePlant
+    plant: Any
+    """A :class:`LivePlant`, or an :class:`gpc_ros.sampling.ExternalPlant` (``plant:
+    external``: nothing to simulate, the node stack only)."""
     estimator: RecursiveEstimator | None
     controller: Any
     supervisor: Supervisor | None
@@ -742,10 +759,21 @@ class Stack:
 
 
 def stack_topics(
-    settings: ControllerSettings, *, estimator: bool, supervisor: bool, plant: LivePlant
+    settings: ControllerSettings,
+    *,
+    estimator: bool,
+    supervisor: bool,
+    plant: LivePlant | ExternalPlant,
 ) -> tuple[str, ...]:
-    """Every topic the node stack publishes (relative names; ``/clock`` is global)."""
+    """Every topic the node stack publishes (relative names; ``/clock`` is global).
+
+    With an outside plant the lock-step ``y`` and ``u_applied`` are the sampler's
+    ``sample/y`` and ``sample/u_applied``, and the plant's own ``y`` and ``u_applied`` are
+    recorded too (each once it has a publisher).
+    """
     topics = ['/clock', 'y', 'u_applied', 'u', 'setpoint', 'plant/signals', 'controller/done']
+    if isinstance(plant, ExternalPlant):
+        topics[1:3] = ['sample/y', 'sample/u_applied', 'y', 'u_applied']
     topics.append('controller/diagnostics')
     if plant.has_true_model:
         topics.append('plant/true_model')
@@ -772,7 +800,11 @@ def build_stack(params: Mapping[str, Params]) -> Stack:
     if unknown:
         msg = f'params: unknown nodes {unknown}; nodes: {", ".join(NODE_NAMES)}, recorder'
         raise ValueError(msg)
-    plant = build_plant(_section(params, 'plant'))
+    plant: LivePlant | ExternalPlant = (
+        build_external_plant(_section(params, 'plant'))
+        if is_external(params)
+        else build_plant(_section(params, 'plant'))
+    )
     ts = plant.sample_time_s
     settings = controller_settings(_section(params, 'controller'))
     controller = build_controller(_section(params, 'controller'))
@@ -801,7 +833,7 @@ def build_stack(params: Mapping[str, Params]) -> Stack:
             raise ValueError(msg)
     model: tuple[Poly, Poly] | Callable[[int], tuple[Poly, Poly]] | None = None
     if settings.model_from_plant:
-        if not plant.has_true_model:
+        if not isinstance(plant, LivePlant) or not plant.has_true_model:
             msg = f'model_from_plant: plant {plant.name!r} has no true model'
             raise ValueError(msg)
         model = plant.true_model
