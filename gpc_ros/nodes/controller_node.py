@@ -353,7 +353,9 @@ class ControllerNode(Node):
         if not hasattr(self, 'done_pub'):  # not matched yet (a restart): skip the sample
             return None
         y, u_applied, w = values['y'], values['u_applied'], values['setpoint']
-        if not self.started:
+        if not self.started and math.isfinite(y) and math.isfinite(u_applied):
+            # the first sample with a measurement (an outside plant's first samples may be
+            # missed, NaN: u is held at its initial value until then)
             self.started = True
             self.controller.reset(u_applied, y)  # bumpless (re)start from the actuator
             self.get_logger().info(f'first sample {t}: starting from u = {u_applied}, y = {y}')

@@ -1,0 +1,293 @@
+"""An outside plant under ``gpc-ros run`` over real DDS (docs/outside-plant.md).
+
+The plant is :mod:`outside_plant` (test/outside_plant.py): plain rclpy written against the
+documented contract only (Float64 ``y`` on its own wall-clock timer, ``u`` applied when it
+arrives, optionally ``u_applied``), no gpc_ros import, its own process. The stack is
+``gpc-ros run FILE`` with ``plant: external``: every node but the plant, in real time, Ts = 0.2
+s, self-tuning GPC with the supervisor on. The plant is first order plus dead time (K = 1,
+tau = 1 s, L = 0.2 s). Everything is judged from the run's bag.
+
+What the test does to the plant is timed by the plant's own count of ``u`` received (one per
+sample: its state file), never by sleeping for the stack; the 3 s pause is the one wall-clock
+interval the test sets on purpose (SIGSTOP, 3 s, SIGCONT).
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+
+pytest.importorskip('rclpy')
+
+from ros_helpers import ros_env, shm_clean, wait_until
+
+from gpc_ros.bag_io import BagData, read_bag
+
+HERE = Path(__file__).resolve().parent
+PLANT = HERE / 'outside_plant.py'
+TS = 0.2
+STEPS = ((6.0, 1.0), (20.0, 2.0))
+"""(time s, setpoint): two steps of 1.0."""
+DURATION_S = 34.0
+RUN_TIMEOUT_S = 120.0
+TUNING_DECISIONS = ('servo', 'regulatory')
+"""The supervisor's tuning decisions; any other kind (instability, detune, backup, ...) is an
+alarm, false on this well-behaved plant."""
+
+
+def scenario(path: Path) -> Path:
+    doc: dict[str, Any] = {
+        '/**': {'ros__parameters': {'sample_time_s': TS}},
+        'plant': {'ros__parameters': {'plant': 'external'}},
+        'controller': {
+            'ros__parameters': {
+                'controller_type': 'gpc',
+                'adaptive': True,
+                'n1': 1,
+                'n2': 10,
+                'nu': 1,
+                'lam': 0.0,
+                'C_c': '1 - 0.8q^-1',
+                'startup': {'levels': [0.5, 0.0], 'period': 5, 'n_samples': 20},
+            }
+        },
+        'estimator': {
+            'ros__parameters': {
+                'na': 1,
+                'nb': 1,
+                'C_e': '(1 - 0.9q^-1)^2',
+                'trace': 0.02,
+                'gain_sign': 1,
+                'gain_min': 0.1,
+                'gain_max': 10.0,
+                'require_stable_A': True,
+            }
+        },
+        'supervisor': {
+            'ros__parameters': {
+                'enabled': True,
+                'servo_knob': 'n2',
+                'servo_objective': 'rise_time',
+                'rise_time_target_s': 1.2,
+                'regulatory_objective': 'variance',
+                'variance_target': 0.01,
+                'na': 1,
+                'start_sample': 100,
+                'servo_window': 20,
+                'regulatory_period': 30,
+                'monitor_start_sample': 25,
+                'detune_step': 0.5,
+                'du_floor': 0.3,
+                'settle_before_level': True,
+            }
+        },
+        'scenario': {
+            'ros__parameters': {
+                'duration_s': DURATION_S,
+                'setpoint_times_s': [0.0, *(t for t, _ in STEPS)],
+                'setpoint_values': [0.0, *(w for _, w in STEPS)],
+            }
+        },
+    }
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+class Plant:
+    """The outside plant process (restartable on its state file)."""
+
+    def __init__(self, env: dict[str, str], workdir: Path, *args: str) -> None:
+        self.env, self.workdir, self.args = env, workdir, args
+        self.state = workdir / 'plant_state.json'
+        self.starts = 0
+        self.proc = self.start()
+
+    def start(self) -> subprocess.Popen[bytes]:
+        self.starts += 1
+        log = (self.workdir / f'plant{self.starts}.log').open('wb')
+        argv = [sys.executable, str(PLANT), '--state', str(self.state), *self.args]
+        self.proc = subprocess.Popen(argv, env=self.env, stdout=log, stderr=subprocess.STDOUT)
+        return self.proc
+
+    def u_count(self) -> int:
+        try:
+            return int(json.loads(self.state.read_text())['u_count'])
+        except (OSError, ValueError, KeyError):
+            return 0
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGCONT)
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+@pytest.fixture
+def env(ros_domain_id: int, tmp_path: Path) -> dict[str, str]:
+    return ros_env(ros_domain_id, tmp_path / 'roslog')
+
+
+def start_run(env: dict[str, str], tmp_path: Path) -> subprocess.Popen[str]:
+    file = scenario(tmp_path / 'fopdt.yaml')
+    argv = [sys.executable, '-m', 'gpc_ros', 'run', str(file), '--out', str(tmp_path / 'bag')]
+    argv += ['--quiet', '--domain-id', env['ROS_DOMAIN_ID']]
+    return subprocess.Popen(
+        argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+
+
+@pytest.fixture
+def running(env: dict[str, str], tmp_path: Path) -> Iterator[Any]:
+    """``start(plant_args...) -> plant``; the run and the plant are stopped at the end."""
+    made: list[tuple[Plant, subprocess.Popen[str]]] = []
+
+    def start(*args: str) -> tuple[Plant, subprocess.Popen[str]]:
+        plant = Plant(env, tmp_path, *args)
+        made.append((plant, start_run(env, tmp_path)))
+        return made[-1]
+
+    yield start
+    for plant, run in made:
+        if run.poll() is None:
+            run.send_signal(signal.SIGINT)
+            try:
+                run.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                run.kill()
+        plant.stop()
+    shm_clean()
+
+
+def finish(plant: Plant, run: subprocess.Popen[str]) -> tuple[BagData, str]:
+    out, _ = run.communicate(timeout=RUN_TIMEOUT_S)
+    assert run.returncode == 0, out
+    plant.stop()
+    return read_bag(Path(run.args[run.args.index('--out') + 1])), out
+
+
+def statuses(data: BagData, name: str) -> list[Any]:
+    return [s for msg in data.series('/diagnostics').values for s in msg.status if s.name == name]
+
+
+def last_quarter_offsets(data: BagData) -> list[float]:
+    """Max |y - w| over the last quarter of each step, relative to the step (1.0)."""
+    y, w = data.series('y').values, data.series('setpoint').values
+    bounds = [round(t / TS) for t, _ in STEPS] + [round(DURATION_S / TS)]
+    out = []
+    for start, end in itertools.pairwise(bounds):
+        first = end - (end - start) // 4
+        out.append(float(np.max(np.abs(y[first:end] - w[first:end]))))
+    return out
+
+
+def sampled(data: BagData) -> dict[str, np.ndarray]:
+    sig = data.series('plant/signals')
+    return {label: sig.values[:, i] for i, label in enumerate(sig.labels)}
+
+
+def check_no_alarm(data: BagData) -> None:
+    decisions = list(data.series('supervisor/decision').values)
+    kinds = [text.split(' ', 2)[1].rstrip(':') for text in decisions]
+    assert all(kind in TUNING_DECISIONS for kind in kinds), decisions
+
+
+def latency_ms(data: BagData, skip: int = 10) -> np.ndarray:
+    """Sample instant (the recorder's receive time of /clock) to u (its receive time of u)."""
+    clock, u = data.series('/clock').stamps_ns, data.series('u').stamps_ns
+    n = min(clock.size, u.size)
+    return (u[skip:n] - clock[skip:n]) / 1e6
+
+
+def test_tracks_two_setpoint_steps_with_the_supervisor(running: Any) -> None:
+    plant, run = running('--rate', '20', '--u-applied')
+    data, _ = finish(plant, run)
+    offsets = last_quarter_offsets(data)
+    assert max(offsets) < 0.05, offsets
+    check_no_alarm(data)
+    (final,) = [s for s in statuses(data, '/plant: lockstep') if s.message.startswith('finished')]
+    values = {kv.key: kv.value for kv in final.values}
+    assert values['missed_samples'] == '0', values
+    assert int(values['samples']) == round(DURATION_S / TS)
+    assert '/u_applied_plant' in data
+    lat = latency_ms(data)
+    p50, p99 = np.percentile(lat, [50, 99])
+    print(f'sample instant -> u: p50 {p50:.1f} ms, p99 {p99:.1f} ms')
+    assert p50 < 20.0  # measured 2-5 ms; loose for a loaded machine
+
+
+def test_pause_kill_restart_and_nan_bursts(running: Any) -> None:
+    plant, run = running('--rate', '20', '--u-applied')
+    # step 1 (from sample 30) has settled by sample 60: pause the plant process for 3 s
+    wait_until(lambda: plant.u_count() >= 60, 60.0, 'the loop to reach sample 60')
+    plant.proc.send_signal(signal.SIGSTOP)
+    time.sleep(3.0)
+    plant.proc.send_signal(signal.SIGCONT)
+    # step 2 is at sample 100: kill the plant at 110 and start it again
+    wait_until(lambda: plant.u_count() >= 110, 30.0, 'the loop to reach sample 110')
+    plant.proc.kill()
+    plant.proc.wait()
+    plant.start()
+    wait_until(lambda: plant.u_count() >= 125, 30.0, 'the restarted plant to get u again')
+    plant.proc.send_signal(signal.SIGUSR1)  # 0.5 s of NaN readings
+    data, _ = finish(plant, run)
+
+    sig = sampled(data)
+    missed = sig['missed'] > 0.5
+    u = data.series('u').values
+    theta = data.series('model').values
+    n = min(missed.size, u.size, theta.shape[0])
+    # a missed sample holds u and leaves the model as it was
+    held = [t for t in range(1, n) if missed[t]]
+    assert held
+    assert all(u[t] == u[t - 1] for t in held)
+    assert all(np.array_equal(theta[t], theta[t - 1]) for t in held)
+    # each run of missed samples reported once at its start and once at its end, with the count
+    sampler = statuses(data, '/plant: sampler')
+    starts = [s for s in sampler if 'missed (' in s.message]
+    ends = [{kv.key: kv.value for kv in s.values} for s in sampler if 'fresh again' in s.message]
+    assert len(starts) == len(ends) == 2, [s.message for s in sampler]
+    pause, restart = (int(e['missed']) for e in ends)
+    assert 12 <= pause <= 17, pause  # 3 s at 0.2 s, less the age limit, +-1 for the ticks
+    assert restart >= 1
+    assert int(missed.sum()) == pause + restart
+    # the NaN readings are fresh but bad: u held there too, the model untouched
+    nan = [t for t in range(1, n) if not missed[t] and math.isnan(data.series('y').values[t])]
+    assert nan
+    assert all(u[t] == u[t - 1] for t in nan)
+    # clean resumption: the loop settles again after each fault (the last quarter of each step)
+    offsets = last_quarter_offsets(data)
+    assert max(offsets) < 0.05, offsets
+    check_no_alarm(data)
+
+
+def test_100_hz_with_jitter_y_only(running: Any) -> None:
+    plant, run = running('--rate', '100', '--jitter', '0.004')
+    data, _ = finish(plant, run)
+    offsets = last_quarter_offsets(data)
+    assert max(offsets) < 0.05, offsets
+    check_no_alarm(data)
+    assert '/u_applied_plant' not in data
+    sig = sampled(data)
+    assert not np.any(sig['missed'] > 0.5)
+    assert np.max(sig['y_age_s']) < TS
+    # without the plant's u_applied the sampler reports the u the stack sent: u_applied(t) =
+    # u(t-1) (u held where the controller's u was late)
+    u, ua = data.series('u').values, data.series('u_applied').values
+    n = min(u.size, ua.size)
+    assert np.array_equal(ua[11:n], u[10 : n - 1])
