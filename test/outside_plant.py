@@ -1,3 +1,5 @@
+# mypy: disable-error-code="no-untyped-call,attr-defined"
+# (rclpy ships py.typed but leaves many functions unannotated.)
 """An outside plant written only against docs/outside-plant.md: plain rclpy, no gpc_ros.
 
 First order plus dead time, tau dy/dt = -y + K u(t - L), simulated exactly on its own

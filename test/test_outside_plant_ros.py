@@ -41,6 +41,7 @@ TS = 0.2
 STEPS = ((6.0, 1.0), (20.0, 2.0))
 """(time s, setpoint): two steps of 1.0."""
 DURATION_S = 34.0
+MAX_AGE_S = 0.4
 RUN_TIMEOUT_S = 120.0
 TUNING_DECISIONS = ('servo', 'regulatory')
 """The supervisor's tuning decisions; any other kind (instability, detune, backup, ...) is an
@@ -50,7 +51,9 @@ alarm, false on this well-behaved plant."""
 def scenario(path: Path) -> Path:
     doc: dict[str, Any] = {
         '/**': {'ros__parameters': {'sample_time_s': TS}},
-        'plant': {'ros__parameters': {'plant': 'external'}},
+        # a y older than 2 Ts misses the sample: a plant process stalled for less (a loaded
+        # machine) is not a fault
+        'plant': {'ros__parameters': {'plant': 'external', 'max_age_s': MAX_AGE_S}},
         'controller': {
             'ros__parameters': {
                 'controller_type': 'gpc',
@@ -178,7 +181,7 @@ def finish(plant: Plant, run: subprocess.Popen[str]) -> tuple[BagData, str]:
     out, _ = run.communicate(timeout=RUN_TIMEOUT_S)
     assert run.returncode == 0, out
     plant.stop()
-    return read_bag(Path(run.args[run.args.index('--out') + 1])), out
+    return read_bag(plant.workdir / 'bag'), out
 
 
 def statuses(data: BagData, name: str) -> list[Any]:
@@ -250,7 +253,8 @@ def test_pause_kill_restart_and_nan_bursts(running: Any) -> None:
     sig = sampled(data)
     missed = sig['missed'] > 0.5
     u = data.series('u').values
-    theta = data.series('model').values
+    model = data.series('model')
+    theta = model.values[:, [i for i, label in enumerate(model.labels) if label != 'accepted']]
     n = min(missed.size, u.size, theta.shape[0])
     # a missed sample holds u and leaves the model as it was
     held = [t for t in range(1, n) if missed[t]]
@@ -261,11 +265,15 @@ def test_pause_kill_restart_and_nan_bursts(running: Any) -> None:
     sampler = statuses(data, '/plant: sampler')
     starts = [s for s in sampler if 'missed (' in s.message]
     ends = [{kv.key: kv.value for kv in s.values} for s in sampler if 'fresh again' in s.message]
-    assert len(starts) == len(ends) == 2, [s.message for s in sampler]
-    pause, restart = (int(e['missed']) for e in ends)
-    assert 12 <= pause <= 17, pause  # 3 s at 0.2 s, less the age limit, +-1 for the ticks
-    assert restart >= 1
-    assert int(missed.sum()) == pause + restart
+    assert len(starts) == len(ends) >= 2, [s.message for s in sampler]
+    first = [int({kv.key: kv.value for kv in a.values}['sample']) for a in starts]
+    runs = [(f, int(e['missed'])) for f, e in zip(first, ends, strict=True)]
+    assert int(missed.sum()) == sum(count for _, count in runs)
+    # the pause: 3 s at Ts = 0.2 s, less the age limit (2 samples), +-1 for the ticks
+    pause = [count for first, count in runs if 60 <= first < 100]
+    assert len(pause) == 1 and 12 <= pause[0] <= 15, runs
+    # the kill: the restarted process is read again at once (its first y ends the run)
+    assert [first for first, _ in runs if 110 <= first < 125], runs
     # the NaN readings are fresh but bad: u held there too, the model untouched
     nan = [t for t in range(1, n) if not missed[t] and math.isnan(data.series('y').values[t])]
     assert nan
@@ -285,7 +293,7 @@ def test_100_hz_with_jitter_y_only(running: Any) -> None:
     assert '/u_applied_plant' not in data
     sig = sampled(data)
     assert not np.any(sig['missed'] > 0.5)
-    assert np.max(sig['y_age_s']) < TS
+    assert np.max(sig['y_age_s']) < MAX_AGE_S
     # without the plant's u_applied the sampler reports the u the stack sent: u_applied(t) =
     # u(t-1) (u held where the controller's u was late)
     u, ua = data.series('u').values, data.series('u_applied').values

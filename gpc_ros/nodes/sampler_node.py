@@ -32,7 +32,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 from diagnostic_msgs.msg import DiagnosticStatus  # type: ignore[import-untyped]
 from rcl_interfaces.msg import ParameterDescriptor
@@ -72,6 +72,15 @@ def plant_qos() -> QoSProfile:
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT
     )
+
+
+class SamplerDriver(LockstepPlantDriver):
+    """The lock-step driver whose sample 0 also waits for the outside plant's first ``y``."""
+
+    plant_missing: Callable[[], list[str]] = list
+
+    def _missing_peers(self) -> list[str]:
+        return [*super()._missing_peers(), *self.plant_missing()]
 
 
 class SamplerNode(Node):
@@ -132,13 +141,14 @@ class SamplerNode(Node):
         self.age_max_s = 0.0
         self.u_sent = 0.0
         """u(t-1): the last u the stack sent (held when the controller's u is late)."""
-        self.driver = LockstepPlantDriver(
+        self.driver = SamplerDriver(
             self,
             lockstep,
             publish_outputs=self._publish,
             apply_inputs=self._apply,
             initial_inputs={'u': 0.0},
         )
+        self.driver.plant_missing = self._plant_missing
         # the handshake names the lock-step topics (y, u_applied) the other nodes read
         self.driver.publishers.update({'y': self.y_pub, 'u_applied': self.u_pub})
         self._started = time.monotonic()
@@ -158,6 +168,9 @@ class SamplerNode(Node):
 
         return receive
 
+    def _plant_missing(self) -> list[str]:
+        return [] if 'y' in self.readings else ['a y from the outside plant']
+
     def _check_plant(self) -> None:
         """Start-up: say which of the plant's topics has no publisher, and for how long."""
         waited = time.monotonic() - self._started
@@ -165,11 +178,11 @@ class SamplerNode(Node):
             self._wait_timer.cancel()
             self.get_logger().info(f'outside plant: first y after {waited:.1f} s')
             return
-        if waited - self._last_wait_report < WAIT_REPORT_S or waited < 1.0:
+        if waited - self._last_wait_report < WAIT_REPORT_S or waited < 2.0:
             return
         self._last_wait_report = waited
         what = 'no publisher of y' if not self.count_publishers('y') else 'no y received'
-        msg = f'waiting for the outside plant: {what} for {waited:.0f} s (every sample missed)'
+        msg = f'waiting for the outside plant: {what} for {waited:.0f} s (sample 0 waits for it)'
         self.get_logger().warning(msg)
         self.driver.report(
             DiagnosticStatus.WARN, msg, {'topic': 'y', 'waited_s': f'{waited:.1f}'}, name='sampler'
