@@ -354,10 +354,14 @@ def _read_messages(  # noqa: PLR0917  (a private helper of read_bag, filling its
     return available
 
 
-SAMPLED_TOPICS = {'/y': '/sample/y', '/u_applied': '/sample/u_applied'}
-"""An outside plant's bag: the sampler's topics, read as the loop's ``y`` and ``u_applied``
-(the plant's own ``/y`` and ``/u_applied``, at its own rate, become ``/y_plant`` and
-``/u_applied_plant``)."""
+SAMPLED_TOPICS = {
+    '/y': ('/sample/y', '/y_plant'),
+    '/u_applied': ('/sample/u_applied', '/u_applied_plant'),
+    '/setpoint': ('/sample/setpoint', '/setpoint_operator'),
+}
+"""An outside plant's bag: the stack's per-sample topics, read as the loop's ``y``,
+``u_applied`` and ``setpoint``; the plant's own ``/y`` and ``/u_applied`` (at its own rate) and
+the operator's ``/setpoint`` are renamed as given."""
 
 
 def read_bag(
@@ -386,7 +390,7 @@ def read_bag(
     bag_path = Path(path)
     wanted = None if topics is None else {_absolute(t) for t in topics} | {CLOCK, *META_TOPICS}
     if wanted is not None:
-        wanted |= {sampled for raw, sampled in SAMPLED_TOPICS.items() if raw in wanted}
+        wanted |= {sampled for raw, (sampled, _) in SAMPLED_TOPICS.items() if raw in wanted}
     stamps: dict[str, list[int]] = {}
     raw_values: dict[str, list[Any]] = {}
     types: dict[str, str] = {}
@@ -438,11 +442,11 @@ def read_bag(
         series[topic] = TopicSeries(
             topic, msgtype, topic_stamps, samples, values, part_columns(topic_parts), topic_parts
         )
-    for raw, sampled in SAMPLED_TOPICS.items():
+    for raw, (sampled, renamed) in SAMPLED_TOPICS.items():
         # an outside plant's bag: the loop's y is the sampled one, the plant's own is kept
         if sampled in series:
             if raw in series:
-                series[raw + '_plant'] = dataclasses.replace(series[raw], topic=raw + '_plant')
+                series[renamed] = dataclasses.replace(series[raw], topic=renamed)
             series[raw] = dataclasses.replace(series.pop(sampled), topic=raw)
     return BagData(
         bag_path,

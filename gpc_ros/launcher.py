@@ -46,6 +46,8 @@ from typing import Any, TextIO
 
 import yaml
 
+from gpc_ros.sampling import OPERATOR_TOPIC, REMAPPED_NODES, REMAPS, SAMPLED_PREFIX
+
 NODE_NAMES = ('plant', 'estimator', 'controller', 'supervisor', 'scenario')
 """Nodes of the stack, in start order (the recorder comes first, see :func:`node_commands`)."""
 
@@ -292,6 +294,9 @@ class RunPlan:
         put('plant', 'lockstep.settle_s', RUN_SETTLE_S if settle is None else settle)
         if self.realtime:
             put('plant', 'lockstep.mode', 'realtime')
+        if self.external:
+            put('scenario', 'setpoint_topic', SAMPLED_PREFIX + 'setpoint')
+            put('scenario', 'operator_topic', OPERATOR_TOPIC)
         topics = list(dict.fromkeys(['/clock', *self.topics, '/diagnostics']))
         put(RECORDER, 'bag_path', str(self.bag_path))
         put(RECORDER, 'topics', topics)
@@ -424,9 +429,7 @@ def node_commands(plan: RunPlan, run_file: Path) -> list[tuple[str, list[str]]]:
         module, extra = f'{name}_node', []
         if plan.external and name == 'plant':
             module = 'sampler_node'
-        elif plan.external and name != RECORDER:
-            from gpc_ros.sampling import REMAPS
-
+        elif plan.external and name in REMAPPED_NODES:
             extra = [arg for rule in REMAPS for arg in ('-r', rule)]
         out.append((name, [sys.executable, '-m', f'gpc_ros.nodes.{module}', '--ros-args']))
         out[-1][1].extend([*files, *extra])

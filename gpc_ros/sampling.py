@@ -20,10 +20,15 @@ from dataclasses import dataclass, field
 
 PLANT_TOPICS = ('y', 'u_applied')
 """The outside plant's topics the sampler reads."""
+OPERATOR_TOPIC = 'setpoint'
+"""The operator's setpoint (Float64, any publisher), read by the scenario node."""
 SAMPLED_PREFIX = 'sample/'
-"""The sampled topics are ``sample/y`` and ``sample/u_applied``."""
-REMAPS = tuple(f'{topic}:={SAMPLED_PREFIX}{topic}' for topic in PLANT_TOPICS)
-"""The remap rules of every other node of an outside-plant run."""
+"""The stack's own per-sample topics of those names: ``sample/y``, ``sample/u_applied`` (the
+sampler's), ``sample/setpoint`` (the scenario's)."""
+REMAPS = tuple(f'{t}:={SAMPLED_PREFIX}{t}' for t in (*PLANT_TOPICS, OPERATOR_TOPIC))
+"""The remap rules of the estimator, controller and supervisor of an outside-plant run."""
+REMAPPED_NODES = ('estimator', 'controller', 'supervisor')
+"""The nodes that read the sampled topics under their lock-step names."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -686,8 +686,18 @@ class ScenarioConfig:
     sample_time_s: float = field(
         default=1.0, metadata={'doc': "the plant's sample time Ts", 'read_only': True}
     )
+    setpoint: float | None = field(
+        default=None,
+        metadata={
+            'doc': "the operator's setpoint, from the next sample on, replacing the schedule "
+            '(.nan: the schedule)'
+        },
+    )
 
     def __post_init__(self) -> None:
+        if self.setpoint is not None and not math.isfinite(self.setpoint):
+            msg = f'setpoint: must be finite (or .nan: the schedule), got {self.setpoint!r}'
+            raise ValueError(msg)
         if not (math.isfinite(self.sample_time_s) and self.sample_time_s > 0):
             msg = f'sample_time_s: must be positive and finite, got {self.sample_time_s!r}'
             raise ValueError(msg)
@@ -728,6 +738,8 @@ def build_schedule(p: Params) -> Schedule:
         (cfg.sample_of(t), float(v))
         for t, v in zip(cfg.setpoint_times_s, cfg.setpoint_values, strict=True)
     ) or ((0, 0.0),)
+    if cfg.setpoint is not None:  # the operator's from the start
+        setpoints = ((0, float(cfg.setpoint)),)
     events = []
     for text in cfg.events:
         time_s, node, param, value = parse_event(text)
@@ -772,8 +784,9 @@ def stack_topics(
     recorded too (each once it has a publisher).
     """
     topics = ['/clock', 'y', 'u_applied', 'u', 'setpoint', 'plant/signals', 'controller/done']
-    if isinstance(plant, ExternalPlant):
-        topics[1:3] = ['sample/y', 'sample/u_applied', 'y', 'u_applied']
+    if isinstance(plant, ExternalPlant):  # the operator's setpoint too
+        topics[1:5] = ['sample/y', 'sample/u_applied', 'y', 'u_applied', 'u']
+        topics[6:6] = ['sample/setpoint', 'setpoint']
     topics.append('controller/diagnostics')
     if plant.has_true_model:
         topics.append('plant/true_model')

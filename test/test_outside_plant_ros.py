@@ -31,7 +31,8 @@ import yaml
 
 pytest.importorskip('rclpy')
 
-from ros_helpers import ros_env, shm_clean, wait_until
+from ros_helpers import observer, ros_env, shm_clean, wait_until
+from std_msgs.msg import Float64
 
 from gpc_ros.bag_io import BagData, read_bag
 
@@ -48,7 +49,9 @@ TUNING_DECISIONS = ('servo', 'regulatory')
 alarm, false on this well-behaved plant."""
 
 
-def scenario(path: Path) -> Path:
+def scenario(path: Path, *, schedule: bool = True) -> Path:
+    """The run's params file; without ``schedule`` no setpoints and no duration (the
+    operator's setpoint, until Ctrl-C)."""
     doc: dict[str, Any] = {
         '/**': {'ros__parameters': {'sample_time_s': TS}},
         # a y older than 2 Ts misses the sample: a plant process stalled for less (a loaded
@@ -104,6 +107,8 @@ def scenario(path: Path) -> Path:
             }
         },
     }
+    if not schedule:
+        del doc['scenario']
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
     return path
 
@@ -146,8 +151,8 @@ def env(ros_domain_id: int, tmp_path: Path) -> dict[str, str]:
     return ros_env(ros_domain_id, tmp_path / 'roslog')
 
 
-def start_run(env: dict[str, str], tmp_path: Path) -> subprocess.Popen[str]:
-    file = scenario(tmp_path / 'fopdt.yaml')
+def start_run(env: dict[str, str], tmp_path: Path, *, schedule: bool) -> subprocess.Popen[str]:
+    file = scenario(tmp_path / 'fopdt.yaml', schedule=schedule)
     argv = [sys.executable, '-m', 'gpc_ros', 'run', str(file), '--out', str(tmp_path / 'bag')]
     argv += ['--quiet', '--domain-id', env['ROS_DOMAIN_ID']]
     return subprocess.Popen(
@@ -160,9 +165,9 @@ def running(env: dict[str, str], tmp_path: Path) -> Iterator[Any]:
     """``start(plant_args...) -> plant``; the run and the plant are stopped at the end."""
     made: list[tuple[Plant, subprocess.Popen[str]]] = []
 
-    def start(*args: str) -> tuple[Plant, subprocess.Popen[str]]:
+    def start(*args: str, schedule: bool = True) -> tuple[Plant, subprocess.Popen[str]]:
         plant = Plant(env, tmp_path, *args)
-        made.append((plant, start_run(env, tmp_path)))
+        made.append((plant, start_run(env, tmp_path, schedule=schedule)))
         return made[-1]
 
     yield start
@@ -188,12 +193,15 @@ def statuses(data: BagData, name: str) -> list[Any]:
     return [s for msg in data.series('/diagnostics').values for s in msg.status if s.name == name]
 
 
-def last_quarter_offsets(data: BagData) -> list[float]:
-    """Max |y - w| over the last quarter of each step, relative to the step (1.0)."""
+def last_quarter_offsets(data: BagData, bounds: list[int] | None = None) -> list[float]:
+    """Max |y - w| over the last quarter of each step (``bounds``: the samples of the steps
+    and the end), relative to the step (1.0)."""
     y, w = data.series('y').values, data.series('setpoint').values
-    bounds = [round(t / TS) for t, _ in STEPS] + [round(DURATION_S / TS)]
+    if bounds is None:
+        bounds = [round(t / TS) for t, _ in STEPS] + [round(DURATION_S / TS)]
+    n = min(y.size, w.size)  # a run stopped by Ctrl-C may end between a sample's messages
     out = []
-    for start, end in itertools.pairwise(bounds):
+    for start, end in itertools.pairwise([min(b, n) for b in bounds]):
         first = end - (end - start) // 4
         out.append(float(np.max(np.abs(y[first:end] - w[first:end]))))
     return out
@@ -300,3 +308,38 @@ def test_100_hz_with_jitter_y_only(running: Any) -> None:
     u, ua = data.series('u').values, data.series('u_applied').values
     n = min(u.size, ua.size)
     assert np.array_equal(ua[11:n], u[10 : n - 1])
+
+
+def test_operator_setpoint_until_ctrl_c(running: Any, ros_domain_id: int) -> None:
+    """No schedule, no duration: the operator sets the setpoint (the scenario's parameter, then
+    the ``setpoint`` topic) and ends the run with Ctrl-C."""
+    plant, run = running('--rate', '20', schedule=False)
+    wait_until(lambda: plant.u_count() >= 25, 60.0, 'the start-up sequence to end')
+    command = [sys.executable, '-m', 'gpc_ros', 'param', 'set', '/scenario', 'setpoint', '1.0']
+    subprocess.run(command, env=plant.env, check=True, capture_output=True, timeout=30)
+    first = plant.u_count()
+    with observer(ros_domain_id) as obs:
+        pub = obs.node.create_publisher(Float64, 'setpoint', 10)
+        wait_until(lambda: pub.get_subscription_count() > 0, 10.0, "the scenario's reader")
+        wait_until(lambda: plant.u_count() >= first + 70, 60.0, 'step 1 to settle')
+        pub.publish(Float64(data=2.0))
+        second = plant.u_count()
+        wait_until(lambda: plant.u_count() >= second + 70, 60.0, 'step 2 to settle')
+    run.send_signal(signal.SIGINT)
+    data, out = finish(plant, run)
+    assert 'stopped (Ctrl-C)' in out
+    w = data.series('setpoint').values
+    steps = [int(k) + 1 for k in np.flatnonzero(np.diff(w))]
+    assert w[0] == 0.0 and [w[k] for k in steps] == [1.0, 2.0], steps
+    offsets = last_quarter_offsets(data, [*steps, w.size])
+    assert max(offsets) < 0.05, offsets
+    # both changes are parameter events of the scenario node, in the bag
+    events = [
+        p.value.double_value
+        for e in data.series('/parameter_events').values
+        if e.node == '/scenario'
+        for p in e.changed_parameters
+        if p.name == 'setpoint'
+    ]
+    assert events == [1.0, 2.0]
+    check_no_alarm(data)

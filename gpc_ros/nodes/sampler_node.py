@@ -29,6 +29,7 @@ read again as soon as its first ``y`` comes.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
@@ -112,6 +113,12 @@ class SamplerNode(Node):
             ),
             prefix='lockstep.',
         ).config
+        # the handshake counts the readers of the scenario's lock-step setpoint
+        waits = tuple(
+            SAMPLED_PREFIX + entry if entry.startswith('setpoint:') else entry
+            for entry in lockstep.wait_for_subscribers
+        )
+        lockstep = dataclasses.replace(lockstep, wait_for_subscribers=waits)
         if lockstep.mode != 'realtime':
             msg = (
                 f"lockstep.mode: an outside plant runs on the wall clock ('realtime'), got "

@@ -53,7 +53,9 @@ class ScenarioNode(Node):
 
     def __init__(self) -> None:
         super().__init__('scenario')
-        self.params = ConfigParameters(self, ScenarioConfig())
+        self.params = ConfigParameters(self, ScenarioConfig(), on_change=self._retune)
+        self.operator = self.params.config.setpoint
+        """The operator's setpoint (``setpoint`` parameter or the operator topic), or None."""
         self.schedule = build_schedule(current_values(self.params.config))
         self.setpoints = self.schedule.setpoint_array()
         self.events: dict[int, list[Event]] = {}
@@ -75,7 +77,23 @@ class ScenarioNode(Node):
         )
         self.published = -1
         """The highest sample whose setpoint is out."""
-        self.setpoint_pub = create_sample_publisher(self, Float64, 'setpoint')
+        topic = self.declare_parameter(
+            'setpoint_topic',
+            'setpoint',
+            ParameterDescriptor(description='the per-sample setpoint w(t)', read_only=True),
+        ).value
+        self.setpoint_pub = create_sample_publisher(self, Float64, topic)
+        operator = self.declare_parameter(
+            'operator_topic',
+            '',
+            ParameterDescriptor(
+                description="Float64 topic any node may publish the operator's setpoint on "
+                "('' off)",
+                read_only=True,
+            ),
+        ).value
+        if operator:
+            self.create_subscription(Float64, operator, self._on_operator, 10)
         self.applied: list[tuple[int, str, str, bool, str]] = []
         for event in self.schedule.events:
             self._client(event.target)
@@ -120,8 +138,22 @@ class ScenarioNode(Node):
             return
         self._apply(t, list(self.events.get(t, ())))
 
+    def _retune(self, config: ScenarioConfig) -> None:
+        if config.setpoint != self.operator:
+            self.get_logger().info(f'operator setpoint {config.setpoint} from the next sample')
+        self.operator = config.setpoint
+
+    def _on_operator(self, msg: Float64) -> None:
+        """The operator topic sets the ``setpoint`` parameter (recorded on
+        ``/parameter_events`` like any change)."""
+        result = self.set_parameters([Parameter('setpoint', value=float(msg.data))])[0]
+        if not result.successful:
+            self.get_logger().warning(f'operator setpoint {msg.data!r} rejected: {result.reason}')
+
     def _publish(self, t: int) -> None:
-        w = float(self.setpoints[min(t, self.setpoints.size - 1)])
+        w = self.operator
+        if w is None:
+            w = float(self.setpoints[min(t, self.setpoints.size - 1)])
         self.setpoint_pub.publish(Float64(data=w))
         self.done_pub.publish(UInt64(data=t))
         self.published = t
