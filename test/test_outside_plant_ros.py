@@ -343,3 +343,36 @@ def test_operator_setpoint_until_ctrl_c(running: Any, ros_domain_id: int) -> Non
     ]
     assert events == [1.0, 2.0]
     check_no_alarm(data)
+
+
+DOCS = HERE.parent / 'docs'
+
+
+def test_the_documented_minimal_plant_runs_under_the_documented_command(
+    env: dict[str, str], tmp_path: Path
+) -> None:
+    """docs/outside-plant.md shows docs/examples/my_process.py as it is; that plant and the
+    example params file run together (a short run with an operator setpoint)."""
+    example = DOCS / 'examples' / 'my_process.py'
+    assert f'```python\n{example.read_text()}```' in (DOCS / 'outside-plant.md').read_text()
+    log = (tmp_path / 'my_process.log').open('wb')
+    plant = subprocess.Popen([sys.executable, str(example)], env=env, stdout=log, stderr=log)
+    try:
+        params = yaml.safe_load((DOCS / 'examples' / 'my_process.yaml').read_text())
+        params['scenario'] = {'ros__parameters': {'setpoint': 1.0}}
+        file = tmp_path / 'my_process.yaml'
+        file.write_text(yaml.safe_dump(params))
+        command = [sys.executable, '-m', 'gpc_ros', 'run', str(file), '--duration', '30']
+        command += ['--out', str(tmp_path / 'bag'), '--quiet']
+        done = subprocess.run(
+            command, env=env, capture_output=True, text=True, timeout=RUN_TIMEOUT_S, check=False
+        )
+        assert done.returncode == 0, done.stdout + done.stderr
+    finally:
+        plant.send_signal(signal.SIGINT)
+        plant.wait(timeout=10)
+    data = read_bag(tmp_path / 'bag')
+    y = data.series('y').values
+    assert y.size == 61  # 60 steps and the sample after the last
+    assert not np.any(sampled(data)['missed'] > 0.5)
+    assert abs(y[-10:] - 1.0).max() < 0.05  # at the operator's setpoint after the start-up
