@@ -376,3 +376,36 @@ def test_the_documented_minimal_plant_runs_under_the_documented_command(
     assert y.size == 61  # 60 steps and the sample after the last
     assert not np.any(sampled(data)['missed'] > 0.5)
     assert abs(y[-10:] - 1.0).max() < 0.05  # at the operator's setpoint after the start-up
+
+
+def test_a_recorder_started_by_hand_records_every_topic(
+    ros_domain_id: int, env: dict[str, str], tmp_path: Path
+) -> None:
+    """The recorder's default (no ``topics``): every topic of the graph as it appears, here
+    an outside plant's ``y`` and ``u_applied`` and a ``u`` published later."""
+    bag = tmp_path / 'by_hand'
+    plant = Plant(env, tmp_path, '--rate', '20', '--u-applied')
+    argv = [sys.executable, '-m', 'gpc_ros.nodes.recorder_node', '--ros-args']
+    recorder = subprocess.Popen([*argv, '-p', f'bag_path:={bag}'], env=env)
+    try:
+        with observer(ros_domain_id) as obs:
+            pub = obs.node.create_publisher(Float64, 'u', 10)
+            wait_until(
+                lambda: all(obs.node.count_subscribers(t) >= 1 for t in ('y', 'u_applied')),
+                30.0,
+                "the recorder's readers of y and u_applied",
+            )
+            # the plant reads u too: wait for a second reader, the recorder's
+            wait_until(lambda: pub.get_subscription_count() >= 2, 30.0, "the recorder's u")
+            for value in (1.0, 2.0, 3.0):
+                pub.publish(Float64(data=value))
+            wait_until(lambda: plant.u_count() >= 3, 10.0, 'the plant to get u')
+    finally:
+        recorder.send_signal(signal.SIGINT)
+        recorder.wait(timeout=20)
+        plant.stop()
+    data = read_bag(bag)
+    for topic in ('/y', '/u_applied', '/u', '/parameter_events'):
+        assert topic in data, sorted(data.topics)
+    assert data.series('y').values.size > 0
+    assert list(data.series('u').values) == [1.0, 2.0, 3.0]

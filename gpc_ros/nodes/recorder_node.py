@@ -6,9 +6,12 @@ Parameters (all read-only, ``recorder`` node):
 
 ``bag_path`` (string, required)
     The bag directory to create; an existing path is an error (exit code 1), never overwritten.
-``topics`` (string array, default ``['/clock', 'y', 'u']``)
+``topics`` (string array, default ``[]``: every topic)
     Topics to record, each ``name`` (type discovered from the graph) or
-    ``name:pkg/msg/Type``. ``/parameter_events`` is always recorded.
+    ``name:pkg/msg/Type``; empty: every topic of the graph, each from when it has a
+    publisher (``ros2 bag record -a``; hidden ``/_...`` topics and ``/rosout`` left out), so a
+    recorder started by hand records the whole stack. ``/parameter_events`` is always
+    recorded.
 ``snapshot_nodes`` (string array, default ``[]``)
     Nodes whose parameters are stored at the start; empty: every node visible
     ``snapshot_delay_s`` after the start. ``/clock`` is subscribed only once the snapshot is
@@ -92,8 +95,11 @@ class RecorderConfig:
 
     bag_path: str = field(default='', metadata={'doc': 'bag directory', 'read_only': True})
     topics: tuple[str, ...] = field(
-        default=('/clock', 'y', 'u'),
-        metadata={'doc': 'topics, name or name:pkg/msg/Type', 'read_only': True},
+        default=(),
+        metadata={
+            'doc': 'topics, name or name:pkg/msg/Type (empty: every topic of the graph)',
+            'read_only': True,
+        },
     )
     snapshot_nodes: tuple[str, ...] = field(
         default=(), metadata={'doc': 'nodes to snapshot (empty: all)', 'read_only': True}
@@ -273,6 +279,8 @@ class RecorderNode(Node):
             name, _, msgtype = entry.partition(':')
             self.pending[self.resolve_topic_name(name)] = msgtype or None
         self.pending.pop(PARAMETER_EVENTS, None)
+        self._seen: set[str] = {*self.pending, PARAMETER_EVENTS}
+        """Topics ever pending (with ``topics`` empty, each new graph topic is added once)."""
         self._subscribe(PARAMETER_EVENTS, PARAMETER_EVENT_TYPE, QoSProfile(depth=1000))
         self.snapshot_conn = writer.add_connection(
             SNAPSHOT_TOPIC, STRING, typestore=self.definitions.store_for(STRING)
@@ -363,10 +371,18 @@ class RecorderNode(Node):
             apply_parameter_event(values, event)
 
     def _discover(self) -> None:
-        if not self.pending:
-            self._discovery.cancel()
-            return
+        every = not self.config.topics
         graph = dict(self.get_topic_names_and_types())
+        if every:  # new topics of the graph join the pending ones (each once)
+            new = [t for t in graph if t not in self._seen and not t.startswith('/_')]
+            for topic in new:
+                self._seen.add(topic)
+                if topic != '/rosout':
+                    self.pending.setdefault(topic, None)
+        if not self.pending:
+            if not every:
+                self._discovery.cancel()
+            return
         for topic, msgtype in list(self.pending.items()):
             if topic == '/clock' and not self._snapshot_done:
                 continue
@@ -375,7 +391,7 @@ class RecorderNode(Node):
                 continue
             del self.pending[topic]
             self._subscribe(topic, known, self._qos_for(topic))
-            if topic == '/clock' and self.pending:
+            if topic == '/clock' and (self.pending or every):
                 # The run starts: topics still missing are looked for less often.
                 self._discovery.cancel()
                 self._discovery = self.create_timer(LATE_DISCOVERY_POLL_S, self._discover)
