@@ -75,6 +75,13 @@ def register(subparsers: Any) -> None:
         '--realtime', action='store_true', help='run on the wall clock (lockstep.mode realtime)'
     )
     parser.add_argument(
+        '--realtime-scale',
+        type=float,
+        metavar='X',
+        help='with --realtime (implied): samples run X times faster than Ts '
+        '(lockstep.realtime_scale; default 1)',
+    )
+    parser.add_argument(
         '--domain-id',
         default=None,
         help="ROS_DOMAIN_ID, or 'free': one no other gpc-ros run uses (default: the "
@@ -244,6 +251,13 @@ def run(args: argparse.Namespace) -> int:
     if args.duration is not None:
         apply_duration(params, args.duration)
         overrides['scenario'] = {'duration_s': float(args.duration)}
+    if args.realtime_scale is not None:
+        scale = args.realtime_scale
+        if not (math.isfinite(scale) and scale > 0.0):
+            msg = f'--realtime-scale: must be positive and finite, got {scale!r}'
+            raise UsageError(msg)
+        args.realtime = True
+        overrides.setdefault('plant', {})['lockstep.realtime_scale'] = float(scale)
     stack = build_stack(params)
     bag = Path(args.out) if args.out is not None else default_bag_path(scenario_file)
     if bag.exists():
@@ -255,6 +269,12 @@ def run(args: argparse.Namespace) -> int:
     n_samples = stack.schedule.n_samples
     ts = stack.sample_time_s
     external = stack.plant.name == 'external'
+    if external and args.realtime_scale not in (None, 1.0):
+        msg = (
+            f'--realtime-scale: an outside plant runs on the wall clock (1.0), got '
+            f'{args.realtime_scale!r}'
+        )
+        raise UsageError(msg)
     if external and (args.in_process or args.single_process):
         option = '--in-process' if args.in_process else '--single-process'
         msg = (

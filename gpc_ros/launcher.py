@@ -342,6 +342,8 @@ def make_plan(
     if external and 'duration_s' not in stack.params.get('scenario', {}):
         n_samples = 0  # until Ctrl-C
         merged['plant']['lockstep.max_samples'] = 0
+    if not realtime:
+        check_modes(stack.params, overrides or {})
     if realtime:
         # The controller on its own wall-clock timer, one tick per plant sample.
         plant = {**stack.params.get('plant', {}), **(overrides or {}).get('plant', {})}
@@ -364,6 +366,24 @@ def make_plan(
         local=local,
         external=external,
     )
+
+
+def check_modes(
+    params: Mapping[str, Mapping[str, Any]], overrides: Mapping[str, Mapping[str, Any]]
+) -> None:
+    """A ValueError naming both settings unless the plant's ``lockstep.mode`` and the
+    controller's ``timing.mode`` agree (a real-time plant with a lock-step controller, or the
+    reverse, would run with every sample's u late or never paced)."""
+    plant = {**params.get('plant', {}), **overrides.get('plant', {})}
+    controller = {**params.get('controller', {}), **overrides.get('controller', {})}
+    plant_mode = str(plant.get('lockstep.mode', 'lockstep'))
+    controller_mode = str(controller.get('timing.mode', 'lockstep'))
+    if plant_mode != controller_mode:
+        msg = (
+            f'plant lockstep.mode = {plant_mode!r} with controller timing.mode = '
+            f'{controller_mode!r}: both real time or neither (gpc-ros run --realtime sets both)'
+        )
+        raise ValueError(msg)
 
 
 def select_nodes(

@@ -409,3 +409,21 @@ def test_a_recorder_started_by_hand_records_every_topic(
         assert topic in data, sorted(data.topics)
     assert data.series('y').values.size > 0
     assert list(data.series('u').values) == [1.0, 2.0, 3.0]
+
+
+def test_realtime_scale_paces_a_simulated_plant(env: dict[str, str], tmp_path: Path) -> None:
+    """``gpc-ros run --realtime-scale X``: the plant steps every Ts / X of wall time."""
+    scenario = HERE / 'data' / 'process_a_gpc.yaml'  # Ts = 1 s
+    command = [sys.executable, '-m', 'gpc_ros', 'run', str(scenario), '--realtime-scale', '20']
+    command += ['--duration', '30', '--out', str(tmp_path / 'bag'), '--quiet']
+    command += ['--domain-id', env['ROS_DOMAIN_ID']]
+    done = subprocess.run(
+        command, env=env, capture_output=True, text=True, timeout=RUN_TIMEOUT_S, check=False
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    data = read_bag(tmp_path / 'bag')
+    period = np.diff(data.series('/clock').stamps_ns) / 1e9
+    assert period.size == 30
+    assert np.median(period) == pytest.approx(0.05, rel=0.1)
+    snapshot = data.params['/plant']
+    assert (snapshot['lockstep.mode'], snapshot['lockstep.realtime_scale']) == ('realtime', 20.0)

@@ -116,3 +116,63 @@ def test_gpc_ros_run_refuses_to_simulate_an_outside_plant(tmp_path: Path, option
     assert done.returncode == 2
     assert f'{option}: not with an outside plant' in done.stderr
     assert 'Traceback' not in done.stderr
+
+
+def test_a_real_time_plant_with_a_lock_step_controller_is_refused(tmp_path: Path) -> None:
+    from gpc_ros.stack import load_params_file
+
+    scenario = ROOT / 'test' / 'data' / 'process_a_gpc.yaml'
+    params = load_params_file(scenario)
+    params['plant']['lockstep.mode'] = 'realtime'
+    file = tmp_path / 'mixed.yaml'
+    doc = {node: {'ros__parameters': values} for node, values in params.items()}
+    file.write_text(yaml.safe_dump(doc))
+    with pytest.raises(ValueError, match=r"plant lockstep\.mode = 'realtime' with controller "):
+        launcher.make_plan(build_stack(params), scenario_file=file, bag_path=tmp_path / 'b')
+    done = subprocess.run(
+        [sys.executable, '-m', 'gpc_ros', 'run', str(file), '--out', str(tmp_path / 'b')],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert done.returncode == 2
+    assert "timing.mode = 'lockstep': both real time or neither" in done.stderr
+    # --realtime sets both: accepted
+    launcher.make_plan(
+        build_stack(params), scenario_file=file, bag_path=tmp_path / 'b', realtime=True
+    )
+
+
+@pytest.mark.parametrize(
+    ('args', 'match'),
+    [
+        (['--realtime-scale', '0'], '--realtime-scale: must be positive and finite, got 0.0'),
+        (['--realtime-scale', 'nan'], '--realtime-scale: must be positive and finite'),
+    ],
+)
+def test_a_bad_realtime_scale_is_named(tmp_path: Path, args: list[str], match: str) -> None:
+    scenario = ROOT / 'test' / 'data' / 'process_a_gpc.yaml'
+    done = subprocess.run(
+        [sys.executable, '-m', 'gpc_ros', 'run', str(scenario), *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert done.returncode == 2
+    assert match in done.stderr
+
+
+def test_an_outside_plant_refuses_a_realtime_scale(tmp_path: Path) -> None:
+    done = subprocess.run(
+        [sys.executable, '-m', 'gpc_ros', 'run', str(EXAMPLE), '--realtime-scale', '10'],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert done.returncode == 2
+    assert '--realtime-scale: an outside plant runs on the wall clock (1.0), got 10.0' in (
+        done.stderr
+    )
