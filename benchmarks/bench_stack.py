@@ -19,12 +19,17 @@ Rows (each beside a baseline measured in the same run):
   none missed. The issue asks for 10 minutes: ``--realtime-s`` (or ``GPC_BENCH_REALTIME_S``),
   default 600;
 - seconds from starting ``gpc-ros run`` to sample 0 on ``/clock`` (goal < 3 s), against the
-  start of a bare ``python -c 'import rclpy'``.
+  start of a bare ``python -c 'import rclpy'``;
+- an outside plant at 10 Hz (``plant: external``, docs/outside-plant.md; the plain-rclpy
+  first-order plus dead time plant of test/outside_plant.py publishing ``y`` at 100 Hz): the
+  delay from the sample instant (``/clock``) to ``u(t)`` seen by an observer (p50, p99, max),
+  the age of the newest ``y`` at the sample instants (p50, p99) and the missed samples; goal
+  p99 < 5 ms, none missed; as long as the real-time part (``--realtime-s``).
 
 Run alone: ``python benchmarks/bench_stack.py --realtime-s 20`` (``--only`` ``lockstep``,
-``realtime`` or ``first``, repeatable; ``--verbose`` prints the details, such as which samples
-were missed; ``--profile DIR`` writes a cProfile of every node process; ``--cpu``). The ROS
-domain is ``ROS_DOMAIN_ID`` when set, else a free one.
+``realtime``, ``first`` or ``outside``, repeatable; ``--verbose`` prints the details, such as
+which samples were missed; ``--profile DIR`` writes a cProfile of every node process;
+``--cpu``). The ROS domain is ``ROS_DOMAIN_ID`` when set, else a free one.
 """
 
 from __future__ import annotations
@@ -306,7 +311,7 @@ def _first_sample_s(repeats: int = 3) -> tuple[float, float]:
     return statistics.median(ours), statistics.median(bare)
 
 
-PARTS = ('lockstep', 'realtime', 'first')
+PARTS = ('lockstep', 'realtime', 'first', 'outside')
 
 
 def run(realtime_s: float | None = None, only: tuple[str, ...] = PARTS) -> list[Row]:
@@ -336,6 +341,8 @@ def run(realtime_s: float | None = None, only: tuple[str, ...] = PARTS) -> list[
         rows.extend(_floor_rows(echo))
     if 'realtime' in only:
         rows.extend(_realtime_rows(_realtime_seconds() if realtime_s is None else realtime_s, ts))
+    if 'outside' in only:
+        rows.extend(_outside_rows(_realtime_seconds() if realtime_s is None else realtime_s))
     if 'first' in only:
         first, bare = _first_sample_s()
         rows.append({
@@ -403,6 +410,102 @@ def _realtime_rows(seconds: float, ts: float) -> list[Row]:
         'name': f'real time 10 Hz, late acknowledgements ({seconds:.0f} s)',
         'value': float(late_acks), 'unit': 'samples', 'baseline': 0.0, 'baseline_name': 'none',
         'goal': '-',
+    })  # fmt: skip
+    return rows
+
+
+OUTSIDE_PLANT = ROOT / 'test' / 'outside_plant.py'
+OUTSIDE_SCENARIO = ROOT / 'docs' / 'examples' / 'my_process.yaml'
+
+
+class _SampleLatency(_Latency):
+    """The outside plant's: receive times of ``/clock`` (the sample instants) and ``u``, and
+    the age of each sample's ``y`` (``plant/signals``)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.ages: list[float] = []
+
+    def attach(self, node: Any) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rosgraph_msgs.msg import Clock
+        from std_msgs.msg import Float64, Float64MultiArray
+
+        from gpc_ros.nodes.lockstep import array_parts, diagnostics_qos, lockstep_qos
+
+        def signals(msg: Any) -> None:
+            with self.lock:
+                self.ages.extend(array_parts(msg).get('y_age_s', []))
+
+        node.create_subscription(Clock, '/clock', self._stamp(self.y), lockstep_qos())
+        node.create_subscription(Float64, 'u', self._stamp(self.u), lockstep_qos())
+        node.create_subscription(Float64MultiArray, 'plant/signals', signals, lockstep_qos())
+        node.create_subscription(DiagnosticArray, '/diagnostics', self._diag, diagnostics_qos())
+
+
+def _outside_rows(seconds: float) -> list[Row]:
+    """An outside plant under ``gpc-ros run``'s launcher at Ts = 0.1 s for ``seconds``."""
+    import yaml
+
+    from gpc_ros import launcher
+    from gpc_ros.stack import build_stack, load_params_file
+
+    doc = yaml.safe_load(OUTSIDE_SCENARIO.read_text())
+    doc['/**']['ros__parameters']['sample_time_s'] = 1.0 / REALTIME_HZ
+    doc['scenario'] = {'ros__parameters': {'duration_s': float(seconds), 'setpoint': 1.0}}
+    work = Path(tempfile.mkdtemp(prefix='gpc_bench_outside_'))
+    scenario = work / 'outside_10hz.yaml'
+    scenario.write_text(yaml.safe_dump(doc))
+    stack = build_stack(load_params_file(scenario))
+    plan = launcher.make_plan(stack, scenario_file=scenario, bag_path=work / 'bag')
+    latency = _SampleLatency()
+    lease = launcher.lease_domain(None)
+    env = launcher.ros_environment(lease.domain_id, work / 'plant_log')
+    plant = subprocess.Popen(
+        [sys.executable, str(OUTSIDE_PLANT), '--rate', '100', '--tau', '2.0', '--gain', '1.5'],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        result = launcher.run_stack(
+            plan, domain_id=lease.domain_id, work_dir=work, observe=latency.attach
+        )
+    finally:
+        plant.terminate()
+        plant.wait(timeout=10)
+        lease.release()
+    if not result.ok or result.finished is None:
+        msg = f'outside-plant run failed: {result.failures}'
+        raise RuntimeError(msg)
+    finished = result.finished
+    delays = latency.delays_ms()
+    with latency.lock:
+        ages = sorted(1e3 * a for a in latency.ages)
+        warnings = list(latency.warnings)
+    rows: list[Row] = []
+    for q, name in ((0.5, 'p50'), (0.99, 'p99'), (1.0, 'max')):
+        rows.append({
+            'name': f'outside plant 10 Hz, sample -> u delay {name} ({seconds:.0f} s)',
+            'value': _percentile(delays, q), 'unit': 'ms', 'baseline': 5.0,
+            'baseline_name': 'goal p99', 'goal': 'p99 < 5 ms',
+            'detail': {'samples': len(delays)},
+        })  # fmt: skip
+    for q, name in ((0.5, 'p50'), (0.99, 'p99')):
+        rows.append({
+            'name': f'outside plant 10 Hz, age of y at the sample {name} ({seconds:.0f} s)',
+            'value': _percentile(ages, q), 'unit': 'ms', 'baseline': 10.0,
+            'baseline_name': "the plant's period (100 Hz)", 'goal': '-',
+        })  # fmt: skip
+    rows.append({
+        'name': f'outside plant 10 Hz, missed samples ({seconds:.0f} s)',
+        'value': float(finished.get('missed_samples', 'nan')), 'unit': 'samples',
+        'baseline': 0.0, 'baseline_name': 'none', 'goal': '0',
+        'detail': {
+            'samples': finished.get('samples'), 'missed_runs': finished.get('missed_runs'),
+            'held_samples': finished.get('held_samples'),
+            'warnings': warnings[:50], 'n_warnings': len(warnings),
+        },
     })  # fmt: skip
     return rows
 
