@@ -269,12 +269,6 @@ def run(args: argparse.Namespace) -> int:
     n_samples = stack.schedule.n_samples
     ts = stack.sample_time_s
     external = stack.plant.name == 'external'
-    if external and args.realtime_scale not in (None, 1.0):
-        msg = (
-            f'--realtime-scale: an outside plant runs on the wall clock (1.0), got '
-            f'{args.realtime_scale!r}'
-        )
-        raise UsageError(msg)
     if external and (args.in_process or args.single_process):
         option = '--in-process' if args.in_process else '--single-process'
         msg = (

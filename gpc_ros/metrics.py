@@ -100,12 +100,15 @@ def _as_array(name: str, values: npt.ArrayLike) -> FloatArray:
 
 
 def _hold_rejected(y: FloatArray) -> FloatArray:
-    """``y`` with each NaN (a reading the plant's screen rejected, :mod:`gpc_ros.screen`) held
-    at the last finite reading before it, as the loop held on it; a leading NaN stays."""
+    """``y`` with each NaN (a reading the plant's screen rejected, :mod:`gpc_ros.screen`, or
+    an outside plant's missed sample) held at the last finite reading before it, as the loop
+    held on it; leading NaNs (an outside plant's first samples missed) take the first finite
+    reading; all NaN stays."""
     nan = np.isnan(y)
-    if not nan.any():
+    if not nan.any() or nan.all():
         return y
     last = np.where(nan, 0, np.arange(y.size))
+    last[0] = int(np.argmax(~nan))  # the first finite reading
     np.maximum.accumulate(last, out=last)
     return y[last]
 

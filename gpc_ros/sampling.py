@@ -2,9 +2,10 @@
 
 An outside plant publishes ``y`` at any rate and applies ``u`` when it arrives; the stack owns
 the sampling, as a digital controller does. At each sample instant t Ts the sampler takes the
-newest ``y`` received and its age. A sample whose newest ``y`` is older than ``max_age_s`` (or
-that has none yet) is *missed*: it goes to the stack as NaN, which holds u, leaves the model
-unchanged and feeds nothing to the supervisor (the blocks' guards against a non-finite y).
+newest ``y`` received and its age. A sample whose newest ``y`` is older than ``max_age_s``
+(default 1.5 Ts; or that has none yet) is *missed*: it goes to the stack as NaN, which holds u,
+leaves the model unchanged and feeds nothing to the supervisor (the blocks' guards against a
+non-finite y).
 :class:`MissedSamples` turns the per-sample verdicts into one event when a run of missed samples
 starts and one when it ends, with how many samples it lasted.
 
@@ -31,6 +32,10 @@ REMAPPED_NODES = ('estimator', 'controller', 'supervisor')
 """The nodes that read the sampled topics under their lock-step names."""
 
 
+DEFAULT_AGE_LIMIT = 1.5
+"""``max_age_s`` 0: a ``y`` older than this many sample times misses the sample."""
+
+
 @dataclass(frozen=True, slots=True)
 class SamplerConfig:
     """The sampler's settings (the ``plant`` node's parameters with ``plant: external``)."""
@@ -41,7 +46,8 @@ class SamplerConfig:
     max_age_s: float = field(
         default=0.0,
         metadata={
-            'doc': 'a sample is missed when its newest y is older than this (0: one sample time)'
+            'doc': 'a sample is missed when its newest y is older than this, s (0: 1.5 Ts, so '
+            'a plant that publishes once per sample time, with jitter, is never stale)'
         },
     )
 
@@ -55,8 +61,8 @@ class SamplerConfig:
 
     @property
     def age_limit_s(self) -> float:
-        """The age beyond which a ``y`` is stale: ``max_age_s``, or Ts when it is 0."""
-        return self.max_age_s or self.sample_time_s
+        """The age beyond which a ``y`` is stale: ``max_age_s``, or 1.5 Ts when it is 0."""
+        return self.max_age_s or DEFAULT_AGE_LIMIT * self.sample_time_s
 
 
 @dataclass(frozen=True, slots=True)

@@ -148,8 +148,10 @@ def test_window_clips_the_segments_of_the_whole_run() -> None:
 
 
 def test_a_rejected_reading_is_measured_as_held() -> None:
-    """NaN in y after a finite reading (the screen's rejection) counts as the last finite
-    reading, as the loop held on it; a NaN before any reading stays an error."""
+    """NaN in y after a finite reading (the screen's rejection, an outside plant's missed
+    sample) counts as the last finite reading, as the loop held on it; NaN before any reading
+    (an outside plant's first samples missed) counts as the first reading; all NaN is an
+    error."""
     ts, n = 1.0, 60
     w = np.where(np.arange(n) >= 20, 2.0, 0.0)
     y = _first_order(n, 20, 5, 0.0, 2.0)
@@ -158,6 +160,8 @@ def test_a_rejected_reading_is_measured_as_held() -> None:
     rejected[[25, 26, 40]] = math.nan
     held[[25, 26]], held[40] = y[24], y[39]
     assert segment_metrics(rejected, w, u, ts) == segment_metrics(held, w, u, ts)
-    rejected[0] = math.nan
+    rejected[[0, 1]] = math.nan
+    held[[0, 1]] = y[2]
+    assert segment_metrics(rejected, w, u, ts) == segment_metrics(held, w, u, ts)
     with pytest.raises(ValueError, match='y: contains'):
-        segment_metrics(rejected, w, u, ts)
+        segment_metrics(np.full(n, math.nan), w, u, ts)

@@ -427,3 +427,41 @@ def test_realtime_scale_paces_a_simulated_plant(env: dict[str, str], tmp_path: P
     assert np.median(period) == pytest.approx(0.05, rel=0.1)
     snapshot = data.params['/plant']
     assert (snapshot['lockstep.mode'], snapshot['lockstep.realtime_scale']) == ('realtime', 20.0)
+
+
+def test_a_simulated_plant_as_an_outside_plant_matches_lock_step(
+    env: dict[str, str], tmp_path: Path
+) -> None:
+    """Process A (Ts = 1 s) behind the outside-plant contract (the outside-sim node, 20 times
+    real time, its own timer) under the same self-tuning GPC scenario as in lock step: the IAE
+    within 20 % of the lock-step run's."""
+    from gpc_ros.bag_report import run_metrics
+
+    source = HERE / 'data' / 'process_a_gpc.yaml'
+    lockstep_bag = tmp_path / 'lockstep'
+    command = [sys.executable, '-m', 'gpc_ros', 'run', str(source), '--in-process', '--quiet']
+    subprocess.run([*command, '--out', str(lockstep_bag)], env=env, check=True, timeout=60)
+    doc = yaml.safe_load(source.read_text())
+    doc['plant'] = {'ros__parameters': {'plant': 'external'}}
+    outside = tmp_path / 'process_a_outside.yaml'
+    outside.write_text(yaml.safe_dump(doc))
+    argv = [sys.executable, '-m', 'gpc_ros.nodes.outside_sim_node', '--ros-args']
+    argv += ['-p', 'plant:=A', '-p', 'realtime_scale:=20.0']
+    plant = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        command = [sys.executable, '-m', 'gpc_ros', 'run', str(outside), '--realtime-scale']
+        command += ['20', '--out', str(tmp_path / 'outside'), '--quiet']
+        command += ['--domain-id', env['ROS_DOMAIN_ID']]
+        done = subprocess.run(
+            command, env=env, capture_output=True, text=True, timeout=RUN_TIMEOUT_S, check=False
+        )
+        assert done.returncode == 0, done.stdout + done.stderr
+    finally:
+        plant.send_signal(signal.SIGINT)
+        plant.wait(timeout=10)
+    iae = {}
+    for name in ('lockstep', 'outside'):
+        rows, _ = run_metrics(read_bag(tmp_path / name), n_samples=200)
+        iae[name] = sum(row.iae for row in rows)
+    print(f'IAE lock step {iae["lockstep"]:.4g}, outside plant {iae["outside"]:.4g}')
+    assert iae['outside'] == pytest.approx(iae['lockstep'], rel=0.2)

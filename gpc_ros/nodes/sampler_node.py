@@ -10,7 +10,7 @@ lock-step driver in real-time mode (:class:`gpc_ros.nodes.lockstep.LockstepPlant
 wall-clock timer of period Ts. At each sample instant t Ts it
 
 1. takes the newest ``y`` received and its age (:func:`gpc_ros.sampling.take_sample`): older
-   than ``max_age_s`` (default Ts), or none yet, the sample is missed and goes out as NaN (u
+   than ``max_age_s`` (default 1.5 Ts), or none yet, the sample is missed and goes out as NaN (u
    held, the model unchanged, the supervisor not fed: the blocks' guards); a fresh one passes
    the measurement chain (``fault.*``, ``screen.*``, as on the simulated plant);
 2. publishes ``/clock`` = t Ts, ``sample/y`` (y(t)), ``sample/u_applied`` (u_applied(t-1): the
@@ -131,10 +131,9 @@ class SamplerNode(Node):
                 f'sample_time_s = {self.config.sample_time_s!r}'
             )
             raise ValueError(msg)
-        if lockstep.realtime_scale != 1.0:
-            msg = 'lockstep.realtime_scale: an outside plant runs at 1.0, got '
-            msg += repr(lockstep.realtime_scale)
-            raise ValueError(msg)
+        self.scale = lockstep.realtime_scale
+        """A simulated plant run faster than real time: the sample period (and the age
+        limit) on the wall clock are Ts / scale."""
         self.readings: dict[str, Reading] = {}
         self.writers_seen: dict[str, int] = {}
         for topic in PLANT_TOPICS:
@@ -163,9 +162,9 @@ class SamplerNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._wait_timer = self.create_timer(0.5, self._check_plant, clock=steady)
         self.get_logger().info(
-            f'sampling the outside plant every {self.config.sample_time_s} s: reads y '
-            f'(and u_applied if published), the controller publishes u; stale after '
-            f'{self.config.age_limit_s} s'
+            f'sampling the outside plant every {self.config.sample_time_s / self.scale:.4g} s: '
+            f'reads y (and u_applied if published), the controller publishes u; stale after '
+            f'{self.age_limit_s:.3g} s'
         )
 
     # -- the outside plant ------------------------------------------------------------------
@@ -196,6 +195,11 @@ class SamplerNode(Node):
         )
 
     # -- parameters -------------------------------------------------------------------------
+    @property
+    def age_limit_s(self) -> float:
+        """The wall-clock age beyond which a ``y`` is stale."""
+        return self.config.age_limit_s / self.scale
+
     def _retune(self, config: SamplerConfig) -> None:
         self.config = config
 
@@ -208,8 +212,8 @@ class SamplerNode(Node):
     # -- one sample -------------------------------------------------------------------------
     def _publish(self, t: int) -> None:
         now = time.monotonic()
-        raw, age = take_sample(self.readings.get('y'), now, self.config.age_limit_s)
-        fresh = age <= self.config.age_limit_s
+        raw, age = take_sample(self.readings.get('y'), now, self.age_limit_s)
+        fresh = age <= self.age_limit_s
         y = raw
         if fresh:
             m = self.chain.measure(raw)
@@ -222,7 +226,7 @@ class SamplerNode(Node):
             self._report_miss(event.ended, event.sample, event.count, event.age_s)
         u_applied = self.u_sent
         own = self.readings.get('u_applied')
-        if own is not None and own.age_s(now) <= self.config.age_limit_s:
+        if own is not None and own.age_s(now) <= self.age_limit_s:
             u_applied = own.value
         self.y_pub.publish(Float64(data=y))
         self.u_pub.publish(Float64(data=u_applied))
@@ -247,7 +251,7 @@ class SamplerNode(Node):
         else:
             old = 'no y received yet' if math.isinf(age_s) else f'newest y {age_s:.3f} s old'
             msg = (
-                f'sample {sample}: missed ({old}, limit {self.config.age_limit_s} s); u held '
+                f'sample {sample}: missed ({old}, limit {self.age_limit_s:.3g} s); u held '
                 'until a fresh y comes'
             )
             level, values = DiagnosticStatus.WARN, {'sample': str(sample), 'age_s': repr(age_s)}

@@ -1,0 +1,107 @@
+# mypy: disable-error-code="no-untyped-call"
+# (rclpy ships py.typed but leaves many functions unannotated.)
+"""Outside-sim node: a simulated plant behind the outside-plant contract (docs/outside-plant.md).
+
+The thesis' processes as an outside plant would be: on its own wall-clock timer (period
+Ts / ``realtime_scale``) it steps the plant with the newest ``u`` received (held from the start
+at the plant's initial u), then publishes ``y`` and, with ``publish_u_applied`` (default true),
+``u_applied`` (what the plant's actuator held, after its saturation). Nothing else: no
+``/clock``, no sample index, no acknowledgement; its timer is not aligned with the stack's
+sample instants (a ``u`` that comes after the plant's step waits for the next one, as on a real
+process with a digital actuator cycle of Ts).
+
+Parameters: ``plant`` (read-only, a model of :data:`gpc_ros.stack.PLANT_NAMES`), the plant's
+config fields (as on the plant node), ``realtime_scale`` (read-only, > 0) and
+``publish_u_applied`` (read-only). Node name ``outside_plant``.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
+from rclpy.node import Node
+from std_msgs.msg import Float64
+
+from gpc_ros.nodes.common import run_node
+from gpc_ros.nodes.params import ConfigParameters
+from gpc_ros.stack import PLANT_NAMES, default_plant, live_fields, make_live_plant, node_metadata
+
+
+class OutsideSimNode(Node):
+    """A simulated plant that speaks only ``y``, ``u`` and ``u_applied``."""
+
+    def __init__(self) -> None:
+        super().__init__('outside_plant')
+        name = self.declare_parameter(
+            'plant',
+            'stirred_tank',
+            ParameterDescriptor(
+                description=f'plant model: {", ".join(PLANT_NAMES)}', read_only=True
+            ),
+        ).value
+        base = default_plant(name)
+        self.params = ConfigParameters(
+            self,
+            base.config,
+            metadata=node_metadata('plant', base.config, live=live_fields(base)),
+            on_change=self._retune,
+        )
+        self.plant = make_live_plant(name, self.params.config)
+        scale = float(
+            self.declare_parameter(
+                'realtime_scale',
+                1.0,
+                ParameterDescriptor(
+                    description='the plant runs this much faster than real time',
+                    read_only=True,
+                ),
+            ).value
+        )
+        if not (math.isfinite(scale) and scale > 0.0):
+            msg = f'realtime_scale: must be positive and finite, got {scale!r}'
+            raise ValueError(msg)
+        with_u_applied = self.declare_parameter(
+            'publish_u_applied',
+            True,
+            ParameterDescriptor(description='also publish u_applied', read_only=True),
+        ).value
+        self.y_pub = self.create_publisher(Float64, 'y', 10)
+        self.u_pub = self.create_publisher(Float64, 'u_applied', 10) if with_u_applied else None
+        self.create_subscription(Float64, 'u', self._on_u, 10)
+        first = self.plant.reset()
+        self.u = first.u_applied
+        self._publish(first)
+        period = self.plant.sample_time_s / scale
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(period, self._step, clock=steady)
+        self.get_logger().info(f'{name}: a step every {period:.4g} s (Ts / {scale:g})')
+
+    def _retune(self, config: Any) -> None:
+        self.plant.retune(config)
+
+    def _on_u(self, msg: Float64) -> None:
+        if math.isfinite(msg.data):
+            self.u = float(msg.data)
+
+    def _step(self) -> None:
+        self._publish(self.plant.step(self.u))
+
+    def _publish(self, sample: Any) -> None:
+        self.y_pub.publish(Float64(data=float(sample.y)))
+        if self.u_pub is not None:
+            self.u_pub.publish(Float64(data=float(sample.u_applied)))
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Console script ``outside_sim_node``."""
+    return run_node(OutsideSimNode, sys.argv if args is None else args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
