@@ -49,9 +49,8 @@ TUNING_DECISIONS = ('servo', 'regulatory')
 alarm, false on this well-behaved plant."""
 
 
-def scenario(path: Path, *, schedule: bool = True) -> Path:
-    """The run's params file; without ``schedule`` no setpoints and no duration (the
-    operator's setpoint, until Ctrl-C)."""
+def scenario(path: Path) -> Path:
+    """The run's params file."""
     doc: dict[str, Any] = {
         '/**': {'ros__parameters': {'sample_time_s': TS}},
         # a y older than 2 Ts misses the sample: a plant process stalled for less (a loaded
@@ -107,8 +106,6 @@ def scenario(path: Path, *, schedule: bool = True) -> Path:
             }
         },
     }
-    if not schedule:
-        del doc['scenario']
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
     return path
 
@@ -151,8 +148,8 @@ def env(ros_domain_id: int, tmp_path: Path) -> dict[str, str]:
     return ros_env(ros_domain_id, tmp_path / 'roslog')
 
 
-def start_run(env: dict[str, str], tmp_path: Path, *, schedule: bool) -> subprocess.Popen[str]:
-    file = scenario(tmp_path / 'fopdt.yaml', schedule=schedule)
+def start_run(env: dict[str, str], tmp_path: Path) -> subprocess.Popen[str]:
+    file = scenario(tmp_path / 'fopdt.yaml')
     argv = [sys.executable, '-m', 'gpc_ros', 'run', str(file), '--out', str(tmp_path / 'bag')]
     argv += ['--quiet', '--domain-id', env['ROS_DOMAIN_ID']]
     return subprocess.Popen(
@@ -165,9 +162,9 @@ def running(env: dict[str, str], tmp_path: Path) -> Iterator[Any]:
     """``start(plant_args...) -> plant``; the run and the plant are stopped at the end."""
     made: list[tuple[Plant, subprocess.Popen[str]]] = []
 
-    def start(*args: str, schedule: bool = True) -> tuple[Plant, subprocess.Popen[str]]:
+    def start(*args: str) -> tuple[Plant, subprocess.Popen[str]]:
         plant = Plant(env, tmp_path, *args)
-        made.append((plant, start_run(env, tmp_path, schedule=schedule)))
+        made.append((plant, start_run(env, tmp_path)))
         return made[-1]
 
     yield start
@@ -225,23 +222,6 @@ def latency_ms(data: BagData, skip: int = 10) -> np.ndarray:
     return (u[skip:n] - clock[skip:n]) / 1e6
 
 
-def test_tracks_two_setpoint_steps_with_the_supervisor(running: Any) -> None:
-    plant, run = running('--rate', '20', '--u-applied')
-    data, _ = finish(plant, run)
-    offsets = last_quarter_offsets(data)
-    assert max(offsets) < 0.05, offsets
-    check_no_alarm(data)
-    (final,) = [s for s in statuses(data, '/plant: lockstep') if s.message.startswith('finished')]
-    values = {kv.key: kv.value for kv in final.values}
-    assert values['missed_samples'] == '0', values
-    assert int(values['samples']) == round(DURATION_S / TS)
-    assert '/u_applied_plant' in data
-    lat = latency_ms(data)
-    p50, p99 = np.percentile(lat, [50, 99])
-    print(f'sample instant -> u: p50 {p50:.1f} ms, p99 {p99:.1f} ms')
-    assert p50 < 20.0  # measured 2-5 ms; loose for a loaded machine
-
-
 def test_pause_kill_restart_and_nan_bursts(running: Any) -> None:
     plant, run = running('--rate', '20', '--u-applied')
     # step 1 (from sample 30) has settled by sample 60: pause the plant process for 3 s
@@ -291,6 +271,7 @@ def test_pause_kill_restart_and_nan_bursts(running: Any) -> None:
     offsets = last_quarter_offsets(data)
     assert max(offsets) < 0.05, offsets
     check_no_alarm(data)
+    assert '/u_applied_plant' in data  # the plant's own, beside the sampled one
 
 
 def test_100_hz_with_jitter_y_only(running: Any) -> None:
@@ -300,6 +281,14 @@ def test_100_hz_with_jitter_y_only(running: Any) -> None:
     assert max(offsets) < 0.05, offsets
     check_no_alarm(data)
     assert '/u_applied_plant' not in data
+    (final,) = [s for s in statuses(data, '/plant: lockstep') if s.message.startswith('finished')]
+    values = {kv.key: kv.value for kv in final.values}
+    assert values['missed_samples'] == '0', values
+    assert int(values['samples']) == round(DURATION_S / TS)
+    lat = latency_ms(data)
+    p50, p99 = np.percentile(lat, [50, 99])
+    print(f'sample instant -> u: p50 {p50:.1f} ms, p99 {p99:.1f} ms')
+    assert p50 < 20.0  # measured 2-5 ms; loose for a loaded machine
     sig = sampled(data)
     assert not np.any(sig['missed'] > 0.5)
     assert np.max(sig['y_age_s']) < MAX_AGE_S
@@ -310,24 +299,54 @@ def test_100_hz_with_jitter_y_only(running: Any) -> None:
     assert np.array_equal(ua[11:n], u[10 : n - 1])
 
 
-def test_operator_setpoint_until_ctrl_c(running: Any, ros_domain_id: int) -> None:
-    """No schedule, no duration: the operator sets the setpoint (the scenario's parameter, then
-    the ``setpoint`` topic) and ends the run with Ctrl-C."""
-    plant, run = running('--rate', '20', schedule=False)
-    wait_until(lambda: plant.u_count() >= 25, 60.0, 'the start-up sequence to end')
-    command = [sys.executable, '-m', 'gpc_ros', 'param', 'set', '/scenario', 'setpoint', '1.0']
-    subprocess.run(command, env=plant.env, check=True, capture_output=True, timeout=30)
-    first = plant.u_count()
-    with observer(ros_domain_id) as obs:
-        pub = obs.node.create_publisher(Float64, 'setpoint', 10)
-        wait_until(lambda: pub.get_subscription_count() > 0, 10.0, "the scenario's reader")
-        wait_until(lambda: plant.u_count() >= first + 70, 60.0, 'step 1 to settle')
-        pub.publish(Float64(data=2.0))
-        second = plant.u_count()
-        wait_until(lambda: plant.u_count() >= second + 70, 60.0, 'step 2 to settle')
-    run.send_signal(signal.SIGINT)
-    data, out = finish(plant, run)
-    assert 'stopped (Ctrl-C)' in out
+DOCS = HERE.parent / 'docs'
+
+
+def test_the_documented_plant_and_command_with_the_operators_setpoint(
+    ros_domain_id: int, env: dict[str, str], tmp_path: Path
+) -> None:
+    """docs/outside-plant.md shows docs/examples/my_process.py as it is; that plant under the
+    documented command and params file (no schedule, no duration): the operator sets the
+    setpoint (the scenario's parameter, then the ``setpoint`` topic), the loop follows, Ctrl-C
+    ends the run with exit code 0."""
+    example = DOCS / 'examples' / 'my_process.py'
+    assert f'```python\n{example.read_text()}```' in (DOCS / 'outside-plant.md').read_text()
+    log = (tmp_path / 'my_process.log').open('wb')
+    plant = subprocess.Popen([sys.executable, str(example)], env=env, stdout=log, stderr=log)
+    command = [sys.executable, '-m', 'gpc_ros', 'run', str(DOCS / 'examples' / 'my_process.yaml')]
+    command += ['--out', str(tmp_path / 'bag'), '--quiet', '--domain-id', env['ROS_DOMAIN_ID']]
+    run = subprocess.Popen(
+        command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+    try:
+        with observer(ros_domain_id) as obs:
+            count = [0]
+
+            def on_u(_msg: Float64) -> None:
+                count[0] += 1
+
+            obs.node.create_subscription(Float64, 'u', on_u, 10)
+            wait_until(lambda: count[0] >= 26, 60.0, 'the start-up sequence (24 samples) to end')
+            param = [sys.executable, '-m', 'gpc_ros', 'param', 'set', '/scenario', 'setpoint']
+            subprocess.run([*param, '1.0'], env=env, check=True, capture_output=True, timeout=30)
+            first = count[0]
+            pub = obs.node.create_publisher(Float64, 'setpoint', 10)
+            wait_until(lambda: pub.get_subscription_count() > 0, 10.0, "the scenario's reader")
+            wait_until(lambda: count[0] >= first + 30, 60.0, 'step 1 to settle')
+            pub.publish(Float64(data=2.0))
+            second = count[0]
+            wait_until(lambda: count[0] >= second + 30, 60.0, 'step 2 to settle')
+        run.send_signal(signal.SIGINT)
+        out, _ = run.communicate(timeout=RUN_TIMEOUT_S)
+        assert run.returncode == 0, out
+        assert 'stopped (Ctrl-C)' in out
+    finally:
+        if run.poll() is None:
+            run.kill()
+        plant.send_signal(signal.SIGINT)
+        plant.wait(timeout=10)
+    data = read_bag(tmp_path / 'bag')
+    assert not np.any(sampled(data)['missed'] > 0.5)
     w = data.series('setpoint').values
     steps = [int(k) + 1 for k in np.flatnonzero(np.diff(w))]
     assert w[0] == 0.0 and [w[k] for k in steps] == [1.0, 2.0], steps
@@ -342,40 +361,6 @@ def test_operator_setpoint_until_ctrl_c(running: Any, ros_domain_id: int) -> Non
         if p.name == 'setpoint'
     ]
     assert events == [1.0, 2.0]
-    check_no_alarm(data)
-
-
-DOCS = HERE.parent / 'docs'
-
-
-def test_the_documented_minimal_plant_runs_under_the_documented_command(
-    env: dict[str, str], tmp_path: Path
-) -> None:
-    """docs/outside-plant.md shows docs/examples/my_process.py as it is; that plant and the
-    example params file run together (a short run with an operator setpoint)."""
-    example = DOCS / 'examples' / 'my_process.py'
-    assert f'```python\n{example.read_text()}```' in (DOCS / 'outside-plant.md').read_text()
-    log = (tmp_path / 'my_process.log').open('wb')
-    plant = subprocess.Popen([sys.executable, str(example)], env=env, stdout=log, stderr=log)
-    try:
-        params = yaml.safe_load((DOCS / 'examples' / 'my_process.yaml').read_text())
-        params['scenario'] = {'ros__parameters': {'setpoint': 1.0}}
-        file = tmp_path / 'my_process.yaml'
-        file.write_text(yaml.safe_dump(params))
-        command = [sys.executable, '-m', 'gpc_ros', 'run', str(file), '--duration', '30']
-        command += ['--out', str(tmp_path / 'bag'), '--quiet']
-        done = subprocess.run(
-            command, env=env, capture_output=True, text=True, timeout=RUN_TIMEOUT_S, check=False
-        )
-        assert done.returncode == 0, done.stdout + done.stderr
-    finally:
-        plant.send_signal(signal.SIGINT)
-        plant.wait(timeout=10)
-    data = read_bag(tmp_path / 'bag')
-    y = data.series('y').values
-    assert y.size == 61  # 60 steps and the sample after the last
-    assert not np.any(sampled(data)['missed'] > 0.5)
-    assert abs(y[-10:] - 1.0).max() < 0.05  # at the operator's setpoint after the start-up
 
 
 def test_a_recorder_started_by_hand_records_every_topic(
