@@ -181,11 +181,11 @@ def test_sigint_leaves_a_complete_bag(ros_domain_id: int, tmp_path: Path) -> Non
     bag = tmp_path / 'bag'
     scenario = tmp_path / 'long.yaml'
     doc = yaml.safe_load(SCENARIO.read_text())
-    doc['plant']['ros__parameters']['lockstep'] = {'mode': 'realtime', 'realtime_scale': 20.0}
     doc['scenario']['ros__parameters']['duration_s'] = 100000.0
     scenario.write_text(yaml.safe_dump(doc))
     env = ros_env(ros_domain_id, tmp_path / 'roslog')
-    command = [*GPC_ROS, 'run', str(scenario), '--out', str(bag)]
+    # real time, plant and controller (a real-time plant with a lock-step controller is refused)
+    command = [*GPC_ROS, 'run', str(scenario), '--realtime-scale', '20', '--out', str(bag)]
     command += ['--quiet', '--domain-id', str(ros_domain_id)]
     proc = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
