@@ -34,7 +34,7 @@ pytest.importorskip('rclpy')
 from ros_helpers import observer, ros_env, shm_clean, wait_until
 from std_msgs.msg import Float64
 
-from gpc_ros.bag_io import BagData, read_bag
+from gpc_ros.bag.io import BagData, read_bag
 
 HERE = Path(__file__).resolve().parent
 PLANT = HERE / 'outside_plant.py'
@@ -420,7 +420,7 @@ def test_a_simulated_plant_as_an_outside_plant_matches_lock_step(
     """Process A (Ts = 1 s) behind the outside-plant contract (the outside-sim node, 20 times
     real time, its own timer) under the same self-tuning GPC scenario as in lock step: the IAE
     within 20 % of the lock-step run's."""
-    from gpc_ros.bag_report import run_metrics
+    from gpc_ros.bag.report import run_metrics
 
     source = HERE / 'data' / 'process_a_gpc.yaml'
     lockstep_bag = tmp_path / 'lockstep'

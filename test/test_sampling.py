@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from gpc_ros import launcher
-from gpc_ros.sampling import (
+from gpc_ros.nodes import run_plan
+from gpc_ros.scenario.outside_plant import (
     REMAPS,
     ExternalPlant,
     MissedSamples,
@@ -20,7 +20,8 @@ from gpc_ros.sampling import (
     SamplerConfig,
     take_sample,
 )
-from gpc_ros.stack import build_stack
+from gpc_ros.scenario.params_files import load_params_file
+from gpc_ros.scenario.stack import build_stack
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / 'docs' / 'examples' / 'my_process.yaml'
@@ -78,13 +79,11 @@ def test_an_unknown_setting_of_an_outside_plant_is_named() -> None:
 
 
 def test_the_run_plan_starts_the_sampler_and_remaps_the_readers(tmp_path: Path) -> None:
-    from gpc_ros.stack import load_params_file
-
     stack = build_stack(load_params_file(EXAMPLE))
-    plan = launcher.make_plan(stack, scenario_file=EXAMPLE, bag_path=tmp_path / 'bag')
+    plan = run_plan.make_plan(stack, scenario_file=EXAMPLE, bag_path=tmp_path / 'bag')
     assert plan.external and plan.realtime
     assert plan.n_samples == 0  # no duration: until Ctrl-C
-    commands = dict(launcher.node_commands(plan, tmp_path / 'run.yaml'))
+    commands = dict(run_plan.node_commands(plan, tmp_path / 'run.yaml'))
     assert commands['plant'][2] == 'gpc_ros.nodes.sampler_node'
     remaps = [arg for rule in REMAPS for arg in ('-r', rule)]
     for name in ('estimator', 'controller'):
@@ -119,8 +118,6 @@ def test_gpc_ros_run_refuses_to_simulate_an_outside_plant(tmp_path: Path, option
 
 
 def test_a_real_time_plant_with_a_lock_step_controller_is_refused(tmp_path: Path) -> None:
-    from gpc_ros.stack import load_params_file
-
     scenario = ROOT / 'test' / 'data' / 'process_a_gpc.yaml'
     params = load_params_file(scenario)
     params['plant']['lockstep.mode'] = 'realtime'
@@ -128,7 +125,7 @@ def test_a_real_time_plant_with_a_lock_step_controller_is_refused(tmp_path: Path
     doc = {node: {'ros__parameters': values} for node, values in params.items()}
     file.write_text(yaml.safe_dump(doc))
     with pytest.raises(ValueError, match=r"plant lockstep\.mode = 'realtime' with controller "):
-        launcher.make_plan(build_stack(params), scenario_file=file, bag_path=tmp_path / 'b')
+        run_plan.make_plan(build_stack(params), scenario_file=file, bag_path=tmp_path / 'b')
     done = subprocess.run(
         [sys.executable, '-m', 'gpc_ros', 'run', str(file), '--out', str(tmp_path / 'b')],
         capture_output=True,
@@ -139,7 +136,7 @@ def test_a_real_time_plant_with_a_lock_step_controller_is_refused(tmp_path: Path
     assert done.returncode == 2
     assert "timing.mode = 'lockstep': both real time or neither" in done.stderr
     # --realtime sets both: accepted
-    launcher.make_plan(
+    run_plan.make_plan(
         build_stack(params), scenario_file=file, bag_path=tmp_path / 'b', realtime=True
     )
 

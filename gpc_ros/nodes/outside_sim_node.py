@@ -10,9 +10,10 @@ at the plant's initial u), then publishes ``y`` and, with ``publish_u_applied`` 
 sample instants (a ``u`` that comes after the plant's step waits for the next one, as on a real
 process with a digital actuator cycle of Ts).
 
-Parameters: ``plant`` (read-only, a model of :data:`gpc_ros.stack.PLANT_NAMES`), the plant's
-config fields (as on the plant node), ``realtime_scale`` (read-only, > 0) and
-``publish_u_applied`` (read-only). Node name ``outside_plant``.
+Parameters: ``plant`` (read-only, a model of
+:data:`gpc_ros.scenario.params_files.PLANT_NAMES`), the plant's config fields (as on the plant
+node), ``realtime_scale`` (read-only, > 0) and ``publish_u_applied`` (read-only). Node name
+``outside_plant``.
 """
 
 from __future__ import annotations
@@ -30,7 +31,8 @@ from std_msgs.msg import Float64
 
 from gpc_ros.nodes.common import run_node
 from gpc_ros.nodes.params import ConfigParameters
-from gpc_ros.stack import PLANT_NAMES, default_plant, live_fields, make_live_plant, node_metadata
+from gpc_ros.scenario.params_files import PLANT_NAMES
+from gpc_ros.scenario.plant import default_plant, live_fields, make_live_plant, node_metadata
 
 
 class OutsideSimNode(Node):

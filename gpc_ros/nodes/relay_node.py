@@ -33,7 +33,7 @@ Parameters (read-only unless noted):
 ``handshake.subscribers``
     ``'topic:count'``: the **last** topic of ``topics`` is taken as the ack of the others; its
     output is created only once its input has a publisher and every output named here has
-    ``count`` readers (see :class:`gpc_ros.nodes.lockstep.ReadyGate`). The plant waits for a
+    ``count`` readers (see :class:`gpc_ros.nodes.gates.ReadyGate`). The plant waits for a
     publisher of every ack, so a run through a relay starts only when the node behind it is
     ready and nothing is lost at the start.
 
@@ -63,13 +63,9 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import UInt64
 
 from gpc_ros.nodes.common import run_node
-from gpc_ros.nodes.lockstep import (
-    HandshakeConfig,
-    ReadyGate,
-    diagnostics_qos,
-    lockstep_qos,
-)
+from gpc_ros.nodes.gates import HandshakeConfig, ReadyGate
 from gpc_ros.nodes.params import ConfigParameters
+from gpc_ros.nodes.qos import diagnostics_qos, lockstep_qos
 from gpc_ros.nodes.recorder_node import message_class
 
 DEFAULT_TYPE = 'std_msgs/msg/Float64'

@@ -9,10 +9,11 @@ simulated plant of the lock-step protocol, so every other node works unchanged: 
 lock-step driver in real-time mode (:class:`gpc_ros.nodes.lockstep.LockstepPlantDriver`), on a
 wall-clock timer of period Ts. At each sample instant t Ts it
 
-1. takes the newest ``y`` received and its age (:func:`gpc_ros.sampling.take_sample`): older
-   than ``max_age_s`` (default 1.5 Ts), or none yet, the sample is missed and goes out as NaN (u
-   held, the model unchanged, the supervisor not fed: the blocks' guards); a fresh one passes
-   the measurement chain (``fault.*``, ``screen.*``, as on the simulated plant);
+1. takes the newest ``y`` received and its age
+   (:func:`gpc_ros.scenario.outside_plant.take_sample`): older than ``max_age_s`` (default
+   1.5 Ts), or none yet, the sample is missed and goes out as NaN (u held, the model unchanged,
+   the supervisor not fed: the blocks' guards); a fresh one passes the measurement chain
+   (``fault.*``, ``screen.*``, as on the simulated plant);
 2. publishes ``/clock`` = t Ts, ``sample/y`` (y(t)), ``sample/u_applied`` (u_applied(t-1): the
    plant's own ``u_applied`` when fresh, else the u(t-1) the stack sent) and ``plant/signals``
    (``y``, ``y_age_s``, ``missed``, ``u_applied``): the lock-step topics ``y`` and ``u_applied``
@@ -44,16 +45,11 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64, Float64MultiArray, UInt64
 
 from gpc_ros.nodes.common import run_node
-from gpc_ros.nodes.lockstep import (
-    PLANT_SAMPLE_TOPIC,
-    LockstepConfig,
-    LockstepPlantDriver,
-    create_sample_publisher,
-    float_array,
-    plant_sample_qos,
-)
+from gpc_ros.nodes.lockstep import LockstepConfig, LockstepPlantDriver
+from gpc_ros.nodes.messages import create_sample_publisher, float_array
 from gpc_ros.nodes.params import ConfigParameters
-from gpc_ros.sampling import (
+from gpc_ros.nodes.qos import PLANT_SAMPLE_TOPIC, plant_sample_qos
+from gpc_ros.scenario.outside_plant import (
     PLANT_TOPICS,
     SAMPLED_PREFIX,
     MissedSamples,
@@ -61,7 +57,12 @@ from gpc_ros.sampling import (
     SamplerConfig,
     take_sample,
 )
-from gpc_ros.screen import MeasurementChain, MeasurementConfig, ScreenConfig, SensorFault
+from gpc_ros.supervision.screen import (
+    MeasurementChain,
+    MeasurementConfig,
+    ScreenConfig,
+    SensorFault,
+)
 
 WAIT_REPORT_S = 5.0
 """How often a missing ``y`` publisher is reported at start-up."""
