@@ -6,7 +6,17 @@ from setuptools import find_packages, setup
 
 package_name = 'gpc_ros'
 
-NODES = ['plant', 'estimator', 'controller', 'supervisor', 'scenario', 'recorder', 'relay']
+NODES = [
+    'plant',
+    'estimator',
+    'controller',
+    'supervisor',
+    'scenario',
+    'recorder',
+    'relay',
+    'sampler',
+    'outside_sim',
+]
 
 setup(
     name=package_name,

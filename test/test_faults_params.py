@@ -156,6 +156,16 @@ def _no_check(node: Any) -> None:
     del node
 
 
+def _sampler_check(node: Any) -> None:
+    """The outside plant's sampler takes a sample with the new settings."""
+    node._publish(0)
+
+
+def _outside_sim_check(node: Any) -> None:
+    """The outside-sim plant steps with the new settings."""
+    node._step()
+
+
 NODES: dict[str, tuple[str, str, list[str], Callable[[Any], None]]] = {
     'plant_stirred_tank': ('plant_node', 'PlantNode', ['-p', 'plant:=stirred_tank'], _plant_check),
     'plant_C': ('plant_node', 'PlantNode', ['-p', 'plant:=C'], _plant_check),
@@ -178,6 +188,8 @@ NODES: dict[str, tuple[str, str, list[str], Callable[[Any], None]]] = {
     'scenario': ('scenario_node', 'ScenarioNode', [], _no_check),
     'relay': ('relay_node', 'RelayNode', [], _no_check),
     'recorder': ('recorder_node', 'RecorderNode', ['-p', 'bag_path:=BAG'], _no_check),
+    'sampler': ('sampler_node', 'SamplerNode', [], _sampler_check),
+    'outside_sim': ('outside_sim_node', 'OutsideSimNode', [], _outside_sim_check),
 }
 
 

@@ -101,7 +101,7 @@ class OutsideSimNode(Node):
 
 
 def main(args: Sequence[str] | None = None) -> int:
-    """Console script ``outside_sim_node``."""
+    """Console script ``outside_sim``."""
     return run_node(OutsideSimNode, sys.argv if args is None else args)
 
 

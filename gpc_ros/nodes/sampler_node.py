@@ -271,7 +271,7 @@ class SamplerNode(Node):
 
 
 def main(args: Sequence[str] | None = None) -> int:
-    """Console script ``sampler_node`` (``plant: external``)."""
+    """Console script ``sampler`` (``plant: external``)."""
     return run_node(SamplerNode, sys.argv if args is None else args)
 
 
