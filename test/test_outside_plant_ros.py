@@ -336,6 +336,14 @@ def test_the_documented_plant_and_command_with_the_operators_setpoint(
             pub.publish(Float64(data=2.0))
             second = count[0]
             wait_until(lambda: count[0] >= second + 30, 60.0, 'step 2 to settle')
+            # the controller's manual mode, then back to automatic
+            param = [sys.executable, '-m', 'gpc_ros', 'param', 'set', '/controller', 'manual.u']
+            subprocess.run([*param, '0.7'], env=env, check=True, capture_output=True, timeout=30)
+            third = count[0]
+            wait_until(lambda: count[0] >= third + 10, 60.0, 'ten samples in manual')
+            subprocess.run([*param, '.nan'], env=env, check=True, capture_output=True, timeout=30)
+            fourth = count[0]
+            wait_until(lambda: count[0] >= fourth + 40, 60.0, 'automatic to settle again')
         run.send_signal(signal.SIGINT)
         out, _ = run.communicate(timeout=RUN_TIMEOUT_S)
         assert run.returncode == 0, out
@@ -361,6 +369,18 @@ def test_the_documented_plant_and_command_with_the_operators_setpoint(
         if p.name == 'setpoint'
     ]
     assert events == [1.0, 2.0]
+    # manual: u held at 0.7 exactly (the start-up sequence uses 0.5) up to the return
+    u, y = data.series('u').values, data.series('y').values
+    manual = np.flatnonzero(u == 0.7)
+    assert manual.size >= 8 and np.all(np.diff(manual) == 1), manual
+    # automatic again, bumplessly: the first move answers the error as the law answered the
+    # setpoint step (the same du per unit of error, measured 0.87 against 0.89), no jump of
+    # its own; then y settles at w again
+    back, step = int(manual[-1]) + 1, steps[1]
+    gain_back = (u[back] - u[back - 1]) / (w[back] - y[back])
+    gain_step = (u[step] - u[step - 1]) / (w[step] - y[step])
+    assert gain_back == pytest.approx(gain_step, rel=0.25), (gain_back, gain_step)
+    assert abs(y[-10:] - 2.0).max() < 0.05
 
 
 def test_a_recorder_started_by_hand_records_every_topic(

@@ -6,9 +6,10 @@ Parameters: ``controller_type`` (``gpc``, ``pp``, ``pid``), ``adaptive``, ``mode
 ``model_B``, ``model_from_plant``, ``startup.*`` (all read-only,
 :class:`gpc_ros.scenario.stack.ControllerSettings`), the controller config fields (``GPCConfig``,
 ``PPConfig`` or ``PIDConfig``: polynomials as text, ``limits.u_min`` ...; dynamic except
-``sample_time_s``), and ``timing.*`` (:class:`ControllerTiming`: ``mode``, ``period_s``,
-``deadline_s``, ``late_input``, ``previous_acks``). With ``backup.enabled`` (read-only
-``backup.*``) it hosts the operations supervisor's backup PI and the dynamic ``active``
+``sample_time_s``), ``manual.u`` (:class:`ManualMode`: the operator's manual mode, a fixed u,
+.nan back to automatic, bumplessly), and ``timing.*`` (:class:`ControllerTiming`: ``mode``,
+``period_s``, ``deadline_s``, ``late_input``, ``previous_acks``). With ``backup.enabled``
+(read-only ``backup.*``) it hosts the operations supervisor's backup PI and the dynamic ``active``
 (``adaptive``/``backup``) switches bumplessly (:mod:`gpc_ros.nodes.backup_link`, which also
 publishes ``controller/supervised`` with every ack).
 
@@ -85,6 +86,24 @@ from gpc_ros.supervision.backup import supervised_controller, supervised_default
 LATE_INPUT_POLICIES = ('latest', 'hold')
 PLANT_INPUTS = ('y', 'u_applied')
 """Inputs of the plant's own sample: without them ``u`` is held whatever ``late_input`` says."""
+
+
+@dataclass(frozen=True, slots=True)
+class ManualMode:
+    """The operator's manual mode (``manual.*`` parameters)."""
+
+    u: float | None = field(
+        default=None,
+        metadata={
+            'doc': 'hold u at this value from the next sample (.nan: automatic, bumplessly: '
+            'the law tracks y while in manual)'
+        },
+    )
+
+    def __post_init__(self) -> None:
+        if self.u is not None and not math.isfinite(self.u):
+            msg = f'u: must be finite (or .nan: automatic), got {self.u!r}'
+            raise ValueError(msg)
 
 
 @dataclass(frozen=True, slots=True)
@@ -168,6 +187,8 @@ class ControllerNode(Node):
         )
         self.timing_params = ConfigParameters(self, ControllerTiming(), prefix='timing.')
         self.timing = self.timing_params.config
+        ConfigParameters(self, ManualMode(), prefix='manual.')
+        self._operator_manual = False
         self.controller = supervised_controller(cls, self.params.config, self.settings.backup)
         self.fixed_model = self.settings.fixed_model()
         self.model: tuple[Poly, Poly] | None = self.fixed_model
@@ -335,6 +356,11 @@ class ControllerNode(Node):
             msg = f'the controller cannot use this tuning: {exc}'
             raise ValueError(msg) from None
 
+    def manual_mode(self) -> float | None:
+        """The operator's manual u (``manual.u``), None in automatic."""
+        value = self.get_parameter('manual.u').value
+        return None if value is None or math.isnan(value) else float(value)
+
     # -- one sample ----------------------------------------------------------------------
     def _on_sample(self, t: int, values: dict[str, Any]) -> None:
         self._compute(t, values)
@@ -360,16 +386,22 @@ class ControllerNode(Node):
             self.controller.set_model(*self.fixed_model)
         startup = self.settings.startup
         manual = startup.manual_output(t)
+        operator = self.manual_mode()
         if manual is not None:
             self.controller.set_mode('manual', manual)
-        elif t == startup.n_samples and t > 0:
+        elif operator is not None:  # the operator's manual mode (manual.u)
+            self.controller.set_mode('manual', operator)
+            self._operator_manual = True
+        elif self._operator_manual or (t == startup.n_samples and t > 0):
+            self._operator_manual = False
             self.controller.set_mode('auto')
         u: float = self.controller.step(w, y, u_applied=u_applied)
         self.u_pub.publish(Float64(data=u))
         if self.backup:
             self.backup.publish(t)
         self.done_pub.publish(UInt64(data=t))
-        diag = controller_diagnostics(self.controller, self.model, manual=manual is not None)
+        in_manual = manual is not None or operator is not None
+        diag = controller_diagnostics(self.controller, self.model, manual=in_manual)
         parts = [(k, [v]) for k, v in zip(DIAGNOSTICS_LABELS, diag, strict=True)]
         self.diag_pub.publish(float_array(parts))
         return u

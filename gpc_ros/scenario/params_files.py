@@ -106,7 +106,9 @@ def _check_unknown(values: Params, specs: Mapping[str, Any], node: str) -> None:
     unknown = sorted(k for k in values if k not in specs and k not in SHARED_NAMES)
     # Node-level run settings (the plant's lock step and restart journal, the controller's
     # timer) are not config fields: the nodes declare them themselves.
-    unknown = [k for k in unknown if not k.startswith(('lockstep.', 'timing.', 'restart.'))]
+    unknown = [
+        k for k in unknown if not k.startswith(('lockstep.', 'timing.', 'restart.', 'manual.'))
+    ]
     if unknown:
         msg = f'{node}: unknown parameters {unknown} (parameters: {sorted(specs)})'
         raise ValueError(msg)
