@@ -2,13 +2,16 @@
 # (rclpy ships py.typed but leaves many functions unannotated.)
 """Outside-sim node: a simulated plant behind the outside-plant contract (docs/outside-plant.md).
 
-The thesis' processes as an outside plant would be: on its own wall-clock timer (period
-Ts / ``realtime_scale``) it steps the plant with the newest ``u`` received (held from the start
-at the plant's initial u), then publishes ``y`` and, with ``publish_u_applied`` (default true),
-``u_applied`` (what the plant's actuator held, after its saturation). Nothing else: no
-``/clock``, no sample index, no acknowledgement; its timer is not aligned with the stack's
-sample instants (a ``u`` that comes after the plant's step waits for the next one, as on a real
-process with a digital actuator cycle of Ts).
+The thesis' processes as an outside plant would be. The plant is applied ``u`` when it
+arrives: a discrete plant step stands for one sample time Ts of the process under a held u, so
+each ``u`` received starts the step it is held over, which ends (the plant steps, then
+publishes ``y`` and, with ``publish_u_applied``, default true, ``u_applied``: what its actuator
+held, after its saturation) half a period T = Ts / ``realtime_scale`` of wall time later; the
+stack's next sample instant, half a period after that, finds that ``y``. Without a ``u`` for a
+period (the stack stopped or late) the plant steps on its own timer with the held u. Nothing
+else: no ``/clock``, no sample index, no acknowledgement. (A plant stepping on a free-running
+timer instead races the stack's sample instants: a ``u`` that comes just after the plant's step
+waits a whole step, a sample of dead time more, in some runs and not others.)
 
 Parameters: ``plant`` (read-only, a model of
 :data:`gpc_ros.scenario.params_files.PLANT_NAMES`), the plant's config fields (as on the plant
@@ -80,8 +83,11 @@ class OutsideSimNode(Node):
         self.u = first.u_applied
         self._publish(first)
         period = self.plant.sample_time_s / scale
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(period, self._step, clock=steady)
+        self.half_period_s = period / 2.0
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.fallback = self.create_timer(period, self._step, clock=self.steady)
+        self.pending: Any = None
+        """The one-shot timer of the step a u received has started."""
         self.get_logger().info(f'{name}: a step every {period:.4g} s (Ts / {scale:g})')
 
     def _retune(self, config: Any) -> None:
@@ -90,8 +96,20 @@ class OutsideSimNode(Node):
     def _on_u(self, msg: Float64) -> None:
         if math.isfinite(msg.data):
             self.u = float(msg.data)
+        if self.pending is not None:
+            self.pending.cancel()
+            self.destroy_timer(self.pending)
+        self.pending = self.create_timer(self.half_period_s, self._step_once, clock=self.steady)
+
+    def _step_once(self) -> None:
+        if self.pending is not None:
+            self.pending.cancel()
+            self.destroy_timer(self.pending)
+            self.pending = None
+        self._step()
 
     def _step(self) -> None:
+        self.fallback.reset()  # the free-running step comes a period after this one
         self._publish(self.plant.step(self.u))
 
     def _publish(self, sample: Any) -> None:
