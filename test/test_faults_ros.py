@@ -44,6 +44,7 @@ from ros_helpers import (
 from stack_ros import MODULES, StackRecording, start_stack, wait_finished
 from std_msgs.msg import Float64MultiArray
 
+from gpc_ros.estimation.config import EstimatorConfig
 from gpc_ros.nodes.messages import array_parts
 from gpc_ros.nodes.param_tools import params_document
 from gpc_ros.nodes.qos import lockstep_qos
@@ -292,7 +293,7 @@ def test_injected_faults_equal_in_process(ros_domain_id: int, tmp_path: Path) ->
     y, u = np.array(rec.values['y'][:samples]), np.array(rec.values['u'][:samples])
     np.testing.assert_allclose(y, ref.y, rtol=0, atol=1e-9)  # NaN where the screen rejected
     np.testing.assert_allclose(u, ref.u, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(rec.values['u_applied'][1 : samples + 1], ref.u_applied, atol=1e-9)
+    np.testing.assert_allclose(rec.values['u_applied'][1:], ref.u_applied[:-1], atol=1e-9)
     theta = np.array(rec.values['model'][:samples])
     ref_theta = np.array([(*A[1:], *B) for A, B in ref.theta])
     np.testing.assert_allclose(theta, ref_theta, rtol=0, atol=1e-9)
@@ -395,6 +396,8 @@ class RestartRun:
     kills: dict[str, int]
     """node -> the sample reached when it was killed."""
     restarted_at: dict[str, int]
+    models: dict[str, tuple[int, int]]
+    """node -> the model messages received when it was killed and when it was started again."""
     samples: int
     outputs: str
 
@@ -413,6 +416,7 @@ def restart_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RestartRun
     order = [('estimator', 35), ('supervisor', 80), ('scenario', 125)]
     kills: dict[str, int] = {}
     restarted: dict[str, int] = {}
+    models: dict[str, tuple[int, int]] = {}
     with observer(domain) as obs, process_group(domain, tmp_path) as group:
         rec = FaultRecording(obs)
         extra = {
@@ -436,6 +440,7 @@ def restart_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RestartRun
                 process.popen.wait(timeout=5)
                 process.killed = True
                 kills[name] = len(rec.values['u_applied'])
+                killed_models = len(rec.values['model'])
                 grant[0] = order[i + 1][1] if i + 1 < len(order) else samples
                 n = len(rec.warnings())
 
@@ -445,10 +450,11 @@ def restart_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RestartRun
                 wait_until(held, 20.0, 'the plant to hold')
                 group.start_module(f'{name}2', MODULES[name], *run.args[name])
                 restarted[name] = len(rec.values['u_applied'])
+                models[name] = (killed_models, len(rec.values['model']))
             stats = _finished(rec, group, 120.0)
         outputs = group.outputs()
         stop_all_cleanly(group)
-    yield RestartRun(rec, stats, kills, restarted, samples, outputs)
+    yield RestartRun(rec, stats, kills, restarted, models, samples, outputs)
 
 
 def _held_samples(rec: FaultRecording) -> list[int]:
@@ -484,13 +490,43 @@ def test_restarted_estimator_and_supervisor_resume(restart_run: RestartRun) -> N
     assert later == [], later
 
 
-def test_estimator_restart_keeps_the_model_accepted(restart_run: RestartRun) -> None:
-    """The restarted estimator starts from its initial estimate; the controller keeps
-    controlling on it (u finite, y back near the setpoint by the next kill)."""
+def test_estimator_restart_warms_up_then_is_accepted(restart_run: RestartRun) -> None:
+    """The restarted estimator starts from its initial estimate: it joins the run in progress, so
+    its first ``startup_samples`` (25) models are published as not accepted (the controller keeps
+    the model it had) and the ones after are accepted; u stays finite.
+
+    Without the warm-up the initial estimate was accepted at once, and in 5 of 8 runs y
+    overshot the next setpoint step, in 4 of them to the 54 degC clip (the test below)."""
+    run = restart_run
+    y = np.array(run.rec.values['y'])
+    start, end = run.restarted_at['estimator'], run.kills['supervisor']
+    assert np.all(np.isfinite(y[start:end]))
+    first, last = run.models['estimator'][1], run.models['supervisor'][0]
+    accepted = run.rec.values['accepted'][first:last]
+    print(f'\nrestarted estimator: {len(accepted)} models: {accepted}')
+    warmup = EstimatorConfig().startup_samples
+    assert len(accepted) > warmup, (first, last)  # the new estimator's models, up to the kill
+    # the observer may have missed the first models of the new node (before it matched): the
+    # not-accepted ones form one run at the start, at most warmup long, and all later ones pass
+    k = next(i for i, a in enumerate(accepted) if a == 1.0)
+    assert k <= warmup and all(a == 0.0 for a in accepted[:k]), accepted
+    assert k >= warmup - 5, accepted  # the warm-up happened (a few first models may be unseen)
+    after = accepted[k:]  # the estimator's own checks may still reject an update now and then
+    assert sum(a == 1.0 for a in after) >= 0.5 * len(after) and after[-1] == 1.0, accepted
+
+
+def test_estimator_restart_keeps_y_near_the_setpoint(restart_run: RestartRun) -> None:
+    """By the supervisor's kill (30-40 samples after the estimator's restart) y is back near
+    the setpoint: mean |y - w| over the last 10 samples < 1.0 degC (measured in the good runs
+    0.56-0.62 degC, the fault-free in-process run 0.56: the noise; no model would leave the
+    loop near 35 degC, 5 from the setpoint)."""
     run = restart_run
     y = np.array(run.rec.values['y'])
     end = run.kills['supervisor']
-    assert np.all(np.isfinite(y[run.restarted_at['estimator'] : end]))
+    w = build_stack(_demo(run.samples)).schedule.setpoint_array()
+    error = float(np.mean(np.abs(y[end - 10 : end] - w[end - 10 : end])))
+    print(f'\nafter the estimator restart: mean |y - w| {error:.2f} degC')
+    assert error < 1.0, np.round(y[end - 20 : end], 2).tolist()
 
 
 def test_scenario_restart_realigns_the_supervisor(restart_run: RestartRun) -> None:
@@ -571,7 +607,7 @@ def test_plant_killed_and_restarted_resumes_from_its_journal(
     assert int(stats['samples']) == samples
     y, u = np.array(rec.values['y']), np.array(rec.values['u'])
     u_applied = np.array(rec.values['u_applied'])
-    assert len(y) == samples + 1 and len(u_applied) == samples + 1  # each sample once
+    assert len(y) == samples and len(u_applied) == samples  # each sample once
     assert np.all(np.isfinite(y)) and np.all(np.isfinite(u))
     # the process went on from its state: a plant that never stopped, driven by the same
     # u_applied (u_applied(t) is published with sample t + 1), gives the same y
@@ -589,17 +625,17 @@ def test_plant_killed_and_restarted_resumes_from_its_journal(
     }
     # the actuator: u as commanded, except the sample whose u was lost with the node and the
     # samples the plant reported held (it held u_applied over them)
-    for t in range(samples):
+    for t in range(samples - 1):
         expected = u_applied[t] if t == held or t in reported else u[t]
         context = (t, resumed, held, sorted(reported), u[t - 2 : t + 3], u_applied[t - 1 : t + 4])
         assert u_applied[t + 1] == pytest.approx(expected, abs=1e-12), context
     data = read_bag(bag)
-    assert data.n_samples == samples + 1
+    assert data.n_samples == samples
     np.testing.assert_allclose(np.diff(data.clock_s), TS)  # every sample once, in order
     stamps = data.series('/clock').stamps_ns
     gap_s = (stamps[resumed] - stamps[resumed - 1]) * 1e-9
     assert gap_s >= down_s, gap_s
-    np.testing.assert_allclose(data.signal('y')[: samples + 1], y, rtol=0, atol=0)
+    np.testing.assert_allclose(data.signal('y'), y, rtol=0, atol=0)
     bag_restart = [
         status
         for msg in data.series('/diagnostics').values

@@ -11,6 +11,7 @@ on a non-finite measurement, and retuning while running without resetting the si
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -133,6 +134,8 @@ class IncrementalController:
         self.mode: Mode = 'auto'
         self.manual_output = self._u0
         self.last_event = ''
+        self.planner: Callable[[float], float] | None = None
+        """Maps the law's increment to the one applied (constrained GPC); None: the law's."""
         if law is not None:
             self.set_law(law)
         self.set_prefilter(prefilter)
@@ -222,6 +225,25 @@ class IncrementalController:
         """The prefiltered setpoint used at the last sample."""
         return self._w[0]
 
+    @property
+    def last_y(self) -> float:
+        """The measurement stored at the last sample (a repeat when it was held)."""
+        return self._y[0]
+
+    @property
+    def last_du(self) -> float:
+        """The last applied increment (``Δu(t-1)`` before the step of sample t)."""
+        return self._du[0]
+
+    @property
+    def last_dv(self) -> float:
+        """The measured-disturbance increment stored at the last sample."""
+        return self._dv[0]
+
+    def histories(self) -> tuple[list[float], list[float], list[float]]:
+        """Copies of the y, applied Δu and Δv histories, most recent first."""
+        return list(self._y), list(self._du), list(self._dv)
+
     def set_mode(self, mode: Mode, manual_output: float | None = None) -> None:
         """Switch between automatic and manual; manual holds ``manual_output`` (default: the
         current output). The return to automatic is bumpless (setpoint tracking in manual)."""
@@ -309,10 +331,19 @@ class IncrementalController:
         for i, c in enumerate(T_tail):
             acc -= c * du_hist[i]  # T_i Δu(t-i), i >= 1
         self.last_event = ''
+        if self.planner is not None:
+            acc = self.planner(acc)
         return self._apply(acc)
 
     def _apply(self, du: float) -> float:
         lim = self._limits
+        if not math.isfinite(self._u + du):
+            # A law accepted with finite coefficients can still overflow: K_c = 1e307 with
+            # T_s/tau_I = 10 (S = [1.1e308, -1e307]) passes u = 1.99e308 in two samples, and
+            # with the default limits (+-inf) nothing clamps it. Hold the output (no
+            # increment), as for a non-finite input, so no inf or nan ever leaves the law.
+            self.last_event = f'held output: the increment {du!r} takes u past the float range'
+            du = 0.0
         du = min(max(du, -lim.du_max), lim.du_max)
         u = lim.clamp(self._u + du)
         if u != self._u + du:

@@ -1,0 +1,568 @@
+"""Constrained GPC: the GPC cost minimised over the NU future moves under limits, a QP a sample.
+
+The predictions are those of :mod:`gpc_ros.gpc` (thesis 2.2.16-2.2.32). For j = N1..N2,
+
+    ψ̂(t+j) = Σ_k g̃_{j-1-k} Δu(t+k) + f_j                                       (2.2.20)
+    f_j = F_j y^f(t) + Ḡ_j Δu^f(t-1) + d̃_{j-1} Δv(t) + D̄_j Δv^f(t-1)          (2.2.12)
+
+with ``y^f = y/(C P_d)``, ``Δu^f = Δu/C``, ``Δv^f = Δv/C`` and ψ = P y. Written with
+``x = [Δu(t) .. Δu(t+NU-1)]`` and ``G_r`` of (2.1.20), the GPC cost (2.1.12)
+
+    J = |G_r x + f - w|² + λ |x|² = xᵀ H x - 2 (G_rᵀ(w - f))ᵀ x + const,  H = G_rᵀG_r + λI
+
+is minimised subject to, for k = 0..NU-1 (beyond NU the moves are zero, 2.1.19):
+
+- ``-du_max <= Δu(t+k) <= du_max``  (rate),
+- ``u_min <= u(t-1) + Σ_{i<=k} Δu(t+i) <= u_max``  (amplitude), and
+- ``y_min <= ŷ(t+j) <= y_max`` for j = N1..N2, soft: when no plan meets it, a second QP adds
+  one slack ε >= 0 to both sides with the cost ``slack_weight ε²``. ŷ is predicted with P = 1
+  (the same recursion with ``P_n = P_d = 1``), so the limit is on y, not on ψ = P y.
+
+The first move is applied (receding horizon). When the unconstrained plan
+``x* = H^-1 G_rᵀ(w - f)`` meets every limit, the unconstrained law's own move is kept (the same
+u, not a nearby one: no QP is solved); otherwise the QP is solved by DAQP (a dual active-set
+solver for small dense QPs), whose workspace holds the factorisation of H and the last active set
+(warm start) and is set up again only when the design changes. When the output of the plant
+starts outside the amplitude range, the bounds of step k are widened to what the rate limit can
+reach, so the hard part is always feasible. If the solver fails, the unconstrained move clipped
+to the limits is used and the sample is reported (:attr:`PlanResult.status` ``'fallback'``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import itertools
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import daqp
+import numpy as np
+import numpy.typing as npt
+
+from gpc_ros.core.lazy import lazy_module
+
+_lapack = lazy_module('scipy.linalg.lapack', globals(), '_lapack')
+
+Array = npt.NDArray[np.float64]
+
+Status = Literal['unconstrained', 'optimal', 'softened', 'fallback']
+
+_ITER_LIMIT = 1000
+
+
+@dataclass(frozen=True, slots=True)
+class GPCConstraints:
+    """Limits the constrained GPC plans with; all at their defaults = the unconstrained law.
+
+    Attributes
+    ----------
+    u_min, u_max
+        Amplitude limits on u over the control horizon (hard).
+    du_max
+        Rate limit ``|Δu| <= du_max`` per sample over the control horizon (hard).
+    y_min, y_max
+        Output limits on the predicted y over N1..N2 (soft, with a weighted slack).
+    slack_weight
+        Weight of ε² when the output limits cannot be met (larger: softer the violation).
+    """
+
+    u_min: float = field(default=-math.inf, metadata={'doc': 'planned u >= u_min (hard)'})
+    u_max: float = field(default=math.inf, metadata={'doc': 'planned u <= u_max (hard)'})
+    du_max: float = field(
+        default=math.inf, metadata={'doc': 'planned |Δu| <= du_max per sample (hard)'}
+    )
+    y_min: float = field(default=-math.inf, metadata={'doc': 'predicted y >= y_min (soft)'})
+    y_max: float = field(default=math.inf, metadata={'doc': 'predicted y <= y_max (soft)'})
+    slack_weight: float = field(
+        default=1e4,
+        metadata={
+            'doc': 'weight of the squared output-limit slack ε² (used when y limits conflict)',
+            'range': (1e-6, 1e12),
+        },
+    )
+
+    def __post_init__(self) -> None:
+        for name in ('u_min', 'u_max', 'du_max', 'y_min', 'y_max', 'slack_weight'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                msg = f'constraints.{name}: must be a number, got {value!r}'
+                raise ValueError(msg)
+            if math.isnan(value):
+                msg = f'constraints.{name}: must be a number, got nan'
+                raise ValueError(msg)
+        if not self.u_min < self.u_max:
+            msg = f'constraints.u_min: must be below u_max={self.u_max!r}, got {self.u_min!r}'
+            raise ValueError(msg)
+        if not self.du_max > 0:
+            msg = f'constraints.du_max: must be positive, got {self.du_max!r}'
+            raise ValueError(msg)
+        if not self.y_min < self.y_max:
+            msg = f'constraints.y_min: must be below y_max={self.y_max!r}, got {self.y_min!r}'
+            raise ValueError(msg)
+        if not (math.isfinite(self.slack_weight) and self.slack_weight > 0):
+            msg = (
+                f'constraints.slack_weight: must be a positive finite number, '
+                f'got {self.slack_weight!r}'
+            )
+            raise ValueError(msg)
+
+    @property
+    def active(self) -> bool:
+        """True when any limit is set (finite)."""
+        return self.has_input or self.has_output
+
+    @property
+    def has_input(self) -> bool:
+        return math.isfinite(self.du_max) or self.has_amplitude
+
+    @property
+    def has_amplitude(self) -> bool:
+        return math.isfinite(self.u_min) or math.isfinite(self.u_max)
+
+    @property
+    def has_output(self) -> bool:
+        return math.isfinite(self.y_min) or math.isfinite(self.y_max)
+
+
+@dataclass(frozen=True, slots=True)
+class Predictions:
+    """The prediction of rows j = N1..N2 as matrices (see the module docstring).
+
+    ``G`` is G_r (rows x NU); ``F``, ``Gbar``, ``Dbar`` hold the coefficients of F_j, Ḡ_j,
+    D̄_j by row; ``d0`` holds d̃_{j-1} (``d0`` and ``Dbar`` are None without feedforward).
+    """
+
+    G: Array
+    F: Array
+    Gbar: Array
+    d0: Array | None
+    Dbar: Array | None
+
+    def free_response(self, yf: Array, duf: Array, dv: float, dvf: Array) -> Array:
+        """``f_j`` for j = N1..N2 from histories most-recent-first (2.2.12, 2.2.20)."""
+        f: Array = self.F @ yf[: self.F.shape[1]] + self.Gbar @ duf[: self.Gbar.shape[1]]
+        if self.d0 is not None and self.Dbar is not None:
+            f = f + self.d0 * dv + self.Dbar @ dvf[: self.Dbar.shape[1]]
+        return f
+
+
+def step_matrix(g: npt.ArrayLike, n1: int, n2: int, nu: int) -> Array:
+    """G_r of (2.1.20): row j - N1 holds g̃_{j-1-k} for k = 0..NU-1 (zero below index 0)."""
+    g0 = np.concatenate(([0.0], np.asarray(g, dtype=float)))  # g0[i + 1] = g̃_i, g0[0] = 0
+    index = np.arange(n1, n2 + 1)[:, None] - np.arange(nu)[None, :]  # j - k = (j-1-k) + 1
+    G: Array = g0[np.maximum(index, 0)]
+    return G
+
+
+def predictions(
+    g: list[float],
+    F_list: list[list[float]],
+    Gbar_list: list[list[float]],
+    *,
+    n1: int,
+    n2: int,
+    nu: int,
+    d_tilde: list[float] | None = None,
+    Dbar_list: list[list[float]] | None = None,
+    G: Array | None = None,
+) -> Predictions:
+    """The matrices of rows N1..N2 from the Diophantine recursion's output (j = 1..N2 lists).
+
+    ``G`` is G_r when the design has already built it.
+    """
+    d0 = None if d_tilde is None else np.asarray(d_tilde[n1 - 1 : n2])
+    Dbar = None if Dbar_list is None else _matrix(Dbar_list, n1, n2)
+    return Predictions(
+        G=step_matrix(g, n1, n2, nu) if G is None else G,
+        F=_matrix(F_list, n1, n2),
+        Gbar=_matrix(Gbar_list, n1, n2),
+        d0=d0,
+        Dbar=Dbar,
+    )
+
+
+def _matrix(rows: list[list[float]], n1: int, n2: int) -> Array:
+    """Rows N1..N2 of equal-length lists as a matrix (fromiter: twice np.array's speed)."""
+    width = len(rows[0])
+    flat = itertools.chain.from_iterable(rows[n1 - 1 : n2])
+    out: Array = np.fromiter(flat, dtype=float, count=(n2 - n1 + 1) * width)
+    return out.reshape(n2 - n1 + 1, width)
+
+
+@dataclass(frozen=True, slots=True)
+class PlanResult:
+    """One sample of the constrained law.
+
+    ``du`` is the first move Δu(t); ``plan`` all NU moves; ``active`` the number of limits
+    in the QP's active set (non-zero multiplier; 0 when the unconstrained plan is inside);
+    ``slack`` the output-limit slack ε; ``detail`` says why on a fallback.
+    """
+
+    du: float
+    plan: tuple[float, ...]
+    status: Status
+    active: int
+    slack: float = 0.0
+    iterations: int = 0
+    detail: str = ''
+    predicted_first: float = math.nan
+    """The first move of the unconstrained plan x* = H^-1 G_rᵀ(w - f) from the predictions."""
+
+
+@dataclass(frozen=True, slots=True)
+class SignalState:
+    """What the plan needs at time t (histories most recent first).
+
+    ``yf`` = y^f(t), y^f(t-1), ... (cost predictor), ``y1f`` the same for the output
+    predictor (y/C), ``duf`` = Δu^f(t-1), ..., ``dv`` = Δv(t), ``dvf`` = Δv^f(t-1), ...,
+    ``u_prev`` = u(t-1), ``w`` = w(t+N1) .. w(t+N2).
+    """
+
+    yf: Array
+    y1f: Array
+    duf: Array
+    dv: float
+    dvf: Array
+    u_prev: float
+    w: Array
+
+
+class ConstrainedPlanner:
+    """The QP of one design (model + tuning); :meth:`solve` runs a sample.
+
+    The matrices depend on the design only; the DAQP workspace (factorisation of H, active
+    set) is built at the first sample that needs a QP and reused while the design is the same.
+    """
+
+    def __init__(
+        self,
+        cost: Predictions,
+        output: Predictions,
+        *,
+        lam: float,
+        constraints: GPCConstraints,
+        cholesky: Array | None = None,
+        hessian: Array | None = None,
+    ) -> None:
+        self.cost = cost
+        self.output = output
+        self.constraints = constraints
+        G = cost.G
+        nu = G.shape[1]
+        self.nu = nu
+        if hessian is None:
+            hessian = G.T @ G  # G_rᵀG_r + λI                                       (2.1.21)
+            hessian.flat[:: nu + 1] += lam
+        self.H: Array = hessian
+        # K = H^-1 G_rᵀ: x* = K (w - f) is the unconstrained plan; its first row is h (2.3.3).
+        # The design's Cholesky factor of H is reused when it has one (NU > 1).
+        L = np.linalg.cholesky(hessian) if cholesky is None else cholesky
+        K, info = _lapack.dpotrs(L, np.ascontiguousarray(G.T), lower=1)
+        if info != 0:
+            msg = f'H: the Cholesky solve failed (LAPACK info {info})'
+            raise ValueError(msg)
+        self.K: Array = K
+        self.columns = max(
+            p.shape[1]
+            for p in (cost.F, cost.Gbar, output.F, output.Gbar, cost.Dbar, output.Dbar)
+            if p is not None
+        )
+        """History entries the free responses use (:meth:`SignalFilters.state`)."""
+        self._lower = _lower_ones(nu)  # u(t+k) - u(t-1) = Σ_{i<=k} Δu(t+i)
+        self._hard: daqp.Model | None = None
+        self._soft: daqp.Model | None = None
+
+    # -- the sample ----------------------------------------------------------------------
+    def unconstrained(self, s: SignalState) -> tuple[Array, Array]:
+        """The unconstrained plan ``x*`` and the cost predictor's free response f."""
+        f = self.cost.free_response(s.yf, s.duf, s.dv, s.dvf)
+        return self.K @ (s.w - f), f
+
+    def _u_bounds(self, u_prev: float) -> tuple[Array, Array]:
+        """Bounds on ``u(t+k) - u(t-1)``, widened to what the rate limit can reach."""
+        c = self.constraints
+        reach = _steps(self.nu) * c.du_max  # the largest |u(t+k) - u(t-1)| the rate allows
+        lo = np.minimum(c.u_min - u_prev, reach)
+        hi = np.maximum(c.u_max - u_prev, -reach)
+        return lo, hi
+
+    def solve(self, s: SignalState, *, law_move: float | None = None) -> PlanResult:
+        """The constrained plan of one sample (never raises for finite inputs).
+
+        ``law_move`` is the unconstrained law's own Δu(t): the plan checked against the limits
+        is then ``x*`` with its first move replaced by it, and that move is kept when the
+        plan is inside them. (They are equal to rounding unless earlier moves were not the
+        law's, after limits or manual mode with C P_d != 1: the law's T then remembers them.)
+        """
+        x_unc, f = self.unconstrained(s)
+        first = float(x_unc[0])
+        x_check = x_unc
+        if law_move is not None:
+            x_check = x_unc.copy()
+            x_check[0] = law_move
+        c = self.constraints
+        fy: Array | None = None
+        if c.has_output:
+            fy = self.output.free_response(s.y1f, s.duf, s.dv, s.dvf)
+        if self._inside(x_check, s.u_prev, fy):
+            return PlanResult(
+                float(x_check[0]),
+                tuple(x_check.tolist()),
+                'unconstrained',
+                0,
+                predicted_first=first,
+            )
+        u_lo, u_hi = self._u_bounds(s.u_prev)
+        grad = self.cost.G.T @ (f - s.w)  # J/2 = ½xᵀHx + gradᵀx + const
+        try:
+            result = self._solve_qp(grad, u_lo, u_hi, fy, x_check)
+        except (ValueError, ArithmeticError, RuntimeError) as exc:  # the solver's own errors
+            result = self._fallback(x_check, u_lo, u_hi, f'solver error: {exc}')
+        return dataclasses.replace(result, predicted_first=first)
+
+    def _inside(self, x: Array, u_prev: float, fy: Array | None) -> bool:
+        """Whether the plan meets every limit (plain floats: NU is small)."""
+        c = self.constraints
+        du_max = c.du_max
+        lo0, hi0 = c.u_min - u_prev, c.u_max - u_prev
+        total = 0.0
+        for k, dx in enumerate(x.tolist(), 1):
+            if dx > du_max or dx < -du_max:
+                return False
+            total += dx  # u(t+k-1) - u(t-1)
+            reach = k * du_max  # the bounds of _u_bounds, term by term
+            if total < min(lo0, reach) or total > max(hi0, -reach):
+                return False
+        if fy is not None:
+            y = fy + self.output.G @ x
+            if float(y.min()) < c.y_min or float(y.max()) > c.y_max:
+                return False
+        return True
+
+    def _solve_qp(
+        self, grad: Array, u_lo: Array, u_hi: Array, fy: Array | None, x_unc: Array
+    ) -> PlanResult:
+        c = self.constraints
+        nu = self.nu
+        A_parts: list[Array] = []
+        du_lo, du_hi = np.full(nu, -c.du_max), np.full(nu, c.du_max)
+        lo_parts: list[Array] = [du_lo]
+        hi_parts: list[Array] = [du_hi]
+        if c.has_amplitude:
+            A_parts.append(self._lower)
+            lo_parts.append(u_lo)
+            hi_parts.append(u_hi)
+        if fy is not None:
+            A_parts.append(self.output.G)
+            lo_parts.append(c.y_min - fy)
+            hi_parts.append(c.y_max - fy)
+        lo, hi = np.concatenate(lo_parts), np.concatenate(hi_parts)
+        if self._hard is None:
+            A = np.vstack(A_parts) if A_parts else np.zeros((0, nu))
+            self._hard = _model(self.H, grad, A, hi, lo)
+        else:
+            self._hard.update(f=grad, bupper=hi, blower=lo)
+        x, _, flag, info = self._hard.solve()
+        if flag > 0:
+            x = np.asarray(x)
+            return PlanResult(
+                self._clip_first(x, u_lo, u_hi),
+                tuple(x.tolist()),
+                'optimal',
+                _active(info),
+                iterations=int(info.get('iterations', 0)),
+            )
+        if flag != -1 or fy is None:  # -1: infeasible (only the soft output limits can be)
+            return self._fallback(x_unc, u_lo, u_hi, f'DAQP exit flag {flag}')
+        return self._solve_softened(grad, u_lo, u_hi, fy, x_unc)
+
+    def _solve_softened(
+        self, grad: Array, u_lo: Array, u_hi: Array, fy: Array, x_unc: Array
+    ) -> PlanResult:
+        """Output limits with one slack ε >= 0: ``y_min - ε <= ŷ <= y_max + ε``."""
+        c = self.constraints
+        nu = self.nu
+        Gy = self.output.G
+        ny = Gy.shape[0]
+        inf = np.full(ny, math.inf)
+        du_max = np.full(nu, c.du_max)
+        lo = np.concatenate([-du_max, [0.0], u_lo, -inf, c.y_min - fy])
+        hi = np.concatenate([du_max, [math.inf], u_hi, c.y_max - fy, inf])
+        g_s = np.append(grad, 0.0)
+        if self._soft is None:
+            H_s = np.zeros((nu + 1, nu + 1))
+            H_s[:nu, :nu] = self.H
+            H_s[nu, nu] = c.slack_weight
+            A_u = np.hstack([self._lower, np.zeros((nu, 1))])
+            if not c.has_amplitude:
+                A_u = np.zeros((nu, nu + 1))  # rows kept with infinite bounds
+            minus, plus = -np.ones((ny, 1)), np.ones((ny, 1))
+            A = np.vstack([A_u, np.hstack([Gy, minus]), np.hstack([Gy, plus])])
+            self._soft = _model(H_s, g_s, A, hi, lo)
+        else:
+            self._soft.update(f=g_s, bupper=hi, blower=lo)
+        z, _, flag, info = self._soft.solve()
+        if flag <= 0:
+            return self._fallback(x_unc, u_lo, u_hi, f'DAQP exit flag {flag} (softened)')
+        z = np.asarray(z)
+        x = z[:nu]
+        slack = max(float(z[nu]), 0.0)
+        return PlanResult(
+            self._clip_first(x, u_lo, u_hi),
+            tuple(x.tolist()),
+            'softened',
+            _active(info, skip=nu),  # not the bound ε >= 0
+            slack=slack,
+            iterations=int(info.get('iterations', 0)),
+        )
+
+    def _clip_first(self, x: Array, u_lo: Array, u_hi: Array) -> float:
+        """Δu(t) inside the hard limits exactly (the solver meets them to its tolerance)."""
+        c = self.constraints
+        du = min(max(float(x[0]), -c.du_max), c.du_max)
+        if c.has_amplitude:
+            du = min(max(du, float(u_lo[0])), float(u_hi[0]))
+        return du
+
+    def clip(self, du: float, u_prev: float) -> float:
+        """A move clipped to the rate and amplitude limits (the fallback's move)."""
+        u_lo, u_hi = self._u_bounds(u_prev)
+        return self._clip_first(np.array([du]), u_lo, u_hi)
+
+    def _fallback(self, x_unc: Array, u_lo: Array, u_hi: Array, why: str) -> PlanResult:
+        du = self._clip_first(x_unc, u_lo, u_hi)
+        return PlanResult(du, tuple(x_unc.tolist()), 'fallback', 0, detail=why)
+
+
+@functools.cache
+def _steps(nu: int) -> Array:
+    steps = np.arange(1.0, nu + 1.0)  # 1, 2, .., NU
+    steps.setflags(write=False)
+    return steps
+
+
+@functools.cache
+def _lower_ones(nu: int) -> Array:
+    lower = np.tril(np.ones((nu, nu)))
+    lower.setflags(write=False)
+    return lower
+
+
+def _model(H: Array, f: Array, A: Array, hi: Array, lo: Array) -> daqp.Model:
+    model = daqp.Model()
+    flag, _ = model.setup(H, f, A, hi, lo)
+    if flag < 0:
+        msg = f'DAQP setup failed with exit flag {flag}'
+        raise RuntimeError(msg)
+    model.settings = {'iter_limit': _ITER_LIMIT, 'primal_tol': 1e-10, 'eps_prox': 0.0}
+    return model
+
+
+def _active(info: dict[str, Any], *, skip: int | None = None) -> int:
+    """The limits in the solver's active set: those with a non-zero multiplier."""
+    lam = np.asarray(info.get('lam', ()), dtype=float)
+    if skip is not None and skip < lam.size:
+        lam = np.delete(lam, skip)
+    return int(np.count_nonzero(lam))
+
+
+class SignalFilters:
+    """``y/(C P_d)``, ``y/C``, ``Δu/C`` and ``Δv/C`` kept sample by sample (most recent first).
+
+    They depend on the tuning (C_c, P_d) only, not on the model, so a model update every sample
+    does not disturb them. ``push_du`` takes Δu(t-1) at the start of sample t (after the
+    actuator's report), ``push_y``/``push_dv`` take y(t) and Δv(t) at its end. Plain lists:
+    the filters have a few terms, numpy's call overhead would dominate.
+    """
+
+    def __init__(self, c: list[float], pd: list[float], *, length: int) -> None:
+        cpd = np.convolve(c, pd).tolist()
+        self._c_tail = [float(x) for x in c[1:]]
+        self._cpd_tail = [float(x) for x in cpd[1:]]
+        self._c1 = math.fsum(c)
+        self._cpd1 = math.fsum(cpd)
+        self.length = max(length, len(self._cpd_tail) + 1)
+        self.yf = [0.0] * self.length
+        self.y1f = [0.0] * self.length
+        self.duf = [0.0] * self.length
+        self.dvf = [0.0] * self.length
+
+    def reset(self, y: float) -> None:
+        """At rest at ``y``: the filtered y at their steady values, the increments zero."""
+        n = self.length
+        self.yf = [y / self._cpd1] * n
+        self.y1f = [y / self._c1] * n
+        self.duf = [0.0] * n
+        self.dvf = [0.0] * n
+
+    def refilter(self, y: list[float], du: list[float], dv: list[float]) -> None:
+        """Rebuild after sample t from raw histories, most recent first, at rest before them.
+
+        ``y[0]`` = y(t), ``dv[0]`` = Δv(t), ``du[0]`` = Δu(t): that one is left for the
+        ``push_du`` of sample t+1, as in the sample-by-sample order.
+        """
+        self.reset(y[-1])
+        for k in range(len(y) - 1, -1, -1):
+            self.push_du(du[k + 1] if k + 1 < len(du) else 0.0)
+            self.push_y(y[k])
+            self.push_dv(dv[k])
+
+    @staticmethod
+    def _filtered(value: float, tail: list[float], history: list[float]) -> float:
+        """``x/D`` at t from x(t): ``x(t) - Σ_i d_i (x/D)(t-i)``."""
+        for d_i, h_i in zip(tail, history, strict=False):
+            value -= d_i * h_i
+        return value
+
+    def peek_y(self, y: float) -> tuple[float, float]:
+        """``(y/(C P_d), y/C)`` at t for a new y(t), not yet stored."""
+        return self._filtered(y, self._cpd_tail, self.yf), self._filtered(
+            y, self._c_tail, self.y1f
+        )
+
+    def push_y(self, y: float) -> None:
+        yf, y1f = self.peek_y(y)
+        _shift_in(self.yf, yf)
+        _shift_in(self.y1f, y1f)
+
+    def push_du(self, du: float) -> None:
+        _shift_in(self.duf, self._filtered(du, self._c_tail, self.duf))
+
+    def push_dv(self, dv: float) -> None:
+        _shift_in(self.dvf, self._filtered(dv, self._c_tail, self.dvf))
+
+    def state(
+        self, y: float, *, dv: float, u_prev: float, w: Array, columns: int | None = None
+    ) -> SignalState:
+        """The :class:`SignalState` of sample t for y(t), Δv(t), u(t-1) and the setpoints;
+        ``columns`` histories' entries (all by default)."""
+        n = self.length if columns is None else min(columns, self.length)
+        yf, y1f = self.peek_y(y)
+        return SignalState(
+            yf=np.array([yf, *self.yf[: n - 1]]),
+            y1f=np.array([y1f, *self.y1f[: n - 1]]),
+            duf=np.array(self.duf[:n]),
+            dv=dv,
+            dvf=np.array(self.dvf[:n]),
+            u_prev=u_prev,
+            w=w,
+        )
+
+
+def _shift_in(history: list[float], value: float) -> None:
+    history.pop()
+    history.insert(0, value)
+
+
+__all__ = [
+    'ConstrainedPlanner',
+    'GPCConstraints',
+    'PlanResult',
+    'Predictions',
+    'SignalFilters',
+    'SignalState',
+    'predictions',
+    'step_matrix',
+]
