@@ -24,6 +24,7 @@ node, the YAML of ``{'/node': {'ros__parameters': {...}}}`` (loadable as a param
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import struct
 import time
@@ -353,6 +354,16 @@ def _read_messages(  # noqa: PLR0917  (a private helper of read_bag, filling its
     return available
 
 
+SAMPLED_TOPICS = {
+    '/y': ('/sample/y', '/y_plant'),
+    '/u_applied': ('/sample/u_applied', '/u_applied_plant'),
+    '/setpoint': ('/sample/setpoint', '/setpoint_operator'),
+}
+"""An outside plant's bag: the stack's per-sample topics, read as the loop's ``y``,
+``u_applied`` and ``setpoint``; the plant's own ``/y`` and ``/u_applied`` (at its own rate) and
+the operator's ``/setpoint`` are renamed as given."""
+
+
 def read_bag(
     path: str | Path,
     *,
@@ -378,6 +389,8 @@ def read_bag(
     """
     bag_path = Path(path)
     wanted = None if topics is None else {_absolute(t) for t in topics} | {CLOCK, *META_TOPICS}
+    if wanted is not None:
+        wanted |= {sampled for raw, (sampled, _) in SAMPLED_TOPICS.items() if raw in wanted}
     stamps: dict[str, list[int]] = {}
     raw_values: dict[str, list[Any]] = {}
     types: dict[str, str] = {}
@@ -429,6 +442,12 @@ def read_bag(
         series[topic] = TopicSeries(
             topic, msgtype, topic_stamps, samples, values, part_columns(topic_parts), topic_parts
         )
+    for raw, (sampled, renamed) in SAMPLED_TOPICS.items():
+        # an outside plant's bag: the loop's y is the sampled one, the plant's own is kept
+        if sampled in series:
+            if raw in series:
+                series[renamed] = dataclasses.replace(series[raw], topic=renamed)
+            series[raw] = dataclasses.replace(series.pop(sampled), topic=raw)
     return BagData(
         bag_path,
         series,

@@ -159,6 +159,9 @@ def run_stack(
     interrupted = False
     ros_args = ['--ros-args', '--params-file', str(plan.scenario_file), '--params-file']
     ros_args.append(str(run_file))
+    if single_process and plan.external:
+        msg = '--single-process: not with an outside plant (its nodes read remapped topics)'
+        raise LaunchError(msg)
     if not single_process:
         for name, argv in node_commands(plan, run_file):
             processes.append(NodeProcess(name, argv, env, work_dir))

@@ -16,6 +16,12 @@ from typing import Any
 import yaml
 
 from gpc_ros.nodes.launch_env import NODE_NAMES, RECORDER, RUN_SETTLE_S
+from gpc_ros.scenario.outside_plant import (
+    OPERATOR_TOPIC,
+    REMAPPED_NODES,
+    REMAPS,
+    SAMPLED_PREFIX,
+)
 
 
 # -- the run plan ---------------------------------------------------------------------------
@@ -34,6 +40,11 @@ class RunPlan:
     local: tuple[str, ...] | None = None
     """The nodes this launcher starts (the recorder is one of them); None: all of them. The
     others run elsewhere (another machine) with the same scenario and run params."""
+    external: bool = False
+    """An outside plant (``plant: external``): the ``plant`` node is the sampler
+    (:mod:`gpc_ros.nodes.sampler_node`), the other nodes read its ``sample/y`` and
+    ``sample/u_applied`` as their ``y`` and ``u_applied`` (remapped), and the run is real time,
+    until Ctrl-C unless the scenario gives ``duration_s``."""
 
     @property
     def started(self) -> tuple[str, ...]:
@@ -58,7 +69,7 @@ class RunPlan:
         def put(node: str, name: str, value: Any) -> None:
             doc.setdefault(node, {})[name] = value
 
-        # The plant ends the run: it reports and stops after max_samples steps.
+        # The plant ends the run: it reports and stops after max_samples steps (0: never).
         put('plant', 'lockstep.max_samples', self.n_samples)
         wait = list(existing.get('plant', {}).get('lockstep.wait_for_nodes', []) or [])
         for name in (*self.nodes, RECORDER):
@@ -71,6 +82,9 @@ class RunPlan:
         put('plant', 'lockstep.settle_s', RUN_SETTLE_S if settle is None else settle)
         if self.realtime:
             put('plant', 'lockstep.mode', 'realtime')
+        if self.external:
+            put('scenario', 'setpoint_topic', SAMPLED_PREFIX + 'setpoint')
+            put('scenario', 'operator_topic', OPERATOR_TOPIC)
         topics = list(dict.fromkeys(['/clock', *self.topics, '/diagnostics']))
         put(RECORDER, 'bag_path', str(self.bag_path))
         put(RECORDER, 'topics', topics)
@@ -112,6 +126,14 @@ def make_plan(
     )
     local = select_nodes((RECORDER, *every), nodes)
     merged = handshake_parameters(stack, recorder=True)
+    external = getattr(stack.plant, 'name', '') == 'external'
+    realtime = realtime or external
+    n_samples = stack.schedule.n_samples
+    if external and 'duration_s' not in stack.params.get('scenario', {}):
+        n_samples = 0  # until Ctrl-C
+        merged['plant']['lockstep.max_samples'] = 0
+    if not realtime:
+        check_modes(stack.params, overrides or {})
     if realtime:
         # The controller on its own wall-clock timer, one tick per plant sample.
         plant = {**stack.params.get('plant', {}), **(overrides or {}).get('plant', {})}
@@ -127,12 +149,31 @@ def make_plan(
         nodes=every,
         bag_path=bag_path,
         topics=tuple(stack.topics),
-        n_samples=stack.schedule.n_samples,
+        n_samples=n_samples,
         sample_time_s=stack.sample_time_s,
         overrides=merged,
         realtime=realtime,
         local=local,
+        external=external,
     )
+
+
+def check_modes(
+    params: Mapping[str, Mapping[str, Any]], overrides: Mapping[str, Mapping[str, Any]]
+) -> None:
+    """A ValueError naming both settings unless the plant's ``lockstep.mode`` and the
+    controller's ``timing.mode`` agree (a real-time plant with a lock-step controller, or the
+    reverse, would run with every sample's u late or never paced)."""
+    plant = {**params.get('plant', {}), **overrides.get('plant', {})}
+    controller = {**params.get('controller', {}), **overrides.get('controller', {})}
+    plant_mode = str(plant.get('lockstep.mode', 'lockstep'))
+    controller_mode = str(controller.get('timing.mode', 'lockstep'))
+    if plant_mode != controller_mode:
+        msg = (
+            f'plant lockstep.mode = {plant_mode!r} with controller timing.mode = '
+            f'{controller_mode!r}: both real time or neither (gpc-ros run --realtime sets both)'
+        )
+        raise ValueError(msg)
 
 
 def select_nodes(
@@ -193,7 +234,13 @@ def node_commands(plan: RunPlan, run_file: Path) -> list[tuple[str, list[str]]]:
     """``(name, argv)`` of every process started here (:attr:`RunPlan.started`), the recorder
     first."""
     files = ['--params-file', str(plan.scenario_file), '--params-file', str(run_file)]
-    return [
-        (name, [sys.executable, '-m', f'gpc_ros.nodes.{name}_node', '--ros-args', *files])
-        for name in plan.started
-    ]
+    out = []
+    for name in plan.started:
+        module, extra = f'{name}_node', []
+        if plan.external and name == 'plant':
+            module = 'sampler_node'
+        elif plan.external and name in REMAPPED_NODES:
+            extra = [arg for rule in REMAPS for arg in ('-r', rule)]
+        out.append((name, [sys.executable, '-m', f'gpc_ros.nodes.{module}', '--ros-args']))
+        out[-1][1].extend([*files, *extra])
+    return out

@@ -18,6 +18,7 @@ import numpy as np
 from gpc_ros.core.contracts import PlantSample
 from gpc_ros.core.poly import Poly
 from gpc_ros.core.settings import apply_values
+from gpc_ros.scenario.outside_plant import EXTERNAL, ExternalPlant, SamplerConfig
 from gpc_ros.scenario.params_files import (
     _MEASUREMENT_NAMES,
     PLANT_NAMES,
@@ -33,8 +34,10 @@ __all__ = [
     'LivePlant',
     'PlantJournal',
     'Resume',
+    'build_external_plant',
     'build_plant',
     'default_plant',
+    'is_external',
     'make_live_plant',
     'measurement_config',
     'node_metadata',
@@ -349,6 +352,20 @@ def build_plant(p: Params) -> LivePlant:
     config = _apply(base.config, values, 'plant')
     plant = type(base)(config) if config is not base.config else base
     return LivePlant(plant, name, measurement)
+
+
+def is_external(params: Mapping[str, Params]) -> bool:
+    """True for an outside plant: ``plant: external`` in the ``plant`` section, or no
+    ``plant`` section at all."""
+    return 'plant' not in params or params['plant'].get('plant') == EXTERNAL
+
+
+def build_external_plant(p: Params) -> ExternalPlant:
+    """The outside plant of the ``plant`` node's parameters (the sampler's: ``sample_time_s``
+    (from ``/**`` too), ``max_age_s``, ``fault.*``, ``screen.*``, ``lockstep.*``)."""
+    values = {k: v for k, v in p.items() if k != 'plant' and k not in _MEASUREMENT_NAMES}
+    config: SamplerConfig = _apply(SamplerConfig(), values, 'plant')
+    return ExternalPlant(config, measurement_config(p))
 
 
 def make_live_plant(

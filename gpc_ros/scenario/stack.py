@@ -48,6 +48,7 @@ from gpc_ros.core.poly import Poly, parse_poly
 from gpc_ros.core.settings import apply_values, field_specs, parse_event
 from gpc_ros.estimation.config import EstimatorConfig
 from gpc_ros.estimation.recursive import RecursiveEstimator
+from gpc_ros.scenario.outside_plant import ExternalPlant
 from gpc_ros.scenario.params_files import (
     CONTROLLER_TYPES,
     NODE_NAMES,
@@ -56,7 +57,7 @@ from gpc_ros.scenario.params_files import (
     _section,
     coerce_event_values,
 )
-from gpc_ros.scenario.plant import LivePlant, build_plant
+from gpc_ros.scenario.plant import LivePlant, build_external_plant, build_plant, is_external
 from gpc_ros.sim.simulator import ClosedLoop, Event, Record, Schedule, StartupSequence
 from gpc_ros.supervision.backup import BackupSettings, supervised_controller, supervised_default
 from gpc_ros.supervision.config import SupervisorConfig
@@ -249,8 +250,18 @@ class ScenarioConfig:
     sample_time_s: float = field(
         default=1.0, metadata={'doc': "the plant's sample time Ts", 'read_only': True}
     )
+    setpoint: float | None = field(
+        default=None,
+        metadata={
+            'doc': "the operator's setpoint, from the next sample on, replacing the schedule "
+            '(.nan: the schedule)'
+        },
+    )
 
     def __post_init__(self) -> None:
+        if self.setpoint is not None and not math.isfinite(self.setpoint):
+            msg = f'setpoint: must be finite (or .nan: the schedule), got {self.setpoint!r}'
+            raise ValueError(msg)
         if not (math.isfinite(self.sample_time_s) and self.sample_time_s > 0):
             msg = f'sample_time_s: must be positive and finite, got {self.sample_time_s!r}'
             raise ValueError(msg)
@@ -291,6 +302,8 @@ def build_schedule(p: Params) -> Schedule:
         (cfg.sample_of(t), float(v))
         for t, v in zip(cfg.setpoint_times_s, cfg.setpoint_values, strict=True)
     ) or ((0, 0.0),)
+    if cfg.setpoint is not None:  # the operator's from the start
+        setpoints = ((0, float(cfg.setpoint)),)
     events = []
     for text in cfg.events:
         time_s, node, param, value = parse_event(text)
@@ -306,7 +319,9 @@ def build_schedule(p: Params) -> Schedule:
 class Stack:
     """The cores of one run, built from the parameters of its nodes."""
 
-    plant: LivePlant
+    plant: Any
+    """A :class:`LivePlant`, or an :class:`gpc_ros.scenario.outside_plant.ExternalPlant` (``plant:
+    external``: nothing to simulate, the node stack only)."""
     estimator: RecursiveEstimator | None
     controller: Any
     supervisor: Supervisor | None
@@ -320,10 +335,22 @@ class Stack:
 
 
 def stack_topics(
-    settings: ControllerSettings, *, estimator: bool, supervisor: bool, plant: LivePlant
+    settings: ControllerSettings,
+    *,
+    estimator: bool,
+    supervisor: bool,
+    plant: LivePlant | ExternalPlant,
 ) -> tuple[str, ...]:
-    """Every topic the node stack publishes (relative names; ``/clock`` is global)."""
+    """Every topic the node stack publishes (relative names; ``/clock`` is global).
+
+    With an outside plant the lock-step ``y`` and ``u_applied`` are the sampler's
+    ``sample/y`` and ``sample/u_applied``, and the plant's own ``y`` and ``u_applied`` are
+    recorded too (each once it has a publisher).
+    """
     topics = ['/clock', 'y', 'u_applied', 'u', 'setpoint', 'plant/signals', 'controller/done']
+    if isinstance(plant, ExternalPlant):  # the operator's setpoint too
+        topics[1:5] = ['sample/y', 'sample/u_applied', 'y', 'u_applied', 'u']
+        topics[6:6] = ['sample/setpoint', 'setpoint']
     topics.append('controller/diagnostics')
     if plant.has_true_model:
         topics.append('plant/true_model')
@@ -350,7 +377,11 @@ def build_stack(params: Mapping[str, Params]) -> Stack:
     if unknown:
         msg = f'params: unknown nodes {unknown}; nodes: {", ".join(NODE_NAMES)}, recorder'
         raise ValueError(msg)
-    plant = build_plant(_section(params, 'plant'))
+    plant: LivePlant | ExternalPlant = (
+        build_external_plant(_section(params, 'plant'))
+        if is_external(params)
+        else build_plant(_section(params, 'plant'))
+    )
     ts = plant.sample_time_s
     settings = controller_settings(_section(params, 'controller'))
     controller = build_controller(_section(params, 'controller'))
@@ -379,7 +410,7 @@ def build_stack(params: Mapping[str, Params]) -> Stack:
             raise ValueError(msg)
     model: tuple[Poly, Poly] | Callable[[int], tuple[Poly, Poly]] | None = None
     if settings.model_from_plant:
-        if not plant.has_true_model:
+        if not isinstance(plant, LivePlant) or not plant.has_true_model:
             msg = f'model_from_plant: plant {plant.name!r} has no true model'
             raise ValueError(msg)
         model = plant.true_model
