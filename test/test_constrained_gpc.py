@@ -529,3 +529,19 @@ def test_retune_switches_the_planner_on_and_off_keeping_the_history() -> None:
             assert ctrl.runtime.planner is None
         prev = u
         y = 0.8 * y + 0.5 * u
+
+
+def test_a_controller_with_a_qp_workspace_can_be_copied() -> None:
+    """The controller node retunes a deep copy to check a new tuning: a planner whose DAQP
+    workspace exists (a QP was solved) copies, and the copy solves on its own."""
+    import copy
+
+    cfg = GPCConfig(n1=1, n2=10, nu=2, lam=0.1, constraints=GPCConstraints(du_max=0.01))
+    ctrl = GPCController(cfg)
+    assert ctrl.set_model(np.array([1.0, -0.9]), np.array([0.5]))
+    u = [ctrl.step(1.0, 0.0) for _ in range(3)]
+    plan = ctrl.last_plan
+    assert plan is not None and plan.status == 'optimal'  # the workspace is built
+    twin = copy.deepcopy(ctrl)
+    assert twin.step(1.0, 0.0) == ctrl.step(1.0, 0.0)
+    assert max(np.abs(np.diff([0.0, *u]))) <= 0.01 + 1e-12

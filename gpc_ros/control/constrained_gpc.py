@@ -30,6 +30,7 @@ to the limits is used and the sample is reported (:attr:`PlanResult.status` ``'f
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
 import itertools
@@ -273,6 +274,17 @@ class ConstrainedPlanner:
         self._lower = _lower_ones(nu)  # u(t+k) - u(t-1) = Σ_{i<=k} Δu(t+i)
         self._hard: daqp.Model | None = None
         self._soft: daqp.Model | None = None
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> ConstrainedPlanner:
+        """A copy with its own (not yet built) DAQP workspaces: the solver's model is a C
+        object that cannot be copied, and a copy's first QP builds its own (the controller
+        node retunes a copy to check a new tuning)."""
+        new = object.__new__(ConstrainedPlanner)
+        memo[id(self)] = new
+        for name, value in vars(self).items():
+            fresh = None if name in ('_hard', '_soft') else copy.deepcopy(value, memo)
+            setattr(new, name, fresh)
+        return new
 
     # -- the sample ----------------------------------------------------------------------
     def unconstrained(self, s: SignalState) -> tuple[Array, Array]:
