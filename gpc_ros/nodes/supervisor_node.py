@@ -111,7 +111,11 @@ class SupervisorNode(Node):
 
     def _ready(self) -> None:
         self.done_pub = create_sample_publisher(self, UInt64, 'supervisor/done')
-        preload('scipy.optimize')  # the first curve fit's 0.5 s import, not at its sample
+        # the heavy imports the cores defer, done now, not at the sample that first needs them:
+        # the first curve fit (scipy.optimize, 0.5 s), the monitor's first noise floor
+        # (scipy.stats, 0.5-1 s: a restarted supervisor's took a sample past the lock-step
+        # timeout), the reach judgement's GPC designs (LAPACK)
+        preload('scipy.optimize', 'scipy.stats', 'scipy.linalg.lapack')
 
     def _retune(self, config: SupervisorConfig) -> None:
         if self.supervisor is not None:
