@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -25,6 +26,10 @@ def _first_order(n: int, k0: int, tau_samples: int, w0: float, w1: float) -> np.
     return w0 + (w1 - w0) * rel
 
 
+# The thesis measure without its noise filter: these closed forms check the definitions.
+EXACT: dict[str, Any] = {'step_measure': 'peak', 'smooth': 1}
+
+
 def test_segmentation_from_the_setpoint_sequence() -> None:
     w = np.array([0.0] * 5 + [1.0] * 5 + [1.0] * 3 + [-2.0] * 4)
     segs = segments(w, breaks=[12])
@@ -43,16 +48,18 @@ def test_first_order_rise_time_is_tau_without_overshoot() -> None:
     ts, tau_samples, k0, n = 0.5, 20, 10, 400
     w = np.where(np.arange(n) >= k0, 3.0, 1.0)
     y = _first_order(n, k0, tau_samples, 1.0, 3.0)
-    regulatory, step = segment_metrics(y, w, np.zeros(n), ts)
+    regulatory, step = segment_metrics(y, w, np.zeros(n), ts, **EXACT)
     assert regulatory.kind == REGULATORY and math.isnan(regulatory.overshoot)
     assert regulatory.iae == 0.0
     assert step.kind == STEP and step.step == 2.0
-    assert step.rise_time_s == tau_samples * ts  # exactly τ, on the right sample
+    assert step.step_measure == 'peak'
+    # exactly τ: the level falls on a sample (interpolation leaves it there, up to rounding)
+    assert step.rise_time_s == pytest.approx(tau_samples * ts, rel=1e-9)
     assert step.overshoot == 0.0
     # 2 % band: the first k with exp(-k/τ) <= 0.02, i.e. k = ceil(τ ln 50).
     assert step.settling_time_s == math.ceil(tau_samples * math.log(50.0)) * ts
     # Downward step: the same numbers by symmetry.
-    down = segment_metrics(-y, -w, np.zeros(n), ts)[1]
+    down = segment_metrics(-y, -w, np.zeros(n), ts, **EXACT)[1]
     assert down.rise_time_s == step.rise_time_s
     assert down.settling_time_s == step.settling_time_s
 
@@ -71,7 +78,7 @@ def test_second_order_overshoot_matches_damping() -> None:
     y = 1.0 - np.exp(-zeta * wn * t) * np.sin(wd * t + phi) / math.sqrt(1.0 - zeta**2)
     y[:k0] = 0.0
     w = np.where(np.arange(n) >= k0, 1.0, 0.0)
-    step = segment_metrics(y, w, np.zeros(n), ts)[1]
+    step = segment_metrics(y, w, np.zeros(n), ts, **EXACT)[1]
     expected = math.exp(-math.pi * zeta / math.sqrt(1.0 - zeta**2))
     assert step.overshoot == pytest.approx(expected, rel=1e-9)
     # Settling: the 2 % envelope bound exp(-ζωn t)/√(1-ζ²) <= 0.02 is an upper bound.
@@ -105,9 +112,9 @@ def test_control_variance_and_total_variation() -> None:
 
 def test_unsettled_and_never_risen_are_nan() -> None:
     w = np.array([0.0, 1.0, 1.0, 1.0])
-    (_, step) = segment_metrics(np.array([0.0, 0.1, 0.2, 0.3]), w, np.zeros(4), 1.0)
+    (_, step) = segment_metrics(np.array([0.0, 0.1, 0.2, 0.3]), w, np.zeros(4), 1.0, **EXACT)
     assert math.isnan(step.rise_time_s) and math.isnan(step.settling_time_s)
-    table = format_table([step])
+    table = format_table([step], 'peak')
     assert 'step' in table and table.splitlines()[2].split()[-4] == '-'
 
 

@@ -27,6 +27,7 @@ from gpc_ros.supervision.config import SupervisorConfig, knobs_from_config
 from gpc_ros.supervision.measurement_screen import MeasurementScreen, ScreenedPlant
 from gpc_ros.supervision.step_response import (
     decay_ratio,
+    first_peak_measures,
     fit_step_response,
     raw_step_measures,
     second_order_step,
@@ -116,9 +117,11 @@ def test_fit_removes_the_noise_bias_of_the_first_peak() -> None:
     """σ = 0.05 on a unit step with 20 % overshoot (ζ = 0.456, ω = 0.5/sample, 21 samples).
 
     Over 100 noise realisations the fitted overshoot has |bias| < 0.01 and RMS error < 0.03,
-    while the first-peak value is biased upward by more than 0.015 (measured: fit bias -0.001,
-    RMS 0.024; peak bias +0.027, RMS 0.045). The bias bound 0.01 is 4 standard errors of the
-    mean of 100 fits; the peak bias is the expected maximum of the noise near the peak.
+    while the first-peak value without a moving average is biased upward by more than 0.015
+    (measured: fit bias -0.000, RMS 0.024; unfiltered first peak bias +0.025, RMS 0.043; the
+    'peak' measure with its 3-sample average -0.013, RMS 0.027, the average lowering this fast
+    peak by 0.017). The bias bound 0.01 is 4 standard errors of the mean of 100 fits; the peak
+    bias is the expected maximum of the noise near the peak.
     """
     k = np.arange(21.0)
     truth = second_order_step(k, 1.0, zeta_from_overshoot(0.2), 0.5, 0.0)
@@ -130,7 +133,7 @@ def test_fit_removes_the_noise_bias_of_the_first_peak() -> None:
         assert fit.ok
         grid = np.linspace(0, 20, 1001)
         fitted.append(second_order_step(grid, fit.gain, fit.zeta, fit.omega, fit.delay).max() - 1)
-        peak.append(raw_step_measures(k, r)[1])
+        peak.append(first_peak_measures(k, r, smooth=1)[1])
     fitted_a, peak_a = np.array(fitted), np.array(peak)
     assert abs(fitted_a.mean() - 0.2) < 0.01
     assert math.sqrt(((fitted_a - 0.2) ** 2).mean()) < 0.03
@@ -140,8 +143,15 @@ def test_fit_removes_the_noise_bias_of_the_first_peak() -> None:
 def test_raw_measures_and_decay_ratio_closed_forms() -> None:
     k = np.arange(41.0)
     r = 1 - np.exp(-k / 6.0)  # first order: τ63 = 6 exactly
-    rise, ov = raw_step_measures(k, r)
+    rise, ov = first_peak_measures(k, r, smooth=1)
     assert rise == pytest.approx(6.0, abs=0.05)
+    assert ov == 0.0
+    # with the 3-sample centred average: 1 - c e^{-k/6}, c = (1 + 2 cosh(1/6))/3, crosses
+    # 1 - e^-1 at 6 (1 + ln c) = 6.055
+    rise, ov = raw_step_measures(k, r)
+    assert rise == pytest.approx(
+        6.0 * (1.0 + math.log((1.0 + 2.0 * math.cosh(1 / 6)) / 3.0)), abs=0.01
+    )
     assert ov == 0.0
     t = np.arange(80.0)
     e = np.exp(-t * math.log(4) / 12) * np.sin(2 * math.pi * t / 12)  # decay 1/4 per period

@@ -52,7 +52,8 @@ from gpc_ros.bag.io import (
     read_bag,
     same_parameter_value,
 )
-from gpc_ros.sim.metrics import SegmentMetrics, format_table, segment_metrics
+from gpc_ros.sim.metrics import SegmentMetrics, format_table, segment_metrics, step_columns
+from gpc_ros.supervision.step_response import DEFAULT_STEP_MEASURE, STEP_MEASURES
 
 HELP = 'performance per setpoint step and regulatory period, estimator health, tuning'
 
@@ -174,6 +175,17 @@ def scenario_cut(data: BagData) -> tuple[int | None, list[int]]:
     return schedule.n_samples, [ev.sample for ev in schedule.events if ev.target == 'plant']
 
 
+def bag_step_measure(data: BagData) -> str:
+    """The step-response measure of the run's supervisor (its ``overshoot_method`` in the
+    parameter snapshot), so the table shows the numbers the supervisor acted on; the default
+    measure without an enabled supervisor or snapshot."""
+    values = data.params.get('/supervisor') or {}
+    method = values.get('overshoot_method')
+    if values.get('enabled') and method in STEP_MEASURES:
+        return str(method)
+    return DEFAULT_STEP_MEASURE
+
+
 def complete_signals(
     data: BagData, n_samples: int | None = None
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -200,10 +212,13 @@ def run_metrics(
     end_s: float | None = None,
     n_samples: int | None = None,
     breaks: Sequence[int] | None = None,
+    step_measure: str | None = None,
 ) -> tuple[list[SegmentMetrics], tuple[int, int]]:
     """The segment measures of a bag (see the module docstring), sample numbers absolute.
 
-    ``n_samples`` and ``breaks`` default to the scenario's (:func:`scenario_cut`).
+    ``n_samples`` and ``breaks`` default to the scenario's (:func:`scenario_cut`),
+    ``step_measure`` (rise time and overshoot, ``'fit'`` or ``'peak'``) to the run's
+    supervisor's (:func:`bag_step_measure`).
     """
     scenario_n, scenario_breaks = scenario_cut(data)
     n_cut = n_samples if n_samples is not None else scenario_n
@@ -212,7 +227,8 @@ def run_metrics(
     ts = data.sample_time_s if math.isfinite(data.sample_time_s) else 1.0
     k0, k1 = sample_range(y.size, ts, start_s, end_s)
     inside = sorted({k for k in cuts if 0 < k < y.size})
-    rows = segment_metrics(y, w, u, ts, breaks=inside, window=(k0, k1))
+    measure = bag_step_measure(data) if step_measure is None else step_measure
+    rows = segment_metrics(y, w, u, ts, breaks=inside, window=(k0, k1), step_measure=measure)
     return rows, (k0, k1)
 
 
@@ -232,6 +248,8 @@ class Report:
     tuning: list[dict[str, Any]] = field(default_factory=list)
     parameter_changes: list[dict[str, Any]] = field(default_factory=list)
     run_info: dict[str, Any] = field(default_factory=dict)
+    step_measure: str = DEFAULT_STEP_MEASURE
+    """The measure of the segments' rise time and overshoot (``'fit'`` or ``'peak'``)."""
 
     def as_dict(self) -> dict[str, Any]:
         rows = []
@@ -242,6 +260,7 @@ class Report:
             'bag': self.bag,
             'sample_time_s': self.sample_time_s,
             'samples': list(self.samples),
+            'step_measure': self.step_measure,
             'segments': rows,
             'estimator': self.estimator,
             'decisions': self.decisions,
@@ -431,9 +450,12 @@ def build_report(
     *,
     start_s: float | None = None,
     end_s: float | None = None,
+    step_measure: str | None = None,
 ) -> Report:
-    """The report of a bag read with (at least) :data:`REPORT_TOPICS`."""
-    segs, (k0, k1) = run_metrics(data, start_s=start_s, end_s=end_s)
+    """The report of a bag read with (at least) :data:`REPORT_TOPICS`; ``step_measure`` as
+    :func:`run_metrics`."""
+    measure = bag_step_measure(data) if step_measure is None else step_measure
+    segs, (k0, k1) = run_metrics(data, start_s=start_s, end_s=end_s, step_measure=measure)
     pe = data.signal('prediction_error') if '/prediction_error' in data.topics else None
     pe_var = [
         _variance(pe[s.start : s.stop]) if pe is not None else math.nan for s in segs
@@ -449,6 +471,7 @@ def build_report(
         tuning=_tuning(data, k0, k1),
         parameter_changes=_snapshot_changes(data),
         run_info=data.run_info,
+        step_measure=measure,
     )
 
 
@@ -477,7 +500,7 @@ SEGMENT_COLUMNS = (
     ('ISE', 'ise'),
     ('ITAE', 'itae'),
     ('overshoot', 'overshoot'),
-    ('rise [s]', 'rise_time_s'),
+    ('τ63 [s]', 'rise_time_s'),
     ('settle [s]', 'settling_time_s'),
     ('var(u)', 'u_variance'),
     ('TV(u)', 'u_total_variation'),
@@ -491,7 +514,7 @@ def _plain_text(report: Report) -> str:
         f'bag: {report.bag}',
         f'samples {k0}..{k1 - 1} ({k0 * ts:g}..{(k1 - 1) * ts:g} s, Ts = {ts:g} s)',
         '',
-        format_table(report.segments),
+        format_table(report.segments, report.step_measure),
     ]
     lines.append('')
     lines.append('estimator:')
@@ -536,7 +559,8 @@ def _plain_text(report: Report) -> str:
 def _markdown(report: Report) -> str:
     k0, k1 = report.samples
     ts = report.sample_time_s
-    header = ['segment', *(h for h, _ in SEGMENT_COLUMNS), 'var(ε)']
+    named = dict(zip(('overshoot', 'τ63 [s]'), step_columns(report.step_measure), strict=True))
+    header = ['segment', *(named.get(h, h) for h, _ in SEGMENT_COLUMNS), 'var(ε)']
     rows = [
         [i, *(getattr(seg, key) for _, key in SEGMENT_COLUMNS), pe]
         for i, (seg, pe) in enumerate(
@@ -602,9 +626,17 @@ def render(report: Report, *, as_json: bool = False, markdown: bool = False) -> 
     return _plain_text(report)
 
 
-def report_bag(path: Path, *, start_s: float | None = None, end_s: float | None = None) -> Report:
+def report_bag(
+    path: Path,
+    *,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    step_measure: str | None = None,
+) -> Report:
     """Read a bag (only :data:`REPORT_TOPICS`) and build its :class:`Report`."""
-    return build_report(load(path, REPORT_TOPICS), start_s=start_s, end_s=end_s)
+    return build_report(
+        load(path, REPORT_TOPICS), start_s=start_s, end_s=end_s, step_measure=step_measure
+    )
 
 
 # -- the command ----------------------------------------------------------------------------
@@ -613,10 +645,20 @@ def register(subparsers: Any) -> None:
     add_bag_argument(parser)
     add_range_arguments(parser)
     add_format_arguments(parser)
+    parser.add_argument(
+        '--step-measure',
+        choices=STEP_MEASURES,
+        default=None,
+        help="rise time and overshoot: 'fit' (fitted second-order curve) or 'peak' (the "
+        "thesis' first crossing and first peak, filtered); default: the run's supervisor's "
+        f'overshoot_method, else {DEFAULT_STEP_MEASURE}',
+    )
     parser.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:
-    report = report_bag(args.bag, start_s=args.start, end_s=args.end)
+    report = report_bag(
+        args.bag, start_s=args.start, end_s=args.end, step_measure=args.step_measure
+    )
     sys.stdout.write(render(report, as_json=args.json, markdown=args.markdown) + '\n')
     return 0

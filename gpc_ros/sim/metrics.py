@@ -10,11 +10,18 @@ For a segment ``k0 <= k < k1`` with error ``e(k) = w(k) - y(k)``, sample time ``
 
     IAE  = Ts sum |e(k)|            ISE = Ts sum e(k)^2            ITAE = Ts sum t_k |e(k)|
 
-Step segments, with step ``Δ = w(k0) - w(k0 - 1)`` and ``s = sign(Δ)``:
+Step segments, with step ``Δ = w(k0) - w(k0 - 1)``:
 
-- overshoot: ``max(0, max_k s (y(k) - w(k0))) / |Δ|`` (a fraction; 0.2 is 20 %);
-- rise time (63 %): ``t_k`` of the first sample with ``s (y(k) - w(k0 - 1)) >= r |Δ|``, where
-  ``r = 1 - e^-1 = 0.632`` (so a first-order lag reaches it at ``t = τ``); NaN if never reached;
+- rise time (63 %) and overshoot: the supervisor's step-response measures
+  (:func:`gpc_ros.supervision.step_response.step_measures`) on the normalised response
+  ``(y(k) - w(k0 - 1)) / Δ`` of the segment, by the measure ``step_measure`` names (``'fit'``,
+  the default and the supervisor's: the fitted second-order curve; ``'peak'``: the thesis'
+  first 63 % crossing and first peak after the first crossing of ``w(k0)``, after a 3-sample
+  moving average, the peak ending 2 σ below its running maximum). The overshoot is a fraction
+  (0.2 is 20 %); the rise level ``r = 1 - e^-1 = 0.632`` (a first-order lag reaches it at
+  ``t = τ``); the rise time is NaN if never reached. The table's header names the measure.
+  Before issue 15 the overshoot was the largest excursion over the whole segment, noise and
+  disturbance responses included;
 - settling time (2 % band): ``t_k`` of the first sample from which ``|y - w(k0)| <= 0.02 |Δ|``
   holds to the end of the segment; NaN if the last sample is outside the band.
 
@@ -36,8 +43,27 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import numpy.typing as npt
 
-RISE_FRACTION = 1.0 - math.exp(-1.0)
-"""The rise-time level: 63.2 % of the step (a first-order lag reaches it at t = τ)."""
+from gpc_ros.supervision.step_response import (
+    DEFAULT_STEP_MEASURE,
+    PEAK_SMOOTH,
+    RISE_FRACTION,
+    STEP_MEASURES,
+    step_measures,
+)
+
+__all__ = [
+    'REGULATORY',
+    'RISE_FRACTION',
+    'SETTLING_BAND',
+    'STEP',
+    'Segment',
+    'SegmentMetrics',
+    'format_table',
+    'measure',
+    'segment_metrics',
+    'segments',
+    'step_columns',
+]
 
 SETTLING_BAND = 0.02
 """The settling band: 2 % of the step."""
@@ -85,6 +111,9 @@ class SegmentMetrics:
     settling_time_s: float
     u_variance: float
     u_total_variation: float
+    step_measure: str = DEFAULT_STEP_MEASURE
+    """The measure of ``rise_time_s`` and ``overshoot`` (``'fit'``, ``'peak'``, or
+    ``'peak (fit failed)'`` where the fit failed on this segment)."""
 
     def as_dict(self) -> dict[str, object]:
         """A JSON-friendly dict (NaN stays NaN)."""
@@ -156,11 +185,6 @@ def segments(w: npt.ArrayLike, *, breaks: Iterable[int] = ()) -> list[Segment]:
     return out
 
 
-def _first_at_or_after(condition: npt.NDArray[np.bool_]) -> int | None:
-    hits = np.flatnonzero(condition)
-    return int(hits[0]) if hits.size else None
-
-
 def measure(
     segment: Segment,
     y: FloatArray,
@@ -170,6 +194,8 @@ def measure(
     *,
     rise_fraction: float = RISE_FRACTION,
     settling_band: float = SETTLING_BAND,
+    step_measure: str = DEFAULT_STEP_MEASURE,
+    smooth: int = PEAK_SMOOTH,
 ) -> SegmentMetrics:
     """The measures of one segment (see the module docstring for the definitions)."""
     k0, k1 = segment.start, segment.stop
@@ -183,15 +209,20 @@ def measure(
     itae = float(ts * np.dot(t, abs_e))  # ITAE = Ts Σ t|e|
     peak = float(abs_e.max()) if abs_e.size else math.nan
     overshoot = rise = settle = math.nan
+    method = step_measure
     if segment.kind == STEP and segment.step != 0.0:
-        size, sign = abs(segment.step), math.copysign(1.0, segment.step)
+        size = abs(segment.step)
         before = segment.setpoint - segment.step
-        # Overshoot: the largest excursion past the new setpoint, as a fraction of the step.
-        overshoot = max(0.0, float(np.max(sign * (ys - segment.setpoint)))) / size
-        # A relative tolerance keeps a level reached exactly (up to rounding) on its sample.
-        level = rise_fraction * size * (1.0 - 1e-9)
-        k_rise = _first_at_or_after(sign * (ys - before) >= level)
-        rise = t[k_rise] if k_rise is not None else math.nan
+        k = np.arange(ys.size, dtype=float)
+        sm = step_measures(
+            k,
+            (ys - before) / segment.step,
+            step_measure,
+            smooth=smooth,
+            rise_fraction=rise_fraction,
+        )
+        overshoot, method = sm.overshoot, sm.method
+        rise = sm.rise * ts if math.isfinite(sm.rise) else math.nan
         outside = np.flatnonzero(np.abs(ys - segment.setpoint) > settling_band * size)
         if outside.size == 0:
             settle = 0.0
@@ -214,6 +245,7 @@ def measure(
         settling_time_s=float(settle),
         u_variance=float(np.var(us)) if us.size else math.nan,
         u_total_variation=float(np.abs(np.diff(u_prev)).sum()),
+        step_measure=method,
     )
 
 
@@ -227,6 +259,8 @@ def segment_metrics(
     rise_fraction: float = RISE_FRACTION,
     settling_band: float = SETTLING_BAND,
     window: tuple[int, int] | None = None,
+    step_measure: str = DEFAULT_STEP_MEASURE,
+    smooth: int = PEAK_SMOOTH,
 ) -> list[SegmentMetrics]:
     """Measures of every segment of a run.
 
@@ -245,6 +279,9 @@ def segment_metrics(
         segment that starts before ``k0`` is measured from ``k0`` as a regulatory period; one
         that starts at ``k0`` keeps its kind; times stay relative to each segment's start).
         The whole run is still validated and segmented.
+    step_measure, smooth
+        The rise-time and overshoot measure (``'fit'`` or ``'peak'``) and the ``'peak'``
+        measure's moving average (samples, odd; 1: none).
 
     Raises
     ------
@@ -264,6 +301,12 @@ def segment_metrics(
         if not 0.0 < value < 1.0:
             msg = f'{name}: must be in (0, 1), got {value!r}'
             raise ValueError(msg)
+    if step_measure not in STEP_MEASURES:
+        msg = f'step_measure: must be one of {", ".join(STEP_MEASURES)}, got {step_measure!r}'
+        raise ValueError(msg)
+    if not (isinstance(smooth, int) and smooth >= 1 and smooth % 2 == 1):
+        msg = f'smooth: must be an odd number of samples >= 1, got {smooth!r}'
+        raise ValueError(msg)
     for name, array in (('y', y_arr), ('u', u_arr)):
         if not np.all(np.isfinite(array)):
             msg = f'{name}: contains non-finite values'
@@ -280,6 +323,8 @@ def segment_metrics(
             sample_time_s,
             rise_fraction=rise_fraction,
             settling_band=settling_band,
+            step_measure=step_measure,
+            smooth=smooth,
         )
         for seg in cut
     ]
@@ -311,20 +356,36 @@ def _percent(fraction: float) -> str:
     return '-' if math.isnan(fraction) else f'{100.0 * fraction:.1f} %'
 
 
-def format_table(rows: Sequence[SegmentMetrics]) -> str:
-    """A plain-text results table: one line per segment."""
+def step_columns(step_measure: str = DEFAULT_STEP_MEASURE) -> tuple[str, str]:
+    """The headers of the overshoot and rise-time columns: they name the measure."""
+    return f'overshoot ({step_measure})', f'τ63 ({step_measure}) [s]'
+
+
+def format_table(rows: Sequence[SegmentMetrics], step_measure: str = DEFAULT_STEP_MEASURE) -> str:
+    """A plain-text results table: one line per segment.
+
+    ``step_measure`` is the measure the rows were computed with; the overshoot and rise-time
+    headers name it, and a step segment measured otherwise (the fit failed) is marked ``*``.
+    """
+    ov_head, rise_head = step_columns(step_measure)
     header = (
         f'{"segment":>7} {"kind":<10} {"t0 [s]":>9} {"w":>9} {"step":>8} {"IAE":>10} '
-        f'{"ISE":>10} {"overshoot":>9} {"rise [s]":>9} {"settle [s]":>10} {"var(u)":>10} '
+        f'{"ISE":>10} {ov_head:>15} {rise_head:>15} {"settle [s]":>10} {"var(u)":>10} '
         f'{"TV(u)":>9}'
     )
     lines = [header, '-' * len(header)]
+    other = False
     for i, r in enumerate(rows):
+        mark = ' '
+        if r.kind == STEP and r.step_measure != step_measure:
+            mark, other = '*', True
         lines.append(
             f'{i:>7} {r.kind:<10} {r.start_s:>9.4g} {r.setpoint:>9.4g} {r.step:>8.3g} '
             f'{r.iae:>10.4g} {r.ise:>10.4g} '
-            f'{_percent(r.overshoot):>9} '
-            f'{_cell(r.rise_time_s, ".4g"):>9} {_cell(r.settling_time_s, ".4g"):>10} '
+            f'{_percent(r.overshoot):>14}{mark} '
+            f'{_cell(r.rise_time_s, ".4g"):>14}{mark} {_cell(r.settling_time_s, ".4g"):>10} '
             f'{r.u_variance:>10.4g} {r.u_total_variation:>9.4g}'
         )
+    if other:
+        lines.append(f'* measured otherwise: {step_measure} failed on this segment (first peak)')
     return '\n'.join(lines)

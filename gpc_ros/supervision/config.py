@@ -12,6 +12,7 @@ from typing import Any, Literal, get_args
 import numpy as np
 
 from gpc_ros.core.poly import Poly
+from gpc_ros.supervision.step_response import DEFAULT_STEP_MEASURE, StepMeasure
 
 __all__ = [
     'RegulatoryObjective',
@@ -24,7 +25,7 @@ __all__ = [
 ServoKnob = Literal['n2', 'lam_rel', 'tau_p']
 ServoObjective = Literal['rise_time', 'min_rise_time', 'none']
 RegulatoryObjective = Literal['variance', 'decay_ratio', 'none']
-OvershootMethod = Literal['fit', 'peak']
+OvershootMethod = StepMeasure
 Mode = Literal['normal', 'recovering', 'backup']
 Active = Literal['adaptive', 'backup']
 
@@ -91,9 +92,13 @@ class SupervisorConfig:
     lambda_um, lambda_uv
         Forgetting factors of (10.3.2) and (10.3.3), in ``[0, 0.9)`` as the thesis asks.
     overshoot_method
-        ``'fit'``: rise time and overshoot from a least-squares second-order step-response fit
-        (:func:`fit_step_response`); ``'peak'``: first-peak value and first 63 % crossing, the
-        thesis measurement.
+        The step-response measure of the rise time and the overshoot
+        (:mod:`gpc_ros.supervision.step_response`, the same as the results table's):
+        ``'fit'`` (default): a least-squares second-order step-response fit
+        (:func:`fit_step_response`), the curve fitting the thesis proposes against the noise
+        of the first peak (10.3.2, L3969); ``'peak'``: the thesis' own measurement, first
+        63 % crossing and first peak after the first crossing of the new setpoint, after a
+        3-sample centred moving average, the peak ending 2 σ below its running maximum.
     n2_bounds, lam_rel_bounds, p1_bounds, c1_bounds
         Clamps of the knobs; the regulatory clamp defaults to 0.5 <= c1 <= 0.95 (10.2.2.2).
     load_threshold, load_window
@@ -204,7 +209,7 @@ class SupervisorConfig:
     regulatory_period: int = 30
     lambda_um: float = 0.5
     lambda_uv: float = 0.5
-    overshoot_method: OvershootMethod = 'fit'
+    overshoot_method: OvershootMethod = DEFAULT_STEP_MEASURE
     n2_bounds: tuple[int, int] = (2, 50)
     lam_rel_bounds: tuple[float, float] = (1e-3, 1e4)
     p1_bounds: tuple[float, float] = (0.5, 0.98)

@@ -1,25 +1,78 @@
-"""Servo measurement for the performance tuner (10.2.1): the 63 % rise time and the overshoot
-after a setpoint change, measured by a fitted second-order step response (or raw), and the
-error decay ratio during regulation.
+"""Step-response measures, one definition for the whole project (issue 15 item 3).
+
+The performance tuner (10.2.1), ``gpc-ros run``'s results table and ``gpc-ros bag report``
+(:mod:`gpc_ros.sim.metrics`) take the 63 % rise time and the overshoot after a setpoint change
+from this module, by one of two measures (:data:`STEP_MEASURES`), on the response normalised
+to the step, ``r(k) = (y(k) - w_old)/(w_new - w_old)``:
+
+``'peak'``, the thesis' own measurement (10.2.1, 10.3: "determined from only one point on the
+    response curve (the first peak)", L3969; 10.4 observes 100 s after each change, L3975):
+    the rise time τ63 is the first crossing of ``1 - e^-1`` (linear interpolation between
+    samples), the overshoot ``r_peak - 1`` at the first peak after the first crossing of the new
+    setpoint (0 when the response never crosses it). The thesis states no noise filter
+    (digest 1.12 [RECON]); ours, stated: ``r`` is first smoothed by a centred moving average of
+    :data:`PEAK_SMOOTH` samples, and the first peak is the running maximum of the smoothed
+    response after the crossing until it falls :data:`PEAK_BAND` σ_s below it (σ_s the noise σ
+    of the smoothed response, measured on the window: :func:`noise_sigma`). A noise spike,
+    a later disturbance step or a slow drift is thus not the overshoot of the step.
+``'fit'``, the fitted curve the thesis proposes (L3969 "fitting a curve"): a least-squares
+    second-order-plus-delay step response (:func:`fit_step_response`); τ63 and the overshoot
+    are those of the fitted curve. Falls back to ``'peak'`` when the fit fails.
+
+The default (:data:`DEFAULT_STEP_MEASURE`, the supervisor's ``overshoot_method`` and the
+table's column) is ``'fit'``: on a synthetic second-order response at the stirred tank's noise
+(σ 0.6 degC on a 5 degC step, the thesis' 12.5-sample window) its overshoot error is a fraction
+of the first peak's, which is biased upward by the largest noise sample near the peak, the
+noise sensitivity the thesis reports (10.3.2, L3969; 10.4.2, L3989: "the performance tuner
+over-reacts to noisy overshoot measurements"). The numbers, and the final pole of Figure 10.9
+with each measure over 10 seeds, are in docs/supervisor.md ("One overshoot").
+
+The decay ratio of a load response (10.2.1.2) is here too.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal, get_args
 
 import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    'DEFAULT_STEP_MEASURE',
+    'PEAK_BAND',
+    'PEAK_SMOOTH',
+    'RISE_FRACTION',
+    'STEP_MEASURES',
     'ServoMeasurement',
     'StepFit',
+    'StepMeasure',
+    'StepMeasures',
     'decay_ratio',
+    'first_peak_measures',
     'fit_step_response',
+    'moving_average',
+    'noise_sigma',
     'raw_step_measures',
     'second_order_step',
+    'step_measures',
 ]
+
+StepMeasure = Literal['fit', 'peak']
+STEP_MEASURES: tuple[str, ...] = get_args(StepMeasure)
+DEFAULT_STEP_MEASURE: StepMeasure = 'fit'
+"""The supervisor's and the results table's measure (see the module docstring for why)."""
+
+RISE_FRACTION = 1.0 - math.exp(-1.0)
+"""The rise-time level: 63.2 % of the step (a first-order lag reaches it at t = τ)."""
+
+PEAK_SMOOTH = 3
+"""Samples of the centred moving average of the ``'peak'`` measure."""
+
+PEAK_BAND = 2.0
+"""k of the ``'peak'`` measure's band: the first peak ends where the smoothed response falls
+k σ_s below its running maximum."""
 
 # ------------------------------------------------------------------------------------------
 # Servo measurement: rise time and overshoot
@@ -118,11 +171,87 @@ def fit_step_response(k: npt.ArrayLike, r: npt.ArrayLike) -> StepFit:
     return StepFit(gain=g, zeta=z, omega=om, delay=d, rms=rms, ok=math.isfinite(rms))
 
 
-def raw_step_measures(k: npt.ArrayLike, r: npt.ArrayLike) -> tuple[float, float]:
-    """Rise time (samples) at the first 63 % crossing and the first-peak overshoot.
+def moving_average(x: npt.ArrayLike, width: int) -> npt.NDArray[np.float64]:
+    """Centred moving average of ``width`` samples (odd; the window shrinks at the ends, so
+    the result has the input's length). ``width = 1`` returns the input."""
+    xx = np.asarray(x, dtype=float)
+    if width < 1 or width % 2 == 0:
+        msg = f'width: must be an odd number of samples >= 1, got {width!r}'
+        raise ValueError(msg)
+    if width == 1 or xx.size == 0:
+        return xx.copy()
+    half = width // 2
+    csum = np.concatenate(([0.0], np.cumsum(xx)))
+    idx = np.arange(xx.size)
+    lo = np.maximum(idx - half, 0)
+    hi = np.minimum(idx + half + 1, xx.size)
+    out: npt.NDArray[np.float64] = (csum[hi] - csum[lo]) / (hi - lo)
+    return out
 
-    The thesis measurement [RECON, digest 1.12]: the crossing is interpolated linearly
-    between samples (inf when not reached); the overshoot is ``max(r) - 1`` (0 if negative).
+
+def noise_sigma(x: npt.ArrayLike) -> float:
+    """The noise σ of a sampled signal, from its second differences.
+
+    ``Δ²x`` of white noise of σ has the standard deviation ``√6 σ``, while a smooth response
+    adds little to it; the median absolute deviation (x 1.4826, the normal consistency factor)
+    keeps a kink (the step's start) from counting. 0 for fewer than 5 samples.
+    """
+    xx = np.asarray(x, dtype=float)
+    xx = xx[np.isfinite(xx)]
+    if xx.size < 5:
+        return 0.0
+    d2 = np.diff(xx, n=2)
+    mad = float(np.median(np.abs(d2 - np.median(d2))))
+    return 1.4826 * mad / math.sqrt(6.0)
+
+
+def _first_crossing(
+    kk: npt.NDArray[np.float64], rr: npt.NDArray[np.float64], level: float
+) -> float:
+    """``k`` of the first crossing of ``level``, linearly interpolated; inf if never reached.
+    A relative tolerance keeps a level reached exactly (up to rounding) on its sample."""
+    above = np.nonzero(rr >= level * (1.0 - 1e-9))[0]
+    if not above.size:
+        return math.inf
+    i = int(above[0])
+    if i == 0 or rr[i] <= level:
+        return float(kk[i])
+    r0, r1 = rr[i - 1], rr[i]
+    return float(kk[i - 1] + (level - r0) / (r1 - r0) * (kk[i] - kk[i - 1]))
+
+
+def first_peak_measures(
+    k: npt.ArrayLike,
+    r: npt.ArrayLike,
+    *,
+    smooth: int = PEAK_SMOOTH,
+    band: float = PEAK_BAND,
+    sigma: float | None = None,
+    rise_fraction: float = RISE_FRACTION,
+) -> tuple[float, float]:
+    """The thesis' measurement (``'peak'``): τ63 (samples) and the first-peak overshoot.
+
+    Parameters
+    ----------
+    k
+        Sample times since the setpoint step.
+    r
+        Normalised response ``(y - w_old)/(w_new - w_old)``; non-finite entries are ignored.
+    smooth
+        Samples of the centred moving average applied first (odd; 1: none).
+    band
+        k of the band that ends the first peak (0: the first local maximum).
+    sigma
+        The noise σ of ``r`` (normalised units); None: measured on ``r`` (:func:`noise_sigma`).
+    rise_fraction
+        The rise-time level (:data:`RISE_FRACTION`).
+
+    Returns
+    -------
+    tuple of float
+        The first crossing of ``rise_fraction`` (inf if not reached) and the overshoot
+        ``max(0, r_peak - 1)`` at the first peak after the first crossing of 1 (0 without a
+        crossing), both on the smoothed response; the band is ``band σ/√smooth``.
     """
     kk = np.asarray(k, dtype=float)
     rr = np.asarray(r, dtype=float)
@@ -130,25 +259,84 @@ def raw_step_measures(k: npt.ArrayLike, r: npt.ArrayLike) -> tuple[float, float]
     kk, rr = kk[good], rr[good]
     if kk.size < 2:
         return math.inf, math.nan
-    rise = math.inf
-    above = np.nonzero(rr >= 0.63)[0]
-    if above.size:
-        i = int(above[0])
-        if i == 0:
-            rise = float(kk[0])
-        else:
-            r0, r1 = rr[i - 1], rr[i]
-            rise = float(kk[i - 1] + (0.63 - r0) / (r1 - r0) * (kk[i] - kk[i - 1]))
-    return rise, max(0.0, float(rr.max()) - 1.0)
+    if not (math.isfinite(band) and band >= 0.0):
+        msg = f'band: must be finite and >= 0, got {band!r}'
+        raise ValueError(msg)
+    sig = noise_sigma(rr) if sigma is None else float(sigma)
+    if not (math.isfinite(sig) and sig >= 0.0):
+        msg = f'sigma: must be finite and >= 0, got {sigma!r}'
+        raise ValueError(msg)
+    rs = moving_average(rr, smooth)
+    rise = _first_crossing(kk, rs, rise_fraction)
+    crossed = np.nonzero(rs >= 1.0)[0]
+    if not crossed.size:
+        return rise, 0.0
+    h = band * sig / math.sqrt(smooth)
+    peak = -math.inf
+    for value in rs[int(crossed[0]) :]:
+        if value < peak - h or (h == 0.0 and value < peak):
+            break
+        peak = max(peak, float(value))
+    return rise, max(0.0, peak - 1.0)
 
 
-def _fit_measures(fit: StepFit, span: float) -> tuple[float, float]:
-    """Rise time and overshoot of the fitted curve within ``[0, span]`` samples."""
+def raw_step_measures(k: npt.ArrayLike, r: npt.ArrayLike) -> tuple[float, float]:
+    """The ``'peak'`` measure with its default filter: :func:`first_peak_measures`."""
+    return first_peak_measures(k, r)
+
+
+def _fit_measures(
+    fit: StepFit, span: float, *, rise_fraction: float = RISE_FRACTION
+) -> tuple[float, float]:
+    """Rise time (grid of 1/50 sample) and overshoot of the fitted curve within ``[0, span]``
+    samples."""
     grid = np.linspace(0.0, span, int(span * 50) + 1)
     curve = second_order_step(grid, fit.gain, fit.zeta, fit.omega, fit.delay)
-    above = np.nonzero(curve >= 0.63)[0]
+    above = np.nonzero(curve >= rise_fraction)[0]
     rise = float(grid[above[0]]) if above.size else math.inf
     return rise, max(0.0, float(curve.max()) - 1.0)
+
+
+@dataclass(frozen=True, slots=True)
+class StepMeasures:
+    """τ63 (``rise``, samples since the step; inf when not reached) and the ``overshoot``
+    (fraction of the step) by ``method`` (``'fit'``, ``'peak'`` or ``'peak (fit failed)'``);
+    ``fit_rms`` the fit's residual (NaN for ``'peak'``)."""
+
+    rise: float
+    overshoot: float
+    method: str
+    fit_rms: float
+
+
+def step_measures(
+    k: npt.ArrayLike,
+    r: npt.ArrayLike,
+    method: str = DEFAULT_STEP_MEASURE,
+    *,
+    smooth: int = PEAK_SMOOTH,
+    band: float = PEAK_BAND,
+    rise_fraction: float = RISE_FRACTION,
+) -> StepMeasures:
+    """τ63 and the overshoot of a normalised step response by one of :data:`STEP_MEASURES`.
+
+    ``'fit'`` falls back to the ``'peak'`` values (method ``'peak (fit failed)'``) when the
+    fit fails; ``smooth`` and ``band`` are the ``'peak'`` filter (:func:`first_peak_measures`),
+    ``rise_fraction`` the rise-time level of both.
+    """
+    if method not in STEP_MEASURES:
+        msg = f'step measure: must be one of {", ".join(STEP_MEASURES)}, got {method!r}'
+        raise ValueError(msg)
+    rise, ov = first_peak_measures(k, r, smooth=smooth, band=band, rise_fraction=rise_fraction)
+    if method == 'peak':
+        return StepMeasures(rise, ov, 'peak', math.nan)
+    kk = np.asarray(k, dtype=float)
+    fit = fit_step_response(kk, r)
+    if not fit.ok:
+        return StepMeasures(rise, ov, 'peak (fit failed)', math.nan)
+    span = float(np.nanmax(kk)) if kk.size else 0.0
+    f_rise, f_ov = _fit_measures(fit, span, rise_fraction=rise_fraction)
+    return StepMeasures(f_rise, f_ov, 'fit', fit.rms)
 
 
 @dataclass(frozen=True, slots=True)
