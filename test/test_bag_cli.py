@@ -109,6 +109,33 @@ def test_report_equals_metrics_of_the_record(
     assert '### Supervisor decisions' in md
 
 
+def test_report_and_run_table_name_the_step_measure(
+    demo: Demo, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Issue 15 item 3: the overshoot and τ63 headers say which measure; by default the run's
+    supervisor's (``overshoot_method``, 'fit' here), ``--step-measure peak`` the thesis'."""
+    from gpc_ros.cli.run import results
+
+    bag, record, stack = demo
+    assert stack.supervisor is not None and stack.supervisor.config.overshoot_method == 'fit'
+    code, text, _ = _run(capsys, 'report', str(bag))
+    assert code == 0 and 'overshoot (fit)' in text and 'τ63 (fit) [s]' in text
+    table, _ = results(bag, n_samples=stack.schedule.n_samples)
+    assert 'overshoot (fit)' in table.splitlines()[0] and 'τ63 (fit) [s]' in table
+    code, md, _ = _run(capsys, 'report', str(bag), '--markdown', '--step-measure', 'peak')
+    assert code == 0 and '| overshoot (peak) | τ63 (peak) [s] |' in md
+    code, out, _ = _run(capsys, 'report', str(bag), '--json', '--step-measure', 'peak')
+    report = json.loads(out)
+    assert report['step_measure'] == 'peak'
+    assert {s['step_measure'] for s in report['segments']} == {'peak'}
+    n = stack.schedule.n_samples
+    breaks = [ev.sample for ev in stack.schedule.events if ev.target == 'plant' and ev.sample < n]
+    peak = segment_metrics(
+        record.y[:n], record.w[:n], record.u[:n], 8.0, breaks=breaks, step_measure='peak'
+    )
+    assert [s['overshoot'] for s in report['segments'][1::2]] == [m.overshoot for m in peak[1::2]]
+
+
 def test_report_time_range(demo: Demo, capsys: pytest.CaptureFixture[str]) -> None:
     bag, record, _ = demo
     code, out, _ = _run(capsys, 'report', str(bag), '--json', '--start', '400', '--end', '744')

@@ -98,7 +98,8 @@ class SupervisorConfig:
         (:func:`fit_step_response`), the curve fitting the thesis proposes against the noise
         of the first peak (10.3.2, L3969); ``'peak'``: the thesis' own measurement, first
         63 % crossing and first peak after the first crossing of the new setpoint, after a
-        3-sample centred moving average, the peak ending 2 σ below its running maximum.
+        3-sample centred moving average, the peak ending 2 σ below its running maximum or
+        after 4 samples without a new one (the filter: ``first_peak_measures``).
     n2_bounds, lam_rel_bounds, p1_bounds, c1_bounds
         Clamps of the knobs; the regulatory clamp defaults to 0.5 <= c1 <= 0.95 (10.2.2.2).
     load_threshold, load_window

@@ -7,25 +7,29 @@ to the step, ``r(k) = (y(k) - w_old)/(w_new - w_old)``:
 
 ``'peak'``, the thesis' own measurement (10.2.1, 10.3: "determined from only one point on the
     response curve (the first peak)", L3969; 10.4 observes 100 s after each change, L3975):
-    the rise time τ63 is the first crossing of ``1 - e^-1`` (linear interpolation between
-    samples), the overshoot ``r_peak - 1`` at the first peak after the first crossing of the new
-    setpoint (0 when the response never crosses it). The thesis states no noise filter
-    (digest 1.12 [RECON]); ours, stated: ``r`` is first smoothed by a centred moving average of
-    :data:`PEAK_SMOOTH` samples, and the first peak is the running maximum of the smoothed
-    response after the crossing until it falls :data:`PEAK_BAND` σ_s below it (σ_s the noise σ
-    of the smoothed response, measured on the window: :func:`noise_sigma`). A noise spike,
-    a later disturbance step or a slow drift is thus not the overshoot of the step.
+    τ63 is the first crossing of ``1 - e^-1`` (linear interpolation between samples), the
+    overshoot ``r_peak - 1`` at the first peak after the first crossing of the new setpoint
+    (0 without a crossing). The thesis states no noise filter (digest 1.12 [RECON]); ours:
+    ``r`` is smoothed by a centred moving average of :data:`PEAK_SMOOTH` samples; with
+    ``h = PEAK_BAND σ_s`` (σ_s the noise σ of the smoothed response, measured on the window by
+    :func:`noise_sigma`), the setpoint counts as crossed at ``1 - h``, and the first peak is the
+    running maximum from there until the response falls ``h`` below it or sets no new maximum
+    for :data:`PEAK_HOLD` samples. Without noise (h = 0) this is the first local maximum after
+    the first crossing of 1. A noise spike, a later disturbance step or a slow drift is thus
+    not the overshoot of the step.
 ``'fit'``, the fitted curve the thesis proposes (L3969 "fitting a curve"): a least-squares
     second-order-plus-delay step response (:func:`fit_step_response`); τ63 and the overshoot
     are those of the fitted curve. Falls back to ``'peak'`` when the fit fails.
 
-The default (:data:`DEFAULT_STEP_MEASURE`, the supervisor's ``overshoot_method`` and the
-table's column) is ``'fit'``: on a synthetic second-order response at the stirred tank's noise
-(σ 0.6 degC on a 5 degC step, the thesis' 12.5-sample window) its overshoot error is a fraction
-of the first peak's, which is biased upward by the largest noise sample near the peak, the
-noise sensitivity the thesis reports (10.3.2, L3969; 10.4.2, L3989: "the performance tuner
-over-reacts to noisy overshoot measurements"). The numbers, and the final pole of Figure 10.9
-with each measure over 10 seeds, are in docs/supervisor.md ("One overshoot").
+The default (:data:`DEFAULT_STEP_MEASURE`: the supervisor's ``overshoot_method`` and the
+results table's) is ``'fit'``, as the thesis itself concludes (10.3.2, L3969, and 10.4.2,
+L3989: "the performance tuner over-reacts to noisy overshoot measurements"). On a
+critically damped second-order response at the stirred tank's noise (σ 0.6 degC on a 5 degC
+step) over the supervisor's 13-sample window, the fit reads an overshoot of 2.5 % on average
+(RMS 0.045) where the first peak reads 4.4 % (RMS 0.066), and τ63 with an RMS error of 0.44
+samples against 0.52 (test/test_step_measures.py). The first peak stays on offer as the
+thesis' own number (``overshoot_method: peak``). docs/supervisor.md ("One overshoot") has
+these numbers and the final pole of Figure 10.9 over 10 seeds with each measure.
 
 The decay ratio of a load response (10.2.1.2) is here too.
 """
@@ -42,6 +46,7 @@ import numpy.typing as npt
 __all__ = [
     'DEFAULT_STEP_MEASURE',
     'PEAK_BAND',
+    'PEAK_HOLD',
     'PEAK_SMOOTH',
     'RISE_FRACTION',
     'STEP_MEASURES',
@@ -69,6 +74,9 @@ RISE_FRACTION = 1.0 - math.exp(-1.0)
 
 PEAK_SMOOTH = 3
 """Samples of the centred moving average of the ``'peak'`` measure."""
+
+PEAK_HOLD = 4
+"""Samples without a new maximum that end the ``'peak'`` measure's first peak."""
 
 PEAK_BAND = 2.0
 """k of the ``'peak'`` measure's band: the first peak ends where the smoothed response falls
@@ -228,6 +236,7 @@ def first_peak_measures(
     band: float = PEAK_BAND,
     sigma: float | None = None,
     rise_fraction: float = RISE_FRACTION,
+    hold: int = PEAK_HOLD,
 ) -> tuple[float, float]:
     """The thesis' measurement (``'peak'``): τ63 (samples) and the first-peak overshoot.
 
@@ -240,18 +249,22 @@ def first_peak_measures(
     smooth
         Samples of the centred moving average applied first (odd; 1: none).
     band
-        k of the band that ends the first peak (0: the first local maximum).
+        k of the band ``h = k σ/√smooth``: the setpoint counts as crossed at ``1 - h`` and
+        the first peak ends ``h`` below its running maximum (0: the first local maximum
+        after the first crossing of 1).
     sigma
         The noise σ of ``r`` (normalised units); None: measured on ``r`` (:func:`noise_sigma`).
     rise_fraction
         The rise-time level (:data:`RISE_FRACTION`).
+    hold
+        Samples without a new maximum that also end the first peak.
 
     Returns
     -------
     tuple of float
         The first crossing of ``rise_fraction`` (inf if not reached) and the overshoot
-        ``max(0, r_peak - 1)`` at the first peak after the first crossing of 1 (0 without a
-        crossing), both on the smoothed response; the band is ``band σ/√smooth``.
+        ``max(0, r_peak - 1)`` at the first peak after the first crossing of ``1 - h`` (0
+        without a crossing), both on the smoothed response.
     """
     kk = np.asarray(k, dtype=float)
     rr = np.asarray(r, dtype=float)
@@ -268,15 +281,18 @@ def first_peak_measures(
         raise ValueError(msg)
     rs = moving_average(rr, smooth)
     rise = _first_crossing(kk, rs, rise_fraction)
-    crossed = np.nonzero(rs >= 1.0)[0]
+    h = band * sig / math.sqrt(smooth)
+    crossed = np.nonzero(rs >= 1.0 - h)[0]
     if not crossed.size:
         return rise, 0.0
-    h = band * sig / math.sqrt(smooth)
-    peak = -math.inf
+    peak, since = -math.inf, 0
     for value in rs[int(crossed[0]) :]:
-        if value < peak - h or (h == 0.0 and value < peak):
+        if value < peak - h or (h == 0.0 and value < peak) or since >= hold:
             break
-        peak = max(peak, float(value))
+        if value > peak:
+            peak, since = float(value), 0
+        else:
+            since += 1
     return rise, max(0.0, peak - 1.0)
 
 
