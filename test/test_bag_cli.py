@@ -136,6 +136,23 @@ def test_report_and_run_table_name_the_step_measure(
     assert [s['overshoot'] for s in report['segments'][1::2]] == [m.overshoot for m in peak[1::2]]
 
 
+def test_report_follows_the_runs_supervisor_measure(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A run whose supervisor measures by the first peak is reported by the first peak."""
+    params = load_params_file(SCENARIO)
+    params['scenario']['duration_s'] = 600.0
+    params['supervisor']['overshoot_method'] = 'peak'
+    stack = build_stack(params)
+    initial = stack.plant.reset()
+    record = run_in_process(stack)
+    write_record(record, tmp_path / 'peak', params=params, initial=initial, topics=stack.topics)
+    code, text, _ = _run(capsys, 'report', str(tmp_path / 'peak'))
+    assert code == 0 and 'overshoot (peak)' in text and 'τ63 (peak) [s]' in text
+    code, text, _ = _run(capsys, 'report', str(tmp_path / 'peak'), '--step-measure', 'fit')
+    assert code == 0 and 'overshoot (fit)' in text
+
+
 def test_report_time_range(demo: Demo, capsys: pytest.CaptureFixture[str]) -> None:
     bag, record, _ = demo
     code, out, _ = _run(capsys, 'report', str(bag), '--json', '--start', '400', '--end', '744')

@@ -53,8 +53,9 @@ def test_first_order_rise_time_is_tau_without_overshoot() -> None:
     assert regulatory.iae == 0.0
     assert step.kind == STEP and step.step == 2.0
     assert step.step_measure == 'peak'
-    # exactly τ: the level falls on a sample (interpolation leaves it there, up to rounding)
-    assert step.rise_time_s == pytest.approx(tau_samples * ts, rel=1e-9)
+    # -τ ln 0.37, linearly interpolated between samples: the chord of the exponential lies
+    # within (1/8) Δk² |r''|/|r'| = 1/(8 τ) = 0.006 samples of it
+    assert step.rise_time_s == pytest.approx(-tau_samples * math.log(0.37) * ts, abs=0.01 * ts)
     assert step.overshoot == 0.0
     # 2 % band: the first k with exp(-k/τ) <= 0.02, i.e. k = ceil(τ ln 50).
     assert step.settling_time_s == math.ceil(tau_samples * math.log(50.0)) * ts
@@ -65,7 +66,8 @@ def test_first_order_rise_time_is_tau_without_overshoot() -> None:
 
 
 def test_rise_level_is_one_minus_inverse_e() -> None:
-    assert pytest.approx(1.0 - 1.0 / math.e, rel=1e-15) == RISE_FRACTION
+    """The supervisor's level, the thesis' "63 %" (before issue 15 the table used 1 - e^-1)."""
+    assert RISE_FRACTION == 0.63
 
 
 def test_second_order_overshoot_matches_damping() -> None:

@@ -1,7 +1,7 @@
 """The step-response measures of :mod:`gpc_ros.supervision.step_response` (issue 15 item 3).
 
 Known values from the closed form of a second-order step response (``second_order_step``):
-overshoot ``exp(-πζ/√(1-ζ²))`` (ζ < 1, 0 otherwise) and τ63 the root of ``s(t) = 1 - e^-1``
+overshoot ``exp(-πζ/√(1-ζ²))`` (ζ < 1, 0 otherwise) and τ63 the root of ``s(t) = 0.63``
 (Brent's method on the closed form). Each measure is checked on noisy copies; the results
 table is checked on a noisy step segment with a disturbance step inside it (the old 'largest
 excursion' overshoot).

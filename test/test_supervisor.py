@@ -147,10 +147,10 @@ def test_raw_measures_and_decay_ratio_closed_forms() -> None:
     assert rise == pytest.approx(6.0, abs=0.05)
     assert ov == 0.0
     # with the 3-sample centred average: 1 - c e^{-k/6}, c = (1 + 2 cosh(1/6))/3, crosses
-    # 1 - e^-1 at 6 (1 + ln c) = 6.055
+    # 0.63 at 6 ln(c/0.37) = 6.021 (interpolation error below 0.01)
     rise, ov = raw_step_measures(k, r)
     assert rise == pytest.approx(
-        6.0 * (1.0 + math.log((1.0 + 2.0 * math.cosh(1 / 6)) / 3.0)), abs=0.01
+        6.0 * math.log((1.0 + 2.0 * math.cosh(1 / 6)) / 3.0 / 0.37), abs=0.01
     )
     assert ov == 0.0
     t = np.arange(80.0)

@@ -19,10 +19,10 @@ Step segments, with step ``Δ = w(k0) - w(k0 - 1)``:
   first 63 % crossing and first peak after the first crossing of ``w(k0)``, after a 3-sample
   moving average, the peak ending 2 σ below its running maximum or after 4 samples without
   a new one; :func:`gpc_ros.supervision.step_response.first_peak_measures`). The overshoot is
-  a fraction (0.2 is 20 %); the rise level ``r = 1 - e^-1 = 0.632`` (a first-order lag
-  reaches it at ``t = τ``); the rise time is NaN if never reached. The table's header names
-  the measure. Before issue 15 the overshoot was the largest excursion over the whole
-  segment, noise and disturbance responses included;
+  a fraction (0.2 is 20 %); the rise level is the thesis' 63 % (``RISE_FRACTION``, a
+  first-order lag reaches it at ``t = -τ ln 0.37 = 0.994 τ``); NaN if never reached. The
+  table's header names the measure. Before issue 15 the overshoot was the largest
+  excursion over the whole segment, noise and disturbance responses included;
 - settling time (2 % band): ``t_k`` of the first sample from which ``|y - w(k0)| <= 0.02 |Δ|``
   holds to the end of the segment; NaN if the last sample is outside the band.
 

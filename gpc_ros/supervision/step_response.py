@@ -7,7 +7,7 @@ to the step, ``r(k) = (y(k) - w_old)/(w_new - w_old)``:
 
 ``'peak'``, the thesis' own measurement (10.2.1, 10.3: "determined from only one point on the
     response curve (the first peak)", L3969; 10.4 observes 100 s after each change, L3975):
-    τ63 is the first crossing of ``1 - e^-1`` (linear interpolation between samples), the
+    τ63 is the first crossing of 0.63 (linear interpolation between samples), the
     overshoot ``r_peak - 1`` at the first peak after the first crossing of the new setpoint
     (0 without a crossing). The thesis states no noise filter (digest 1.12 [RECON]); ours:
     ``r`` is smoothed by a centred moving average of :data:`PEAK_SMOOTH` samples; with
@@ -69,8 +69,11 @@ STEP_MEASURES: tuple[str, ...] = get_args(StepMeasure)
 DEFAULT_STEP_MEASURE: StepMeasure = 'fit'
 """The supervisor's and the results table's measure (see the module docstring for why)."""
 
-RISE_FRACTION = 1.0 - math.exp(-1.0)
-"""The rise-time level: 63.2 % of the step (a first-order lag reaches it at t = τ)."""
+RISE_FRACTION = 0.63
+"""The rise-time level: the thesis' "63 % rise time" (10.2.1, L3880). A first-order lag reaches
+it at ``-τ ln 0.37 = 0.994 τ``; the supervisor has always used 0.63, and the results table, which
+used ``1 - e^-1 = 0.632`` before issue 15, now takes the supervisor's level (0.2 % of the
+step apart; the chapter 10 reproductions in the suite rest on 0.63)."""
 
 PEAK_SMOOTH = 3
 """Samples of the centred moving average of the ``'peak'`` measure."""
