@@ -229,6 +229,18 @@ def test_compare_side_by_side_and_overlay(
     assert image.shape[0] > 300 and np.std(image[..., :3]) > 0.05  # not blank
     code, md, _ = _run(capsys, 'compare', str(bag), str(other), '--markdown')
     assert code == 0 and '| segment | kind | metric | [1] | [2] |' in md
+    # one measure for both bags, named in the metric
+    assert {r['metric'] for r in rows} >= {'overshoot (fit)', 'τ63 (fit) [s]'}
+    code, out, _ = _run(
+        capsys, 'compare', str(bag), str(other), '--json', '--step-measure', 'peak'
+    )
+    peak = json.loads(_run(capsys, 'report', str(bag), '--json', '--step-measure', 'peak')[1])
+    ov = next(
+        r['values']
+        for r in json.loads(out)['rows']
+        if r['segment'] == '1' and r['metric'] == 'overshoot (peak)'
+    )
+    assert ov[0] == peak['segments'][1]['overshoot']
 
 
 def _foreign_bag(path: Path) -> Path:

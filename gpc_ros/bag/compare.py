@@ -1,7 +1,9 @@
 """``gpc-ros bag compare BAG1 BAG2 ...``: the report's metrics side by side, and an overlay.
 
 Every bag is cut and segmented as by ``gpc-ros bag report`` (its own scenario's length and
-plant events, ``--start``/``--end`` alike for all). Segments are matched by position: row
+plant events, ``--start``/``--end`` alike for all), τ63 and the overshoot by one measure for
+all bags (``--step-measure``; default: the measure of the bags' supervisors if they agree,
+else ``fit``), named in the metric. Segments are matched by position: row
 ``segment i`` compares the i-th segment of each bag (the kind and start time are shown, so
 bags of different scenarios are visibly not comparable). The ``total`` rows sum IAE, ISE,
 ITAE and TV(u) over the segments and give the run's variance of u and of the prediction error.
@@ -37,6 +39,7 @@ from gpc_ros.bag.report import (
     add_command,
     add_format_arguments,
     add_range_arguments,
+    bag_step_measure,
     build_report,
     complete_signals,
     json_text,
@@ -44,6 +47,8 @@ from gpc_ros.bag.report import (
     markdown_table,
     scenario_cut,
 )
+from gpc_ros.sim.metrics import step_columns
+from gpc_ros.supervision.step_response import DEFAULT_STEP_MEASURE, STEP_MEASURES
 
 HELP = 'report metrics of several bags side by side, and an overlay figure'
 
@@ -89,10 +94,15 @@ def compare(reports: Sequence[Report]) -> Comparison:
     """The side-by-side rows of several reports."""
     rows: list[tuple[str, str, str, list[float]]] = []
     n_segments = max(len(r.segments) for r in reports)
+    measures = {r.step_measure for r in reports}
+    measure = measures.pop() if len(measures) == 1 else 'mixed'
+    named = dict(zip(('overshoot', 'τ63 [s]'), step_columns(measure), strict=True))
     for i in range(n_segments):
         label = _segment_label(reports, i)
         for name, key in METRICS:
-            rows.append((str(i), label, name, [_value(r, i, key) for r in reports]))
+            rows.append(
+                (str(i), label, named.get(name, name), [_value(r, i, key) for r in reports])
+            )
     for name, key in (
         ('IAE', 'iae'),
         ('ISE', 'ise'),
@@ -121,7 +131,7 @@ def compare(reports: Sequence[Report]) -> Comparison:
 def _fmt(value: float, metric: str) -> str:
     if math.isnan(value):
         return '-'
-    return f'{100 * value:.1f} %' if metric == 'overshoot' else f'{value:.4g}'
+    return f'{100 * value:.1f} %' if metric.startswith('overshoot') else f'{value:.4g}'
 
 
 def render(comparison: Comparison, *, markdown: bool = False) -> str:
@@ -187,6 +197,13 @@ def register(subparsers: Any) -> None:
     add_range_arguments(parser)
     add_format_arguments(parser)
     parser.add_argument('--plot', type=Path, metavar='FILE.png', help='write an overlay figure')
+    parser.add_argument(
+        '--step-measure',
+        choices=STEP_MEASURES,
+        default=None,
+        help="rise time and overshoot of every bag: 'fit' or 'peak' (default: the bags' "
+        f'supervisors measure if they agree, else {DEFAULT_STEP_MEASURE})',
+    )
     parser.set_defaults(func=main)
 
 
@@ -197,9 +214,13 @@ def main(args: argparse.Namespace) -> int:
     if args.plot is not None and args.plot.suffix.lower() != '.png':
         msg = f'--plot: expected a .png file name, got {str(args.plot)!r}'
         raise BagError(msg)
+    data = [load(bag, REPORT_TOPICS) for bag in args.bags]
+    measure = args.step_measure
+    if measure is None:
+        measures = {bag_step_measure(d) for d in data}
+        measure = measures.pop() if len(measures) == 1 else DEFAULT_STEP_MEASURE
     reports = [
-        build_report(load(bag, REPORT_TOPICS), start_s=args.start, end_s=args.end)
-        for bag in args.bags
+        build_report(d, start_s=args.start, end_s=args.end, step_measure=measure) for d in data
     ]
     comparison = compare(reports)
     if args.json:
