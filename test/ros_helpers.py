@@ -178,7 +178,14 @@ def stop_all_cleanly(group: ProcessGroup, exclude: Sequence[str] = ()) -> None:
     for process in live:
         os.kill(process.pid, signal.SIGINT)
     for process in live:
-        code = process.popen.wait(timeout=15)
+        try:
+            code = process.popen.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            from node_stop_cycles import dump_stacks
+
+            stacks = dump_stacks(process.pid)
+            msg = f'{process.name} still running 15 s after SIGINT:\n{stacks}\n{process.output()}'
+            raise AssertionError(msg) from None
         if process.name not in exclude:
             assert code == 0, process.output()
 
@@ -205,6 +212,33 @@ def paced(obs: Observer, topic: str, first: int, group: ProcessGroup) -> Iterato
     except BaseException:
         print(group.outputs())
         raise
+    finally:
+        stop.set()
+        pacer.join()
+
+
+@contextlib.contextmanager
+def observer_credit(obs: Observer, rec: Recording, topic: str = 'test/credit') -> Iterator[None]:
+    """Flow control for an observer that must see every sample: ``topic`` carries the last
+    sample ``rec`` holds on all of its topics (every 20 ms, from a thread), for a plant started
+    with ``lockstep.credit_topic:=topic``. Without it a fast lock-step plant (thousands of
+    samples/s) outruns an observer slowed by load, and the writers' keep-last history
+    (``LOCKSTEP_DEPTH``) drops samples it never received."""
+    from gpc_ros.nodes.qos import lockstep_qos
+
+    credit = obs.node.create_publisher(UInt64, topic, lockstep_qos())
+    stop = threading.Event()
+
+    def pace() -> None:
+        while not stop.wait(0.02):
+            with rec.lock:
+                held = min(len(values) for values in rec.values.values())
+            credit.publish(UInt64(data=max(held - 1, 0)))
+
+    pacer = threading.Thread(target=pace, daemon=True)
+    pacer.start()
+    try:
+        yield
     finally:
         stop.set()
         pacer.join()

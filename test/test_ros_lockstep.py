@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ros_helpers import Recording, observer, process_group, wait_until
+from ros_helpers import Recording, observer, observer_credit, process_group, wait_until
 from stack_ros import MODULES, StackRecording, wait_finished, write_params
 from std_msgs.msg import Float64, UInt64
 
@@ -49,24 +49,32 @@ def test_two_process_echo_loop_equals_in_process_loop(ros_domain_id: int, tmp_pa
         # not matched a reader yet does not send it u(0).
         u_sub = rec.subscriptions['u']
         wait_until(lambda: u_sub.get_publisher_count() > 0, 30.0, "the controller's u")
-        group.start_module(
-            'plant',
-            ECHO,
-            *_plant_args(
-                samples,
-                '-p',
-                'lockstep.wait_for_nodes:=[echo_controller, test_observer]',
-                '-p',
-                "lockstep.wait_for_subscribers:=['y:2', 'u:2']",
-            ),
-        )
-        wait_until(lambda: rec.finished() is not None, 40.0, 'the plant to finish')
-        try:
-            wait_until(lambda: len(rec.values['u']) >= samples, 30.0, 'the last u')
-        except BaseException:  # which side lost what
-            print(f'received: y {len(rec.values["y"])}, u {len(rec.values["u"])}')
-            print(group.outputs())
-            raise
+        # The observer paces the plant (at most 500 samples ahead of what it holds): a loaded
+        # machine slowed it below the plant's 3000 samples/s, and the writers' keep-last
+        # history of 1000 dropped what it had not received yet (1739 of 2000 arrived).
+        with observer_credit(obs, rec):
+            group.start_module(
+                'plant',
+                ECHO,
+                *_plant_args(
+                    samples,
+                    '-p',
+                    'lockstep.wait_for_nodes:=[echo_controller, test_observer]',
+                    '-p',
+                    "lockstep.wait_for_subscribers:=['y:2', 'u:2']",
+                    '-p',
+                    'lockstep.credit_topic:=test/credit',
+                    '-p',
+                    'lockstep.max_ahead:=500',
+                ),
+            )
+            wait_until(lambda: rec.finished() is not None, 40.0, 'the plant to finish')
+            try:
+                wait_until(lambda: len(rec.values['u']) >= samples, 30.0, 'the last u')
+            except BaseException:  # which side lost what
+                print(f'received: y {len(rec.values["y"])}, u {len(rec.values["u"])}')
+                print(group.outputs())
+                raise
         stats = rec.finished()
         assert stats is not None
         print(f'\nlock-step echo loop: {float(stats["samples_per_s"]):.0f} samples/s')
