@@ -195,3 +195,42 @@ def test_a_node_stuck_after_a_stop_signal_still_exits(
         assert stuck.popen.wait(timeout=15) == 0, stuck.output()
     assert 'stuck in the executor' in stuck.output()
     assert 'in hang' in stuck.output()  # the stuck callback's frame in the stack dump
+
+
+GIL_HELD_IN_CLEANUP = """
+import ctypes, sys
+from rclpy.node import Node
+from gpc_ros.nodes.common import run_node
+
+class HeldInCleanup(Node):
+    def __init__(self):
+        super().__init__('held')
+        print('running', flush=True)
+
+    def destroy_node(self):
+        # a C call that blocks holding the GIL (PyDLL does not release it): no Python thread,
+        # the stop watchdog's included, runs again
+        ctypes.PyDLL(None).sleep(1000)
+
+sys.exit(run_node(HeldInCleanup, sys.argv, stop_grace_s=1.0))
+"""
+
+
+def test_a_node_whose_cleanup_blocks_holding_the_gil_still_exits(
+    ros_domain_id: int, tmp_path: Path
+) -> None:
+    """The clean-up after the executor (destroy, shutdown, the interpreter's finalization)
+    runs in rclpy and Fast DDS with the GIL held, where the watchdog thread cannot run: the
+    process still ends (faulthandler's timer, ``stop_grace_s`` + 1 s), exit code 1, with the
+    main thread's stack (the frame it hung in)."""
+    script = tmp_path / 'held.py'
+    script.write_text(GIL_HELD_IN_CLEANUP, encoding='utf-8')
+    with process_group(ros_domain_id, tmp_path) as group:
+        import sys
+
+        held = group.start('held', [sys.executable, str(script)])
+        wait_until(lambda: 'running' in held.output(), 30.0, 'the node')
+        os.kill(held.pid, signal.SIGINT)
+        assert held.popen.wait(timeout=15) == 1, held.output()
+    assert 'Timeout (0:00:02)!' in held.output()
+    assert 'in destroy_node' in held.output()

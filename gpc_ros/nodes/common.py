@@ -212,6 +212,10 @@ def run_node(
     except (KeyboardInterrupt, ExternalShutdownException):
         pass  # a KeyboardInterrupt raised by hand; the context shut down by someone else
     finally:
+        # The clean-up below and the interpreter's finalization after it call into rclpy and
+        # Fast DDS holding the GIL, where the watchdog thread could not run: faulthandler's
+        # own thread needs no GIL, prints every thread's stack and ends the process (code 1).
+        faulthandler.dump_traceback_later(stop_grace_s + 1.0, exit=True, file=sys.stderr)
         if executor is not None:
             executor.shutdown()  # its callbacks off the node's entities before they go
         if node is not None:
