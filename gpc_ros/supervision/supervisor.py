@@ -44,7 +44,7 @@ from gpc_ros.supervision.operations import OperationsSupervisor
 from gpc_ros.supervision.step_response import ServoMeasurement
 from gpc_ros.supervision.tuner import Decision
 
-__all__ = ['Supervisor', 'SupervisorState']
+__all__ = ['Decision', 'Supervisor', 'SupervisorState']  # Decision: the type of decisions
 
 
 # ------------------------------------------------------------------------------------------
