@@ -33,9 +33,8 @@ from rclpy.node import Node
 from std_msgs.msg import Float64
 
 from gpc_ros.nodes.common import run_node
-from gpc_ros.nodes.params import ConfigParameters
-from gpc_ros.scenario.params_files import PLANT_NAMES
-from gpc_ros.scenario.plant import default_plant, live_fields, make_live_plant, node_metadata
+from gpc_ros.nodes.plant_params import declare_plant
+from gpc_ros.scenario.plant import make_live_plant
 
 
 class OutsideSimNode(Node):
@@ -43,20 +42,7 @@ class OutsideSimNode(Node):
 
     def __init__(self) -> None:
         super().__init__('outside_plant')
-        name = self.declare_parameter(
-            'plant',
-            'stirred_tank',
-            ParameterDescriptor(
-                description=f'plant model: {", ".join(PLANT_NAMES)}', read_only=True
-            ),
-        ).value
-        base = default_plant(name)
-        self.params = ConfigParameters(
-            self,
-            base.config,
-            metadata=node_metadata('plant', base.config, live=live_fields(base)),
-            on_change=self._retune,
-        )
+        name, self.params = declare_plant(self, self._retune)
         self.plant = make_live_plant(name, self.params.config)
         scale = float(
             self.declare_parameter(

@@ -50,7 +50,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus  # type: ignore[import-untyped]
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64, Float64MultiArray, UInt64
@@ -60,16 +59,10 @@ from gpc_ros.nodes.common import run_node
 from gpc_ros.nodes.lockstep import LockstepConfig, LockstepPlantDriver
 from gpc_ros.nodes.messages import create_sample_publisher, float_array
 from gpc_ros.nodes.params import ConfigParameters
+from gpc_ros.nodes.plant_params import declare_plant
 from gpc_ros.nodes.qos import PLANT_SAMPLE_TOPIC, plant_sample_qos
 from gpc_ros.scenario.layouts import true_model_parts
-from gpc_ros.scenario.params_files import PLANT_NAMES
-from gpc_ros.scenario.plant import (
-    PlantJournal,
-    default_plant,
-    live_fields,
-    make_live_plant,
-    node_metadata,
-)
+from gpc_ros.scenario.plant import PlantJournal, make_live_plant
 from gpc_ros.supervision.screen import MeasurementConfig, ScreenConfig, SensorFault
 
 
@@ -106,20 +99,7 @@ class PlantNode(Node):
 
     def __init__(self) -> None:
         super().__init__('plant')
-        name = self.declare_parameter(
-            'plant',
-            'stirred_tank',
-            ParameterDescriptor(
-                description=f'plant model: {", ".join(PLANT_NAMES)}', read_only=True
-            ),
-        ).value
-        base = default_plant(name)
-        self.params = ConfigParameters(
-            self,
-            base.config,
-            metadata=node_metadata('plant', base.config, live=live_fields(base)),
-            on_change=self._retune,
-        )
+        name, self.params = declare_plant(self, self._retune)
         self.fault_params = ConfigParameters(
             self, SensorFault(), prefix='fault.', on_change=self._set_fault
         )
