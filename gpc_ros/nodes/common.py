@@ -62,19 +62,20 @@ def spin(executor: Any, stop: threading.Event | None = None, period_s: float = 0
         executor.spin_once(period_s)
 
 
-def preload(*modules: str) -> threading.Thread:
-    """Import ``modules`` in a daemon thread: the heavy imports the cores defer to their first
-    use (``scipy.linalg.lapack`` of the first GPC/PP design, 0.2-0.5 s; ``scipy.optimize`` of
-    the supervisor's first curve fit, 0.5 s) are then done while the plant still waits for the
-    other nodes, not inside a sample's answer (in real time that sample would be late)."""
+def import_now(*modules: str) -> None:
+    """Import ``modules`` now, before the node says it is ready (creates its ``done``
+    publisher): the heavy imports the cores defer to their first use (``scipy.linalg.lapack``
+    of the first GPC/PP design, 0.2-0.5 s; ``scipy.optimize`` of the supervisor's first curve
+    fit, 0.5 s; ``scipy.stats`` of its monitor's first noise floor, 0.5-1 s) are then done
+    while the plant waits for the node, not inside a sample's answer.
 
-    def load() -> None:
-        for name in modules:
-            importlib.import_module(name)
-
-    thread = threading.Thread(target=load, name='preload', daemon=True)
-    thread.start()
-    return thread
+    Not in a thread: a background import raced the first sample that needed it (the plant
+    starts as soon as every node is ready), which then waited on the import lock inside its
+    answer: a restarted supervisor held its ``done`` past a 0.3 s lock-step timeout about 32
+    samples after it joined, in 2 of 2 runs on a loaded machine.
+    """
+    for name in modules:
+        importlib.import_module(name)
 
 
 STOP_GRACE_S = 5.0

@@ -71,7 +71,7 @@ from std_msgs.msg import Float64, Float64MultiArray, UInt64
 from gpc_ros.core.poly import Poly
 from gpc_ros.nodes.backup_link import backup_link
 from gpc_ros.nodes.collectors import IndexedCollector
-from gpc_ros.nodes.common import preload, run_node
+from gpc_ros.nodes.common import import_now, run_node
 from gpc_ros.nodes.gates import HandshakeConfig, ReadyGate
 from gpc_ros.nodes.lockstep import validate_topics
 from gpc_ros.nodes.messages import array_parts, create_sample_publisher, float_array
@@ -335,9 +335,9 @@ class ControllerNode(Node):
             self.get_logger().info(f'sample {t}: y is back after {gap} samples without')
 
     def _ready(self) -> None:
-        self.done_pub = create_sample_publisher(self, UInt64, 'controller/done')
         if self.settings.controller_type in ('gpc', 'pp'):
-            preload('scipy.linalg.lapack')  # the first design's LAPACK, not inside sample 0
+            import_now('scipy.linalg.lapack')  # the first design's LAPACK, not inside sample 0
+        self.done_pub = create_sample_publisher(self, UInt64, 'controller/done')
 
     def _retune(self, config: Any) -> None:
         self.controller.retune(config)

@@ -51,7 +51,7 @@ from std_msgs.msg import Float64, Float64MultiArray, String, UInt64
 from gpc_ros.core.settings import field_specs, to_param
 from gpc_ros.nodes.backup_link import TOPIC as SUPERVISED_TOPIC
 from gpc_ros.nodes.collectors import IndexedCollector
-from gpc_ros.nodes.common import preload, run_node
+from gpc_ros.nodes.common import import_now, run_node
 from gpc_ros.nodes.gates import HandshakeConfig, ReadyGate
 from gpc_ros.nodes.messages import array_parts, create_sample_publisher, float_array
 from gpc_ros.nodes.param_tools import to_python
@@ -110,12 +110,11 @@ class SupervisorNode(Node):
         self._wait = self.create_timer(0.05, self._fetch)
 
     def _ready(self) -> None:
+        # the heavy imports the cores defer, done before the node is ready, not at the sample
+        # that first needs them: the first curve fit (scipy.optimize), the monitor's first
+        # noise floor (scipy.stats), the reach judgement's GPC designs (LAPACK)
+        import_now('scipy.optimize', 'scipy.stats', 'scipy.linalg.lapack')
         self.done_pub = create_sample_publisher(self, UInt64, 'supervisor/done')
-        # the heavy imports the cores defer, done now, not at the sample that first needs them:
-        # the first curve fit (scipy.optimize, 0.5 s), the monitor's first noise floor
-        # (scipy.stats, 0.5-1 s: a restarted supervisor's took a sample past the lock-step
-        # timeout), the reach judgement's GPC designs (LAPACK)
-        preload('scipy.optimize', 'scipy.stats', 'scipy.linalg.lapack')
 
     def _retune(self, config: SupervisorConfig) -> None:
         if self.supervisor is not None:
