@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export AMENT_PREFIX_PATH ?= $(abspath $(VENV))
 
-.PHONY: venv lock check-latest lint types unit test bench clean
+.PHONY: venv lock check-latest lint types unit unit-serial test bench clean
 
 # constraints.txt pins every package the venv installs (runtime, ROS wheels, test and lint
 # tools) to versions that passed `make test`, so two fresh clones a month apart get the same
@@ -27,10 +27,14 @@ lint: $(STAMP)
 types: $(STAMP)
 	$(VENV)/bin/mypy
 
-# The suite runs in a private network namespace where one can be made (root), so DDS traffic
-# cannot leave the machine whatever a test does; elsewhere DDS is held to loopback by
-# ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST.
+# The suite runs in three lanes at once (test/lanes.sh: wall-clock loops, lock-step node tests,
+# in-process tests), each in a private network namespace where one can be made (root), so DDS
+# traffic cannot leave the machine whatever a test does; elsewhere DDS is held to loopback by
+# ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST. `make unit-serial`: one lane after the other.
 unit: $(STAMP)
+	bash test/lanes.sh $(PY)
+
+unit-serial: $(STAMP)
 	bash test/run_isolated.sh $(PY) -m pytest -q -n 1 test
 
 test: lint types unit

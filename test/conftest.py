@@ -46,9 +46,7 @@ _BASE = int(os.environ.get('GPC_TEST_DOMAIN_BASE', '20'))
 _domain_ids = itertools.count(_BASE + 50 * _WORKER_INDEX)
 
 
-@pytest.fixture
-def ros_domain_id() -> Iterator[int]:
-    """A ROS_DOMAIN_ID no other test in this run uses, exported for child processes."""
+def _exported_domain() -> Iterator[int]:
     domain = next(_domain_ids)
     if domain > 232:
         pytest.fail('ran out of ROS domain ids for this worker')
@@ -61,3 +59,56 @@ def ros_domain_id() -> Iterator[int]:
             os.environ.pop('ROS_DOMAIN_ID', None)
         else:
             os.environ['ROS_DOMAIN_ID'] = old
+
+
+@pytest.fixture
+def ros_domain_id() -> Iterator[int]:
+    """A ROS_DOMAIN_ID no other test in this run uses, exported for child processes."""
+    yield from _exported_domain()
+
+
+@pytest.fixture(scope='module')
+def module_ros_domain_id() -> Iterator[int]:
+    """The same for a module-scoped fixture that runs node processes once for its tests."""
+    yield from _exported_domain()
+
+
+# `make unit` runs the suite in three lanes at once (test/lanes.sh), split by what a test needs
+# from the machine: `wallclock` (loops on the wall clock, timing asserted: run first in line for
+# the CPU), `dds` (other tests with node processes over DDS: lock-step, timing-free) and `cpu`
+# (everything in this process). A test with node processes asks for `ros_domain_id` (or a
+# module fixture for `module_ros_domain_id`).
+WALLCLOCK_FILES = frozenset(
+    {
+        'test_outside_plant_ros.py',
+        'test_ros_realtime.py',
+        'test_multihost.py',
+        'test_node_stop.py',
+    }
+)
+LANES = ('wallclock', 'dds', 'cpu')
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption(
+        '--lane', choices=LANES, default=None, help='run one lane of the suite (test/lanes.sh)'
+    )
+
+
+def lane_of(item: pytest.Item) -> str:
+    if item.path.name in WALLCLOCK_FILES:
+        return 'wallclock'
+    if {'ros_domain_id', 'module_ros_domain_id'} & set(getattr(item, 'fixturenames', ())):
+        return 'dds'
+    return 'cpu'
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    lane = config.getoption('--lane')
+    if lane is None:
+        return
+    kept = [item for item in items if lane_of(item) == lane]
+    dropped = [item for item in items if lane_of(item) != lane]
+    if dropped:
+        config.hook.pytest_deselected(items=dropped)
+    items[:] = kept

@@ -211,7 +211,9 @@ class Tapped:
 
 
 @pytest.fixture(scope='module')
-def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Tapped, Any]:
+def recorded(
+    tmp_path_factory: pytest.TempPathFactory, module_ros_domain_id: int
+) -> tuple[Path, Tapped, Any]:
     work = tmp_path_factory.mktemp('stack')
     out = work / 'tapped.pickle'
     env = {**os.environ, 'ROS_LOG_DIR': str(work / 'roslog')}

@@ -406,13 +406,12 @@ class RestartRun:
 
 
 @pytest.fixture(scope='module')
-def restart_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RestartRun]:
+def restart_run(
+    tmp_path_factory: pytest.TempPathFactory, module_ros_domain_id: int
+) -> Iterator[RestartRun]:
     """One run of the demo with the estimator, the supervisor and the scenario killed
     (SIGKILL) one after the other and started again."""
-    from conftest import _domain_ids
-
-    domain = next(_domain_ids)
-    os.environ['ROS_DOMAIN_ID'] = str(domain)
+    domain = module_ros_domain_id
     tmp_path = tmp_path_factory.mktemp('restarts')
     samples = 170
     params = _demo(samples)
@@ -490,7 +489,12 @@ def test_restarted_estimator_and_supervisor_resume(restart_run: RestartRun) -> N
     later = [
         t for t in held if run.restarted_at['supervisor'] + 30 < t < run.kills['scenario'] - 3
     ]
-    assert later == [], later
+    missing = {
+        int(s['sample']): s['missing']
+        for s in run.rec.statuses(': lockstep')
+        if 'sample' in s and 'missing' in s and int(s['sample']) in later
+    }
+    assert later == [], (later, missing, run.restarted_at)
 
 
 def test_estimator_restart_warms_up_then_is_accepted(restart_run: RestartRun) -> None:
