@@ -234,3 +234,45 @@ def test_a_node_whose_cleanup_blocks_holding_the_gil_still_exits(
         assert held.popen.wait(timeout=15) == 1, held.output()
     assert 'Timeout (0:00:02)!' in held.output()
     assert 'in destroy_node' in held.output()
+
+
+SLOW_FINALIZATION = """
+import os, sys, time
+from rclpy.node import Node
+from gpc_ros.nodes.common import run_node
+
+class SlowTeardown:
+    # a module global of __main__, deleted in the interpreter's finalization (daemon threads,
+    # the stop watchdog's included, are frozen by then): finalization that is slow, not hung
+    def __del__(self, _sleep=time.sleep, _write=os.write):
+        _sleep(4.0)
+        _write(2, b'finalized\\n')
+
+class Quick(Node):
+    def __init__(self):
+        super().__init__('quick')
+        print('running', flush=True)
+
+slow = SlowTeardown()
+sys.exit(run_node(Quick, sys.argv, stop_grace_s=1.0))
+"""
+
+
+def test_a_node_whose_finalization_is_slow_exits_cleanly(
+    ros_domain_id: int, tmp_path: Path
+) -> None:
+    """The interpreter's finalization after ``run_node`` (the garbage collector, the modules'
+    teardown) took 1-7 s on a loaded machine; faulthandler's timer, still armed, ended such
+    healthy nodes with code 1 ("Timeout ... <no Python frame>"). The timer covers the clean-up
+    only: a finalization 4 s long (beyond ``stop_grace_s`` + 1 s = 2 s) ends with code 0."""
+    script = tmp_path / 'slow.py'
+    script.write_text(SLOW_FINALIZATION, encoding='utf-8')
+    with process_group(ros_domain_id, tmp_path) as group:
+        import sys
+
+        slow = group.start('slow', [sys.executable, str(script)])
+        wait_until(lambda: 'running' in slow.output(), 30.0, 'the node')
+        os.kill(slow.pid, signal.SIGINT)
+        assert slow.popen.wait(timeout=15) == 0, slow.output()
+    assert 'finalized' in slow.output()
+    assert 'Timeout' not in slow.output()

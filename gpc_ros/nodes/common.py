@@ -213,15 +213,21 @@ def run_node(
     except (KeyboardInterrupt, ExternalShutdownException):
         pass  # a KeyboardInterrupt raised by hand; the context shut down by someone else
     finally:
-        # The clean-up below and the interpreter's finalization after it call into rclpy and
-        # Fast DDS holding the GIL, where the watchdog thread could not run: faulthandler's
-        # own thread needs no GIL, prints every thread's stack and ends the process (code 1).
+        # The clean-up below calls into rclpy and Fast DDS holding the GIL, where the watchdog
+        # thread could not run: faulthandler's own thread needs no GIL, prints every thread's
+        # stack and ends the process (code 1).
         faulthandler.dump_traceback_later(stop_grace_s + 1.0, exit=True, file=sys.stderr)
         if executor is not None:
             executor.shutdown()  # its callbacks off the node's entities before they go
         if node is not None:
+            # the last node of the context takes the Fast DDS participant with it (rmw's
+            # context reference count): its transports, threads and shared memory go here
             node.destroy_node()  # the context still valid: its last log lines go out
         try_shutdown()
+        # What is left is the interpreter's own finalization (the garbage collector, the
+        # modules' teardown): 1-7 s on a loaded machine, not a hang. Timed, it ended healthy
+        # nodes with code 1 ("Timeout ... <no Python frame>", docs/node-stop.md).
+        faulthandler.cancel_dump_traceback_later()
     return code
 
 
