@@ -43,6 +43,8 @@ STEPS = ((6.0, 1.0), (20.0, 2.0))
 """(time s, setpoint): two steps of 1.0."""
 DURATION_S = 34.0
 MAX_AGE_S = 0.4
+DOWN_S = 1.0
+"""How long the killed plant stays down before it is started again."""
 RUN_TIMEOUT_S = 120.0
 TUNING_DECISIONS = ('servo', 'regulatory')
 """The supervisor's tuning decisions; any other kind (instability, detune, backup, ...) is an
@@ -233,6 +235,10 @@ def test_pause_kill_restart_and_nan_bursts(running: Any) -> None:
     wait_until(lambda: plant.u_count() >= 110, 30.0, 'the loop to reach sample 110')
     plant.proc.kill()
     plant.proc.wait()
+    # down 1 s before the new process starts: its start-up alone (0.5-1.6 s, the machine's
+    # load) could be shorter than the age limit (0.4 s) plus a sample's phase, and on a quiet
+    # machine no sample was missed at the kill (2 of 6 runs)
+    time.sleep(DOWN_S)
     plant.start()
     wait_until(lambda: plant.u_count() >= 125, 30.0, 'the restarted plant to get u again')
     plant.proc.send_signal(signal.SIGUSR1)  # 0.5 s of NaN readings
@@ -260,9 +266,10 @@ def test_pause_kill_restart_and_nan_bursts(running: Any) -> None:
     # the pause: 3 s at Ts = 0.2 s, less the age limit (2 samples), +-1 for the ticks
     pause = [(first, count) for first, count in runs if 60 <= first < 100]
     assert len(pause) == 1 and 12 <= pause[0][1] <= 15, runs
-    # The kill gave a second run in 4 of 6 runs (ended by the restarted process's first y);
-    # in the others no sample after the pause was missed, cause not found (open, issue 16):
-    # it is not asserted here. The restarted process is taken: it gets u again (above).
+    # the kill: down DOWN_S and the new process's start-up, less the age limit, at least
+    # (1.0 - 0.4) / 0.2 samples less one for the phase; ended by the new process's first y
+    kill = [(first, count) for first, count in runs if first >= 100]
+    assert len(kill) == 1 and kill[0][1] >= round((DOWN_S - MAX_AGE_S) / TS) - 1, runs
     # the NaN readings are fresh but bad: u held there too, the model untouched
     nan = [t for t in range(1, n) if not missed[t] and math.isnan(data.series('y').values[t])]
     assert nan
