@@ -31,7 +31,7 @@ import yaml
 
 pytest.importorskip('rclpy')
 
-from ros_helpers import observer, ros_env, shm_clean, wait_until
+from ros_helpers import observer, process_group, ros_env, shm_clean, wait_until
 from std_msgs.msg import Float64
 
 from gpc_ros.bag.io import BagData, read_bag
@@ -444,9 +444,10 @@ def test_realtime_scale_paces_a_simulated_plant(env: dict[str, str], tmp_path: P
 def test_a_simulated_plant_runs_as_an_outside_plant(env: dict[str, str], tmp_path: Path) -> None:
     """Process A (Ts = 1 s) behind the outside-plant contract (the outside-sim node, 10 times
     real time) under the self-tuning GPC scenario of the lock-step tests: every sample taken,
-    none missed, and the IAE printed beside the lock-step run's. The issue's criterion (IAE
-    within 20 % of lock step) is NOT asserted: measured 11.8-21.8 against 14.2 over seven runs
-    (the spread's cause is not found yet)."""
+    none missed, and the IAE within 20 % of the lock-step run's (the issue's criterion;
+    measured 13.3-14.4 against 14.2). It spread from 11.8 to 21.8 while the outside-sim node's
+    free-running step raced the step each u starts (two plant steps in one sample whenever a u
+    came a millisecond later than the one before)."""
     from gpc_ros.bag.report import run_metrics
 
     source = HERE / 'data' / 'process_a_gpc.yaml'
@@ -479,4 +480,34 @@ def test_a_simulated_plant_runs_as_an_outside_plant(env: dict[str, str], tmp_pat
     data = read_bag(tmp_path / 'outside')
     assert data.series('y').values.size >= 200  # every step (and maybe the sample after)
     assert not np.any(sampled(data)['missed'] > 0.5)
-    assert math.isfinite(iae['outside'])
+    assert iae['outside'] == pytest.approx(iae['lockstep'], rel=0.2), iae
+
+
+def test_the_outside_sim_steps_once_per_u_that_comes_a_little_later_each_time(
+    ros_domain_id: int, tmp_path: Path
+) -> None:
+    """The outside-sim node (Process A, Ts = 1 s, twice real time: a period of 0.5 s) steps
+    half a period after each u, and on its own only after a period without u. u's that come
+    every 0.51 s (each a little later than a period after the one before) give one step, one
+    y, each (a u more than half a period late would give a step of its own). Before the fix
+    its own step came due a period after the last step, 10 ms before the step the next u
+    started, and fired first: two steps and two y's per u."""
+    n_u, period = 12, 0.5
+    with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
+        ys: list[float] = []
+        obs.node.create_subscription(Float64, 'y', lambda m: ys.append(m.data), 10)
+        u_pub = obs.node.create_publisher(Float64, 'u', 10)
+        argv = [sys.executable, '-m', 'gpc_ros.nodes.outside_sim_node', '--ros-args']
+        group.start('outside', [*argv, '-p', 'plant:=A', '-p', 'realtime_scale:=2.0'])
+        wait_until(lambda: u_pub.get_subscription_count() > 0 and len(ys) > 0, 30.0, 'the node')
+        start = time.monotonic()
+        first = 0
+        for i in range(n_u):
+            time.sleep(max(0.0, start + i * (period + 0.01) - time.monotonic()))
+            u_pub.publish(Float64(data=1.0))
+            if i == 0:  # count from after the first u's step (its own steps came before)
+                time.sleep(0.75 * period)
+                first = len(ys)
+        time.sleep(0.75 * period)  # the last u's step, half a period after it, not the next
+        stepped = len(ys) - first
+    assert stepped == n_u - 1, stepped

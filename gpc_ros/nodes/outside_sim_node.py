@@ -82,6 +82,16 @@ class OutsideSimNode(Node):
     def _on_u(self, msg: Float64) -> None:
         if math.isfinite(msg.data):
             self.u = float(msg.data)
+        # the free-running step is for a period without u, not a period since the last step:
+        # with the step half a period after each u, that one came due at the same instant as
+        # the step this u starts, and fired first whenever this u was later than the last one
+        # (by a millisecond): two steps in one sample
+        self.fallback.reset()
+        # the free-running step is for a period without u, not a period since the last step:
+        # with the step half a period after each u, that one came due at the same instant as
+        # the step this u starts, and fired first whenever this u was later than the last one
+        # (by a millisecond): two steps in one sample
+        self.fallback.reset()
         if self.pending is not None:
             self.pending.cancel()
             self.destroy_timer(self.pending)
