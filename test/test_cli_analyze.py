@@ -191,3 +191,44 @@ def test_console_script(tmp_path: Path) -> None:
     assert bad.returncode == 2
     assert '--plant' in bad.stderr
     assert 'Traceback' not in bad.stderr
+
+
+def test_constraints_are_named_and_the_unconstrained_law_is_analysed(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """Issue 17: with limits set the analysis is of the unconstrained law, and says so."""
+    code, plain, _ = run(capsys, *TABLE_5_3_LAST_ROW, '--json')
+    assert code == 0
+    code, limited, _ = run(
+        capsys, *TABLE_5_3_LAST_ROW, '--u-max', '100', '--du-max', '4', '--json'
+    )
+    assert code == 0
+    base, report = json.loads(plain), json.loads(limited)
+    assert 'note' not in base and 'analysed_law' not in base
+    assert report['analysed_law'] == 'unconstrained'
+    assert 'u_max = 100, du_max = 4' in report['note']
+    for key in ('poles', 'T', 'R', 'S', 'max_abs_pole'):
+        assert report[key] == base[key]  # the unconstrained law, unchanged
+    code, text, _ = run(capsys, *TABLE_5_3_LAST_ROW, '--y-min', '-1')
+    assert code == 0
+    first, second = text.splitlines()[:2]
+    assert first.startswith('constraints set (y_min = -1)') and 'unconstrained GPC law' in first
+    assert second.startswith('plant: Process C')
+    code, text, _ = run(capsys, *TABLE_5_3_LAST_ROW)
+    assert not text.startswith('constraints')
+
+
+@pytest.mark.parametrize(
+    ('argv', 'message'),
+    [
+        (['--u-min', '5', '--u-max', '1'], '--u-min: must be below u_max'),
+        (['--du-max', '0'], '--du-max: must be positive'),
+        (['--controller', 'pp', '--u-max', '1'], '--u-max: not a setting of --controller pp'),
+    ],
+)
+def test_bad_constraint_options_name_the_option(
+    capsys: pytest.CaptureFixture[str], argv: list[str], message: str
+) -> None:
+    code, _, err = run(capsys, '--plant', 'C', *argv)
+    assert code == 2
+    assert message in err

@@ -45,7 +45,7 @@ def test_self_tuning_run_meets_the_limits_and_reports_active_counts() -> None:
     auto = slice(int(str(params['controller']['startup.n_samples'])), None)
     assert np.all(rec.u[auto] >= 0.0) and np.all(rec.u[auto] <= 70.0)
     assert np.all(np.abs(np.diff(u)[auto]) <= 4.0 + 1e-9)
-    counts = np.array(rec.signals['constraints_active'])
+    counts = np.array(rec.diagnostics['constraints_active'])
     assert counts.size == rec.u.size
     assert np.nanmax(counts[auto]) >= 1  # the rate limit bites on the setpoint steps
     assert np.any(counts[auto] == 0)
@@ -57,7 +57,7 @@ def test_self_tuning_run_meets_the_limits_and_reports_active_counts() -> None:
 
 def test_unset_constraints_record_no_counts_and_far_limits_change_nothing() -> None:
     base = run_in_process(build_stack(_demo()))
-    assert 'constraints_active' not in base.signals
+    assert not base.diagnostics and 'constraints_active' not in base.signals
     far = run_in_process(build_stack(_demo(u_min=-1e6, u_max=1e6)))
     np.testing.assert_allclose(far.u, base.u, rtol=0, atol=1e-10)
 
@@ -70,7 +70,7 @@ def test_constraints_set_at_run_time() -> None:
     start = 50  # the event's sample
     assert np.all(np.abs(np.diff(u)[start:]) <= 2.0 + 1e-9)
     assert np.max(np.abs(np.diff(u)[20:start])) > 2.0  # not limited before it
-    counts = rec.signals['constraints_active']
+    counts = rec.diagnostics['constraints_active']
     assert len(counts) == rec.u.size and max(counts[start:]) >= 1
 
 
@@ -98,6 +98,6 @@ def test_backup_pi_and_constrained_gpc_share_the_loop() -> None:
     stack = build_stack(params)
     rec = run_in_process(stack)
     assert np.all(np.isfinite(rec.u))
-    counts = np.array(rec.signals['constraints_active'])
+    counts = np.array(rec.diagnostics['constraints_active'])
     assert np.any(np.isnan(counts)), 'the backup PI was active for a while (no count then)'
     assert np.nanmax(counts) >= 1

@@ -5,6 +5,8 @@ plant events, ``--start``/``--end`` alike for all). Segments are matched by posi
 ``segment i`` compares the i-th segment of each bag (the kind and start time are shown, so
 bags of different scenarios are visibly not comparable). The ``total`` rows sum IAE, ISE,
 ITAE and TV(u) over the segments and give the run's variance of u and of the prediction error.
+When a bag is of the constrained GPC, every segment also has its ``active`` row (samples with
+at least one active limit) and ``fallback`` row (QP failures; ``-`` for a bag without it).
 
 ``--plot FILE.png`` overlays the bags: output and setpoint (top) and control signal
 (bottom) against time.
@@ -73,6 +75,13 @@ def _value(report: Report, index: int, key: str) -> float:
     return float(getattr(report.segments[index], key))
 
 
+def _count(report: Report, index: int, which: int) -> float:
+    """Active-limit samples (0) or QP fallbacks (1) of a segment; nan without them."""
+    if report.constraints is None or index >= len(report.constraints):
+        return math.nan
+    return float(report.constraints[index][which])
+
+
 def _segment_label(reports: Sequence[Report], index: int) -> str:
     labels = {
         (r.segments[index].kind, round(r.segments[index].start_s, 9))
@@ -93,6 +102,9 @@ def compare(reports: Sequence[Report]) -> Comparison:
         label = _segment_label(reports, i)
         for name, key in METRICS:
             rows.append((str(i), label, name, [_value(r, i, key) for r in reports]))
+        if any(r.constraints is not None for r in reports):
+            for j, name in enumerate(('active', 'fallback')):
+                rows.append((str(i), label, name, [_count(r, i, j) for r in reports]))
     for name, key in (
         ('IAE', 'iae'),
         ('ISE', 'ise'),

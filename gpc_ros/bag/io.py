@@ -77,14 +77,16 @@ RECORD_TOPICS: dict[str, str] = {
     '/model': MULTI_ARRAY,
     '/prediction_error': FLOAT64,
     '/u': FLOAT64,
+    '/controller/diagnostics': MULTI_ARRAY,
     '/supervisor/decision': STRING,
     **dict.fromkeys(ACK_TOPICS, UINT64),
     SNAPSHOT_TOPIC: STRING,
     RUN_INFO_TOPIC: STRING,
 }
 """Topic -> type of what :func:`write_record` can write: the node stack's topics that the
-in-process record has data for (not ``estimator/health``, ``controller/diagnostics``,
-``supervisor/performance`` or ``plant/true_model``)."""
+in-process record has data for (not ``estimator/health``, ``supervisor/performance`` or
+``plant/true_model``; ``controller/diagnostics`` only with the constrained GPC's
+``constraints_active`` and ``qp_fallback``, the labels the record has)."""
 
 _CDR_LE = b'\x00\x01\x00\x00'  # CDR encapsulation header, little endian
 
@@ -698,6 +700,9 @@ def write_record(
             if t < len(record.prediction_error):
                 put_float('/prediction_error', stamp, float(record.prediction_error[t]))
             put_float('/u', stamp, float(record.u[t]))
+            if record.diagnostics:
+                diag = [(k, [values[t]]) for k, values in record.diagnostics.items()]
+                put('/controller/diagnostics', stamp, _multi_array(typestore, diag))
             if t in tuning:
                 changes = {k: _plain(v) for k, v in tuning[t].items()}
                 text = yaml.safe_dump(changes, sort_keys=True)

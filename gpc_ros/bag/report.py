@@ -63,6 +63,7 @@ REPORT_TOPICS = (
     'prediction_error',
     'model',
     'estimator/health',
+    'controller/diagnostics',
     'supervisor/decision',
     'supervisor/performance',
     PARAMETER_EVENTS,
@@ -216,6 +217,55 @@ def run_metrics(
     return rows, (k0, k1)
 
 
+CONSTRAINT_LIMITS = ('u_min', 'u_max', 'du_max', 'y_min', 'y_max')
+"""The controller's ``constraints.*`` limits (set = finite: the constrained GPC plans)."""
+
+
+def constraints_set(data: BagData) -> bool:
+    """Whether the controller's start or end parameter snapshot sets a ``constraints.*`` limit."""
+    for snapshot in (data.params, data.params_end):
+        for node, values in snapshot.items():
+            if node.rsplit('/', 1)[-1] != 'controller':
+                continue
+            for name in CONSTRAINT_LIMITS:
+                value = values.get(f'constraints.{name}')
+                if isinstance(value, int | float) and math.isfinite(value):
+                    return True
+    return False
+
+
+def constraint_counts(
+    data: BagData, segments: Sequence[SegmentMetrics]
+) -> list[tuple[int, int]] | None:
+    """Per segment: the constrained GPC's samples with at least one active limit and its QP
+    fallbacks, from ``controller/diagnostics`` (``constraints_active``, ``qp_fallback``).
+
+    None when the bag has no such diagnostics, or when no limit was set and none was active
+    (an unconstrained GPC reports 0, PP and PID nan).
+    """
+    name = '/controller/diagnostics'
+    if name not in data.topics:
+        return None
+    diag = data.series(name)
+    if 'constraints_active' not in diag.labels or len(diag) == 0:
+        return None
+    n = max((seg.stop for seg in segments), default=0)
+    active, fallback = np.full(n, math.nan), np.full(n, math.nan)
+    keep = (diag.samples >= 0) & (diag.samples < n)
+    active[diag.samples[keep]] = diag.column('constraints_active')[keep]
+    if 'qp_fallback' in diag.labels:
+        fallback[diag.samples[keep]] = diag.column('qp_fallback')[keep]
+    if not (constraints_set(data) or np.any(active >= 1.0) or np.any(fallback == 1.0)):
+        return None
+    return [
+        (
+            int(np.sum(active[seg.start : seg.stop] >= 1.0)),
+            int(np.sum(fallback[seg.start : seg.stop] == 1.0)),
+        )
+        for seg in segments
+    ]
+
+
 # -- the report -----------------------------------------------------------------------------
 @dataclass
 class Report:
@@ -232,11 +282,20 @@ class Report:
     tuning: list[dict[str, Any]] = field(default_factory=list)
     parameter_changes: list[dict[str, Any]] = field(default_factory=list)
     run_info: dict[str, Any] = field(default_factory=dict)
+    constraints: list[tuple[int, int]] | None = None
+    """Per segment: samples with an active limit and QP fallbacks (:func:`constraint_counts`);
+    None without the constrained GPC."""
 
     def as_dict(self) -> dict[str, Any]:
         rows = []
-        for seg, pe_var in zip(self.segments, self.prediction_error_variance, strict=True):
-            rows.append({**seg.as_dict(), 'prediction_error_variance': pe_var})
+        for i, (seg, pe_var) in enumerate(
+            zip(self.segments, self.prediction_error_variance, strict=True)
+        ):
+            row = {**seg.as_dict(), 'prediction_error_variance': pe_var}
+            if self.constraints is not None:
+                active, fallback = self.constraints[i]
+                row.update(constraints_active_samples=active, qp_fallbacks=fallback)
+            rows.append(row)
         info = {k: v for k, v in self.run_info.items() if k != 'scenario'}
         return {
             'bag': self.bag,
@@ -449,6 +508,7 @@ def build_report(
         tuning=_tuning(data, k0, k1),
         parameter_changes=_snapshot_changes(data),
         run_info=data.run_info,
+        constraints=constraint_counts(data, segs),
     )
 
 
@@ -491,8 +551,13 @@ def _plain_text(report: Report) -> str:
         f'bag: {report.bag}',
         f'samples {k0}..{k1 - 1} ({k0 * ts:g}..{(k1 - 1) * ts:g} s, Ts = {ts:g} s)',
         '',
-        format_table(report.segments),
+        format_table(report.segments, constraints=report.constraints),
     ]
+    if report.constraints is not None:
+        lines.append(
+            'active: samples with at least one active constrained-GPC limit; '
+            'fallback: samples whose QP failed (the clipped unconstrained move went out)'
+        )
     lines.append('')
     lines.append('estimator:')
     est = report.estimator
@@ -543,6 +608,9 @@ def _markdown(report: Report) -> str:
             zip(report.segments, report.prediction_error_variance, strict=True)
         )
     ]
+    if report.constraints is not None:
+        header += ['active', 'fallback']
+        rows = [[*row, *counts] for row, counts in zip(rows, report.constraints, strict=True)]
     out = [
         f'## Report: `{report.bag}`',
         '',

@@ -14,6 +14,10 @@ Root locus of λ for Process D under Lambda Weighting, and a Bode plot of G_ud, 
 Mismatch (5.1.2b): Rohrs' process F with its reduced model::
 
     gpc-ros analyze --plant F --model-a '1-0.93q^-1' --model-b 0.145 --n2 10 --cc '1-.9q^-1'
+
+With constraints (``--u-min`` .. ``--y-max``, the controller's ``constraints.*``) the loop is
+the constrained GPC, a QP each sample with no fixed RST law: what is analysed is the
+unconstrained law (the loop while no limit is active), and the output says so.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from gpc_ros.cli.main import UsageError
+from gpc_ros.control.constrained_gpc import GPCConstraints
 from gpc_ros.control.control_law import RSTLaw
 from gpc_ros.control.gpc import GPCConfig, design_gpc
 from gpc_ros.control.gpc_tuning import preset
@@ -65,6 +70,21 @@ _SWEEPS: dict[str, dict[str, tuple[bool, str]]] = {
         'td': (False, 'τ_D (s)'),
     },
 }
+
+_CONSTRAINT_OPTIONS = {
+    '--u-min': 'constraints.u_min: planned u >= X',
+    '--u-max': 'constraints.u_max: planned u <= X',
+    '--du-max': 'constraints.du_max: planned |Δu| <= X per sample',
+    '--y-min': 'constraints.y_min: predicted y >= X (soft)',
+    '--y-max': 'constraints.y_max: predicted y <= X (soft)',
+}
+"""The constrained GPC's limits (:class:`GPCConstraints`): accepted, named in the output, and
+not analysed (a constrained loop has no fixed RST law)."""
+
+UNCONSTRAINED_NOTE = (
+    'constraints set ({limits}): the constrained GPC solves a QP each sample and has no fixed '
+    'RST law; analysed here: the unconstrained GPC law (the loop while no limit is active)'
+)
 
 # Config field named at the start of a ValueError -> the option the user typed.
 _OPTION_OF_FIELD = {
@@ -119,6 +139,11 @@ def register(subparsers: Any) -> None:
     ctrl.add_argument('--kc', type=float, help='PID gain K_c')
     ctrl.add_argument('--ti', type=float, help='PID integral time τ_I (s)')
     ctrl.add_argument('--td', type=float, help='PID derivative time τ_D (s)')
+    limits = parser.add_argument_group(
+        'constraints (GPC: constraints.*; the unconstrained law is what is analysed)'
+    )
+    for option, what in _CONSTRAINT_OPTIONS.items():
+        limits.add_argument(option, type=float, metavar='X', help=what)
     out = parser.add_argument_group('analysis and output')
     out.add_argument(
         '--sweep',
@@ -289,6 +314,7 @@ class _Built:
     lam: float | None = None
     lam_start: float | None = None
     extra: dict[str, analysis.JSONValue] = dataclasses.field(default_factory=dict)
+    constraints: GPCConstraints = dataclasses.field(default_factory=GPCConstraints)
 
 
 def _reject(args: argparse.Namespace, controller: str, options: Sequence[str]) -> None:
@@ -298,8 +324,34 @@ def _reject(args: argparse.Namespace, controller: str, options: Sequence[str]) -
             raise UsageError(msg)
 
 
+def _constraints(args: argparse.Namespace) -> GPCConstraints:
+    """The limits of ``--u-min`` .. ``--y-max`` (unset: the defaults, no limit)."""
+    values = {
+        option[2:].replace('-', '_'): getattr(args, option[2:].replace('-', '_'))
+        for option in _CONSTRAINT_OPTIONS
+    }
+    try:
+        return GPCConstraints(**{k: v for k, v in values.items() if v is not None})
+    except ValueError as exc:
+        text = str(exc)
+        for option in _CONSTRAINT_OPTIONS:  # 'constraints.u_min: ...' -> '--u-min: ...'
+            text = text.replace(f'constraints.{option[2:].replace("-", "_")}', option)
+        raise UsageError(text) from None
+
+
+def _limits_text(constraints: GPCConstraints) -> str:
+    """``u_max = 100, du_max = 4``: the limits that are set."""
+    names = [option[2:].replace('-', '_') for option in _CONSTRAINT_OPTIONS]
+    return ', '.join(
+        f'{name} = {getattr(constraints, name):g}'
+        for name in names
+        if math.isfinite(getattr(constraints, name))
+    )
+
+
 def _gpc(args: argparse.Namespace, A: Poly, B: Poly, ts: float) -> _Built:
     _reject(args, 'gpc', ('--kc', '--ti', '--td'))
+    constraints = _constraints(args)
     P = None if args.p is None else _poly(args.p, '--p')
     C_c = np.array([1.0]) if args.cc is None else _poly(args.cc, '--cc')
     fsp_num, fsp_den = (
@@ -378,11 +430,26 @@ def _gpc(args: argparse.Namespace, A: Poly, B: Poly, ts: float) -> _Built:
         lam=result.lam,
         lam_start=result.lam_start,
         extra={'condition': result.condition},
+        constraints=constraints,
     )
 
 
 def _pp(args: argparse.Namespace, A: Poly, B: Poly, ts: float) -> _Built:
-    _reject(args, 'pp', ('--kc', '--ti', '--td', '--n1', '--n2', '--nu', '--lam', '--lam-rel'))
+    _reject(
+        args,
+        'pp',
+        (
+            '--kc',
+            '--ti',
+            '--td',
+            '--n1',
+            '--n2',
+            '--nu',
+            '--lam',
+            '--lam-rel',
+            *_CONSTRAINT_OPTIONS,
+        ),
+    )
     if args.config is not None:
         msg = '--config: the configurations oh, lw and dmf belong to --controller gpc'
         raise UsageError(msg)
@@ -420,7 +487,17 @@ def _pid(args: argparse.Namespace, A: Poly, B: Poly, ts: float) -> _Built:
     _reject(
         args,
         'pid',
-        ('--n1', '--n2', '--nu', '--lam', '--lam-rel', '--p', '--cc', '--fsp'),
+        (
+            '--n1',
+            '--n2',
+            '--nu',
+            '--lam',
+            '--lam-rel',
+            '--p',
+            '--cc',
+            '--fsp',
+            *_CONSTRAINT_OPTIONS,
+        ),
     )
     if args.config is not None:
         msg = '--config: the configurations oh, lw and dmf belong to --controller gpc'
@@ -479,6 +556,13 @@ def run(args: argparse.Namespace) -> int:
         'model_B': [float(x) for x in B_model],
         **built.extra,
     }
+    note = None
+    if built.constraints.active:
+        note = UNCONSTRAINED_NOTE.format(limits=_limits_text(built.constraints))
+        extra['analysed_law'] = 'unconstrained'
+        extra['note'] = note
+        if not args.json:
+            print(note)
     if spec is None:
         report = analysis.design_report(
             built.law,

@@ -173,21 +173,27 @@ def results(
     The cut of ``gpc-ros bag report``: ``n_samples`` cuts the run to the scenario's length (both
     bags hold exactly that many samples; a bag of an older version holds one more); ``breaks``
     start regulatory periods (the scenario's disturbances), so a load step is not counted as the
-    overshoot of the setpoint step before it.
+    overshoot of the setpoint step before it. With the constrained GPC, the table has its
+    active-limit and QP-fallback counts per segment (``controller/diagnostics``).
     """
     from gpc_ros.bag.io import BagError, read_bag  # noqa: PLC0415
-    from gpc_ros.bag.report import complete_signals, run_metrics  # noqa: PLC0415
+    from gpc_ros.bag.report import (  # noqa: PLC0415
+        complete_signals,
+        constraint_counts,
+        run_metrics,
+    )
     from gpc_ros.sim.metrics import format_table  # noqa: PLC0415
 
     try:
         # A run that failed before sample 0 leaves a bag that may not read as one.
-        data = read_bag(bag, topics=('y', 'u', 'setpoint'))
+        data = read_bag(bag, topics=('y', 'u', 'setpoint', 'controller/diagnostics'))
         rows, _ = run_metrics(data, n_samples=n_samples, breaks=breaks)
         y, w, u = complete_signals(data, n_samples)
     except BagError as exc:
         return f'({exc})', None
     ts = data.sample_time_s if math.isfinite(data.sample_time_s) else 1.0
-    return format_table(rows), (np.arange(y.size) * ts, w, y, u)
+    table = format_table(rows, constraints=constraint_counts(data, rows))
+    return table, (np.arange(y.size) * ts, w, y, u)
 
 
 def plot(path: str, signals: Any, title: str) -> None:

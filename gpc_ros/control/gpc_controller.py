@@ -155,6 +155,14 @@ class GPCController(LawController):
         return 0 if self._last_plan is None else self._last_plan.active
 
     @property
+    def qp_fallback(self) -> bool | None:
+        """Whether the last sample's QP failed (the clipped move went out); None without
+        ``constraints``."""
+        if self._filters is None:
+            return None
+        return self._last_plan is not None and self._last_plan.status == 'fallback'
+
+    @property
     def last_plan(self) -> PlanResult | None:
         """The constrained law's result of the last automatic sample (None without limits)."""
         return self._last_plan

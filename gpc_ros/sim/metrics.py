@@ -311,20 +311,32 @@ def _percent(fraction: float) -> str:
     return '-' if math.isnan(fraction) else f'{100.0 * fraction:.1f} %'
 
 
-def format_table(rows: Sequence[SegmentMetrics]) -> str:
-    """A plain-text results table: one line per segment."""
+def format_table(
+    rows: Sequence[SegmentMetrics], *, constraints: Sequence[tuple[int, int]] | None = None
+) -> str:
+    """A plain-text results table: one line per segment.
+
+    ``constraints``: per segment, the constrained GPC's samples with at least one active limit
+    and its QP fallbacks (columns ``active`` and ``fallback``; none without it).
+    """
     header = (
         f'{"segment":>7} {"kind":<10} {"t0 [s]":>9} {"w":>9} {"step":>8} {"IAE":>10} '
         f'{"ISE":>10} {"overshoot":>9} {"rise [s]":>9} {"settle [s]":>10} {"var(u)":>10} '
         f'{"TV(u)":>9}'
     )
+    if constraints is not None:
+        header += f' {"active":>7} {"fallback":>8}'
     lines = [header, '-' * len(header)]
     for i, r in enumerate(rows):
-        lines.append(
+        line = (
             f'{i:>7} {r.kind:<10} {r.start_s:>9.4g} {r.setpoint:>9.4g} {r.step:>8.3g} '
             f'{r.iae:>10.4g} {r.ise:>10.4g} '
             f'{_percent(r.overshoot):>9} '
             f'{_cell(r.rise_time_s, ".4g"):>9} {_cell(r.settling_time_s, ".4g"):>10} '
             f'{r.u_variance:>10.4g} {r.u_total_variation:>9.4g}'
         )
+        if constraints is not None:
+            active, fallback = constraints[i]
+            line += f' {active:>7} {fallback:>8}'
+        lines.append(line)
     return '\n'.join(lines)

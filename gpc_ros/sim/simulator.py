@@ -156,6 +156,10 @@ class Record:
     prediction_error: list[float] = field(default_factory=list)
     signals: dict[str, list[float]] = field(default_factory=dict)
     tuning: list[dict[str, object]] = field(default_factory=list)
+    diagnostics: dict[str, list[float]] = field(default_factory=dict)
+    """The constrained GPC's ``constraints_active`` and ``qp_fallback`` per sample (labels of
+    ``controller/diagnostics``), from the sample it is first on (0 before it, nan while another
+    controller is active); empty without ``constraints.*``."""
 
     @property
     def time_s(self) -> npt.NDArray[np.float64]:
@@ -279,14 +283,22 @@ class ClosedLoop:
                 pending = self.supervisor.observe(w, y, u)
             rec.y[t], rec.u[t] = y, u
             active = getattr(self.controller, 'constraints_active', None)
-            if active is not None or 'constraints_active' in rec.signals:
-                # the constrained GPC's active limits (from the sample it is first on)
-                counts = rec.signals.setdefault('constraints_active', [])
-                counts.extend([0.0] * (t - len(counts)))
-                counts.append(math.nan if active is None else float(active))
+            if active is not None or rec.diagnostics:
+                failed = getattr(self.controller, 'qp_fallback', None)
+                _record_constraints(rec.diagnostics, t, active, failed)
             sample = self.plant.step(u)
             rec.u_applied[t] = sample.u_applied
             u_prev = sample.u_applied
             for key, value in sample.signals.items():
                 rec.signals.setdefault(key, []).append(value)
         return rec
+
+
+def _record_constraints(
+    diagnostics: dict[str, list[float]], t: int, active: int | None, failed: bool | None
+) -> None:
+    """Sample t's active-limit count and fallback flag (zeros before the first one)."""
+    for key, value in (('constraints_active', active), ('qp_fallback', failed)):
+        values = diagnostics.setdefault(key, [])
+        values.extend([0.0] * (t - len(values)))
+        values.append(math.nan if value is None else float(value))

@@ -174,6 +174,14 @@ class SupervisedController:
         return count
 
     @property
+    def qp_fallback(self) -> bool | None:
+        """Whether the constrained GPC's last QP failed, while it is the active controller."""
+        if self._active == 'backup':
+            return None
+        failed: bool | None = getattr(self.adaptive, 'qp_fallback', None)
+        return failed
+
+    @property
     def runtime(self) -> Any:
         return (self.backup if self._active == 'backup' else self.adaptive).runtime
 
