@@ -6,6 +6,8 @@ Every row is one full adaptive step as the loop runs it: a new model from the es
 setpoint far beyond what the amplitude and rate limits allow, so the QP is solved at every
 sample with several limits active. The baselines run in the same process: the unconstrained
 step, and the same constrained step with the QP solved by scipy's general solver (SLSQP).
+The three GPC steps are timed in alternating batches (wall clock and this thread's CPU time),
+so that the load of a shared machine falls on them alike.
 """
 
 from __future__ import annotations
@@ -20,7 +22,6 @@ import numpy as np
 import scipy.optimize
 
 from benchmarks.bench_control import _models
-from benchmarks.timing import median_seconds
 from gpc_ros.control import gpc_controller as gpc_module
 from gpc_ros.control.constrained_gpc import ConstrainedPlanner, GPCConstraints, PlanResult
 from gpc_ros.control.gpc import GPCConfig
@@ -36,13 +37,14 @@ ACTIVE = GPCConstraints(u_min=-0.5, u_max=0.5, du_max=0.05)
 class ScipyPlanner(ConstrainedPlanner):
     """The same planner with its QP solved by SLSQP (the general-solver baseline)."""
 
-    def _solve_qp(
+    def _solve_qp(  # noqa: PLR0917  (the signature it replaces)
         self,
         grad: np.ndarray,
         u_lo: np.ndarray,
         u_hi: np.ndarray,
         fy: np.ndarray | None,
         x_unc: np.ndarray,
+        first: float,
     ) -> PlanResult:
         H, lower = self.H, np.tril(np.ones((self.nu, self.nu)))
         c = self.constraints
@@ -62,7 +64,8 @@ class ScipyPlanner(ConstrainedPlanner):
             options={'ftol': 1e-12, 'maxiter': 200},
         )
         x = np.asarray(res.x)
-        return PlanResult(self._clip_first(x, u_lo, u_hi), tuple(x.tolist()), 'optimal', 0)
+        du = self._clip_first(x, u_lo, u_hi)
+        return PlanResult(du, tuple(x.tolist()), 'optimal', 0, predicted_first=first)
 
 
 def _loop(ctrl: GPCController, *, w_amp: float, period: int) -> tuple[Callable[[], None], Any]:
@@ -85,25 +88,30 @@ def _loop(ctrl: GPCController, *, w_amp: float, period: int) -> tuple[Callable[[
     return step, st
 
 
-def _step_time(
-    constraints: GPCConstraints | None, *, w_amp: float, period: int, cpu: bool = False
-) -> float:
+def _step(constraints: GPCConstraints | None, *, w_amp: float, period: int) -> Callable[[], None]:
     cfg = CONFIG if constraints is None else dataclasses.replace(CONFIG, constraints=constraints)
     step, _ = _loop(GPCController(cfg), w_amp=w_amp, period=period)
-    return _cpu_seconds(step) if cpu else median_seconds(step)
+    return step
 
 
-def _cpu_seconds(fn: Callable[[], None], *, batch: int = 200, repeats: int = 15) -> float:
-    """Like median_seconds, in this thread's CPU time (robust to a loaded machine)."""
-    for _ in range(50):
-        fn()
-    samples = []
-    for _ in range(repeats):
-        start = time.thread_time()
-        for _ in range(batch):
+def _interleaved(
+    steps: dict[str, Callable[[], None]], *, batch: int = 100, repeats: int = 31
+) -> dict[str, tuple[float, float]]:
+    """``(median wall s, median thread CPU s)`` per step: their batches alternate, so a
+    change of the machine's load falls on every variant alike (the ratios are what count)."""
+    for fn in steps.values():
+        for _ in range(50):
             fn()
-        samples.append((time.thread_time() - start) / batch)
-    return statistics.median(samples)
+    wall: dict[str, list[float]] = {name: [] for name in steps}
+    cpu: dict[str, list[float]] = {name: [] for name in steps}
+    for _ in range(repeats):
+        for name, fn in steps.items():
+            t0, c0 = time.perf_counter(), time.thread_time()
+            for _ in range(batch):
+                fn()
+            cpu[name].append((time.thread_time() - c0) / batch)
+            wall[name].append((time.perf_counter() - t0) / batch)
+    return {n: (statistics.median(wall[n]), statistics.median(cpu[n])) for n in steps}
 
 
 def _plans(constraints: GPCConstraints, *, w_amp: float, period: int) -> list[PlanResult]:
@@ -119,23 +127,28 @@ def _plans(constraints: GPCConstraints, *, w_amp: float, period: int) -> list[Pl
 
 def run() -> list[Row]:
     name = '(na=2, nb=1, N2=30, NU=5)'
-    unconstrained = _step_time(None, w_amp=1.0, period=40)
-    inactive = _step_time(INACTIVE, w_amp=1.0, period=40)
-    active = _step_time(ACTIVE, w_amp=5.0, period=40)
+    times = _interleaved(
+        {
+            'unconstrained': _step(None, w_amp=1.0, period=40),
+            'inactive': _step(INACTIVE, w_amp=1.0, period=40),
+            'active': _step(ACTIVE, w_amp=5.0, period=40),
+        }
+    )
+    unconstrained, inactive, active = (
+        times[k][0] for k in ('unconstrained', 'inactive', 'active')
+    )
     namespace = vars(gpc_module)  # the controller builds its planner by this name
     original = namespace['ConstrainedPlanner']
-    namespace['ConstrainedPlanner'] = ScipyPlanner
+    namespace['ConstrainedPlanner'] = ScipyPlanner  # (a new design every sample: every step)
     try:
-        scipy_active = _step_time(ACTIVE, w_amp=5.0, period=40)
+        scipy_step = _step(ACTIVE, w_amp=5.0, period=40)
+        scipy_active = _interleaved({'scipy': scipy_step}, repeats=7)['scipy'][0]
     finally:
         namespace['ConstrainedPlanner'] = original
     plans = _plans(ACTIVE, w_amp=5.0, period=40)
     solved = [p for p in plans if p.status != 'unconstrained']
-    cpu = {
-        'cpu us unconstrained': _step_time(None, w_amp=1.0, period=40, cpu=True) * 1e6,
-        'cpu us inactive': _step_time(INACTIVE, w_amp=1.0, period=40, cpu=True) * 1e6,
-        'cpu us active': _step_time(ACTIVE, w_amp=5.0, period=40, cpu=True) * 1e6,
-    }
+    cpu = {f'cpu us {k}': v[1] * 1e6 for k, v in times.items()}
+    cpu['cpu ratio inactive/unconstrained'] = times['inactive'][1] / times['unconstrained'][1]
     detail = {
         **cpu,
         'unconstrained step us': unconstrained * 1e6,

@@ -19,7 +19,7 @@ import daqp
 import numpy as np
 import pytest
 import scipy.optimize
-from hypothesis import assume, given
+from hypothesis import assume, example, given
 from hypothesis import strategies as st
 
 from gpc_ros.control.constrained_gpc import ConstrainedPlanner, GPCConstraints, SignalState
@@ -306,10 +306,11 @@ def _reference(planner: ConstrainedPlanner, s: SignalState, *, softened: bool) -
             ],
             options={'gtol': 1e-13, 'xtol': 1e-15, 'barrier_tol': 1e-14, 'maxiter': 5000},
         )
-    assert result.success, result.message
     # Both stop within about 1e-6 of the optimum. Polish: the limits scipy's point meets to a
     # tolerance, held as equalities, give the optimum by one KKT solve (numpy), accepted only
-    # if it is feasible and its multipliers have the right sign (then it is the optimum).
+    # if it is feasible and its multipliers have the right sign (then it is the optimum: the
+    # QP is strictly convex). That certificate does not need scipy to report success (its
+    # trust-constr can run out of iterations near a degenerate optimum); without it, it must.
     lo, hi = _bound_arrays(bounds)
     eye = np.eye(nz)
     A_rows = [np.asarray(con['jac'](z0)) for con in cons]  # type: ignore[operator]
@@ -328,12 +329,18 @@ def _reference(planner: ConstrainedPlanner, s: SignalState, *, softened: bool) -
         sol: np.ndarray = np.linalg.lstsq(kkt, rhs, rcond=None)[0]
         z_pol, mu = sol[:nz], sol[nz:]
         scale = 1.0 + float(np.abs(rhs).max())
-        stationary = np.max(np.abs(hessian @ z_pol + g0 - Aa.T @ mu)) <= 1e-9 * scale
+        # stationarity relative to its terms: with a slack, H z and Aᵀμ are slack_weight ε
+        # (1e4 x 0.5 here and there), and their rounding alone exceeds 1e-9 of the rhs
+        terms = np.concatenate([np.abs(hessian @ z_pol), np.abs(Aa.T @ mu), np.abs(g0)])
+        stationary = np.max(np.abs(hessian @ z_pol + g0 - Aa.T @ mu)) <= 1e-9 * (
+            1.0 + float(terms.max())
+        )
         on_limits = np.max(np.abs(Aa @ z_pol - b[active]), initial=0.0) <= 1e-9 * scale
         feasible = np.all(A @ z_pol - b >= -1e-10 * (1.0 + np.abs(b)))
         signs = np.all(mu >= -1e-8 * (1.0 + np.abs(mu).max(initial=0.0)))
         if stationary and on_limits and feasible and signs:
             return z_pol
+    assert result.success, result.message
     return z
 
 
@@ -349,6 +356,13 @@ def _bound_arrays(bounds: Sequence[tuple[float, float | None]]) -> tuple[np.ndar
     du_frac=st.floats(0.1, 1.5),
     u_frac=st.floats(0.1, 1.5),
     y_kind=st.sampled_from(['none', 'upper', 'both']),
+)
+@example(  # softened, three equal output rows: the reference's KKT check was mis-scaled
+    case=Case(np.array([1.0, 0.0]), np.array([0.5]), GPCConfig(n1=1, n2=3, nu=1, lam=1.0)),
+    seed=0,
+    du_frac=0.40234375,
+    u_frac=0.40625,
+    y_kind='upper',
 )
 def test_optimum_agrees_with_scipy(
     case: Case, seed: int, du_frac: float, u_frac: float, y_kind: str

@@ -31,9 +31,7 @@ to the limits is used and the sample is reported (:attr:`PlanResult.status` ``'f
 from __future__ import annotations
 
 import copy
-import dataclasses
 import functools
-import itertools
 import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -133,6 +131,8 @@ class Predictions:
 
     ``G`` is G_r (rows x NU); ``F``, ``Gbar``, ``Dbar`` hold the coefficients of F_j, Ḡ_j,
     D̄_j by row; ``d0`` holds d̃_{j-1} (``d0`` and ``Dbar`` are None without feedforward).
+    ``M`` (when given) is ``[F | Ḡ | d̃ | D̄ | -1]``, of which the others are views: ``M z``
+    = f - w for ``z`` = [y^f, Δu^f, Δv(t), Δv^f, w] (:meth:`SignalFilters.vector`).
     """
 
     G: Array
@@ -140,6 +140,7 @@ class Predictions:
     Gbar: Array
     d0: Array | None
     Dbar: Array | None
+    M: Array | None = None
 
     def free_response(self, yf: Array, duf: Array, dv: float, dvf: Array) -> Array:
         """``f_j`` for j = N1..N2 from histories most-recent-first (2.2.12, 2.2.20)."""
@@ -171,25 +172,45 @@ def predictions(
 ) -> Predictions:
     """The matrices of rows N1..N2 from the Diophantine recursion's output (j = 1..N2 lists).
 
-    ``G`` is G_r when the design has already built it.
+    ``G`` is G_r when the design has already built it. All of them are views of ``M``, built
+    in one pass over the lists (one numpy call: the adaptive loop builds them every sample).
     """
-    d0 = None if d_tilde is None else np.asarray(d_tilde[n1 - 1 : n2])
-    Dbar = None if Dbar_list is None else _matrix(Dbar_list, n1, n2)
+    n_f, n_g = len(F_list[0]), len(Gbar_list[0])
+    flat: list[float] = []  # row j of M: F_j, Ḡ_j (, d̃_{j-1}, D̄_j), -1
+    if d_tilde is None or Dbar_list is None:
+        widths = [n_f, n_g, 1]
+        for F_j, G_j in zip(F_list[n1 - 1 : n2], Gbar_list[n1 - 1 : n2], strict=True):
+            flat += F_j
+            flat += G_j
+            flat.append(-1.0)
+    else:
+        widths = [n_f, n_g, 1, len(Dbar_list[0]), 1]
+        rows = zip(
+            F_list[n1 - 1 : n2],
+            Gbar_list[n1 - 1 : n2],
+            d_tilde[n1 - 1 : n2],
+            Dbar_list[n1 - 1 : n2],
+            strict=True,
+        )
+        for F_j, G_j, d_j, D_j in rows:
+            flat += F_j
+            flat += G_j
+            flat.append(d_j)
+            flat += D_j
+            flat.append(-1.0)
+    M = np.array(flat).reshape(n2 - n1 + 1, sum(widths))
+    n_f, n_fg = widths[0], widths[0] + widths[1]
+    d0 = Dbar = None
+    if len(widths) == 5:
+        d0, Dbar = M[:, n_fg], M[:, n_fg + 1 : -1]
     return Predictions(
         G=step_matrix(g, n1, n2, nu) if G is None else G,
-        F=_matrix(F_list, n1, n2),
-        Gbar=_matrix(Gbar_list, n1, n2),
+        F=M[:, :n_f],
+        Gbar=M[:, n_f:n_fg],
         d0=d0,
         Dbar=Dbar,
+        M=M,
     )
-
-
-def _matrix(rows: list[list[float]], n1: int, n2: int) -> Array:
-    """Rows N1..N2 of equal-length lists as a matrix (fromiter: twice np.array's speed)."""
-    width = len(rows[0])
-    flat = itertools.chain.from_iterable(rows[n1 - 1 : n2])
-    out: Array = np.fromiter(flat, dtype=float, count=(n2 - n1 + 1) * width)
-    return out.reshape(n2 - n1 + 1, width)
 
 
 @dataclass(frozen=True, slots=True)
@@ -257,19 +278,29 @@ class ConstrainedPlanner:
             hessian = G.T @ G  # G_rᵀG_r + λI                                       (2.1.21)
             hessian.flat[:: nu + 1] += lam
         self.H: Array = hessian
-        # K = H^-1 G_rᵀ: x* = K (w - f) is the unconstrained plan; its first row is h (2.3.3).
         # The design's Cholesky factor of H is reused when it has one (NU > 1).
-        L = np.linalg.cholesky(hessian) if cholesky is None else cholesky
-        K, info = _lapack.dpotrs(L, np.ascontiguousarray(G.T), lower=1)
-        if info != 0:
-            msg = f'H: the Cholesky solve failed (LAPACK info {info})'
-            raise ValueError(msg)
-        self.K: Array = K
-        self.columns = max(
-            p.shape[1]
-            for p in (cost.F, cost.Gbar, output.F, output.Gbar, cost.Dbar, output.Dbar)
-            if p is not None
+        self._L: Array = np.asarray(np.linalg.cholesky(hessian) if cholesky is None else cholesky)
+        # The cost's free response and setpoints as one product M z = f - w, z = [y^f, Δu^f,
+        # Δv(t), Δv^f, w] (SignalFilters.vector), so the unconstrained plan x* = K (w - f) is
+        # one small product per sample, x* = -(K M) z, while no limit binds; K M = H^-1 G_rᵀM
+        # by one LAPACK solve on the design's factor.
+        M = cost.M
+        if M is None:
+            blocks = [cost.F, cost.Gbar]
+            if cost.d0 is not None and cost.Dbar is not None:
+                blocks += [cost.d0[:, None], cost.Dbar]
+            M = np.hstack([*blocks, np.full((G.shape[0], 1), -1.0)])
+        self._M: Array = M
+        self._plan_matrix: Array = self._solve_h(G.T @ M)  # K M
+        widths = (cost.F.shape[1], cost.Gbar.shape[1])
+        self.layout: tuple[int, ...] = (
+            widths if cost.Dbar is None else (*widths, cost.Dbar.shape[1])
         )
+        """Widths of ``z``'s history parts: F_j, Ḡ_j (and D̄_j with feedforward)."""
+        columns = max(*widths, output.F.shape[1], output.Gbar.shape[1], *self.layout[2:])
+        if output.Dbar is not None:
+            columns = max(columns, output.Dbar.shape[1])
+        self.columns = columns
         """History entries the free responses use (:meth:`SignalFilters.state`)."""
         self._lower = _lower_ones(nu)  # u(t+k) - u(t-1) = Σ_{i<=k} Δu(t+i)
         self._hard: daqp.Model | None = None
@@ -286,6 +317,20 @@ class ConstrainedPlanner:
             setattr(new, name, fresh)
         return new
 
+    def _solve_h(self, rhs: Array) -> Array:
+        """``H^-1 rhs`` by the Cholesky factor (LAPACK potrs)."""
+        out, info = _lapack.dpotrs(self._L, rhs, lower=1)
+        if info != 0:
+            msg = f'H: the Cholesky solve failed (LAPACK info {info})'
+            raise ValueError(msg)
+        result: Array = out
+        return result
+
+    @functools.cached_property
+    def K(self) -> Array:
+        """``K = H^-1 G_rᵀ``: x* = K (w - f); its first row is the law's h (2.3.3)."""
+        return self._solve_h(np.ascontiguousarray(self.cost.G.T))
+
     # -- the sample ----------------------------------------------------------------------
     def unconstrained(self, s: SignalState) -> tuple[Array, Array]:
         """The unconstrained plan ``x*`` and the cost predictor's free response f."""
@@ -300,6 +345,15 @@ class ConstrainedPlanner:
         hi = np.maximum(c.u_max - u_prev, -reach)
         return lo, hi
 
+    def vector(self, s: SignalState) -> Array:
+        """``z`` of :meth:`solve_vector` from a :class:`SignalState` (its w not in it: 0)."""
+        n_f, n_g, *n_d = self.layout
+        parts = [s.yf[:n_f], s.duf[:n_g]]
+        if n_d:
+            parts += [np.array([s.dv]), s.dvf[: n_d[0]]]
+        z: Array = np.concatenate([*parts, [0.0]])
+        return z
+
     def solve(self, s: SignalState, *, law_move: float | None = None) -> PlanResult:
         """The constrained plan of one sample (never raises for finite inputs).
 
@@ -308,39 +362,54 @@ class ConstrainedPlanner:
         plan is inside them. (They are equal to rounding unless earlier moves were not the
         law's, after limits or manual mode with C P_d != 1: the law's T then remembers them.)
         """
-        x_unc, f = self.unconstrained(s)
-        first = float(x_unc[0])
-        x_check = x_unc
-        if law_move is not None:
-            x_check = x_unc.copy()
-            x_check[0] = law_move
-        c = self.constraints
         fy: Array | None = None
-        if c.has_output:
+        if self.constraints.has_output:
             fy = self.output.free_response(s.y1f, s.duf, s.dv, s.dvf)
-        if self._inside(x_check, s.u_prev, fy):
-            return PlanResult(
-                float(x_check[0]),
-                tuple(x_check.tolist()),
-                'unconstrained',
-                0,
-                predicted_first=first,
-            )
-        u_lo, u_hi = self._u_bounds(s.u_prev)
-        grad = self.cost.G.T @ (f - s.w)  # J/2 = ½xᵀHx + gradᵀx + const
-        try:
-            result = self._solve_qp(grad, u_lo, u_hi, fy, x_check)
-        except (ValueError, ArithmeticError, RuntimeError) as exc:  # the solver's own errors
-            result = self._fallback(x_check, u_lo, u_hi, f'solver error: {exc}')
-        return dataclasses.replace(result, predicted_first=first)
+        return self.solve_vector(
+            self.vector(s), w_future=s.w, u_prev=s.u_prev, law_move=law_move, fy=fy
+        )
 
-    def _inside(self, x: Array, u_prev: float, fy: Array | None) -> bool:
+    def solve_vector(
+        self,
+        z: Array,
+        *,
+        u_prev: float,
+        w_future: Array | None = None,
+        law_move: float | None = None,
+        fy: Array | None = None,
+    ) -> PlanResult:
+        """:meth:`solve` from ``z`` = [y^f(t).., Δu^f(t-1).., (Δv(t), Δv^f(t-1)..), w], the
+        widths of :attr:`layout` (:meth:`SignalFilters.vector`; w is the setpoint held over
+        the horizon, or 0 with the setpoints ``w_future`` of rows N1..N2) and, with output
+        limits, the output's free response ``fy``."""
+        KM_z = self._plan_matrix @ z
+        if w_future is None:
+            plan = [-v for v in KM_z.tolist()]  # x* = K (w - f) = -(K M) z          (2.1.21)
+        else:
+            plan = (self.K @ w_future - KM_z).tolist()
+        first = plan[0]
+        if law_move is not None:
+            plan[0] = law_move
+        if self._inside(plan, u_prev, fy):
+            return PlanResult(plan[0], tuple(plan), 'unconstrained', 0, predicted_first=first)
+        x_check = np.array(plan)
+        u_lo, u_hi = self._u_bounds(u_prev)
+        residual = self._M @ z  # f - w
+        if w_future is not None:
+            residual -= w_future
+        grad = self.cost.G.T @ residual  # J/2 = ½xᵀHx + gradᵀx + const
+        try:
+            return self._solve_qp(grad, u_lo, u_hi, fy, x_check, first)
+        except (ValueError, ArithmeticError, RuntimeError) as exc:  # the solver's own errors
+            return self._fallback(x_check, u_lo, u_hi, f'solver error: {exc}', first)
+
+    def _inside(self, x: list[float], u_prev: float, fy: Array | None) -> bool:
         """Whether the plan meets every limit (plain floats: NU is small)."""
         c = self.constraints
         du_max = c.du_max
         lo0, hi0 = c.u_min - u_prev, c.u_max - u_prev
         total = 0.0
-        for k, dx in enumerate(x.tolist(), 1):
+        for k, dx in enumerate(x, 1):
             if dx > du_max or dx < -du_max:
                 return False
             total += dx  # u(t+k-1) - u(t-1)
@@ -348,13 +417,19 @@ class ConstrainedPlanner:
             if total < min(lo0, reach) or total > max(hi0, -reach):
                 return False
         if fy is not None:
-            y = fy + self.output.G @ x
+            y = fy + self.output.G @ np.array(x)
             if float(y.min()) < c.y_min or float(y.max()) > c.y_max:
                 return False
         return True
 
-    def _solve_qp(
-        self, grad: Array, u_lo: Array, u_hi: Array, fy: Array | None, x_unc: Array
+    def _solve_qp(  # noqa: PLR0917  (private; the values of one sample)
+        self,
+        grad: Array,
+        u_lo: Array,
+        u_hi: Array,
+        fy: Array | None,
+        x_unc: Array,
+        first: float,
     ) -> PlanResult:
         c = self.constraints
         nu = self.nu
@@ -385,13 +460,20 @@ class ConstrainedPlanner:
                 'optimal',
                 _active(info),
                 iterations=int(info.get('iterations', 0)),
+                predicted_first=first,
             )
         if flag != -1 or fy is None:  # -1: infeasible (only the soft output limits can be)
-            return self._fallback(x_unc, u_lo, u_hi, f'DAQP exit flag {flag}')
-        return self._solve_softened(grad, u_lo, u_hi, fy, x_unc)
+            return self._fallback(x_unc, u_lo, u_hi, f'DAQP exit flag {flag}', first)
+        return self._solve_softened(grad, u_lo, u_hi, fy, x_unc, first)
 
-    def _solve_softened(
-        self, grad: Array, u_lo: Array, u_hi: Array, fy: Array, x_unc: Array
+    def _solve_softened(  # noqa: PLR0917  (private; the values of one sample)
+        self,
+        grad: Array,
+        u_lo: Array,
+        u_hi: Array,
+        fy: Array,
+        x_unc: Array,
+        first: float,
     ) -> PlanResult:
         """Output limits with one slack ε >= 0: ``y_min - ε <= ŷ <= y_max + ε``."""
         c = self.constraints
@@ -417,7 +499,7 @@ class ConstrainedPlanner:
             self._soft.update(f=g_s, bupper=hi, blower=lo)
         z, _, flag, info = self._soft.solve()
         if flag <= 0:
-            return self._fallback(x_unc, u_lo, u_hi, f'DAQP exit flag {flag} (softened)')
+            return self._fallback(x_unc, u_lo, u_hi, f'DAQP exit flag {flag} (softened)', first)
         z = np.asarray(z)
         x = z[:nu]
         slack = max(float(z[nu]), 0.0)
@@ -428,6 +510,7 @@ class ConstrainedPlanner:
             _active(info, skip=nu),  # not the bound ε >= 0
             slack=slack,
             iterations=int(info.get('iterations', 0)),
+            predicted_first=first,
         )
 
     def _clip_first(self, x: Array, u_lo: Array, u_hi: Array) -> float:
@@ -443,9 +526,13 @@ class ConstrainedPlanner:
         u_lo, u_hi = self._u_bounds(u_prev)
         return self._clip_first(np.array([du]), u_lo, u_hi)
 
-    def _fallback(self, x_unc: Array, u_lo: Array, u_hi: Array, why: str) -> PlanResult:
+    def _fallback(
+        self, x_unc: Array, u_lo: Array, u_hi: Array, why: str, first: float = math.nan
+    ) -> PlanResult:
         du = self._clip_first(x_unc, u_lo, u_hi)
-        return PlanResult(du, tuple(x_unc.tolist()), 'fallback', 0, detail=why)
+        return PlanResult(
+            du, tuple(x_unc.tolist()), 'fallback', 0, detail=why, predicted_first=first
+        )
 
 
 @functools.cache
@@ -544,6 +631,19 @@ class SignalFilters:
 
     def push_dv(self, dv: float) -> None:
         _shift_in(self.dvf, self._filtered(dv, self._c_tail, self.dvf))
+
+    def vector(self, y: float, *, dv: float, w: float, layout: tuple[int, ...]) -> Array:
+        """``z`` of :meth:`ConstrainedPlanner.solve_vector` for a new y(t), Δv(t) and the
+        setpoint w held over the horizon: the first ``layout`` entries of y^f (from t), Δu^f
+        (from t-1) and, with a third width, Δv(t) and Δv^f (from t-1), then w; the values of
+        :meth:`state`, in one array."""
+        n_f, n_g, *n_d = layout
+        yf = self._filtered(y, self._cpd_tail, self.yf)
+        values = [yf, *self.yf[: n_f - 1], *self.duf[:n_g]]
+        if n_d:
+            values += [dv, *self.dvf[: n_d[0]]]
+        values.append(w)
+        return np.array(values)
 
     def state(
         self, y: float, *, dv: float, u_prev: float, w: Array, columns: int | None = None

@@ -262,13 +262,26 @@ class GPCController(LawController):
         if planner is None:
             planner = self._planner = _planner(self._model, parts, design.lam, self._config)
         cfg = self._config
-        rows = cfg.n2 - cfg.n1 + 1
         future = self._future
-        w = np.full(rows, runtime.w) if future is None else future[cfg.n1 - 1 : cfg.n2]
-        state = filters.state(
-            runtime.last_y, dv=runtime.last_dv, u_prev=runtime.u, w=w, columns=planner.columns
-        )
-        result = planner.solve(state, law_move=du_law)  # inside the limits: du_law itself
+        # the setpoint held over the horizon, or the known future ones of rows N1..N2
+        w_future = None if future is None else future[cfg.n1 - 1 : cfg.n2]
+        if cfg.constraints.has_output:  # the output's free response needs y/C too
+            state = filters.state(
+                runtime.last_y,
+                dv=runtime.last_dv,
+                u_prev=runtime.u,
+                w=np.full(cfg.n2 - cfg.n1 + 1, runtime.w) if w_future is None else w_future,
+                columns=planner.columns,
+            )
+            result = planner.solve(state, law_move=du_law)  # inside the limits: du_law itself
+        else:
+            z = filters.vector(
+                runtime.last_y,
+                dv=runtime.last_dv,
+                w=runtime.w if w_future is None else 0.0,
+                layout=planner.layout,
+            )
+            result = planner.solve_vector(z, u_prev=runtime.u, w_future=w_future, law_move=du_law)
         self._last_plan = result
         if result.status == 'fallback':
             self._fallbacks += 1
