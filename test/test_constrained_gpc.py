@@ -487,14 +487,22 @@ def test_solver_failure_falls_back_to_the_clipped_move(monkeypatch: pytest.Monke
         def solve(self) -> tuple[np.ndarray, float, int, dict[str, object]]:
             return np.zeros(5), 0.0, -4, {'iterations': 1000}  # iteration limit
 
+    def failing_solve(
+        *args: object, **kwargs: object
+    ) -> tuple[np.ndarray, float, int, dict[str, object]]:
+        return np.zeros(5), 0.0, -4, {'iterations': 1000}  # the one-shot solve, the same
+
     monkeypatch.setattr(daqp, 'Model', Failing)
-    u = ctrl.step(5.0, 0.0)  # the unconstrained move is far beyond 0.2
-    u_free = free.step(5.0, 0.0)
-    assert u_free > 0.2
-    assert u == pytest.approx(0.2, abs=0.0)
-    diag = ctrl.diagnostics
-    assert diag.qp_status == 'fallback' and 'exit flag -4' in diag.qp_detail
-    assert diag.qp_fallbacks == 1
+    monkeypatch.setattr(daqp, 'solve', failing_solve)
+    for n in (1, 2):  # the design's first QP is solved one-shot, the second by the workspace
+        u = ctrl.step(5.0, 0.0)  # the unconstrained move is far beyond 0.2
+        u_free = free.step(5.0, 0.0)
+        assert u_free > 0.2
+        assert u == pytest.approx(0.2, abs=0.0)
+        diag = ctrl.diagnostics
+        assert diag.qp_status == 'fallback' and 'exit flag -4' in diag.qp_detail
+        assert diag.qp_fallbacks == n
+    assert isinstance(ctrl._planner._hard, Failing)  # type: ignore[union-attr]
 
 
 @pytest.mark.parametrize(

@@ -49,6 +49,8 @@ Array = npt.NDArray[np.float64]
 Status = Literal['unconstrained', 'optimal', 'softened', 'fallback']
 
 _ITER_LIMIT = 1000
+_SETTINGS: dict[str, float] = {'iter_limit': _ITER_LIMIT, 'primal_tol': 1e-10, 'eps_prox': 0.0}
+"""DAQP's settings, the same for a one-shot solve and a workspace."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -305,6 +307,10 @@ class ConstrainedPlanner:
         self._lower = _lower_ones(nu)  # u(t+k) - u(t-1) = Σ_{i<=k} Δu(t+i)
         self._hard: daqp.Model | None = None
         self._soft: daqp.Model | None = None
+        self._matrices: dict[str, tuple[Array, Array]] = {}
+        """H and A of the 'hard' and 'soft' QPs, built at their first solve."""
+        self._one_shot: set[str] = set()
+        """The QPs solved once without a workspace (the next one builds it)."""
 
     def __deepcopy__(self, memo: dict[int, Any]) -> ConstrainedPlanner:
         """A copy with its own (not yet built) DAQP workspaces: the solver's model is a C
@@ -446,12 +452,10 @@ class ConstrainedPlanner:
             lo_parts.append(c.y_min - fy)
             hi_parts.append(c.y_max - fy)
         lo, hi = np.concatenate(lo_parts), np.concatenate(hi_parts)
-        if self._hard is None:
+        if 'hard' not in self._matrices:
             A = np.vstack(A_parts) if A_parts else np.zeros((0, nu))
-            self._hard = _model(self.H, grad, A, hi, lo)
-        else:
-            self._hard.update(f=grad, bupper=hi, blower=lo)
-        x, _, flag, info = self._hard.solve()
+            self._matrices['hard'] = (self.H, A)
+        x, flag, info = self._daqp('hard', grad, hi, lo)
         if flag > 0:
             x = np.asarray(x)
             return PlanResult(
@@ -485,7 +489,7 @@ class ConstrainedPlanner:
         lo = np.concatenate([-du_max, [0.0], u_lo, -inf, c.y_min - fy])
         hi = np.concatenate([du_max, [math.inf], u_hi, c.y_max - fy, inf])
         g_s = np.append(grad, 0.0)
-        if self._soft is None:
+        if 'soft' not in self._matrices:
             H_s = np.zeros((nu + 1, nu + 1))
             H_s[:nu, :nu] = self.H
             H_s[nu, nu] = c.slack_weight
@@ -494,10 +498,8 @@ class ConstrainedPlanner:
                 A_u = np.zeros((nu, nu + 1))  # rows kept with infinite bounds
             minus, plus = -np.ones((ny, 1)), np.ones((ny, 1))
             A = np.vstack([A_u, np.hstack([Gy, minus]), np.hstack([Gy, plus])])
-            self._soft = _model(H_s, g_s, A, hi, lo)
-        else:
-            self._soft.update(f=g_s, bupper=hi, blower=lo)
-        z, _, flag, info = self._soft.solve()
+            self._matrices['soft'] = (H_s, A)
+        z, flag, info = self._daqp('soft', g_s, hi, lo)
         if flag <= 0:
             return self._fallback(x_unc, u_lo, u_hi, f'DAQP exit flag {flag} (softened)', first)
         z = np.asarray(z)
@@ -512,6 +514,30 @@ class ConstrainedPlanner:
             iterations=int(info.get('iterations', 0)),
             predicted_first=first,
         )
+
+    def _daqp(self, kind: str, f: Array, hi: Array, lo: Array) -> tuple[Any, int, dict[str, Any]]:
+        """One QP (``kind`` 'hard' or 'soft') by DAQP. The design's first is solved one-shot:
+        a workspace costs about three solves to set up, and with the model updated every
+        sample it is never used again. From the second on, the workspace is kept (the
+        factorisation of H and the last active set, a warm start) and only f and the bounds
+        change."""
+        model = self._hard if kind == 'hard' else self._soft
+        if model is None and kind not in self._one_shot:
+            self._one_shot.add(kind)
+            H, A = self._matrices[kind]
+            x, _, flag, info = daqp.solve(H, f, A, hi, lo, **_SETTINGS)
+            return x, int(flag), info
+        if model is None:
+            H, A = self._matrices[kind]
+            model = _model(H, f, A, hi, lo)
+            if kind == 'hard':
+                self._hard = model
+            else:
+                self._soft = model
+        else:
+            model.update(f=f, bupper=hi, blower=lo)
+        x, _, flag, info = model.solve()
+        return x, int(flag), info
 
     def _clip_first(self, x: Array, u_lo: Array, u_hi: Array) -> float:
         """Δu(t) inside the hard limits exactly (the solver meets them to its tolerance)."""
@@ -555,7 +581,7 @@ def _model(H: Array, f: Array, A: Array, hi: Array, lo: Array) -> daqp.Model:
     if flag < 0:
         msg = f'DAQP setup failed with exit flag {flag}'
         raise RuntimeError(msg)
-    model.settings = {'iter_limit': _ITER_LIMIT, 'primal_tol': 1e-10, 'eps_prox': 0.0}
+    model.settings = dict(_SETTINGS)
     return model
 
 
