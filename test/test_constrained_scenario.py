@@ -111,8 +111,10 @@ def test_constrained_and_clipped_valve_runs_and_their_comparison(
     out = _cli(capsys, 'bag', 'compare', str(qp), str(clip), '--json', '--plot', str(figure))
     rows = json.loads(out)['rows']
     for segment in ('1', '2'):
-        for metric in ('IAE', 'overshoot', 'active'):
-            (row,) = [r for r in rows if r['segment'] == segment and r['metric'] == metric]
+        for metric in ('IAE', 'overshoot', 'active'):  # 'overshoot (fit)': names its measure
+            (row,) = [
+                r for r in rows if r['segment'] == segment and r['metric'].startswith(metric)
+            ]
             assert len(row['values']) == 2
             if metric != 'active':
                 assert all(v is not None and np.isfinite(v) for v in row['values'])
