@@ -7,6 +7,8 @@ else ``fit``), named in the metric. Segments are matched by position: row
 ``segment i`` compares the i-th segment of each bag (the kind and start time are shown, so
 bags of different scenarios are visibly not comparable). The ``total`` rows sum IAE, ISE,
 ITAE and TV(u) over the segments and give the run's variance of u and of the prediction error.
+When a bag is of the constrained GPC, every segment also has its ``active`` row (samples with
+at least one active limit) and ``fallback`` row (QP failures; ``-`` for a bag without it).
 
 ``--plot FILE.png`` overlays the bags: output and setpoint (top) and control signal
 (bottom) against time.
@@ -78,6 +80,13 @@ def _value(report: Report, index: int, key: str) -> float:
     return float(getattr(report.segments[index], key))
 
 
+def _count(report: Report, index: int, which: int) -> float:
+    """Active-limit samples (0) or QP fallbacks (1) of a segment; nan without them."""
+    if report.constraints is None or index >= len(report.constraints):
+        return math.nan
+    return float(report.constraints[index][which])
+
+
 def _segment_label(reports: Sequence[Report], index: int) -> str:
     labels = {
         (r.segments[index].kind, round(r.segments[index].start_s, 9))
@@ -103,6 +112,9 @@ def compare(reports: Sequence[Report]) -> Comparison:
             rows.append(
                 (str(i), label, named.get(name, name), [_value(r, i, key) for r in reports])
             )
+        if any(r.constraints is not None for r in reports):
+            for j, name in enumerate(('active', 'fallback')):
+                rows.append((str(i), label, name, [_count(r, i, j) for r in reports]))
     for name, key in (
         ('IAE', 'iae'),
         ('ISE', 'ise'),
