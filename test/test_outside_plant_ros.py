@@ -495,7 +495,11 @@ def test_the_outside_sim_steps_once_per_u_that_comes_a_little_later_each_time(
     n_u, period = 12, 0.5
     with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
         ys: list[float] = []
-        obs.node.create_subscription(Float64, 'y', lambda m: ys.append(m.data), 10)
+
+        def on_y(msg: Float64) -> None:
+            ys.append(msg.data)
+
+        obs.node.create_subscription(Float64, 'y', on_y, 10)
         u_pub = obs.node.create_publisher(Float64, 'u', 10)
         argv = [sys.executable, '-m', 'gpc_ros.nodes.outside_sim_node', '--ros-args']
         group.start('outside', [*argv, '-p', 'plant:=A', '-p', 'realtime_scale:=2.0'])
