@@ -362,11 +362,18 @@ def step_columns(step_measure: str = DEFAULT_STEP_MEASURE) -> tuple[str, str]:
     return f'overshoot ({step_measure})', f'τ63 ({step_measure}) [s]'
 
 
-def format_table(rows: Sequence[SegmentMetrics], step_measure: str = DEFAULT_STEP_MEASURE) -> str:
+def format_table(
+    rows: Sequence[SegmentMetrics],
+    step_measure: str = DEFAULT_STEP_MEASURE,
+    *,
+    constraints: Sequence[tuple[int, int]] | None = None,
+) -> str:
     """A plain-text results table: one line per segment.
 
     ``step_measure`` is the measure the rows were computed with; the overshoot and rise-time
     headers name it, and a step segment measured otherwise (the fit failed) is marked ``*``.
+    ``constraints``: per segment, the constrained GPC's samples with at least one active limit
+    and its QP fallbacks (columns ``active`` and ``fallback``; none without it).
     """
     ov_head, rise_head = step_columns(step_measure)
     header = (
@@ -374,19 +381,25 @@ def format_table(rows: Sequence[SegmentMetrics], step_measure: str = DEFAULT_STE
         f'{"ISE":>10} {ov_head:>15} {rise_head:>15} {"settle [s]":>10} {"var(u)":>10} '
         f'{"TV(u)":>9}'
     )
+    if constraints is not None:
+        header += f' {"active":>7} {"fallback":>8}'
     lines = [header, '-' * len(header)]
     other = False
     for i, r in enumerate(rows):
         mark = ' '
         if r.kind == STEP and r.step_measure != step_measure:
             mark, other = '*', True
-        lines.append(
+        line = (
             f'{i:>7} {r.kind:<10} {r.start_s:>9.4g} {r.setpoint:>9.4g} {r.step:>8.3g} '
             f'{r.iae:>10.4g} {r.ise:>10.4g} '
             f'{_percent(r.overshoot):>14}{mark} '
             f'{_cell(r.rise_time_s, ".4g"):>14}{mark} {_cell(r.settling_time_s, ".4g"):>10} '
             f'{r.u_variance:>10.4g} {r.u_total_variation:>9.4g}'
         )
+        if constraints is not None:
+            active, fallback = constraints[i]
+            line += f' {active:>7} {fallback:>8}'
+        lines.append(line)
     if other:
         lines.append(f'* measured otherwise: {step_measure} failed on this segment (first peak)')
     return '\n'.join(lines)
