@@ -57,6 +57,12 @@ demo: $(STAMP)
 	mkdir -p bags
 	$(VENV)/bin/gpc-ros run $(DEMO) --plot bags/$(DEMO).png
 
+# `make study-supervisor` (issue 15 item 7): the performance supervisor on every simulated plant,
+# 10 noise seeds each, fixed beside supervised (2 workers, minutes); docs/supervisor.md.
+.PHONY: study-supervisor
+study-supervisor: $(STAMP)
+	$(VENV)/bin/gpc-ros study supervisor
+
 # `make lock`: resolve setup.py's requirements afresh in a throwaway venv and write what it
 # installed to constraints.txt. Run it when setup.py's requirements change or to take newer
 # releases, then `make test` before committing the new lock.

@@ -23,6 +23,7 @@ SUITES = (
     'benchmarks.bench_sim',
     'benchmarks.bench_stack',
     'benchmarks.bench_bag',
+    'benchmarks.bench_study',
 )
 
 

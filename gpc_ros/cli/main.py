@@ -19,6 +19,7 @@ _SUBCOMMANDS: dict[str, str] = {
     'identify': 'gpc_ros.cli.identify',
     'param': 'gpc_ros.cli.param',
     'run': 'gpc_ros.cli.run',
+    'study': 'gpc_ros.cli.study',
 }
 
 
