@@ -27,7 +27,9 @@ Counted per plant over the seeds (:class:`PlantRow`):
   detune, backup or alarm decision) on a loop whose nominal closed loop was stable: the initial
   GPC settings designed on the true plant model and closed on it (:func:`nominal_poles`, the
   roots of ``T A Δ + q^-1 B S``, 5.1.2), stable when every root lies inside the unit circle (on
-  every segment for the time-varying Process C). The stirred tank and the tanks have no linear
+  every segment for the time-varying Process C), and whose fixed run stayed bounded (an
+  adaptive loop can diverge whatever its nominal design: :data:`DIVERGENCE_FACTOR`; an alarm
+  there is a true one). The stirred tank and the tanks have no linear
   true model: theirs is a least-squares ARX (2, 3) fit to a noise-free open-loop test of steps
   around the operating point (:func:`fitted_model`).
 - **targets met**: the median of the last :data:`END_MEASUREMENTS` measurements (τ63 capped at
@@ -112,6 +114,17 @@ LINEAR_ORDERS: dict[str, tuple[int, int]] = {
 """(na, nb) of the estimated model of each linear process (the soak's, nb includes the delay;
 F's first-order model leaves Rohrs' high-frequency dynamics unmodelled on purpose)."""
 
+UNSTABLE = ('D', 'C_time_varying')
+"""Processes that are (or become, Table 5.4 from sample 450) open-loop unstable: their
+estimator accepts an unstable A."""
+
+U_LIMIT = 20.0
+"""|u| limit of the linear processes (the soak's, a real actuator's range)."""
+
+WIDE_U_LIMIT = 1e4
+"""|u| limit of the time-varying Process C: the thesis' simulations' range, in effect none, so
+that a divergence on its unstable segment is not the actuator's."""
+
 N_SAMPLES: dict[str, int] = {'linear': 1000, 'stirred_tank': 1200, 'tanks': 1000}
 """Run lengths: 9 setpoint steps (linear, every 100 samples from 150), 19 (the demo's stirred
 tank schedule, every 60 samples), 13 (the tanks, every 75 samples from 50)."""
@@ -124,6 +137,9 @@ MET_TOLERANCE = 0.2
 
 END_MEASUREMENTS = 3
 """The end measurement: the median of this many last measurements."""
+
+DIVERGENCE_FACTOR = 10.0
+"""A run diverged when |w - y| exceeded this many times the setpoint range."""
 
 ALARM_KINDS = ('instability',)
 """Decision kinds counted as an alarm: a detection or a failed recovery (each is followed by
@@ -153,7 +169,10 @@ def _linear_params(name: str, seed: int, n_samples: int) -> Scenario:
     params = copy.deepcopy(base)
     params['/**'] = {'sample_time_s': ts}
     params['plant'] = {'plant': name, 'noise_std': 0.05, 'seed': seed}
-    params['controller'].update({'sample_time_s': ts, 'limits.u_min': -20.0, 'limits.u_max': 20.0})
+    u_limit = WIDE_U_LIMIT if name == 'C_time_varying' else U_LIMIT
+    params['controller'].update(
+        {'sample_time_s': ts, 'limits.u_min': -u_limit, 'limits.u_max': u_limit}
+    )
     params['estimator'] = {
         'sample_time_s': ts,
         'na': na,
@@ -161,9 +180,13 @@ def _linear_params(name: str, seed: int, n_samples: int) -> Scenario:
         'C_e': '(1 - 0.9q^-1)^2',
         'trace': 0.02,
         'gain_sign': 0,
-        # Table 5.4 ends on an unstable process: its model must be accepted
-        'require_stable_A': name != 'C_time_varying',
+        'require_stable_A': name not in UNSTABLE,
     }
+    if name == 'D':
+        # open-loop unstable: no open-loop start-up (it leaves |u| <= 20 within 40 samples),
+        # and the soak's faster estimator (chapter 5's trace and C_e), which keeps up with it
+        params['controller']['startup.n_samples'] = 0
+        params['estimator'].update({'trace': 100.0, 'C_e': '(1 - 0.5q^-1)^3'})
     times, values = _square_wave(n_samples, ts, first=150, period=100, low=0.0, high=1.0)
     params['scenario'] = {
         'sample_time_s': ts,
@@ -363,6 +386,7 @@ class SeedResult:
     final_n2: float
     final_c1: float
     decisions: tuple[Decision, ...] = field(repr=False, default=())
+    fixed_diverged: bool = False
 
     @property
     def nominal_stable(self) -> bool:
@@ -370,7 +394,8 @@ class SeedResult:
 
     @property
     def false_alarms(self) -> int:
-        return self.alarms if self.nominal_stable else 0
+        """Alarms on a loop that was stable: nominally, and the fixed run stayed bounded."""
+        return self.alarms if self.nominal_stable and not self.fixed_diverged else 0
 
 
 def _observed_variances(
@@ -398,6 +423,15 @@ def _end(values: Sequence[float]) -> float:
 
 def _met(value: float, target: float) -> bool:
     return math.isfinite(value) and abs(value - target) <= MET_TOLERANCE * target
+
+
+def _diverged(record: Record) -> bool:
+    """The run left all bounds: a non-finite y, or |w - y| above 10 times the setpoint range."""
+    w, y = np.asarray(record.w), np.asarray(record.y)
+    if not np.all(np.isfinite(y)):
+        return True
+    span = max(float(np.ptp(w)), 1e-9)
+    return bool(np.max(np.abs(w - y)) > DIVERGENCE_FACTOR * span)
 
 
 def _second_half(record: Record) -> tuple[float, float]:
@@ -478,6 +512,7 @@ def run_seed(plant: str, seed: int, n_samples: int | None = None) -> SeedResult:
         final_n2=state.servo_knob,
         final_c1=state.c1,
         decisions=decisions,
+        fixed_diverged=_diverged(fixed_record),
     )
 
 
@@ -507,6 +542,14 @@ class PlantRow:
     @property
     def false_alarms(self) -> int:
         return sum(s.false_alarms for s in self.seeds)
+
+    @property
+    def alarms(self) -> int:
+        return sum(s.alarms for s in self.seeds)
+
+    @property
+    def seeds_with_alarm(self) -> int:
+        return sum(s.alarms > 0 for s in self.seeds)
 
     @property
     def seeds_with_false_alarm(self) -> int:
@@ -559,7 +602,7 @@ def _reported_end(row: PlantRow) -> str:
 COLUMNS: tuple[str, ...] = (
     'plant',
     'largest nominal pole',
-    'false alarms (seeds)',
+    'alarms: false / all',
     'τ63 target s',
     'OH τ63 range s',
     'τ63 end s',
@@ -591,7 +634,8 @@ def table_rows(rows: Sequence[PlantRow]) -> list[list[str]]:
             [
                 row.plant,
                 f'{row.median("nominal_max_pole"):.3f}',
-                f'{row.false_alarms} ({row.seeds_with_false_alarm})',
+                f'{row.false_alarms} / {row.alarms} ({row.seeds_with_false_alarm}/'
+                f'{row.seeds_with_alarm} seeds)',
                 f'{row.seeds[0].tau_target_s:.3g}',
                 f'{fast:.3g}-{slow:.3g}',
                 f'{row.median("tau_end_s"):.3g}',
