@@ -50,7 +50,8 @@ def test_the_rows_count_what_the_decisions_say(rows: list[study.PlantRow]) -> No
         for s in row.seeds:
             alarms = sum(d.kind == 'instability' for d in s.decisions)
             assert s.alarms == alarms
-            assert s.false_alarms == (alarms if s.nominal_max_pole < 1.0 else 0)
+            stable = s.nominal_max_pole < 1.0 and not s.fixed_diverged
+            assert s.false_alarms == (alarms if stable else 0)
             assert s.out_of_reach == tuple(
                 d.reason for d in s.decisions if 'out of reach' in d.reason
             )
@@ -89,14 +90,19 @@ def test_the_table_has_its_columns_and_the_counts(rows: list[study.PlantRow]) ->
         assert len(cells) == len(study.COLUMNS)
         cell = dict(zip(study.COLUMNS, cells, strict=True))
         assert cell['plant'] == row.plant
-        assert cell['false alarms (seeds)'] == (
-            f'{row.false_alarms} ({sum(s.false_alarms > 0 for s in row.seeds)})'
+        alarms = sum(s.alarms for s in row.seeds)
+        assert cell['alarms: false / all'] == (
+            f'{row.false_alarms} / {alarms} ({sum(s.false_alarms > 0 for s in row.seeds)}/'
+            f'{sum(s.alarms > 0 for s in row.seeds)} seeds)'
         )
         assert cell['τ63 met'] == f'{sum(s.tau_met for s in row.seeds)}/{SEEDS}'
         assert cell['S_u² met'] == f'{sum(s.variance_met for s in row.seeds)}/{SEEDS}'
         outside = sum(not s.tau_in_range for s in row.seeds)
         reported = sum(not s.tau_in_range and bool(s.out_of_reach) for s in row.seeds)
         assert cell['outside range: reported'] == f'{reported}/{outside}'
+        beyond = sum(not s.tau_reachable for s in row.seeds)
+        beyond_reported = sum(not s.tau_reachable and bool(s.out_of_reach) for s in row.seeds)
+        assert cell['unreachable: reported'] == f'{beyond_reported}/{beyond}'
     total = sum(r.false_alarms for r in rows)
     assert f'false alarms: {total} (goal 0)' in text
 

@@ -573,6 +573,15 @@ class PlantRow:
         return sum(not s.tau_in_range and bool(s.out_of_reach) for s in self.seeds)
 
     @property
+    def tau_unreachable(self) -> int:
+        """τ63 targets no N2 meets within ±20 % on the true model (beyond the widened range)."""
+        return sum(not s.tau_reachable for s in self.seeds)
+
+    @property
+    def tau_unreachable_reported(self) -> int:
+        return sum(not s.tau_reachable and bool(s.out_of_reach) for s in self.seeds)
+
+    @property
     def variance_pinned(self) -> int:
         return sum(s.variance_pinned for s in self.seeds)
 
@@ -608,6 +617,7 @@ COLUMNS: tuple[str, ...] = (
     'τ63 end s',
     'τ63 met',
     'outside range: reported',
+    'unreachable: reported',
     'held at',
     'S_u² target',
     'S_u² end',
@@ -619,7 +629,8 @@ COLUMNS: tuple[str, ...] = (
 """The table's columns (:func:`format_table`): the nominal closed loop's largest pole (median
 over seeds), instability decisions on a nominally stable loop (seeds with one), the τ63 target,
 the OH range on the true model (fast end to slowest), the end τ63 (median over seeds), targets
-met, τ63 targets outside the range with an ``out of reach`` decision, the N2 the decisions held,
+met, τ63 targets outside the range with an ``out of reach`` decision, those no N2 meets within
+±20 % (beyond the range widened by the tolerance) with one, the N2 the decisions held,
 the variance target, its end, met, runs that ended with c1 at a bound and S_u² beyond the
 target (an unreachable variance target, not reported: the supervisor does not judge c1's
 reach), IAE and var(u) of the second half, medians."""
@@ -641,6 +652,7 @@ def table_rows(rows: Sequence[PlantRow]) -> list[list[str]]:
                 f'{row.median("tau_end_s"):.3g}',
                 f'{row.tau_met}/{row.n}',
                 f'{row.tau_outside_reported}/{row.tau_outside}',
+                f'{row.tau_unreachable_reported}/{row.tau_unreachable}',
                 _reported_end(row),
                 f'{row.median("variance_target"):.3g}',
                 f'{row.median("variance_end"):.3g}',
@@ -662,14 +674,17 @@ def format_table(rows: Sequence[PlantRow]) -> str:
     reachable = sum(r.reachable_met[1] for r in rows)
     outside = sum(r.tau_outside for r in rows)
     reported = sum(r.tau_outside_reported for r in rows)
+    unreachable = sum(r.tau_unreachable for r in rows)
+    unreachable_reported = sum(r.tau_unreachable_reported for r in rows)
     pinned = sum(r.variance_pinned for r in rows)
     share = f'{met / reachable:.0%}' if reachable else 'n/a'
     lines += [
         '',
         f'false alarms: {false_alarms} (goal 0); reachable targets met within '
-        f'±{MET_TOLERANCE:.0%}: {met}/{reachable} = {share} (goal >= 90 %); τ63 targets outside '
-        f"the OH range reported: {reported}/{outside} (goal all); variance targets out of c1's "
-        f'reach (not reported): {pinned}',
+        f'±{MET_TOLERANCE:.0%}: {met}/{reachable} = {share} (goal >= 90 %); unreachable τ63 '
+        f'targets reported: {unreachable_reported}/{unreachable} (goal all; outside the OH '
+        f'range: {reported}/{outside}); variance targets out of the reach of c1 (not judged, '
+        f'not reported): {pinned}',
     ]
     return '\n'.join(lines)
 
