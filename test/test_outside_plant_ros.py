@@ -31,7 +31,7 @@ import yaml
 
 pytest.importorskip('rclpy')
 
-from ros_helpers import observer, ros_env, shm_clean, wait_until
+from ros_helpers import observer, process_group, ros_env, shm_clean, wait_until
 from std_msgs.msg import Float64
 
 from gpc_ros.bag.io import BagData, read_bag
@@ -43,6 +43,8 @@ STEPS = ((6.0, 1.0), (20.0, 2.0))
 """(time s, setpoint): two steps of 1.0."""
 DURATION_S = 34.0
 MAX_AGE_S = 0.4
+DOWN_S = 1.0
+"""How long the killed plant stays down before it is started again."""
 RUN_TIMEOUT_S = 120.0
 TUNING_DECISIONS = ('servo', 'regulatory')
 """The supervisor's tuning decisions; any other kind (instability, detune, backup, ...) is an
@@ -233,6 +235,10 @@ def test_pause_kill_restart_and_nan_bursts(running: Any) -> None:
     wait_until(lambda: plant.u_count() >= 110, 30.0, 'the loop to reach sample 110')
     plant.proc.kill()
     plant.proc.wait()
+    # down 1 s before the new process starts: its start-up alone (0.5-1.6 s, the machine's
+    # load) could be shorter than the age limit (0.4 s) plus a sample's phase, and on a quiet
+    # machine no sample was missed at the kill (2 of 6 runs)
+    time.sleep(DOWN_S)
     plant.start()
     wait_until(lambda: plant.u_count() >= 125, 30.0, 'the restarted plant to get u again')
     plant.proc.send_signal(signal.SIGUSR1)  # 0.5 s of NaN readings
@@ -260,9 +266,10 @@ def test_pause_kill_restart_and_nan_bursts(running: Any) -> None:
     # the pause: 3 s at Ts = 0.2 s, less the age limit (2 samples), +-1 for the ticks
     pause = [(first, count) for first, count in runs if 60 <= first < 100]
     assert len(pause) == 1 and 12 <= pause[0][1] <= 15, runs
-    # The kill gave a second run in 4 of 6 runs (ended by the restarted process's first y);
-    # in the others no sample after the pause was missed, cause not found (open, issue 16):
-    # it is not asserted here. The restarted process is taken: it gets u again (above).
+    # the kill: down DOWN_S and the new process's start-up, less the age limit, at least
+    # (1.0 - 0.4) / 0.2 samples less one for the phase; ended by the new process's first y
+    kill = [(first, count) for first, count in runs if first >= 100]
+    assert len(kill) == 1 and kill[0][1] >= round((DOWN_S - MAX_AGE_S) / TS) - 1, runs
     # the NaN readings are fresh but bad: u held there too, the model untouched
     nan = [t for t in range(1, n) if not missed[t] and math.isnan(data.series('y').values[t])]
     assert nan
@@ -437,9 +444,10 @@ def test_realtime_scale_paces_a_simulated_plant(env: dict[str, str], tmp_path: P
 def test_a_simulated_plant_runs_as_an_outside_plant(env: dict[str, str], tmp_path: Path) -> None:
     """Process A (Ts = 1 s) behind the outside-plant contract (the outside-sim node, 10 times
     real time) under the self-tuning GPC scenario of the lock-step tests: every sample taken,
-    none missed, and the IAE printed beside the lock-step run's. The issue's criterion (IAE
-    within 20 % of lock step) is NOT asserted: measured 11.8-21.8 against 14.2 over seven runs
-    (the spread's cause is not found yet)."""
+    none missed, and the IAE within 20 % of the lock-step run's (the issue's criterion;
+    measured 13.3-14.4 against 14.2). It spread from 11.8 to 21.8 while the outside-sim node's
+    free-running step raced the step each u starts (two plant steps in one sample whenever a u
+    came a millisecond later than the one before)."""
     from gpc_ros.bag.report import run_metrics
 
     source = HERE / 'data' / 'process_a_gpc.yaml'
@@ -472,4 +480,38 @@ def test_a_simulated_plant_runs_as_an_outside_plant(env: dict[str, str], tmp_pat
     data = read_bag(tmp_path / 'outside')
     assert data.series('y').values.size >= 200  # every step (and maybe the sample after)
     assert not np.any(sampled(data)['missed'] > 0.5)
-    assert math.isfinite(iae['outside'])
+    assert iae['outside'] == pytest.approx(iae['lockstep'], rel=0.2), iae
+
+
+def test_the_outside_sim_steps_once_per_u_that_comes_a_little_later_each_time(
+    ros_domain_id: int, tmp_path: Path
+) -> None:
+    """The outside-sim node (Process A, Ts = 1 s, twice real time: a period of 0.5 s) steps
+    half a period after each u, and on its own only after a period without u. u's that come
+    every 0.51 s (each a little later than a period after the one before) give one step, one
+    y, each (a u more than half a period late would give a step of its own). Before the fix
+    its own step came due a period after the last step, 10 ms before the step the next u
+    started, and fired first: two steps and two y's per u."""
+    n_u, period = 12, 0.5
+    with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
+        ys: list[float] = []
+
+        def on_y(msg: Float64) -> None:
+            ys.append(msg.data)
+
+        obs.node.create_subscription(Float64, 'y', on_y, 10)
+        u_pub = obs.node.create_publisher(Float64, 'u', 10)
+        argv = [sys.executable, '-m', 'gpc_ros.nodes.outside_sim_node', '--ros-args']
+        group.start('outside', [*argv, '-p', 'plant:=A', '-p', 'realtime_scale:=2.0'])
+        wait_until(lambda: u_pub.get_subscription_count() > 0 and len(ys) > 0, 30.0, 'the node')
+        start = time.monotonic()
+        first = 0
+        for i in range(n_u):
+            time.sleep(max(0.0, start + i * (period + 0.01) - time.monotonic()))
+            u_pub.publish(Float64(data=1.0))
+            if i == 0:  # count from after the first u's step (its own steps came before)
+                time.sleep(0.75 * period)
+                first = len(ys)
+        time.sleep(0.75 * period)  # the last u's step, half a period after it, not the next
+        stepped = len(ys) - first
+    assert stepped == n_u - 1, stepped
