@@ -489,9 +489,11 @@ def test_the_outside_sim_steps_once_per_u_that_comes_a_little_later_each_time(
     """The outside-sim node (Process A, Ts = 1 s, twice real time: a period of 0.5 s) steps
     half a period after each u, and on its own only after a period without u. u's that come
     every 0.51 s (each a little later than a period after the one before) give one step, one
-    y, each (a u more than half a period late would give a step of its own). Before the fix
-    its own step came due a period after the last step, 10 ms before the step the next u
-    started, and fired first: two steps and two y's per u."""
+    y, each. Before the fix its own step came due a period after the last step, 10 ms before
+    the step the next u started, and fired first: two steps and two y's per u (21 steps for
+    11 u's). A u that the machine delays by more than half a period still gives one step of
+    the plant's own, as it should (one more y: seen once in 3 runs at load 10), so the test
+    separates one step per u from two, not from one and a bit."""
     n_u, period = 12, 0.5
     with observer(ros_domain_id) as obs, process_group(ros_domain_id, tmp_path) as group:
         ys: list[float] = []
@@ -514,4 +516,4 @@ def test_the_outside_sim_steps_once_per_u_that_comes_a_little_later_each_time(
                 first = len(ys)
         time.sleep(0.75 * period)  # the last u's step, half a period after it, not the next
         stepped = len(ys) - first
-    assert stepped == n_u - 1, stepped
+    assert n_u - 1 <= stepped < 1.5 * (n_u - 1), stepped
