@@ -13,7 +13,7 @@ From (5.1.3) and (2.3.16), with ``Φ = T A Δ + q^-1 B S`` (5.1.2a):
   ``u/d_y = -S A / Φ``.
 
 A setpoint prefilter ``w = F_sp y_sp`` (2.1.10) multiplies the servo transfer functions.
-The module is ROS-free; plotting lives in :mod:`gpc_ros.cli.analyze`.
+The module is ROS-free; plotting lives in :mod:`gpc_ros.cli.analyze_output`.
 """
 
 from __future__ import annotations
