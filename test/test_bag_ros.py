@@ -34,9 +34,10 @@ from rclpy.serialization import deserialize_message
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
+from gpc_ros.bag.command import load
 from gpc_ros.bag.export import message_dict, write_csv
 from gpc_ros.bag.io import read_bag
-from gpc_ros.bag.report import load, report_bag
+from gpc_ros.bag.report import report_bag
 from gpc_ros.nodes import launch_env, launcher, run_plan
 from gpc_ros.nodes.qos import diagnostics_qos, lockstep_qos
 from gpc_ros.nodes.recorder_node import message_class

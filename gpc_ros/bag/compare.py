@@ -33,22 +33,18 @@ from typing import Any
 
 import numpy as np
 
+from gpc_ros.bag.command import add_command, add_format_arguments, add_range_arguments, load
 from gpc_ros.bag.io import BagError
 from gpc_ros.bag.report import (
     REPORT_TOPICS,
     SEGMENT_COLUMNS,
     Report,
-    add_command,
-    add_format_arguments,
-    add_range_arguments,
     bag_step_measure,
     build_report,
     complete_signals,
-    json_text,
-    load,
-    markdown_table,
     scenario_cut,
 )
+from gpc_ros.bag.report_text import json_text, markdown_table
 from gpc_ros.sim.metrics import step_columns
 from gpc_ros.supervision.step_response import DEFAULT_STEP_MEASURE, STEP_MEASURES
 

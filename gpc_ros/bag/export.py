@@ -37,6 +37,14 @@ from typing import IO, Any
 
 import numpy as np
 
+from gpc_ros.bag.command import (
+    add_bag_argument,
+    add_command,
+    add_range_arguments,
+    check_topics,
+    load,
+    sample_range,
+)
 from gpc_ros.bag.io import (
     CLOCK,
     FLOAT64,
@@ -46,14 +54,6 @@ from gpc_ros.bag.io import (
     BagData,
     BagError,
     TopicSeries,
-)
-from gpc_ros.bag.report import (
-    add_bag_argument,
-    add_command,
-    add_range_arguments,
-    check_topics,
-    load,
-    sample_range,
 )
 
 HELP = 'CSV: one row per sample, one column per signal'

@@ -27,6 +27,7 @@ import yaml
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
+from gpc_ros.bag.command import add_bag_argument, add_command, require_stack_bag
 from gpc_ros.bag.io import (
     BagError,
     params_document,
@@ -34,7 +35,7 @@ from gpc_ros.bag.io import (
     reader_paths,
     same_parameter_value,
 )
-from gpc_ros.bag.report import add_bag_argument, add_command, json_text, require_stack_bag
+from gpc_ros.bag.report_text import json_text
 
 HELP = 'duration, topics, counts, scenario, version and parameters of a bag'
 

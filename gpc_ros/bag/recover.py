@@ -40,8 +40,8 @@ from mcap.stream_reader import StreamReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
+from gpc_ros.bag.command import add_command
 from gpc_ros.bag.io import RUN_INFO_TOPIC, BagError, custom_data
-from gpc_ros.bag.report import add_command
 
 HELP = 'rewrite a bag left unfinished (recorder killed) into a readable bag'
 MCAP_MAGIC = b'\x89MCAP0\r\n'

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import sys
 from collections.abc import Mapping, Sequence
@@ -42,16 +41,22 @@ from typing import Any
 import numpy as np
 import yaml
 
+from gpc_ros.bag.command import (
+    add_bag_argument,
+    add_command,
+    add_format_arguments,
+    add_range_arguments,
+    load,
+    sample_range,
+)
 from gpc_ros.bag.io import (
-    CLOCK,
-    CLOCK_TYPE,
     PARAMETER_EVENTS,
     BagData,
     BagError,
     FloatArray,
-    read_bag,
     same_parameter_value,
 )
+from gpc_ros.bag.report_text import _fmt, json_text, markdown_table
 from gpc_ros.sim.metrics import SegmentMetrics, format_table, segment_metrics, step_columns
 from gpc_ros.supervision.step_response import DEFAULT_STEP_MEASURE, STEP_MEASURES
 
@@ -73,90 +78,6 @@ REPORT_TOPICS = (
 
 
 # -- shared by the bag commands -------------------------------------------------------------
-def add_command(subparsers: Any, name: str, help_text: str, doc: str | None) -> Any:
-    """Add a ``bag`` subcommand parser whose description is its module docstring."""
-    return subparsers.add_parser(
-        name,
-        help=help_text,
-        description=doc,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-
-
-def add_bag_argument(parser: argparse.ArgumentParser, *, nargs: str | None = None) -> None:
-    parser.add_argument(
-        'bag', type=Path, nargs=nargs, help='bag directory (metadata.yaml + .mcap) or .mcap file'
-    )
-
-
-def add_range_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        '--start', type=float, metavar='SECONDS', help='first sample time kept (sample clock)'
-    )
-    parser.add_argument(
-        '--end', type=float, metavar='SECONDS', help='last sample time kept (sample clock)'
-    )
-
-
-def add_format_arguments(parser: argparse.ArgumentParser) -> None:
-    group = parser.add_mutually_exclusive_group()
-    group.add_argument('--json', action='store_true', help='print JSON')
-    group.add_argument('--markdown', action='store_true', help='print Markdown tables')
-
-
-def require_stack_bag(data: BagData) -> None:
-    """Raise :class:`BagError` unless the bag has a ``/clock`` (rosgraph_msgs/Clock) samples."""
-    clock = data.topics.get(CLOCK)
-    if clock is None or clock.msgtype != CLOCK_TYPE or data.n_samples == 0:
-        found = ', '.join(sorted(data.available or data.topics)) or 'none'
-        msg = (
-            f'bag {data.path}: not a gpc_ros run (no {CLOCK} samples of {CLOCK_TYPE}; '
-            f'topics: {found})'
-        )
-        raise BagError(msg)
-
-
-def check_topics(data: BagData, wanted: Sequence[str], *, option: str = '--topics') -> list[str]:
-    """The absolute names of ``wanted``; an unknown topic is a :class:`BagError`."""
-    names = [t if t.startswith('/') else '/' + t for t in wanted]
-    known = data.available or data.topics
-    unknown = [t for t in names if t not in known]
-    if unknown:
-        msg = (
-            f'{option}: no topic {", ".join(unknown)} in {data.path} '
-            f'(topics: {", ".join(sorted(known))})'
-        )
-        raise BagError(msg)
-    return names
-
-
-def sample_range(
-    n_samples: int, sample_time_s: float, start_s: float | None, end_s: float | None
-) -> tuple[int, int]:
-    """Samples ``k0 <= k < k1`` with ``start_s <= k Ts <= end_s``; empty is a BagError."""
-    for name, value in (('--start', start_s), ('--end', end_s)):
-        if value is not None and not math.isfinite(value):
-            msg = f'{name}: must be a finite number of seconds, got {value!r}'
-            raise BagError(msg)
-    ts = sample_time_s if math.isfinite(sample_time_s) and sample_time_s > 0 else 1.0
-    k0 = 0 if start_s is None else max(0, math.ceil(start_s / ts - 1e-9))
-    k1 = n_samples if end_s is None else min(n_samples, math.floor(end_s / ts + 1e-9) + 1)
-    if k1 <= k0:
-        msg = (
-            f'--start/--end: empty time range [{start_s}, {end_s}] s (the run has samples at '
-            f'0..{(n_samples - 1) * ts:g} s, Ts = {ts:g} s)'
-        )
-        raise BagError(msg)
-    return k0, k1
-
-
-def load(path: Path, topics: Sequence[str] | None = None) -> BagData:
-    """Read a bag for a command, with the errors a user can act on."""
-    data = read_bag(path, topics=topics)
-    require_stack_bag(data)
-    return data
-
-
 def scenario_cut(data: BagData) -> tuple[int | None, list[int]]:
     """``(n_samples, plant event samples)`` of the scenario in the parameter snapshot.
 
@@ -536,21 +457,6 @@ def build_report(
 
 
 # -- output ---------------------------------------------------------------------------------
-def _fmt(value: Any) -> str:
-    if isinstance(value, float):
-        return '-' if math.isnan(value) else f'{value:.4g}'
-    return str(value)
-
-
-def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
-    """A GitHub-flavoured Markdown table (``|`` in cells escaped)."""
-    lines = ['| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)]
-    for row in rows:
-        cells = [_fmt(v).replace('|', '\\|').replace('\n', ' ') for v in row]
-        lines.append('| ' + ' | '.join(cells) + ' |')
-    return '\n'.join(lines)
-
-
 SEGMENT_COLUMNS = (
     ('kind', 'kind'),
     ('t0 [s]', 'start_s'),
@@ -667,23 +573,6 @@ def _markdown(report: Report) -> str:
             )
         )
     return '\n'.join(out)
-
-
-def json_text(document: Any) -> str:
-    """JSON with NaN as ``null`` (strict JSON)."""
-
-    def clean(value: Any) -> Any:
-        if isinstance(value, float) and not math.isfinite(value):
-            return None
-        if isinstance(value, Mapping):
-            return {str(k): clean(v) for k, v in value.items()}
-        if isinstance(value, list | tuple):
-            return [clean(v) for v in value]
-        if isinstance(value, np.generic):
-            return clean(value.item())
-        return value
-
-    return json.dumps(clean(document), indent=2, allow_nan=False)
 
 
 def render(report: Report, *, as_json: bool = False, markdown: bool = False) -> str:
