@@ -7,7 +7,7 @@ Rows (each beside a baseline measured in the same run):
 - ``gpc-ros bag report`` and ``gpc-ros bag plot`` (every figure) of a bag of 1,000,000
   messages (goal: under 10 s together), against a plain rosbags read of the same bag
   (``AnyReader``, every message deserialised). The bag is written synthetically with
-  :func:`gpc_ros.bag.io.write_record`, the same rosbags MCAP writer the recorder uses: a
+  :func:`gpc_ros.bag.write.write_record`, the same rosbags MCAP writer the recorder uses: a
   83,334-sample closed loop with setpoint steps, estimates and decisions, the 12 per-sample
   topics the in-process record has (the stack's less its diagnostics). ``report`` alone is
   a row of its own.
@@ -91,7 +91,7 @@ def synthetic_record(n_messages: int = N_MESSAGES) -> Any:
 
 def write_bag(path: Path, n_messages: int = N_MESSAGES) -> tuple[Path, int]:
     """Write the synthetic bag; returns it and its message count."""
-    from gpc_ros.bag.io import write_record
+    from gpc_ros.bag.write import write_record
     from gpc_ros.core.contracts import PlantSample
 
     record = synthetic_record(n_messages)

@@ -17,7 +17,8 @@ import yaml
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from gpc_ros.bag.io import read_bag, write_record
+from gpc_ros.bag.io import read_bag
+from gpc_ros.bag.write import write_record
 from gpc_ros.cli.main import main
 from gpc_ros.scenario.params_files import load_params_file
 from gpc_ros.scenario.stack import Stack, build_stack, run_in_process

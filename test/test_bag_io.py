@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 import yaml
 
-from gpc_ros.bag.io import BagError, params_document, read_bag, write_record
+from gpc_ros.bag.io import BagError, params_document, read_bag
+from gpc_ros.bag.write import write_record
 from gpc_ros.core.contracts import PlantSample
 from gpc_ros.sim.simulator import Record
 

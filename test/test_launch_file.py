@@ -119,7 +119,8 @@ def test_a_launched_run_equals_the_in_process_run(
 ) -> None:
     """The nodes as ``ros2 launch`` would start them (PP on the interacting tanks, 120
     samples) record y, u and u_applied equal to the in-process simulator to 1e-9."""
-    from gpc_ros.bag.io import read_bag, write_record
+    from gpc_ros.bag.io import read_bag
+    from gpc_ros.bag.write import write_record
 
     n = 120
     scenario, params = _short_scenario('ch6_pp', n, tmp_path)

@@ -332,7 +332,8 @@ def _announce_external(stack: Any, scenario_file: Path) -> None:
 def _run_in_process(
     stack: Any, params: Mapping[str, Mapping[str, Any]], bag: Path, scenario_file: Path
 ) -> int:
-    from gpc_ros.bag.io import run_info_document, write_record  # noqa: PLC0415
+    from gpc_ros.bag.io import run_info_document  # noqa: PLC0415
+    from gpc_ros.bag.write import write_record  # noqa: PLC0415
     from gpc_ros.scenario.stack import run_in_process  # noqa: PLC0415
 
     initial = stack.plant.reset()  # sample 0 as the plant node publishes it
