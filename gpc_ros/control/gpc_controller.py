@@ -12,12 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from gpc_ros.control.constrained_gpc import (
-    ConstrainedPlanner,
-    PlanResult,
-    SignalFilters,
-    predictions,
-)
+from gpc_ros.control.constrained_gpc import ConstrainedPlanner, PlanResult, predictions
 from gpc_ros.control.control_law import (
     HISTORY,
     DesignError,
@@ -35,6 +30,7 @@ from gpc_ros.control.gpc import (
     _plan,
     minimum_horizon,
 )
+from gpc_ros.control.signal_filters import SignalFilters
 from gpc_ros.core.poly import (
     Poly,
 )
