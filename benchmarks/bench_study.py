@@ -13,7 +13,8 @@ import multiprocessing
 import time
 
 from gpc_ros.scenario.stack import build_stack, run_in_process
-from gpc_ros.scenario.supervisor_study import PLANTS, run_study, study_params
+from gpc_ros.scenario.study_plants import PLANTS, study_params
+from gpc_ros.scenario.supervisor_study import run_study
 
 Row = dict[str, object]
 

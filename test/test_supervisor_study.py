@@ -13,6 +13,7 @@ import pytest
 
 from gpc_ros.cli.main import main
 from gpc_ros.control.gpc import design_gpc
+from gpc_ros.scenario import study_plants
 from gpc_ros.scenario import supervisor_study as study
 from gpc_ros.scenario.stack import build_stack
 from gpc_ros.sim.analysis import closed_loop_poles
@@ -32,13 +33,13 @@ def rows() -> list[study.PlantRow]:
 def test_open_loop_tau63_of_process_a_is_its_time_constant() -> None:
     # Process A: 1/(10 s + 1) at T_s = 1 s (ZOH): the continuous step crosses 63 % at 9.94 s
     # (1 - e^-0.994 = 0.63); the discrete one, interpolated between samples, just below that
-    tau = study.open_loop_tau63_s('A')
+    tau = study_plants.open_loop_tau63_s('A')
     assert 9.5 < tau <= 10.0 + 1e-9
 
 
 def test_the_stirred_tank_tau63_is_near_its_nominal_time_constant() -> None:
     # StirredTankConfig.time_constant_s = 48 s, plus the thermocouple's transport delay
-    tau = study.open_loop_tau63_s('stirred_tank_deflector')
+    tau = study_plants.open_loop_tau63_s('stirred_tank_deflector')
     assert 40.0 < tau < 70.0
 
 
@@ -72,7 +73,7 @@ def test_the_rows_count_what_the_decisions_say(rows: list[study.PlantRow]) -> No
 def test_the_nominal_loop_is_the_initial_design_on_the_true_model(
     rows: list[study.PlantRow],
 ) -> None:
-    stack = build_stack(study.study_params('A', 0))
+    stack = build_stack(study_plants.study_params('A', 0))
     A, B = stack.plant.true_model(0)
     law = design_gpc(A, B, stack.controller.config).law
     expected = float(np.max(np.abs(closed_loop_poles(law, A, B))))
@@ -109,7 +110,7 @@ def test_the_table_has_its_columns_and_the_counts(rows: list[study.PlantRow]) ->
 
 def test_bad_settings_name_the_setting() -> None:
     with pytest.raises(ValueError, match='plant: not in the study'):
-        study.study_params('Z', 0)
+        study_plants.study_params('Z', 0)
     with pytest.raises(ValueError, match='workers: 1 or 2'):
         study.run_study(('A',), 1, workers=3)
     with pytest.raises(ValueError, match='n_samples'):

@@ -49,12 +49,13 @@ def register(subparsers: Any) -> None:
 
 
 def run_supervisor(args: argparse.Namespace) -> int:
-    from gpc_ros.scenario import supervisor_study as study  # noqa: PLC0415 - SciPy on demand
+    from gpc_ros.scenario import study_plants  # noqa: PLC0415 - SciPy on demand
+    from gpc_ros.scenario import supervisor_study as study  # noqa: PLC0415
 
-    plants = tuple(args.plants) if args.plants else study.PLANTS
-    unknown = [p for p in plants if p not in study.PLANTS]
+    plants = tuple(args.plants) if args.plants else study_plants.PLANTS
+    unknown = [p for p in plants if p not in study_plants.PLANTS]
     if unknown:
-        msg = f'--plants: not in the study: {unknown}; plants: {", ".join(study.PLANTS)}'
+        msg = f'--plants: not in the study: {unknown}; plants: {", ".join(study_plants.PLANTS)}'
         raise UsageError(msg)
 
     def progress(r: study.SeedResult) -> None:
