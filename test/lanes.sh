@@ -11,7 +11,7 @@ shift
 here=$(cd "$(dirname "$0")" && pwd)
 logs=$(mktemp -d /tmp/gpc_ros_lanes.XXXXXX)
 # lane nice domain-base
-lanes=('wallclock 0 10' 'dds 3 60' 'cpu 15 180')
+lanes=('wallclock 0 10' 'dds 10 60' 'cpu 19 180')
 declare -A pid_lane
 for spec in "${lanes[@]}"; do
   read -r lane nice base <<<"$spec"
