@@ -163,9 +163,15 @@ def test_a_stop_signal_closes_the_bag_and_its_last_log_line_goes_out(
         )
         recorder.popen.send_signal(sig)
         assert recorder.popen.wait(timeout=10) == 0, group.outputs()
-        wait_until(
-            lambda: f'recorder: closed {bag} with 0 messages' in lines, 5.0, 'the last log line'
-        )
+        try:
+            wait_until(
+                lambda: f'recorder: closed {bag} with 0 messages' in lines,
+                5.0,
+                'the last log line',
+            )
+        except BaseException:
+            print(f'/rosout: {lines}\n{recorder.output()}')
+            raise
     assert 'Failed to publish log message' not in recorder.output()
     assert 'context is invalid' not in recorder.output()
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']

@@ -90,6 +90,9 @@ SNAPSHOT_RETRY_S = 0.3
 :meth:`RecorderNode._request_snapshots`)."""
 SNAPSHOT_WARN_S = 10.0
 """A snapshot node that has not answered is reported after this long, and again every as long."""
+LAST_LINE_LINGER_S = 0.3
+"""Seconds the recorder waits after its last log line before its node (and the node's rosout
+writer) is destroyed, as :func:`gpc_ros.nodes.common.run_node` lingers after ``StopNode``."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -528,6 +531,10 @@ class RecorderNode(Node):
 
     def destroy_node(self) -> None:
         self.close()
+        # The node's rosout writer goes with it: a sample not yet taken by a reader is lost
+        # with its writer (the "closed" line of a stop 40 ms after the start never reached an
+        # observer, 1 in about 16 runs). Fast DDS's own threads deliver it meanwhile.
+        time.sleep(LAST_LINE_LINGER_S)
         super().destroy_node()
 
 
