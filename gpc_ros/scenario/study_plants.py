@@ -22,6 +22,7 @@ from gpc_ros.scenario.params_files import load_params_file
 from gpc_ros.scenario.stack import build_stack
 from gpc_ros.sim.analysis import closed_loop_poles
 from gpc_ros.supervision import reach
+from gpc_ros.supervision.reach import first_crossing as _first_crossing
 
 __all__ = [
     'PLANTS',
@@ -198,17 +199,6 @@ def study_params(
 
 # ------------------------------------------------------------------------------------------
 # What the plant is: its open-loop τ63 and its (true or fitted) model
-
-
-def _first_crossing(r: FloatArray, level: float = 0.63) -> float:
-    above = np.nonzero(r >= level)[0]
-    if not above.size:
-        return math.inf
-    i = int(above[0])
-    if i == 0:
-        return 0.0
-    r0, r1 = float(r[i - 1]), float(r[i])
-    return (i - 1) + (level - r0) / (r1 - r0)
 
 
 def _linear_tau63_s(A: Poly, B: Poly, ts: float) -> float:

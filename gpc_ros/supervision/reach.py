@@ -42,7 +42,7 @@ KNEE_FRACTION = 0.05
 MODEL_AGREEMENT = 0.2
 
 
-def _first_crossing(r: np.ndarray, level: float = 0.63) -> float:
+def first_crossing(r: np.ndarray, level: float = 0.63) -> float:
     """Samples from the step to the first crossing of ``level`` (linear interpolation), inf."""
     above = np.nonzero(r >= level)[0]
     if not above.size:
@@ -79,7 +79,7 @@ def oh_rise_time_samples(A: Poly, B: Poly, config: Any, n2: int) -> float:
     if not np.all(np.isfinite(step)):
         return math.inf
     # the response of t = 0 is y(0): the setpoint step at t = 0 acts on y(1) at the earliest
-    return _first_crossing(np.asarray(step, dtype=float))
+    return first_crossing(np.asarray(step, dtype=float))
 
 
 @dataclass(frozen=True)
