@@ -173,21 +173,42 @@ def observer(domain_id: int, name: str = 'test_observer') -> Iterator[Observer]:
 
 
 def stop_all_cleanly(group: ProcessGroup, exclude: Sequence[str] = ()) -> None:
-    """SIGINT to every live node; each must exit with 0 (no node crashed)."""
+    """SIGINT to every live node; each must exit with 0 (no node crashed).
+
+    A node still there :data:`EARLY_DUMP_S` after the signal has its Python and native stacks
+    taken (py-spy) while it is still in its clean-up, before ``run_node``'s faulthandler
+    timer (``stop_grace_s`` + 1 s) ends it with code 1 and a Python-only stack; a failure
+    prints them.
+    """
+    from node_stop_cycles import dump_stacks
+
     live = [p for p in group.processes if p.popen.poll() is None]
     for process in live:
         os.kill(process.pid, signal.SIGINT)
+    deadline = time.monotonic() + EARLY_DUMP_S
+    early: dict[str, str] = {}
     for process in live:
+        try:
+            process.popen.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            early[process.name] = dump_stacks(process.pid)
+    for process in live:
+        seen = early.get(process.name, '')
+        if seen:
+            seen = f'--- its stacks {EARLY_DUMP_S} s after SIGINT ---\n{seen}\n'
         try:
             code = process.popen.wait(timeout=15)
         except subprocess.TimeoutExpired:
-            from node_stop_cycles import dump_stacks
-
             stacks = dump_stacks(process.pid)
-            msg = f'{process.name} still running 15 s after SIGINT:\n{stacks}\n{process.output()}'
-            raise AssertionError(msg) from None
+            msg = f'{process.name} still running 15 s after SIGINT:\n{stacks}\n{seen}'
+            raise AssertionError(msg + process.output()) from None
         if process.name not in exclude:
-            assert code == 0, process.output()
+            assert code == 0, seen + process.output()
+
+
+EARLY_DUMP_S = 3.0
+"""Seconds after SIGINT at which :func:`stop_all_cleanly` takes the stacks of a node still
+running (``run_node`` ends a stuck clean-up at ``stop_grace_s`` + 1 = 6 s by default)."""
 
 
 @contextlib.contextmanager
