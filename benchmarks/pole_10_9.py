@@ -50,7 +50,7 @@ def one_run(measure: str, seed: int, *, thesis_estimator: bool) -> dict[str, flo
     ]
     final = p1[-1][1] if p1 else start
     last = [v for k, v in p1 if k >= 2 * n // 3]
-    cap = sup.config.servo_window * sup.config.sample_time_s
+    cap = sup.config.window * sup.config.sample_time_s
     rise = [min(m.rise_time_s, cap) for m in sup.servo_measurements if m.sample >= 2 * n // 3]
     return {
         'final p1': final,

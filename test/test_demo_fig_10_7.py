@@ -52,7 +52,7 @@ def run(seed: int) -> Seed:
     k0, last = int(1000.0 / ts), 2 * n // 3
     b0 = np.array([theta[1][0] for theta in rec.theta])[k0:]
     median = float(np.median(b0))
-    cap = sup.config.servo_window * ts
+    cap = sup.config.window * ts
     w = rec.w
     starts = [0, *(int(i) for i in np.flatnonzero(np.diff(w)) + 1), n]
     iae = [

@@ -87,6 +87,7 @@ class LinearPlant:
         ({'variance_target': math.nan}, 'variance_target'),
         ({'overshoot_limit': 1.5}, 'overshoot_limit'),
         ({'servo_window': 2}, 'servo_window'),
+        ({'servo_window': 6}, 'servo_window'),  # 6 s: not longer than the 6 s target
         ({'detune_step': 0.0}, 'detune_step'),
         ({'settle_before_level': 1}, 'settle_before_level'),
     ],
@@ -95,6 +96,29 @@ def test_config_rejects_bad_values_naming_the_field(changes: dict[str, Any], nam
     base: dict[str, Any] = {'rise_time_target_s': 6.0, 'variance_target': 0.01}
     with pytest.raises(ValueError, match=f'SupervisorConfig.{name}:'):
         SupervisorConfig(**{**base, **changes})
+
+
+@pytest.mark.parametrize(
+    ('changes', 'window'),
+    [
+        ({}, 20),  # the thesis' 20 samples: 2 x 6 s at T_s = 1 s is shorter
+        ({'rise_time_target_s': 180.0, 'sample_time_s': 8.0}, 45),  # the tanks: 2 x 180 s / 8 s
+        ({'rise_time_target_s': 30.0, 'sample_time_s': 8.0}, 20),  # Figure 10.7's target
+        ({'rise_time_target_s': 180.0, 'sample_time_s': 8.0, 'servo_window': 25}, 25),
+        ({'servo_objective': 'none', 'rise_time_target_s': None}, 20),
+    ],
+)
+def test_the_default_servo_window_spans_two_rise_time_targets(
+    changes: dict[str, Any], window: int
+) -> None:
+    """servo_window 0 (the default): 20 samples, or 2 rise-time targets when that is longer,
+    so the window can measure a response at its target; an explicit window is kept."""
+    base: dict[str, Any] = {'rise_time_target_s': 6.0, 'variance_target': 0.01}
+    cfg = SupervisorConfig(**(base | changes))
+    assert cfg.window == window
+    assert cfg.transient == window
+    if cfg.rise_time_target_s is not None:
+        assert cfg.window * cfg.sample_time_s > cfg.rise_time_target_s
 
 
 def test_knobs_read_from_gpc_and_pp_configs() -> None:
@@ -292,7 +316,7 @@ def test_commands_stay_within_bounds(
     cfg = SupervisorConfig(
         servo_knob=knob,  # type: ignore[arg-type]
         servo_objective=objective,  # type: ignore[arg-type]
-        rise_time_target_s=6.0,
+        rise_time_target_s=window - 1.0,  # measurable in the window (T_s = 1 s)
         overshoot_limit=0.2,
         variance_target=0.01,
         start_sample=0,
@@ -357,7 +381,7 @@ def test_commands_stay_within_bounds_with_setpoint_steps(  # noqa: PLR0917 (hypo
     cfg = SupervisorConfig(
         servo_knob=knob,  # type: ignore[arg-type]
         servo_objective=objective,  # type: ignore[arg-type]
-        rise_time_target_s=6.0,
+        rise_time_target_s=4.0,  # measurable in the 5-sample window
         overshoot_limit=0.2,
         variance_target=0.01,
         start_sample=0,
@@ -424,7 +448,7 @@ def test_random_measurements_exercise_every_adjustment() -> None:
     for knob in ('n2', 'tau_p'):
         cfg = SupervisorConfig(
             servo_knob=knob,
-            rise_time_target_s=6.0,
+            rise_time_target_s=4.0,  # measurable in the 5-sample window
             variance_target=0.01,
             start_sample=0,
             servo_window=5,

@@ -96,13 +96,14 @@ def test_oh_range_on_process_a() -> None:
 
 
 def test_target_slower_than_mean_level_is_reported_and_the_knob_held() -> None:
-    """A target 3.5x the slowest OH: one decision, N2 held at the slow end, never 50."""
+    """A target 2.9x the slowest OH (and inside the 30-sample window, which could not
+    measure a slower one): one decision, N2 held at the slow end, never 50."""
     span = reach.oh_range(A_A, B_A, preset('oh', na=1, nb=0), (1, 50), 1.0)
     assert span is not None
-    sup = _run(30.0)
+    sup = _run(25.0)
     out = [d for d in sup.decisions if d.reason.startswith('target out of reach')]
     assert out, [d.reason for d in sup.decisions]
-    assert '30 s >' in out[0].reason and 'slowest OH' in out[0].reason
+    assert '25 s >' in out[0].reason and 'slowest OH' in out[0].reason
     n2s = _n2s(sup)
     assert max(n2s) == span.slow_knob < 50
     # held from the first out-of-reach decision on (11 setpoint steps, one decision)

@@ -172,7 +172,7 @@ SEEDS = (0, 1, 2, 3)
 
 def second_half(sup: Supervisor) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     ms = [m for m in sup.servo_measurements if m.sample > N // 2]
-    window = sup.config.servo_window * sup.config.sample_time_s
+    window = sup.config.window * sup.config.sample_time_s
     rise = np.array([min(m.rise_time_s, window) for m in ms])  # not reached: the window
     over = np.array([m.overshoot for m in ms])
     var = np.array([v for t, v in sup.variance_measurements if t > N // 2])

@@ -204,7 +204,7 @@ def run_seed(plant: str, seed: int, n_samples: int | None = None) -> SeedResult:
         msg = 'supervisor: the supervised run has none'
         raise RuntimeError(msg)
     cfg = sup.config
-    window_s = cfg.servo_window * ts
+    window_s = cfg.window * ts
     rises = [
         min(m.rise_time_s, window_s) if math.isfinite(m.rise_time_s) else window_s
         for m in sup.servo_measurements

@@ -33,6 +33,18 @@ Active = Literal['adaptive', 'backup']
 # Configuration
 
 
+SERVO_WINDOW = 20
+"""The default servo window, samples (10.4: 20 samples in the simulations)."""
+
+MIN_SERVO_WINDOW = 3
+"""The shortest servo window a second-order step-response fit can use."""
+
+WINDOW_PER_TARGET = 2.0
+"""The derived servo window spans this many rise-time targets: a first-order response has
+risen to 86 % at twice its 63 % time, so the window measures rise times up to twice the
+target (a slower response counts as the window's length, 10.2.2 then tightens the knob)."""
+
+
 @dataclass(frozen=True)
 class SupervisorConfig:
     """Settings of :class:`Supervisor`; validated on construction, retuned with ``replace``.
@@ -81,7 +93,12 @@ class SupervisorConfig:
         The tuner adjusts from this sample on (100 in simulation, 500 s/T_s experiments).
     servo_window
         Samples observed after a setpoint change before the servo measurement (20 simulated,
-        100 s experiments).
+        100 s experiments). 0 (default): :data:`SERVO_WINDOW` samples, or longer when the
+        rise-time target asks for it (:attr:`window`: at least
+        :data:`WINDOW_PER_TARGET` times ``rise_time_target_s``). An explicit window no
+        longer than the rise-time target is refused: the tuner caps a rise time at its
+        window (a response still rising counts as the window's length), so no measurement
+        could reach the target.
     transient_samples
         Samples after a setpoint change excluded from the variance and from the regulatory
         time (10.3, 10.4); None: ``servo_window``.
@@ -204,7 +221,7 @@ class SupervisorConfig:
     max_increase: float = math.inf
     max_decrease: float = 0.5
     start_sample: int = 100
-    servo_window: int = 20
+    servo_window: int = 0
     transient_samples: int | None = None
     min_servo_step: float = 0.0
     regulatory_period: int = 30
@@ -328,7 +345,19 @@ class SupervisorConfig:
         positive('max_increase', inf_ok=True)
         number('max_decrease', lo=0.0, hi=0.95)
         integer('start_sample', 0)
-        integer('servo_window', 3)
+        integer('servo_window', 0)
+        if 0 < self.servo_window < MIN_SERVO_WINDOW:
+            fail('servo_window', f'0 (from the rise-time target) or at least {MIN_SERVO_WINDOW}')
+        target = self.rise_time_target_s
+        window_s = self.servo_window * self.sample_time_s
+        if self.servo_window and target is not None and window_s <= target:
+            fail(
+                'servo_window',
+                f'{self.servo_window} samples x {self.sample_time_s:g} s = {window_s:g} s is not '
+                f'longer than rise_time_target_s = {target:g} s: a response is measured over the '
+                f'window, so no measurement could reach the target (0 derives the window from '
+                'the target)',
+            )
         integer('transient_samples', 0, optional=True)
         number('min_servo_step', lo=0.0)
         integer('regulatory_period', 1)
@@ -381,9 +410,21 @@ class SupervisorConfig:
         number('setpoint_threshold', lo=0.0)
 
     @property
+    def window(self) -> int:
+        """The servo window in samples: ``servo_window``, or with 0 :data:`SERVO_WINDOW` (the
+        thesis' 20 simulated samples) lengthened to :data:`WINDOW_PER_TARGET` rise-time
+        targets (the tanks' 180 s at T_s = 8 s: 45 samples)."""
+        if self.servo_window:
+            return self.servo_window
+        target = self.rise_time_target_s
+        if target is None:
+            return SERVO_WINDOW
+        return max(SERVO_WINDOW, math.ceil(WINDOW_PER_TARGET * target / self.sample_time_s))
+
+    @property
     def transient(self) -> int:
         """Samples excluded from regulation after a setpoint change."""
-        return self.servo_window if self.transient_samples is None else self.transient_samples
+        return self.window if self.transient_samples is None else self.transient_samples
 
 
 # ------------------------------------------------------------------------------------------

@@ -261,7 +261,7 @@ class Supervisor(OperationsSupervisor):
         # -- servo window --
         if self._window is not None:
             self._window.append(y)
-            if len(self._window) > cfg.servo_window:
+            if len(self._window) > cfg.window:
                 measured = self._servo_measure(tuning, changes)
                 if measured is not None:
                     self._probation_servo = True  # a setpoint response seen after a return

@@ -225,7 +225,7 @@ class PerformanceTuner:
         cfg = self._config
         k = cfg.gain
         k_ov = cfg.gain if cfg.overshoot_gain is None else cfg.overshoot_gain
-        window_s = cfg.servo_window * cfg.sample_time_s
+        window_s = cfg.window * cfg.sample_time_s
         rel: float | None = None
         why = ''
         rise = math.nan
