@@ -91,13 +91,13 @@ def test_oh_range_on_process_a() -> None:
         < reach.oh_rise_time_samples(A_A, B_A, preset('oh', na=1, nb=0), 500)
         < 10.0
     )
-    assert span.slow_rise_s >= (1.0 - reach.KNEE_FRACTION) * span.slowest_rise_s
-    assert span.slow_knob < 50
+    assert span.slow_knob == 50  # the slowest within the clamp: held there
 
 
 def test_target_slower_than_mean_level_is_reported_and_the_knob_held() -> None:
     """A target 2.9x the slowest OH (and inside the 30-sample window, which could not
-    measure a slower one): one decision, N2 held at the slow end, never 50."""
+    measure a slower one): one decision when the law's proposal reaches the slow end, N2
+    held there (the clamp here) from then on."""
     span = reach.oh_range(A_A, B_A, preset('oh', na=1, nb=0), (1, 50), 1.0)
     assert span is not None
     sup = _run(25.0)
@@ -105,7 +105,7 @@ def test_target_slower_than_mean_level_is_reported_and_the_knob_held() -> None:
     assert out, [d.reason for d in sup.decisions]
     assert '25 s >' in out[0].reason and 'slowest OH' in out[0].reason
     n2s = _n2s(sup)
-    assert max(n2s) == span.slow_knob < 50
+    assert max(n2s) == span.slow_knob
     # held from the first out-of-reach decision on (11 setpoint steps, one decision)
     first = sup.decisions.index(out[0])
     assert all(n == span.slow_knob for n in _n2s_after(sup, first))

@@ -34,9 +34,6 @@ __all__ = ['KnobRange', 'dead_time', 'n2_floor', 'oh_range', 'oh_rise_time_sampl
 #: Samples of the nominal servo response computed for one τ63 (a crossing later than this is
 #: reported as not reached, inf).
 RESPONSE_SAMPLES = 600
-#: The slow end of the OH range is held at the smallest N2 whose τ63 is within this fraction
-#: of the slowest: further N2 changes τ63 by less than the servo measurement resolves.
-KNEE_FRACTION = 0.05
 #: The model explains a measured τ63 within this fraction beyond its range (the ±20 % within
 #: which a target counts as met).
 MODEL_AGREEMENT = 0.2
@@ -91,10 +88,11 @@ class KnobRange:
     knob
         ``'n2'`` (OH).
     fast_knob, slow_knob
-        Knob values at the fast end (lowest admissible N2) and at the held slow end (the
-        smallest N2 within :data:`KNEE_FRACTION` of the slowest τ63).
-    fast_rise_s, slow_rise_s
-        τ63 (seconds) at those values; ``slowest_rise_s`` the slowest within the clamp.
+        Knob values at the ends, where a target beyond them is held (the nearest end): the
+        fastest τ63 (lowest admissible N2) and the slowest within the clamp (the smallest N2
+        that gives it; docs/supervisor.md says why not a knee below it).
+    fast_rise_s, slowest_rise_s
+        τ63 (seconds) at those values.
     floor
         The lowest admissible knob value (N2 >= max(N_min, dead time + 1, clamp)).
     """
@@ -103,7 +101,6 @@ class KnobRange:
     fast_knob: float
     slow_knob: float
     fast_rise_s: float
-    slow_rise_s: float
     slowest_rise_s: float
     floor: float
 
@@ -122,8 +119,7 @@ class KnobRange:
         if target_s > self.slowest_rise_s and slow_side:
             return self.slow_knob, (
                 f'target out of reach: τ63 {target_s:.4g} s > {self.slowest_rise_s:.4g} s, the '
-                f'slowest OH gives on this model; holding N2 at {self.slow_knob:g} '
-                f'(τ63 {self.slow_rise_s:.4g} s there)'
+                f'slowest OH gives on this model; holding N2 at {self.slow_knob:g}'
             )
         if target_s < self.fast_rise_s and fast_side:
             return self.fast_knob, (
@@ -155,15 +151,13 @@ def oh_range(
     if not rises:
         return None
     fast_n2, fast = min(rises, key=lambda p: p[1])
-    slowest = max(r for _, r in rises)
-    slow_n2, slow = next((n, r) for n, r in rises if r >= (1.0 - KNEE_FRACTION) * slowest)
+    slow_n2, slowest = max(rises, key=lambda p: p[1])
     ts = sample_time_s
     return KnobRange(
         knob='n2',
         fast_knob=float(fast_n2),
         slow_knob=float(slow_n2),
         fast_rise_s=fast * ts,
-        slow_rise_s=slow * ts,
         slowest_rise_s=slowest * ts,
         floor=float(lo),
     )
