@@ -350,19 +350,29 @@ def test_huge_polynomial_rejected_before_parsing(text: str, ros: int, tmp_path: 
         node.destroy_node()
 
 
+PARSE_CPU_LIMIT_S = 10
+"""CPU seconds for the child below: the imports take about 1 s of CPU, expanding the power
+(convolutions of a million terms) hours. CPU time, not wall time: a loaded machine (the
+suite's lanes at nice 19) took more than 5 s of wall time for the imports alone."""
+
+
 def test_parse_poly_bounds_a_huge_power() -> None:
+    import signal
     import subprocess
     import sys
 
     from gpc_ros.core.poly import MAX_PARSED_DEGREE
 
-    code = "from gpc_ros.core.poly import parse_poly; parse_poly('(1-0.5q^-1)^1000000', name='P')"
-    try:
-        done = subprocess.run(
-            [sys.executable, '-c', code], check=False, timeout=5, capture_output=True, text=True
-        )
-    except subprocess.TimeoutExpired:
-        pytest.fail('parse_poly still busy after 5 s')
+    limits = (PARSE_CPU_LIMIT_S, PARSE_CPU_LIMIT_S + 5)
+    code = (
+        f'import resource; resource.setrlimit(resource.RLIMIT_CPU, {limits})\n'
+        "from gpc_ros.core.poly import parse_poly; parse_poly('(1-0.5q^-1)^1000000', name='P')"
+    )
+    done = subprocess.run(
+        [sys.executable, '-c', code], check=False, capture_output=True, text=True
+    )
+    if done.returncode in {-signal.SIGXCPU, -signal.SIGKILL}:  # the soft limit, the hard one
+        pytest.fail(f'parse_poly still busy after {PARSE_CPU_LIMIT_S} s of CPU')
     assert done.returncode == 1
     assert done.stderr.splitlines()[-1] == (
         "ValueError: P: cannot parse '(1-0.5q^-1)^1000000' as a polynomial in q^-1: "
