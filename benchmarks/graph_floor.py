@@ -112,7 +112,16 @@ GRAPHS: dict[str, dict[str, NodeSpec]] = {
                     'supervisor/performance': 'array:' + ','.join('1' * 12),
                     'supervisor/done': 'u64',
                 },
-                inputs=('y', 'u', 'controller/done', 'setpoint', 'scenario/done'),
+                # the model the controller takes, for the supervisor's reach judgement
+                inputs=(
+                    'y',
+                    'u',
+                    'controller/done',
+                    'setpoint',
+                    'scenario/done',
+                    'model',
+                    'estimator/done',
+                ),
             ),
         }
     ),

@@ -17,6 +17,7 @@ import yaml
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from gpc_ros.bag.export import message_dict
 from gpc_ros.bag.io import read_bag
 from gpc_ros.bag.write import write_record
 from gpc_ros.cli.main import main
@@ -99,9 +100,12 @@ def test_report_equals_metrics_of_the_record(
     a1 = [A[1] for A, _ in record.theta[:n]]
     assert drift['a1']['first'] == a1[0] and drift['a1']['last'] == a1[-1]
     assert drift['a1']['range'] == pytest.approx(max(a1) - min(a1))
+    # each decision at the sample it was taken in, as the node stack's; its change applies
+    # from the next sample (the record's tuning)
     samples = [d['sample'] for d in report['decisions']]
     tuned = [int(str(e['sample'])) for e in record.tuning]
-    assert samples == [k for k in tuned if k < n]
+    assert samples == [k - 1 for k in tuned if k - 1 < n]
+    assert all(': ' in d['decision'] and '{' in d['decision'] for d in report['decisions'])
     # the text and Markdown forms carry the same rows
     code, text, _ = _run(capsys, 'report', str(bag))
     assert code == 0 and 'IAE' in text and 'supervisor decisions: ' in text
@@ -191,7 +195,8 @@ def test_export_round_trip(demo: Demo, capsys: pytest.CaptureFixture[str], tmp_p
         for i, r in enumerate(rows)
         if r['/supervisor/decision']
     }
-    assert decisions and all(yaml.safe_load(d[0])['sample'] == i for i, d in decisions.items())
+    # in the row of the sample it was taken in, which its text starts with (as the node's)
+    assert decisions and all(int(d[0].split()[0]) == i for i, d in decisions.items())
     # --topics and the range
     code, out, _ = _run(
         capsys, 'export', str(bag), '--topics', 'y', 'model', '--start', '8', '--end', '16'
@@ -366,8 +371,8 @@ def test_recover_a_truncated_bag(
         np.testing.assert_array_equal(a.stamps_ns, b.stamps_ns)
         if isinstance(a.values, np.ndarray):
             np.testing.assert_array_equal(a.values, b.values)
-        else:
-            assert a.values == b.values
+        else:  # messages holding arrays (ParameterEvent) compare as their fields
+            assert message_dict(a.values) == message_dict(b.values), topic
     assert copy.run_info['package_version'] == '0.1.0'
     custom = yaml.safe_load((tmp_path / 'copy' / 'metadata.yaml').read_text())
     assert (
@@ -379,7 +384,7 @@ def test_node_decision_text_is_not_read_as_yaml() -> None:
     """A node stack decision ('720 instability: reason {...}') stays text: as YAML it would be
     a one-key mapping rendered as '{720 instability: ...}'."""
     from gpc_ros.bag.io import BagData, TopicSeries
-    from gpc_ros.bag.report import _decisions
+    from gpc_ros.bag.report import decision_rows
 
     text = "720 instability: filtered |e| grows 3.1x {'n2': 20}"
     series = TopicSeries(
@@ -395,7 +400,7 @@ def test_node_decision_text_is_not_read_as_yaml() -> None:
         clock_s=np.arange(800.0),
         sample_time_s=1.0,
     )
-    assert _decisions(data, 0, 800) == [{'sample': 720, 't_s': 720.0, 'decision': text}]
+    assert decision_rows(data, 0, 800) == [{'sample': 720, 't_s': 720.0, 'decision': text}]
 
 
 def test_a_nan_parameter_is_not_a_change() -> None:

@@ -20,6 +20,7 @@ from gpc_ros.bag.plot import (
     topics_figure,
     tuning_figure,
 )
+from gpc_ros.bag.report import render, report_bag
 from gpc_ros.cli.main import main as gpc_ros_main
 
 
@@ -122,10 +123,9 @@ def test_performance_figure_measured_against_targets(stack: BagData) -> None:
     assert np.isfinite(perf.column('rise_time_s')).any()
 
 
-def test_tuning_figure_from_parameter_events_and_from_in_process_decisions(
-    stack: BagData, local: BagData
-) -> None:
-    assert '/parameter_events' in stack and '/parameter_events' not in local
+def test_tuning_figure_from_parameter_events_on_both(stack: BagData, local: BagData) -> None:
+    # the in-process bag holds the supervisor's changes of /controller as parameter events too
+    assert '/parameter_events' in stack and '/parameter_events' in local
     drawn = []
     for data in (stack, local):
         figure = tuning_figure(data, TimeAxis.of(data, samples=True))
@@ -142,6 +142,34 @@ def test_tuning_figure_from_parameter_events_and_from_in_process_decisions(
         np.testing.assert_array_equal(ros_x, ip_x)
         np.testing.assert_allclose(ros_y, ip_y, rtol=0, atol=1e-12)
     assert list(drawn[0][0][0][:-1]) == [0, 71] and list(drawn[0][1][0][:-1]) == [0, 80]
+
+
+def test_in_process_bag_records_what_the_node_stack_does(stack: BagData, local: BagData) -> None:
+    """Issue 15 item 8: the same topics, and on them the same messages, sample by sample: the
+    decisions with their reasons, the supervisor's performance, the estimator's health and the
+    controller's diagnostics (the nodes and the in-process run build them with the same
+    functions, :mod:`gpc_ros.scenario.layouts`; the lock-step run is the same run)."""
+    node_only = {'/diagnostics'}  # the nodes' own reports (the plant's 'finished N samples')
+    assert set(stack.available) - node_only == set(local.available)
+    decisions = stack.series('supervisor/decision').values
+    assert len(decisions) >= 2  # the demo's retunes at samples 70 and 79
+    assert local.series('supervisor/decision').values == decisions
+    assert all('vs target' in text for text in decisions)  # the reason, not only the changes
+    for topic in ('supervisor/performance', 'estimator/health', 'controller/diagnostics'):
+        got, want = local.series(topic), stack.series(topic)
+        assert got.labels == want.labels, topic
+        np.testing.assert_array_equal(got.samples, want.samples, err_msg=topic)
+        np.testing.assert_array_equal(got.values, want.values, err_msg=topic)  # nan == nan
+
+
+def test_bag_report_is_the_same_on_both(bags: tuple[Path, Path]) -> None:
+    """``bag report`` of the in-process bag prints what it prints for the node stack's: the
+    segments, the estimator's health, the decisions with their reasons, the tuning history
+    (``/parameter_events``) and the changes between the start and end snapshots."""
+    local, stack = (render(report_bag(path)).split('\n', 1) for path in bags)
+    assert local[0] == f'bag: {bags[0]}' and stack[0] == f'bag: {bags[1]}'
+    assert local[1] == stack[1]
+    assert 'vs target' in local[1] and '/controller n2 = 15' in local[1]
 
 
 def test_any_topics(stack: BagData) -> None:
@@ -163,8 +191,8 @@ def test_the_command_writes_every_figure_the_bag_has_data_for(
     assert {p.stem for p in out.glob('*.png')} == {'output', 'parameters', 'performance', 'tuning'}
     for png in out.glob('*.png'):
         assert_not_blank(png)
-    # No supervisor/performance in an in-process bag: that figure is left out.
-    assert set(bag_figures(local)) == {'output', 'parameters', 'tuning'}
+    # the in-process bag has every figure too (its supervisor/performance, issue 15 item 8)
+    assert set(bag_figures(local)) == {'output', 'parameters', 'performance', 'tuning'}
     single = tmp_path / 'run.png'
     args = ['bag', 'plot', str(bags[0]), '--out', str(single), '--topics', 'y', 'u']
     assert gpc_ros_main(args) == 0
@@ -181,7 +209,7 @@ def test_the_command_writes_every_figure_the_bag_has_data_for(
         (['{tmp}/missing'], 'does not exist'),
         (['{tmp}/corrupt.mcap'], 'cannot read'),
         (['{other}'], 'nothing to plot'),
-        (['{local}', '--figures', 'performance'], '/supervisor/performance'),
+        (['{plain}', '--figures', 'performance'], '/supervisor/performance'),
         (['{local}', '--figures', 'bogus'], 'unknown'),
         (['{local}', '--topics', 'nope'], "no topic 'nope'"),
         (['{local}', '--topics', 'supervisor/decision'], 'not a numeric signal'),
@@ -201,5 +229,9 @@ def test_bad_input_is_a_clear_error(
     other = tmp_path / 'other'
     if '{other}' in args:
         foreign_bag(other, '/chatter', 'std_msgs/msg/String', ['hello'])
+    plain = tmp_path / 'plain'  # a run without a supervisor: y only
+    if '{plain}' in args:
+        foreign_bag(plain, '/y', 'std_msgs/msg/Float64', [1.0, 2.0, 3.0])
     values = {'{tmp}': str(tmp_path), '{local}': str(bags[0]), '{other}': str(other)}
+    values['{plain}'] = str(plain)
     assert match in cli_error(capsys, ['bag', 'plot', *args], values)

@@ -74,6 +74,38 @@ def test_in_process_run_writes_a_bag_and_a_table(tmp_path: Path) -> None:
     assert data.run_info['source'] == 'in-process'
     assert data.run_info['scenario_file'] == str(SCENARIO)
     assert data.run_info['scenario'] == SCENARIO.read_text()
+    # no supervisor: no target columns, no decisions
+    assert 'target' not in done.stdout and 'supervisor decisions' not in done.stdout
+
+
+def test_in_process_supervised_run_prints_targets_and_decisions(tmp_path: Path) -> None:
+    """Issue 15 item 6: the results table shows the supervisor's targets beside what it
+    measured, and its decisions under it (time, change, reason). The pre-issue-15 demo
+    shortened to 720 s: targets τ63 80 s, overshoot 20 %, S_u² 4; retunes at 560 and 632 s."""
+    bag = tmp_path / 'bag'
+    scenario = ROOT / 'test' / 'data' / 'stirred_tank_2400s.yaml'
+    done = gpc_ros_run(
+        str(scenario), '--in-process', '--duration', '720', '--out', str(bag),
+        domain_id=None, tmp_path=tmp_path,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    header = lines[0].split()
+    assert header[header.index('(fit)') + 1 : header.index('(fit)') + 2] == ['limit']
+    assert header.count('target') == 2 and 'S_u²' in header
+    rows = {line.split()[0]: line.split() for line in lines[2:4]}
+    step = rows['1']  # the step at 400 s: its overshoot limit and τ63 target
+    assert step[1] == 'step' and step[9:11] == ['20.0', '%'] and step[12] == '80'
+    regulatory = rows['0']  # S_u² at the segment's last sample, then its target
+    perf = read_bag(bag).series('supervisor/performance')
+    s_u2 = perf.column('variance')[list(perf.samples).index(49)]  # the step at sample 50
+    assert regulatory[-3:-1] == [f'{s_u2:.4g}', '4']
+    text = done.stdout
+    assert 'supervisor decisions: 2' in text
+    decision = next(line for line in lines if line.split()[:1] == ['560'])
+    assert 'n2 = 15' in decision and 'servo: τ63 = 41.76 s vs target 80 s (fit)' in decision
+    assert any(line.split()[:1] == ['632'] and 'C_c = [1, -0.64]' in line for line in lines)
+    assert f'(in full: gpc-ros bag report {bag})' in text
 
 
 @pytest.mark.parametrize(

@@ -54,6 +54,7 @@ MULTI_ARRAY = 'std_msgs/msg/Float64MultiArray'
 STRING = 'std_msgs/msg/String'
 UINT64 = 'std_msgs/msg/UInt64'
 CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
+PARAMETER_EVENT = 'rcl_interfaces/msg/ParameterEvent'
 PER_SAMPLE_SLACK = 3
 """A numeric topic with at least ``n_clock - PER_SAMPLE_SLACK`` and at most ``n_clock + 1``
 messages is aligned by position."""
@@ -72,16 +73,23 @@ RECORD_TOPICS: dict[str, str] = {
     '/model': MULTI_ARRAY,
     '/prediction_error': FLOAT64,
     '/u': FLOAT64,
+    '/plant/true_model': MULTI_ARRAY,
+    '/estimator/health': MULTI_ARRAY,
     '/controller/diagnostics': MULTI_ARRAY,
+    '/supervisor/performance': MULTI_ARRAY,
     '/supervisor/decision': STRING,
+    PARAMETER_EVENTS: PARAMETER_EVENT,
     **dict.fromkeys(ACK_TOPICS, UINT64),
     SNAPSHOT_TOPIC: STRING,
+    SNAPSHOT_END_TOPIC: STRING,
     RUN_INFO_TOPIC: STRING,
 }
 """Topic -> type of what :func:`gpc_ros.bag.write.write_record` can write: the node stack's
-topics that the in-process record has data for (not ``estimator/health``,
-``supervisor/performance`` or ``plant/true_model``; ``controller/diagnostics`` only with the
-constrained GPC's ``constraints_active`` and ``qp_fallback``, the labels the record has)."""
+topics, with the content the nodes publish (the ``messages`` of an in-process record,
+:class:`gpc_ros.scenario.layouts.MessageLog`); ``/parameter_events`` only the supervisor's
+changes of ``/controller`` (not the nodes' declarations at start), and the end snapshot the
+start one with those changes applied. Not written: the node stack's ``/diagnostics`` (the
+nodes' own reports, such as the plant's ``finished N samples``) and ``/rosout``."""
 
 _CDR_LE = b'\x00\x01\x00\x00'  # CDR encapsulation header, little endian
 

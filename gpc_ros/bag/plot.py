@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,6 +40,7 @@ import numpy.typing as npt
 import yaml
 
 from gpc_ros.bag.io import MULTI_ARRAY, BagData, BagError, TopicSeries, read_bag
+from gpc_ros.scenario.layouts import NOT_APPLIED, parse_decision
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -299,28 +299,24 @@ def _parameter_value(value: Any) -> Any:
     return list(raw) if kind >= 6 else raw
 
 
-_DECISION = re.compile(r'^(\d+) (\w+): .*\{(.*)\}\s*$', re.DOTALL)
-"""A node-stack decision: ``'<sample> <kind>: <reason> {changes}'`` (supervisor node)."""
-
-
 def supervisor_decisions(data: BagData) -> list[tuple[int, dict[str, Any]]]:
     """``(first sample the change applies to, {parameter: value})`` of each supervisor decision
     that changed the controller (``/supervisor/decision``).
 
-    An in-process bag stores the YAML of ``{sample: t, name: value}`` with ``t`` the first
-    sample under the new tuning; the supervisor node writes ``'<t> <kind>: <reason> {...}'``
-    with ``t`` the sample it decided in (the change applies from ``t + 1``), values as Python
-    text (only the names are taken from it: the values come from ``/parameter_events``).
+    The supervisor node, and the in-process run since issue 15 item 8, write
+    ``'<t> <kind>: <reason> {...}'`` (:func:`gpc_ros.scenario.layouts.parse_decision`) with
+    ``t`` the sample it decided in (the change applies from ``t + 1``); only the names are
+    taken from it, the values come from ``/parameter_events``. An older in-process bag stores
+    the YAML of ``{sample: t, name: value}`` with ``t`` the first sample under the new tuning.
     """
     if 'supervisor/decision' not in data:
         return []
     out: list[tuple[int, dict[str, Any]]] = []
     for text in data.series('supervisor/decision').values:
-        match = _DECISION.match(text)
-        if match is not None:
-            if match.group(2) != 'rejected':
-                names = re.findall(r"'([^']+)':", match.group(3))
-                out.append((int(match.group(1)) + 1, dict.fromkeys(names)))
+        parts = parse_decision(text)
+        if parts is not None:
+            if parts.kind not in NOT_APPLIED:
+                out.append((parts.sample + 1, dict.fromkeys(parts.changes)))
             continue
         try:
             document = yaml.safe_load(text)

@@ -57,7 +57,13 @@ from gpc_ros.bag.io import (
     same_parameter_value,
 )
 from gpc_ros.bag.report_text import _fmt, json_text, markdown_table
-from gpc_ros.sim.metrics import SegmentMetrics, format_table, segment_metrics, step_columns
+from gpc_ros.sim.metrics import (
+    SegmentMetrics,
+    Targets,
+    format_table,
+    segment_metrics,
+    step_columns,
+)
 from gpc_ros.supervision.step_response import DEFAULT_STEP_MEASURE, STEP_MEASURES
 
 HELP = 'performance per setpoint step and regulatory period, estimator health, tuning'
@@ -106,6 +112,41 @@ def bag_step_measure(data: BagData) -> str:
     if values.get('enabled') and method in STEP_MEASURES:
         return str(method)
     return DEFAULT_STEP_MEASURE
+
+
+def supervisor_targets(data: BagData, segments: Sequence[SegmentMetrics] = ()) -> Targets | None:
+    """The targets of the run's supervisor (its parameter snapshot at the start): the rise
+    time with ``servo_objective: rise_time``, the overshoot limit when set, the variance of u
+    with ``regulatory_objective: variance``, and with ``segments`` the supervisor's S_u² at
+    each one's last sample (``supervisor/performance``); None without an enabled
+    supervisor."""
+    values = data.params.get('/supervisor') or {}
+    if not values.get('enabled'):
+        return None
+
+    def number(name: str) -> float | None:
+        value = values.get(name)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            return None
+        return float(value) if math.isfinite(value) else None
+
+    servo = values.get('servo_objective', 'rise_time') == 'rise_time'
+    regulatory = values.get('regulatory_objective', 'variance') == 'variance'
+    measured: tuple[float, ...] = ()
+    if segments and 'supervisor/performance' in data:
+        perf = data.series('supervisor/performance')
+        if 'variance' in perf.labels and len(perf):
+            n = max(seg.stop for seg in segments)
+            variance = np.full(n, math.nan)
+            keep = (perf.samples >= 0) & (perf.samples < n)
+            variance[perf.samples[keep]] = perf.column('variance')[keep]
+            measured = tuple(float(variance[seg.stop - 1]) for seg in segments)
+    return Targets(
+        rise_time_s=number('rise_time_target_s') if servo else None,
+        overshoot=number('overshoot_limit'),
+        variance=number('variance_target') if regulatory else None,
+        variance_measured=measured,
+    )
 
 
 def complete_signals(
@@ -296,7 +337,10 @@ def _estimator_health(data: BagData, k0: int, k1: int) -> dict[str, Any]:
     return out
 
 
-def _decisions(data: BagData, k0: int, k1: int) -> list[dict[str, Any]]:
+def decision_rows(data: BagData, k0: int, k1: int) -> list[dict[str, Any]]:
+    """The supervisor's decisions taken in samples ``k0 <= k < k1``: ``sample``, ``t_s`` and
+    the ``decision`` on one line (the node stack's text; an older in-process bag's YAML of the
+    changes in flow style)."""
     if '/supervisor/decision' not in data.topics:
         return []
     series = data.series('supervisor/decision')
@@ -447,7 +491,7 @@ def build_report(
         segments=segs,
         prediction_error_variance=pe_var,
         estimator=_estimator_health(data, k0, k1),
-        decisions=_decisions(data, k0, k1),
+        decisions=decision_rows(data, k0, k1),
         tuning=_tuning(data, k0, k1),
         parameter_changes=_snapshot_changes(data),
         run_info=data.run_info,

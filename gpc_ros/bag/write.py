@@ -14,6 +14,7 @@ and rosbags.
 
 from __future__ import annotations
 
+import copy
 import math
 import struct
 import time
@@ -32,8 +33,11 @@ from gpc_ros.bag.io import (
     CLOCK,
     CLOCK_TYPE,
     MULTI_ARRAY,
+    PARAMETER_EVENT,
+    PARAMETER_EVENTS,
     RECORD_TOPICS,
     RUN_INFO_TOPIC,
+    SNAPSHOT_END_TOPIC,
     SNAPSHOT_TOPIC,
     STRING,
     UINT64,
@@ -45,6 +49,7 @@ from gpc_ros.bag.io import (
     run_info_document,
 )
 from gpc_ros.core.contracts import PlantSample
+from gpc_ros.scenario.layouts import ParameterChange
 from gpc_ros.sim.simulator import Record
 
 
@@ -59,6 +64,91 @@ def _multi_array(typestore: Any, parts: Sequence[tuple[str, Sequence[float]]]) -
         data.extend(float(v) for v in values)
     layout = types['std_msgs/msg/MultiArrayLayout'](dim=dims, data_offset=0)
     return types[MULTI_ARRAY](layout=layout, data=np.asarray(data, dtype=float))
+
+
+_PARAMETER_TYPES = {bool: 1, int: 2, float: 3, str: 4}
+_ARRAY_FIELDS = {6: 'bool_array_value', 7: 'integer_array_value', 8: 'double_array_value'}
+_ARRAY_FIELDS[9] = 'string_array_value'
+_VALUE_FIELDS = {1: 'bool_value', 2: 'integer_value', 3: 'double_value', 4: 'string_value'}
+
+
+def _parameter_value(typestore: Any, value: object) -> Any:
+    """An ``rcl_interfaces/msg/ParameterValue`` of a parameter value, its type inferred as
+    rclpy's ``Parameter`` infers it (bool before int; a list by its elements)."""
+    types = typestore.types
+    fields: dict[str, Any] = {
+        'bool_value': False,
+        'integer_value': 0,
+        'double_value': 0.0,
+        'string_value': '',
+        'byte_array_value': np.array([], dtype=np.uint8),
+        'bool_array_value': np.array([], dtype=bool),
+        'integer_array_value': np.array([], dtype=np.int64),
+        'double_array_value': np.array([], dtype=float),
+        'string_array_value': [],
+    }
+    kind = _PARAMETER_TYPES.get(type(value))
+    if kind is not None:
+        fields[_VALUE_FIELDS[kind]] = value
+    elif isinstance(value, list | tuple):
+        element = {type(v) for v in value}
+        kind = next(
+            (k for k, cls in ((6, bool), (7, int), (8, float), (9, str)) if element <= {cls}), None
+        )
+        if kind is None or not value:
+            msg = f'parameter value {value!r}: not a list of one type of bool, int, float, str'
+            raise BagError(msg)
+        dtype = {6: bool, 7: np.int64, 8: float}.get(kind)
+        fields[_ARRAY_FIELDS[kind]] = list(value) if dtype is None else np.array(value, dtype)
+    else:
+        msg = f'parameter value {value!r}: not a bool, int, float, str or list of one of them'
+        raise BagError(msg)
+    return types['rcl_interfaces/msg/ParameterValue'](type=kind, **fields)
+
+
+def _message(typestore: Any, content: object, sec: int, nanosec: int) -> Any:
+    """The message of a :class:`gpc_ros.sim.simulator.Record` ``messages`` entry: text is a
+    String, labelled parts a Float64MultiArray, a :class:`ParameterChange` a ParameterEvent
+    stamped with the sample's time."""
+    types = typestore.types
+    if isinstance(content, str):
+        return types[STRING](data=content)
+    if isinstance(content, ParameterChange):
+        changed = [
+            types['rcl_interfaces/msg/Parameter'](name, _parameter_value(typestore, value))
+            for name, value in content.changed
+        ]
+        return types[PARAMETER_EVENT](
+            stamp=types['builtin_interfaces/msg/Time'](sec, nanosec),
+            node=content.node,
+            new_parameters=[],
+            changed_parameters=changed,
+            deleted_parameters=[],
+        )
+    return _multi_array(typestore, content)  # type: ignore[arg-type]
+
+
+def _end_params(
+    params: Mapping[str, Mapping[str, Any]], record: Record
+) -> dict[str, dict[str, Any]]:
+    """Each node's parameters at the end of the run: ``params`` with the record's
+    ``/parameter_events`` changes applied in order (dotted names into the nested sections)."""
+    end = {
+        node: copy.deepcopy(dict(values))
+        for node, values in params.items()
+        if not node.startswith('/**')
+    }
+    for _, change in record.messages.get('/parameter_events', ()):
+        if not isinstance(change, ParameterChange):
+            continue
+        values = end.setdefault(change.node.lstrip('/'), {})
+        for name, value in change.changed:
+            *parents, leaf = name.split('.')
+            branch = values
+            for part in parents:
+                branch = branch.setdefault(part, {})
+            branch[leaf] = value
+    return end
 
 
 def write_record(
@@ -108,7 +198,13 @@ def write_record(
     base = time.time_ns() if start_ns is None else int(start_ns)
     n = int(record.y.size)
     wanted = set(RECORD_TOPICS) if topics is None else {_absolute(t) for t in topics}
-    wanted |= {CLOCK, SNAPSHOT_TOPIC, RUN_INFO_TOPIC}
+    wanted |= {
+        CLOCK,
+        SNAPSHOT_TOPIC,
+        SNAPSHOT_END_TOPIC,
+        RUN_INFO_TOPIC,
+        PARAMETER_EVENTS,
+    }  # the recorder: always
     names = list(record.signals)
     # What the plant publishes at t is the sample it holds: signals of step t - 1.
     first_signals = dict(initial.signals) if initial is not None else {}
@@ -119,6 +215,10 @@ def write_record(
     u_applied = [initial.u_applied if initial is not None else math.nan]
     u_applied += [float(v) for v in record.u_applied[: n - 1]]
     tuning = {int(str(entry['sample'])): entry for entry in record.tuning}
+    published: dict[int, list[tuple[str, object]]] = {}
+    for topic, messages in record.messages.items():
+        for t, content in messages:
+            published.setdefault(t, []).append((_absolute(topic), content))
     info = dict(run_info) if run_info is not None else run_info_document(source='in-process')
     writer = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP)
     for key, value in custom_data(info).items():
@@ -169,7 +269,7 @@ def write_record(
                     if key in row:
                         put_float(f'/plant/{key}', stamp, row[key])
             put_float('/setpoint', stamp, float(record.w[t]))
-            if t < len(record.theta):
+            if t < len(record.theta) and not published:
                 A, B = record.theta[t]
                 accepted = 1.0 if t >= len(record.accepted) or record.accepted[t] else 0.0
                 parts = [('a', A[1:]), ('b', B), ('c', ()), ('accepted', (accepted,))]
@@ -177,16 +277,24 @@ def write_record(
             if t < len(record.prediction_error):
                 put_float('/prediction_error', stamp, float(record.prediction_error[t]))
             put_float('/u', stamp, float(record.u[t]))
-            if record.diagnostics:
-                diag = [(k, [values[t]]) for k, values in record.diagnostics.items()]
-                put('/controller/diagnostics', stamp, _multi_array(typestore, diag))
-            if t in tuning:
-                changes = {k: _plain(v) for k, v in tuning[t].items()}
-                text = yaml.safe_dump(changes, sort_keys=True)
-                put('/supervisor/decision', stamp, types[STRING](data=text))
+            for topic, content in published.get(t, ()):
+                put(topic, stamp, _message(typestore, content, sec, nanosec))
+            if not published:  # a record of a bare ClosedLoop: what it holds
+                if record.diagnostics:
+                    diag = [(k, [values[t]]) for k, values in record.diagnostics.items()]
+                    put('/controller/diagnostics', stamp, _multi_array(typestore, diag))
+                if t in tuning:
+                    changes = {k: _plain(v) for k, v in tuning[t].items()}
+                    text = yaml.safe_dump(changes, sort_keys=True)
+                    put('/supervisor/decision', stamp, types[STRING](data=text))
             for ack in ACK_TOPICS:
                 if ack in wanted:
                     put(ack, stamp, types[UINT64](data=t))
+        if published:  # the recorder's end snapshot: the start one with every change applied
+            end_stamp = base + round((n - 1) * record.sample_time_s * 1e9)
+            for node, values in _end_params(params or {}, record).items():
+                text = yaml.safe_dump(params_document(node, values), sort_keys=False)
+                put(SNAPSHOT_END_TOPIC, end_stamp, types[STRING](data=text))
     finally:
         writer.close()
     return bag_path

@@ -183,21 +183,77 @@ def results(
         bag_step_measure,
         complete_signals,
         constraint_counts,
+        decision_rows,
         run_metrics,
+        supervisor_targets,
     )
     from gpc_ros.sim.metrics import format_table  # noqa: PLC0415
 
+    topics = ['y', 'u', 'setpoint', 'controller/diagnostics']
+    topics += ['supervisor/decision', 'supervisor/performance']  # decisions, S_u²
     try:
         # A run that failed before sample 0 leaves a bag that may not read as one.
-        data = read_bag(bag, topics=('y', 'u', 'setpoint', 'controller/diagnostics'))
+        data = read_bag(bag, topics=topics)
         measure = bag_step_measure(data)
-        rows, _ = run_metrics(data, n_samples=n_samples, breaks=breaks, step_measure=measure)
+        rows, (k0, k1) = run_metrics(
+            data, n_samples=n_samples, breaks=breaks, step_measure=measure
+        )
         y, w, u = complete_signals(data, n_samples)
     except BagError as exc:
         return f'({exc})', None
     ts = data.sample_time_s if math.isfinite(data.sample_time_s) else 1.0
-    table = format_table(rows, measure, constraints=constraint_counts(data, rows))
+    targets = supervisor_targets(data, rows)
+    table = format_table(rows, measure, constraints=constraint_counts(data, rows), targets=targets)
+    if targets is not None:
+        table += '\n\n' + '\n'.join(decision_lines(decision_rows(data, k0, k1), bag))
     return table, (np.arange(y.size) * ts, w, y, u)
+
+
+DECISIONS_SHOWN = 12
+"""At most this many decision lines under the results table (the first and the last ones)."""
+REASON_WIDTH = 72
+"""A decision's reason is cut to this many characters in the results table."""
+
+
+def decision_lines(rows: Sequence[Mapping[str, Any]], bag: Path) -> list[str]:
+    """The supervisor's decisions under the results table: time, what changed, the reason
+    (cut to :data:`REASON_WIDTH`); the first and last of more than :data:`DECISIONS_SHOWN`."""
+    from gpc_ros.scenario.layouts import parse_decision  # noqa: PLC0415
+
+    if not rows:
+        return ['supervisor decisions: none (the supervisor changed nothing)']
+    lines = [
+        f'supervisor decisions: {len(rows)}',
+        f'{"t [s]":>9}  {"changed":<24} reason',
+    ]
+    shown = list(rows)
+    if len(rows) > DECISIONS_SHOWN:
+        half = DECISIONS_SHOWN // 2
+        shown = [*rows[:half], {}, *rows[-half:]]
+    for row in shown:
+        if not row:
+            lines.append(f'{"...":>9}  {len(rows) - 2 * half} more')
+            continue
+        parts = parse_decision(str(row['decision']))
+        if parts is None:  # an older in-process bag: the changes only
+            changed, reason = str(row['decision']), ''
+        else:
+            changed = ', '.join(f'{k} = {_short(v)}' for k, v in parts.changes.items()) or '-'
+            reason = f'{parts.kind}: {parts.reason}'
+        if len(reason) > REASON_WIDTH:
+            reason = reason[: REASON_WIDTH - 1] + '…'
+        lines.append(f'{float(row["t_s"]):>9.5g}  {changed:<24} {reason}')
+    lines.append(f'(in full: gpc-ros bag report {bag})')
+    return lines
+
+
+def _short(value: Any) -> str:
+    """A changed value as the decision lines print it (numbers to 4 digits)."""
+    if isinstance(value, float):
+        return f'{value:.4g}'
+    if isinstance(value, list | tuple):
+        return '[' + ', '.join(_short(v) for v in value) + ']'
+    return str(value)
 
 
 def plot(path: str, signals: Any, title: str) -> None:

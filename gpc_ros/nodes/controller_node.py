@@ -77,7 +77,7 @@ from gpc_ros.nodes.lockstep import validate_topics
 from gpc_ros.nodes.messages import array_parts, create_sample_publisher, float_array
 from gpc_ros.nodes.params import ConfigParameters
 from gpc_ros.nodes.qos import diagnostics_qos
-from gpc_ros.scenario.layouts import DIAGNOSTICS_LABELS, controller_diagnostics, model_from_parts
+from gpc_ros.scenario.layouts import diagnostics_parts, model_from_parts
 from gpc_ros.scenario.params_files import CONTROLLER_TYPES
 from gpc_ros.scenario.plant import node_metadata
 from gpc_ros.scenario.stack import ControllerSettings
@@ -401,10 +401,9 @@ class ControllerNode(Node):
             self.backup.publish(t)
         self.done_pub.publish(UInt64(data=t))
         in_manual = manual is not None or operator is not None
-        diag = controller_diagnostics(self.controller, self.model, manual=in_manual)
-        parts = [(k, [v]) for k, v in zip(DIAGNOSTICS_LABELS, diag, strict=True)]
+        parts = diagnostics_parts(self.controller, self.model, manual=in_manual)
         self.diag_pub.publish(float_array(parts))
-        if diag[DIAGNOSTICS_LABELS.index('qp_fallback')] == 1.0:
+        if dict(parts)['qp_fallback'] == [1.0]:
             self._report_fallback(t, u)
         return u
 

@@ -8,7 +8,7 @@ Parameters: the :class:`gpc_ros.estimation.config.EstimatorConfig` fields (``na`
 Per sample ``t`` it takes ``u_applied`` (u_applied(t-1)), ``y`` (y(t)) and ``setpoint`` (w(t))
 and publishes ``model`` (layout :data:`gpc_ros.scenario.layouts.MODEL_LABELS`) and the ack
 ``estimator/done`` (what the controller waits for), then ``prediction_error`` and
-``estimator/health`` (:data:`gpc_ros.scenario.layouts.HEALTH_LABELS`).
+``estimator/health`` (:func:`gpc_ros.scenario.layouts.health_parts`).
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from gpc_ros.nodes.common import run_node
 from gpc_ros.nodes.gates import HandshakeConfig, ReadyGate
 from gpc_ros.nodes.messages import create_sample_publisher, float_array
 from gpc_ros.nodes.params import ConfigParameters
-from gpc_ros.scenario.layouts import HEALTH_LABELS, health_values, model_parts
+from gpc_ros.scenario.layouts import health_parts, model_parts
 from gpc_ros.scenario.plant import node_metadata
 
 
@@ -92,8 +92,7 @@ class EstimatorNode(Node):
         self.model_pub.publish(float_array(model_parts(est, self.estimator.config)))
         self.done_pub.publish(UInt64(data=t))  # the controller waits for model(t) and this
         self.error_pub.publish(Float64(data=float(est.prediction_error)))
-        health = zip(HEALTH_LABELS, health_values(est), strict=True)
-        self.health_pub.publish(float_array([(k, [v]) for k, v in health]))
+        self.health_pub.publish(float_array(health_parts(est)))
         if not est.accepted:
             self.get_logger().debug(f'sample {t}: estimate rejected: {est.reason}')
 

@@ -14,9 +14,10 @@ from the controller's live config). Per sample ``t`` it takes ``setpoint`` (w(t)
 returns are set on the controller through the controller's SetParameters service (atomically,
 so every change is a real parameter change on ``/parameter_events``), and only after the
 response does it publish ``supervisor/performance``
-(:data:`gpc_ros.scenario.layouts.PERFORMANCE_LABELS`),
+(:func:`gpc_ros.scenario.layouts.performance_parts`),
 ``supervisor/decision`` (std_msgs/String, one message per new decision:
-``'<sample> <kind>: <reason> {changes}'``) and the ack ``supervisor/done`` (data = t).
+``'<sample> <kind>: <reason> {changes}'``, :func:`gpc_ros.scenario.layouts.decision_text`) and
+the ack ``supervisor/done`` (data = t).
 
 With the backup PI (``backup: true``; the controller must have ``backup.enabled``), the
 decision to switch is the change ``active: backup`` on the controller, and the node also takes
@@ -24,7 +25,11 @@ decision to switch is the change ``active: backup`` on the controller, and the n
 was given and whether its design is stable, handed to ``Supervisor.observe_model`` before
 ``observe`` as the in-process :class:`gpc_ros.supervision.supervised.SupervisedController` does;
 the
-return to adaptive control (``active: adaptive``) is decided from it.
+return to adaptive control (``active: adaptive``) is decided from it. Without the backup PI it
+takes the model the controller takes, to judge its targets on (the knob's reach) and for the
+prediction RMS, as the in-process loop hands it: ``model`` (stamped by ``estimator/done``; the
+accepted ones) when adaptive, ``plant/true_model`` with ``model_from_plant``, the fixed
+``model_A``/``model_B`` once at start (:func:`gpc_ros.scenario.stack.supervisor_model_topic`).
 
 A restarted controller comes up with its configured parameters, not with what the supervisor
 had set (``active: backup``, a detuned ``n2``, ...), while the supervisor still acts on its
@@ -48,7 +53,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.task import Future
 from std_msgs.msg import Float64, Float64MultiArray, String, UInt64
 
-from gpc_ros.core.settings import field_specs, to_param
+from gpc_ros.core.settings import field_specs
 from gpc_ros.nodes.backup_link import TOPIC as SUPERVISED_TOPIC
 from gpc_ros.nodes.collectors import IndexedCollector
 from gpc_ros.nodes.common import import_now, run_node
@@ -56,9 +61,20 @@ from gpc_ros.nodes.gates import HandshakeConfig, ReadyGate
 from gpc_ros.nodes.messages import array_parts, create_sample_publisher, float_array
 from gpc_ros.nodes.param_tools import to_python
 from gpc_ros.nodes.params import ConfigParameters
-from gpc_ros.scenario.layouts import PERFORMANCE_LABELS, performance_values
+from gpc_ros.scenario.layouts import (
+    decision_text,
+    model_from_parts,
+    parameter_values,
+    performance_parts,
+)
 from gpc_ros.scenario.plant import node_metadata
-from gpc_ros.scenario.stack import SUPERVISOR_DEFAULT, SupervisorSettings, controller_config
+from gpc_ros.scenario.stack import (
+    SUPERVISOR_DEFAULT,
+    SupervisorSettings,
+    controller_config,
+    controller_settings,
+    supervisor_model_topic,
+)
 from gpc_ros.supervision.backup import apply_report
 from gpc_ros.supervision.config import SupervisorConfig
 from gpc_ros.supervision.supervisor import Supervisor
@@ -99,6 +115,7 @@ class SupervisorNode(Node):
         """Every controller setting this supervisor applied, the latest value of each."""
         self._controller_restarted = False
         self._unsent: tuple[int, Mapping[str, object], float] | None = None
+        self.model_topic = ''
         if not self.settings.enabled:
             self.get_logger().info('supervisor disabled (enabled: false)')
             return
@@ -150,9 +167,16 @@ class SupervisorNode(Node):
         inputs: dict[str, type] = {'setpoint': Float64, 'y': Float64, 'u': Float64}
         # Sample indices from the acks: a restarted controller or scenario stays aligned.
         stamps = {'u': 'controller/done', 'setpoint': 'scenario/done'}
+        self.model_topic = '' if hosted else supervisor_model_topic(controller_settings(values))
         if hosted:
             inputs[SUPERVISED_TOPIC] = Float64MultiArray
             stamps[SUPERVISED_TOPIC] = 'controller/done'
+        elif self.model_topic:  # the model in use, as the in-process loop tells it
+            inputs[self.model_topic] = Float64MultiArray
+            if self.model_topic == 'model':
+                stamps['model'] = 'estimator/done'
+        elif (fixed := controller_settings(values).fixed_model()) is not None:
+            self.supervisor.observe_model(*fixed)
         self.inputs = IndexedCollector(
             self, inputs, self._on_sample, stamps=stamps, on_restart=self._on_restart
         )
@@ -175,6 +199,10 @@ class SupervisorNode(Node):
         report = values.get(SUPERVISED_TOPIC)
         if report is not None:  # the model of this sample's set_model (the return)
             apply_report(self.supervisor, array_parts(report))
+        elif self.model_topic:  # the model the controller takes at this sample, if accepted
+            A, B, accepted = model_from_parts(array_parts(values[self.model_topic]))
+            if accepted:
+                self.supervisor.observe_model(A, B)
         changes = self.supervisor.observe(values['setpoint'], values['y'], values['u'])
         if self._controller_restarted:
             changes = self._reassert(t, changes or {})
@@ -236,14 +264,10 @@ class SupervisorNode(Node):
         return {**again, **changes}
 
     def _changes_to_parameters(self, changes: Mapping[str, object]) -> list[Parameter]:
-        parameters = []
-        for name, value in changes.items():
-            spec = self.controller_specs.get(name)
-            if spec is None:
-                self.get_logger().error(f'change {name}: not a controller parameter')
-                continue
-            parameters.append(Parameter(name, value=to_param(spec, value)))
-        return parameters
+        values, unknown = parameter_values(self.controller_specs, changes)
+        for name in unknown:
+            self.get_logger().error(f'change {name}: not a controller parameter')
+        return [Parameter(name, value=value) for name, value in values]
 
     def _applied(self, t: int, changes: Mapping[str, object], future: Future) -> None:
         result = future.result().result
@@ -258,14 +282,10 @@ class SupervisorNode(Node):
     def _finish(self, t: int) -> None:
         if self.supervisor is None:
             return
-        values = performance_values(self.supervisor)
-        self.perf_pub.publish(
-            float_array([(k, [v]) for k, v in zip(PERFORMANCE_LABELS, values, strict=True)])
-        )
+        self.perf_pub.publish(float_array(performance_parts(self.supervisor)))
         decisions = self.supervisor.decisions
         for decision in decisions[self._decisions :]:
-            text = f'{decision.sample} {decision.kind}: {decision.reason} {dict(decision.changes)}'
-            self.decision_pub.publish(String(data=text))
+            self.decision_pub.publish(String(data=decision_text(decision)))
         self._decisions = len(decisions)
         self.done_pub.publish(UInt64(data=t))
 

@@ -5,7 +5,7 @@ waits for) and every node's handshake parameters, computed from the built stack.
 from __future__ import annotations
 
 from gpc_ros.scenario.params_files import coerce_value
-from gpc_ros.scenario.stack import Stack
+from gpc_ros.scenario.stack import Stack, supervisor_model_topic
 
 
 def lockstep_parameters(
@@ -27,10 +27,11 @@ def lockstep_parameters(
         'controller/done': 1 + sup,
         'setpoint': 1 + adaptive + sup,
     }
+    model_topic = supervisor_model_topic(stack.settings) if sup else ''
     if adaptive:
-        subscribers['model'] = 1
+        subscribers['model'] = 1 + (model_topic == 'model')
     if stack.settings.model_from_plant:
-        subscribers['plant/true_model'] = 1
+        subscribers['plant/true_model'] = 1 + (model_topic == 'plant/true_model')
     acks = ['scenario/done']
     if adaptive:
         acks.append('estimator/done')
@@ -81,8 +82,9 @@ def handshake_parameters(
         'controller': {'u': 1 + sup + observers + rec},
         'scenario': {'setpoint': 1 + adaptive + sup + rec},
     }
-    if adaptive:
-        nodes['estimator'] = {'model': 1 + observers + rec}
+    if adaptive:  # the controller, and the supervisor without the backup PI
+        reads = 1 + (sup and supervisor_model_topic(stack.settings) == 'model')
+        nodes['estimator'] = {'model': reads + observers + rec}
     if sup:
         # the decisions are rare: a reader matched late would miss one for good
         nodes['supervisor'] = {'supervisor/performance': rec, 'supervisor/decision': rec}

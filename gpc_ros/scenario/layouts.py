@@ -1,19 +1,33 @@
 """Message layouts (ROS-free: lists of floats with labels; the nodes pack them): the ``model``,
 ``estimator/health``, ``controller/diagnostics`` and ``supervisor/performance`` labels and
-the functions that fill and read them.
+the functions that fill and read them, and the ``supervisor/decision`` text.
+
+The one definition of each message's content: the nodes publish these parts
+(:func:`gpc_ros.nodes.messages.float_array`) and the in-process run records the same parts per
+sample (:class:`MessageLog`), so an in-process bag (:func:`gpc_ros.bag.write.write_record`)
+holds what the node stack's does.
 """
 
 from __future__ import annotations
 
+import ast
 import math
-from collections.abc import Mapping
+import re
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from gpc_ros.core.poly import Poly
+from gpc_ros.core.settings import FieldSpec, field_specs, to_param
 from gpc_ros.estimation.config import EstimatorConfig
+from gpc_ros.sim.simulator import LoopSample
 from gpc_ros.supervision.supervisor import Supervisor
+from gpc_ros.supervision.tuner import Decision
+
+Parts = list[tuple[str, list[float]]]
+"""A Float64MultiArray's content: ``(label, values)`` per dimension, in order."""
 
 # ------------------------------------------------------------------------------------------
 # Message layouts (ROS-free: lists of floats with labels; the nodes pack them)
@@ -95,6 +109,7 @@ def true_model_parts(A: Poly, B: Poly) -> list[tuple[str, list[float]]]:
 
 
 def health_values(est: Any) -> list[float]:
+    """The ``estimator/health`` values (:data:`HEALTH_LABELS`) of a ``ModelEstimate``."""
     return [
         float(est.trace),
         float(est.forgetting_factor),
@@ -161,3 +176,151 @@ def performance_values(supervisor: Supervisor) -> list[float]:
         1.0 if st.active == 'backup' else 0.0,
         float(st.n_decisions),
     ]
+
+
+def labelled(labels: tuple[str, ...], values: list[float]) -> Parts:
+    """One single-value part per label (the layout of the per-sample diagnostics topics)."""
+    return [(label, [value]) for label, value in zip(labels, values, strict=True)]
+
+
+def health_parts(est: Any) -> Parts:
+    """The ``estimator/health`` message of a ``ModelEstimate``."""
+    return labelled(HEALTH_LABELS, health_values(est))
+
+
+def diagnostics_parts(controller: Any, model: tuple[Poly, Poly] | None, *, manual: bool) -> Parts:
+    """The ``controller/diagnostics`` message (``model``: the one the controller has)."""
+    return labelled(DIAGNOSTICS_LABELS, controller_diagnostics(controller, model, manual=manual))
+
+
+def performance_parts(supervisor: Supervisor) -> Parts:
+    """The ``supervisor/performance`` message, after ``observe`` of the sample."""
+    return labelled(PERFORMANCE_LABELS, performance_values(supervisor))
+
+
+def decision_text(decision: Decision) -> str:
+    """The ``supervisor/decision`` text: ``'<sample> <kind>: <reason> {changes}'`` (the
+    changes as a Python dict of plain values, polynomials as coefficient lists; the sample is
+    the one the decision was taken at, its changes apply from the next)."""
+    changes = {name: _plain(value) for name, value in decision.changes.items()}
+    return f'{decision.sample} {decision.kind}: {decision.reason} {changes}'
+
+
+NOT_APPLIED = frozenset({'rejected', 'not applied'})
+"""The kinds of the supervisor node's decision lines whose changes the controller did not
+take (it refused them; its parameter service did not answer)."""
+
+_DECISION_TEXT = re.compile(r'^(\d+) ([^:{]+): (.*?)(?: (\{.*\}))?\s*$', re.DOTALL)
+
+
+@dataclass(frozen=True, slots=True)
+class DecisionParts:
+    """A ``supervisor/decision`` text taken apart (:func:`parse_decision`)."""
+
+    sample: int
+    kind: str
+    reason: str
+    changes: Mapping[str, object]
+    """The changes the decision made (empty when none, or when they do not read back)."""
+
+
+def parse_decision(text: str) -> DecisionParts | None:
+    """The parts of a :func:`decision_text` (and of the supervisor node's other decision
+    lines, ``'<sample> rejected: ...'``, whose reason keeps the rest); None for another text."""
+    match = _DECISION_TEXT.match(text.strip())
+    if match is None:
+        return None
+    sample, kind, reason, changes_text = match.groups()
+    changes: Mapping[str, object] = {}
+    if changes_text:
+        try:
+            value = ast.literal_eval(changes_text)
+        except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
+            value = None
+        if isinstance(value, dict):
+            changes = {str(k): v for k, v in value.items()}
+        else:  # not the changes (a '{...}' inside the reason): keep the text whole
+            reason = f'{reason} {changes_text}'
+    return DecisionParts(int(sample), kind.strip(), reason.strip(), changes)
+
+
+def _plain(value: object) -> object:
+    """numpy arrays and scalars as Python lists and numbers (their repr is what a reader sees)."""
+    if isinstance(value, np.ndarray | np.generic):
+        return value.tolist()
+    return value
+
+
+def parameter_values(
+    specs: Mapping[str, FieldSpec], changes: Mapping[str, object]
+) -> tuple[list[tuple[str, object]], list[str]]:
+    """The controller parameters a supervisor's settings changes set: ``(name, parameter
+    value)`` pairs (:func:`gpc_ros.core.settings.to_param`: polynomials as text, ...) and the
+    names that are not a parameter of ``specs``."""
+    values: list[tuple[str, object]] = []
+    unknown: list[str] = []
+    for name, value in changes.items():
+        spec = specs.get(name)
+        if spec is None:
+            unknown.append(name)
+        else:
+            values.append((name, to_param(spec, value)))
+    return values, unknown
+
+
+@dataclass(frozen=True, slots=True)
+class ParameterChange:
+    """A ``/parameter_events`` message of ``node`` with ``changed`` parameters (name, value)."""
+
+    node: str
+    changed: tuple[tuple[str, object], ...]
+
+
+class MessageLog:
+    """What the plant, estimator, controller and supervisor nodes publish per sample beside
+    ``y``, ``u`` and ``setpoint``, built from the in-process blocks with the functions the
+    nodes use: the :data:`gpc_ros.sim.simulator.MessageSource` of the in-process run.
+
+    Per sample, in the nodes' order: ``plant/true_model`` (with ``true_model``), ``model``
+    and ``estimator/health`` (with an estimator), ``controller/diagnostics``, and with a
+    supervisor the ``/parameter_events`` change of ``/controller`` its changes make (the
+    supervisor node sets them as parameters), ``supervisor/performance`` and one
+    ``supervisor/decision`` per new decision.
+    """
+
+    def __init__(
+        self,
+        controller: Any,
+        *,
+        estimator_config: EstimatorConfig | None = None,
+        supervisor: Supervisor | None = None,
+        true_model: Callable[[int], tuple[Poly, Poly]] | None = None,
+    ) -> None:
+        self.controller = controller
+        self.estimator_config = estimator_config
+        self.supervisor = supervisor
+        self.true_model = true_model
+        self._specs, _ = field_specs(controller.config)
+        self._decisions = 0
+
+    def __call__(self, sample: LoopSample) -> list[tuple[str, object]]:
+        out: list[tuple[str, object]] = []
+        if self.true_model is not None:
+            out.append(('plant/true_model', true_model_parts(*self.true_model(sample.t))))
+        est = sample.estimate
+        if est is not None and self.estimator_config is not None:
+            out.append(('model', model_parts(est, self.estimator_config)))
+            out.append(('estimator/health', health_parts(est)))
+        diag = diagnostics_parts(self.controller, sample.model, manual=sample.manual)
+        out.append(('controller/diagnostics', diag))
+        if self.supervisor is not None:
+            if sample.changes:
+                changed, _ = parameter_values(self._specs, sample.changes)
+                out.append(('/parameter_events', ParameterChange('/controller', tuple(changed))))
+            out.append(('supervisor/performance', performance_parts(self.supervisor)))
+            decisions = self.supervisor.decisions
+            out += [
+                ('supervisor/decision', decision_text(d)) for d in decisions[self._decisions :]
+            ]
+            self._decisions = len(decisions)
+        return out

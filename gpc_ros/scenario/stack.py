@@ -48,6 +48,7 @@ from gpc_ros.core.poly import Poly, parse_poly
 from gpc_ros.core.settings import apply_values, field_specs, parse_event
 from gpc_ros.estimation.config import EstimatorConfig
 from gpc_ros.estimation.recursive import RecursiveEstimator
+from gpc_ros.scenario.layouts import MessageLog
 from gpc_ros.scenario.outside_plant import ExternalPlant
 from gpc_ros.scenario.params_files import (
     CONTROLLER_TYPES,
@@ -78,6 +79,7 @@ __all__ = [
     'controller_config',
     'controller_settings',
     'run_in_process',
+    'supervisor_model_topic',
 ]
 
 # ------------------------------------------------------------------------------------------
@@ -160,6 +162,17 @@ def controller_settings(p: Params) -> ControllerSettings:
     known = {k: v for k, v in p.items() if k in SETTINGS_NAMES}
     settings: ControllerSettings = apply_values(ControllerSettings(), known, strict=True)
     return settings
+
+
+def supervisor_model_topic(settings: ControllerSettings) -> str:
+    """The topic a supervisor node takes the controller's model from: ``model`` when adaptive,
+    ``plant/true_model`` with ``model_from_plant``, '' otherwise (a fixed model is known at
+    start; with the backup PI the controller reports it on ``controller/supervised``)."""
+    if settings.backup.enabled:
+        return ''
+    if settings.adaptive:
+        return 'model'
+    return 'plant/true_model' if settings.model_from_plant else ''
 
 
 def controller_config(p: Params, *, ignore_unknown: bool = False) -> Any:
@@ -472,16 +485,28 @@ def run_in_process(stack: Stack) -> Record:
     """Run the stack in one process (``ClosedLoop.run`` of the schedule).
 
     The controller is reset at ``(u_applied(-1), y(0))`` first, as the controller node does at
-    the first sample it receives. Build a new stack for every run (events retune the cores).
+    the first sample it receives. ``Record.messages`` holds what the nodes would publish on
+    their diagnostics topics (:class:`gpc_ros.scenario.layouts.MessageLog`). Build a new
+    stack for every run (events retune the cores).
     """
     first = stack.plant.reset()
     stack.controller.reset(first.u_applied, first.y)
+    plant = stack.plant
+    messages = MessageLog(
+        stack.controller,
+        estimator_config=stack.estimator.config if stack.estimator is not None else None,
+        supervisor=stack.supervisor,
+        true_model=plant.true_model
+        if isinstance(plant, LivePlant) and plant.has_true_model
+        else None,
+    )
     loop = StackLoop(
-        stack.plant,
+        plant,
         stack.controller,
         estimator=stack.estimator,
         model=stack.model,
         supervisor=stack.supervisor,
         startup=stack.startup,
+        messages=messages,
     )
     return loop.run(stack.schedule)

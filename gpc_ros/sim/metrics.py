@@ -362,11 +362,29 @@ def step_columns(step_measure: str = DEFAULT_STEP_MEASURE) -> tuple[str, str]:
     return f'overshoot ({step_measure})', f'τ63 ({step_measure}) [s]'
 
 
+@dataclass(frozen=True, slots=True)
+class Targets:
+    """The performance supervisor's targets, shown beside what a results table measured: the
+    63 % rise time (s) and the overshoot limit (a fraction) of a setpoint step, and the
+    variance of u in regulation (S_u², 10.3.3). None: not a target of the run.
+
+    ``variance_measured``: per segment, the supervisor's own S_u² at the segment's last sample
+    (the table's var(u) is the plain variance over the whole segment, step responses and load
+    responses included: not what the supervisor holds at its target); empty when unknown.
+    """
+
+    rise_time_s: float | None = None
+    overshoot: float | None = None
+    variance: float | None = None
+    variance_measured: tuple[float, ...] = ()
+
+
 def format_table(
     rows: Sequence[SegmentMetrics],
     step_measure: str = DEFAULT_STEP_MEASURE,
     *,
     constraints: Sequence[tuple[int, int]] | None = None,
+    targets: Targets | None = None,
 ) -> str:
     """A plain-text results table: one line per segment.
 
@@ -374,12 +392,23 @@ def format_table(
     headers name it, and a step segment measured otherwise (the fit failed) is marked ``*``.
     ``constraints``: per segment, the constrained GPC's samples with at least one active limit
     and its QP fallbacks (columns ``active`` and ``fallback``; none without it).
+    ``targets``: beside the overshoot its ``limit``, beside τ63 its ``target`` (on step
+    segments), after var(u) the supervisor's ``S_u²`` and its ``target`` (every segment);
+    only the columns of the targets the run has.
     """
     ov_head, rise_head = step_columns(step_measure)
+    aim = targets or Targets()
+    s_u2 = aim.variance is not None and len(aim.variance_measured) == len(rows)
+
+    def column(title: str, shown: bool) -> str:
+        return f' {title:>7}' if shown else ''
+
     header = (
         f'{"segment":>7} {"kind":<10} {"t0 [s]":>9} {"w":>9} {"step":>8} {"IAE":>10} '
-        f'{"ISE":>10} {ov_head:>15} {rise_head:>15} {"settle [s]":>10} {"var(u)":>10} '
-        f'{"TV(u)":>9}'
+        f'{"ISE":>10} {ov_head:>15}{column("limit", aim.overshoot is not None)} '
+        f'{rise_head:>15}{column("target", aim.rise_time_s is not None)} '
+        f'{"settle [s]":>10} {"var(u)":>10}{column("S_u²", s_u2)}'
+        f'{column("target", aim.variance is not None)} {"TV(u)":>9}'
     )
     if constraints is not None:
         header += f' {"active":>7} {"fallback":>8}'
@@ -389,13 +418,21 @@ def format_table(
         mark = ' '
         if r.kind == STEP and r.step_measure != step_measure:
             mark, other = '*', True
+        step = r.kind == STEP
+        limit = _percent(aim.overshoot) if aim.overshoot is not None and step else '-'
+        rise = _cell(aim.rise_time_s, '.4g') if aim.rise_time_s is not None and step else '-'
         line = (
             f'{i:>7} {r.kind:<10} {r.start_s:>9.4g} {r.setpoint:>9.4g} {r.step:>8.3g} '
             f'{r.iae:>10.4g} {r.ise:>10.4g} '
-            f'{_percent(r.overshoot):>14}{mark} '
-            f'{_cell(r.rise_time_s, ".4g"):>14}{mark} {_cell(r.settling_time_s, ".4g"):>10} '
-            f'{r.u_variance:>10.4g} {r.u_total_variation:>9.4g}'
+            f'{_percent(r.overshoot):>14}{mark}{column(limit, aim.overshoot is not None)} '
+            f'{_cell(r.rise_time_s, ".4g"):>14}{mark}{column(rise, aim.rise_time_s is not None)} '
+            f'{_cell(r.settling_time_s, ".4g"):>10} {r.u_variance:>10.4g}'
         )
+        if s_u2:
+            line += column(_cell(aim.variance_measured[i], '.4g'), True)
+        if aim.variance is not None:
+            line += column(f'{aim.variance:.4g}', True)
+        line += f' {r.u_total_variation:>9.4g}'
         if constraints is not None:
             active, fallback = constraints[i]
             line += f' {active:>7} {fallback:>8}'

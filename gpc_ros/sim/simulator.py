@@ -54,6 +54,27 @@ class Supervisor(Protocol):
 
 
 @dataclass(frozen=True, slots=True)
+class LoopSample:
+    """What the loop knows at the end of sample ``t`` (the controller has stepped, the
+    supervisor observed, the plant not yet stepped): what a :data:`MessageSource` reads."""
+
+    t: int
+    estimate: ModelEstimate | None
+    """The estimator's update of this sample (None without an estimator)."""
+    model: tuple[Poly, Poly] | None
+    """The model the controller holds: the last accepted (or fixed) one, None before any."""
+    manual: bool
+    """The controller ran in manual (the start-up sequence)."""
+    changes: Mapping[str, object] | None = None
+    """The supervisor's settings changes of this sample (applied from ``t + 1``)."""
+
+
+MessageSource = Callable[[LoopSample], Sequence[tuple[str, object]]]
+"""The messages of one sample as ``(topic, content)`` pairs, in publishing order
+(:class:`gpc_ros.scenario.layouts.MessageLog`: what the nodes publish beside ``y`` and ``u``)."""
+
+
+@dataclass(frozen=True, slots=True)
 class Event:
     """Change settings of one block at a sample: ``target`` is a block name of the loop."""
 
@@ -160,6 +181,9 @@ class Record:
     """The constrained GPC's ``constraints_active`` and ``qp_fallback`` per sample (labels of
     ``controller/diagnostics``), from the sample it is first on (0 before it, nan while another
     controller is active); empty without ``constraints.*``."""
+    messages: dict[str, list[tuple[int, object]]] = field(default_factory=dict)
+    """Topic -> ``(sample, content)`` of the messages a :data:`MessageSource` gave (empty
+    without one): the node stack's diagnostics topics, for the in-process bag."""
 
     @property
     def time_s(self) -> npt.NDArray[np.float64]:
@@ -182,6 +206,8 @@ class ClosedLoop:
         Returns settings changes for the controller, applied from the next sample.
     startup
         Open-loop start-up sequence (7.2.3).
+    messages
+        Called at the end of every sample; what it returns goes to ``Record.messages``.
     """
 
     def __init__(
@@ -193,6 +219,7 @@ class ClosedLoop:
         model: tuple[Poly, Poly] | ModelSource | None = None,
         supervisor: Supervisor | None = None,
         startup: StartupSequence | None = None,
+        messages: MessageSource | None = None,
     ) -> None:
         if estimator is not None and model is not None:
             msg = 'model: give either an estimator or a fixed model, not both'
@@ -202,6 +229,7 @@ class ClosedLoop:
         self.estimator = estimator
         self.supervisor = supervisor
         self.startup = startup or StartupSequence()
+        self.messages = messages
         self._model_source: ModelSource | None
         if model is None or callable(model):
             self._model_source = model
@@ -249,6 +277,7 @@ class ClosedLoop:
         if getattr(self.controller, 'supervisor', None) is self.supervisor:
             observe_model = None
         note_disturbance = getattr(self.supervisor, 'note_disturbance', None)
+        held: tuple[Poly, Poly] | None = None  # the model the controller has
         for t in range(n):
             for ev in events.get(t, ()):
                 self.apply_event(ev)
@@ -260,8 +289,9 @@ class ClosedLoop:
                 pending = None
             w, y = float(w_all[t]), sample.y
             model: tuple[Poly, Poly] | None = None
+            est: ModelEstimate | None = None
             if self.estimator is not None:
-                est: ModelEstimate = self.estimator.update(u_prev, y, setpoint=w)
+                est = self.estimator.update(u_prev, y, setpoint=w)
                 if est.accepted:
                     model = (est.A, est.B)
                 rec.theta.append((tuple(est.A.tolist()), tuple(est.B.tolist())))
@@ -270,6 +300,7 @@ class ClosedLoop:
             elif self._model_source is not None:
                 model = self._model_source(t)
             if model is not None:
+                held = model
                 self.controller.set_model(*model)
                 if observe_model is not None:
                     observe_model(*model)
@@ -286,6 +317,10 @@ class ClosedLoop:
             if active is not None or rec.diagnostics:
                 failed = getattr(self.controller, 'qp_fallback', None)
                 _record_constraints(rec.diagnostics, t, active, failed)
+            if self.messages is not None:
+                now = LoopSample(t, est, held, manual is not None, pending)
+                for topic, content in self.messages(now):
+                    rec.messages.setdefault(topic, []).append((t, content))
             sample = self.plant.step(u)
             rec.u_applied[t] = sample.u_applied
             u_prev = sample.u_applied
