@@ -433,3 +433,28 @@ def test_report_equals_the_in_process_run(recorded: tuple[Path, Tapped, Any]) ->
     tuned = {(t['node'], t['parameter']) for t in report.tuning}
     assert tuned and tuned <= changed
     assert [d['sample'] for d in report.decisions][:2] == [70, 79]
+
+
+def test_the_in_process_bag_reports_the_same(
+    recorded: tuple[Path, Tapped, Any], tmp_path: Path
+) -> None:
+    """Issue 15 item 8, with a scenario event in the run (the inlet flow at 750 s): the
+    in-process bag of the same run has the node stack's topics and ``bag report`` prints the
+    same for it (segments, health, decisions with reasons, the tuning history of every node)."""
+    from gpc_ros.bag.report import render
+    from gpc_ros.bag.write import write_record
+
+    bag = recorded[0]
+    params = load_params_file(SCENARIO)
+    params['scenario']['duration_s'] = DURATION_S
+    stack = build_stack(params)
+    initial = stack.plant.reset()
+    local = write_record(
+        run_in_process(build_stack(params)), tmp_path / 'local', params=params,
+        initial=initial, topics=stack.topics,
+    )  # fmt: skip
+    node_only = {'/diagnostics'}  # the nodes' own reports
+    assert set(read_bag(bag).available) - node_only == set(read_bag(local).available)
+    ours, theirs = (render(report_bag(path)).split('\n', 1)[1] for path in (local, bag))
+    assert ours == theirs
+    assert '/plant inlet_flow_cm3_s = 66.0' in ours and 'vs target' in ours

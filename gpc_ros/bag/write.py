@@ -128,26 +128,43 @@ def _message(typestore: Any, content: object, sec: int, nanosec: int) -> Any:
     return _multi_array(typestore, content)  # type: ignore[arg-type]
 
 
-def _end_params(
+def _set(values: dict[str, Any], name: str, value: object, *, keep: bool = False) -> None:
+    """Set a dotted parameter name in a params section (nested like a params file);
+    ``keep``: not when it is set already."""
+    *parents, leaf = name.split('.')
+    branch = values
+    for part in parents:
+        branch = branch.setdefault(part, {})
+    if not (keep and leaf in branch):
+        branch[leaf] = value
+
+
+def _start_params(
     params: Mapping[str, Mapping[str, Any]], record: Record
 ) -> dict[str, dict[str, Any]]:
-    """Each node's parameters at the end of the run: ``params`` with the record's
-    ``/parameter_events`` changes applied in order (dotted names into the nested sections)."""
-    end = {
+    """Each node's parameters at the start: ``params`` and, where it does not set them, the
+    starting values of what the events change (``Record.start_parameters``)."""
+    start = {
         node: copy.deepcopy(dict(values))
         for node, values in params.items()
         if not node.startswith('/**')
     }
+    for node, values in record.start_parameters.items():
+        for name, value in values.items():
+            _set(start.setdefault(node, {}), name, value, keep=True)
+    return start
+
+
+def _end_params(
+    start: Mapping[str, Mapping[str, Any]], record: Record
+) -> dict[str, dict[str, Any]]:
+    """Each node's parameters at the end of the run: the start ones with the record's
+    ``/parameter_events`` changes applied in order."""
+    end = {node: copy.deepcopy(dict(values)) for node, values in start.items()}
     for _, change in record.messages.get('/parameter_events', ()):
-        if not isinstance(change, ParameterChange):
-            continue
-        values = end.setdefault(change.node.lstrip('/'), {})
-        for name, value in change.changed:
-            *parents, leaf = name.split('.')
-            branch = values
-            for part in parents:
-                branch = branch.setdefault(part, {})
-            branch[leaf] = value
+        if isinstance(change, ParameterChange):
+            for name, value in change.changed:
+                _set(end.setdefault(change.node.lstrip('/'), {}), name, value)
     return end
 
 
@@ -244,9 +261,8 @@ def write_record(
                 writer.write(conn(topic), stamp, _CDR_LE + struct.pack('<d', value))
 
         put(RUN_INFO_TOPIC, base, types[STRING](data=yaml.safe_dump(info, sort_keys=False)))
-        for node, values in (params or {}).items():
-            if node.startswith('/**'):
-                continue
+        start_params = _start_params(params or {}, record)
+        for node, values in start_params.items():
             text = yaml.safe_dump(params_document(node, values), sort_keys=False)
             put(SNAPSHOT_TOPIC, base, types[STRING](data=text))
         for t in range(n):
@@ -292,7 +308,7 @@ def write_record(
                     put(ack, stamp, types[UINT64](data=t))
         if published:  # the recorder's end snapshot: the start one with every change applied
             end_stamp = base + round((n - 1) * record.sample_time_s * 1e9)
-            for node, values in _end_params(params or {}, record).items():
+            for node, values in _end_params(start_params, record).items():
                 text = yaml.safe_dump(params_document(node, values), sort_keys=False)
                 put(SNAPSHOT_END_TOPIC, end_stamp, types[STRING](data=text))
     finally:

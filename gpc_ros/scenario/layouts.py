@@ -11,9 +11,10 @@ holds what the node stack's does.
 from __future__ import annotations
 
 import ast
+import functools
 import math
 import re
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,7 +23,8 @@ import numpy as np
 from gpc_ros.core.poly import Poly
 from gpc_ros.core.settings import FieldSpec, field_specs, to_param
 from gpc_ros.estimation.config import EstimatorConfig
-from gpc_ros.sim.simulator import LoopSample
+from gpc_ros.scenario.params_files import coerce_event_values
+from gpc_ros.sim.simulator import Event, LoopSample
 from gpc_ros.supervision.supervisor import Supervisor
 from gpc_ros.supervision.tuner import Decision
 
@@ -268,6 +270,27 @@ def parameter_values(
     return values, unknown
 
 
+def event_start_values(
+    blocks: Mapping[str, Any], events: Iterable[Event]
+) -> dict[str, dict[str, object]]:
+    """``{node: {parameter: value}}`` before the run of every parameter the schedule's events
+    change (from the blocks' configs, as the node declares it; a name that is not a config
+    field, such as a plant's ``fault.*``, is left out): what the node stack's start snapshot
+    holds for them."""
+    out: dict[str, dict[str, object]] = {}
+    for event in events:
+        config = getattr(blocks.get(event.target), 'config', None)
+        if config is None:
+            continue
+        specs, _ = field_specs(config)
+        for name in event.changes:
+            spec = specs.get(name)
+            if spec is not None and name not in out.get(event.target, {}):
+                value = functools.reduce(getattr, spec.path, config)
+                out.setdefault(event.target, {})[name] = to_param(spec, value)
+    return out
+
+
 @dataclass(frozen=True, slots=True)
 class ParameterChange:
     """A ``/parameter_events`` message of ``node`` with ``changed`` parameters (name, value)."""
@@ -281,7 +304,9 @@ class MessageLog:
     ``y``, ``u`` and ``setpoint``, built from the in-process blocks with the functions the
     nodes use: the :data:`gpc_ros.sim.simulator.MessageSource` of the in-process run.
 
-    Per sample, in the nodes' order: ``plant/true_model`` (with ``true_model``), ``model``
+    Per sample, in the nodes' order: the ``/parameter_events`` of the schedule's events (the
+    scenario node sets them on the node ``/<target>``; ``blocks``: the loop's blocks by name,
+    whose configs give the parameter types), ``plant/true_model`` (with ``true_model``), ``model``
     and ``estimator/health`` (with an estimator), ``controller/diagnostics``, and with a
     supervisor the ``/parameter_events`` change of ``/controller`` its changes make (the
     supervisor node sets them as parameters), ``supervisor/performance`` and one
@@ -295,7 +320,9 @@ class MessageLog:
         estimator_config: EstimatorConfig | None = None,
         supervisor: Supervisor | None = None,
         true_model: Callable[[int], tuple[Poly, Poly]] | None = None,
+        blocks: Mapping[str, Any] | None = None,
     ) -> None:
+        self.blocks = dict(blocks or {})
         self.controller = controller
         self.estimator_config = estimator_config
         self.supervisor = supervisor
@@ -305,6 +332,14 @@ class MessageLog:
 
     def __call__(self, sample: LoopSample) -> list[tuple[str, object]]:
         out: list[tuple[str, object]] = []
+        for event in sample.events:  # the scenario node sets them as parameters of the node
+            config = getattr(self.blocks.get(event.target), 'config', None)
+            values = (
+                event.changes if config is None else coerce_event_values(config, event.changes)
+            )
+            out.append(
+                ('/parameter_events', ParameterChange(f'/{event.target}', tuple(values.items())))
+            )
         if self.true_model is not None:
             out.append(('plant/true_model', true_model_parts(*self.true_model(sample.t))))
         est = sample.estimate

@@ -48,7 +48,7 @@ from gpc_ros.core.poly import Poly, parse_poly
 from gpc_ros.core.settings import apply_values, field_specs, parse_event
 from gpc_ros.estimation.config import EstimatorConfig
 from gpc_ros.estimation.recursive import RecursiveEstimator
-from gpc_ros.scenario.layouts import MessageLog
+from gpc_ros.scenario.layouts import MessageLog, event_start_values
 from gpc_ros.scenario.outside_plant import ExternalPlant
 from gpc_ros.scenario.params_files import (
     CONTROLLER_TYPES,
@@ -492,14 +492,6 @@ def run_in_process(stack: Stack) -> Record:
     first = stack.plant.reset()
     stack.controller.reset(first.u_applied, first.y)
     plant = stack.plant
-    messages = MessageLog(
-        stack.controller,
-        estimator_config=stack.estimator.config if stack.estimator is not None else None,
-        supervisor=stack.supervisor,
-        true_model=plant.true_model
-        if isinstance(plant, LivePlant) and plant.has_true_model
-        else None,
-    )
     loop = StackLoop(
         plant,
         stack.controller,
@@ -507,6 +499,16 @@ def run_in_process(stack: Stack) -> Record:
         model=stack.model,
         supervisor=stack.supervisor,
         startup=stack.startup,
-        messages=messages,
     )
-    return loop.run(stack.schedule)
+    has_true_model = isinstance(plant, LivePlant) and plant.has_true_model
+    loop.messages = MessageLog(
+        stack.controller,
+        estimator_config=stack.estimator.config if stack.estimator is not None else None,
+        supervisor=stack.supervisor,
+        true_model=plant.true_model if has_true_model else None,
+        blocks=loop.blocks,
+    )
+    start = event_start_values(loop.blocks, stack.schedule.events)
+    record = loop.run(stack.schedule)
+    record.start_parameters = start
+    return record

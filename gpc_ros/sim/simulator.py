@@ -67,6 +67,8 @@ class LoopSample:
     """The controller ran in manual (the start-up sequence)."""
     changes: Mapping[str, object] | None = None
     """The supervisor's settings changes of this sample (applied from ``t + 1``)."""
+    events: tuple[Event, ...] = ()
+    """The schedule's events applied at the start of this sample."""
 
 
 MessageSource = Callable[[LoopSample], Sequence[tuple[str, object]]]
@@ -184,6 +186,9 @@ class Record:
     messages: dict[str, list[tuple[int, object]]] = field(default_factory=dict)
     """Topic -> ``(sample, content)`` of the messages a :data:`MessageSource` gave (empty
     without one): the node stack's diagnostics topics, for the in-process bag."""
+    start_parameters: dict[str, dict[str, object]] = field(default_factory=dict)
+    """``{block: {parameter: value}}`` before the run, of the parameters the events change
+    (filled by :func:`gpc_ros.scenario.stack.run_in_process`, for the bag's start snapshot)."""
 
     @property
     def time_s(self) -> npt.NDArray[np.float64]:
@@ -318,7 +323,8 @@ class ClosedLoop:
                 failed = getattr(self.controller, 'qp_fallback', None)
                 _record_constraints(rec.diagnostics, t, active, failed)
             if self.messages is not None:
-                now = LoopSample(t, est, held, manual is not None, pending)
+                due = tuple(events.get(t, ()))
+                now = LoopSample(t, est, held, manual is not None, pending, due)
                 for topic, content in self.messages(now):
                     rec.messages.setdefault(topic, []).append((t, content))
             sample = self.plant.step(u)
