@@ -224,3 +224,38 @@ def test_a_fixed_size_channel_without_messages_has_all_its_columns() -> None:
     assert clock is not None and clock.shape == (0, 2)
     wide = _fixed(buffer, empty, empty, 12, '<f8')
     assert wide is not None and wide.shape == (0, 1)
+
+
+def test_round_trip_of_the_recorded_messages(tmp_path: Path) -> None:
+    """``Record.messages`` (what the in-process run records of the nodes' topics): labelled
+    parts, decision texts and parameter events of every parameter type read back as written,
+    and the end snapshot is the start one with the changes applied."""
+    from gpc_ros.bag.plot import tuning_changes
+    from gpc_ros.bag.report import _parameter_value
+    from gpc_ros.scenario.layouts import ParameterChange
+
+    rec = _record(10)
+    values: list[object] = [3, 0.5, 'adaptive', True, [1.0, -0.8], [2, 3], ['a', 'b'], []]
+    changed = tuple((f'p{i}', v) for i, v in enumerate(values))
+    rec.messages = {
+        'estimator/health': [(t, [('trace', [0.1 * t]), ('accepted', [1.0])]) for t in range(10)],
+        'supervisor/decision': [(4, "4 servo: τ63 = 9 s vs target 8 s {'n2': 11}")],
+        '/parameter_events': [(4, ParameterChange('/controller', changed))],
+    }
+    rec.start_parameters = {'plant': {'flow': 53.0}}
+    data = read_bag(write_record(rec, tmp_path / 'run', params=PARAMS, start_ns=0))
+    health = data.series('estimator/health')
+    assert health.labels == ('trace', 'accepted')
+    np.testing.assert_array_equal(health.column('trace'), 0.1 * np.arange(10))
+    decision = data.series('supervisor/decision')
+    assert decision.samples.tolist() == [4] and decision.values[0].startswith('4 servo: ')
+    (event,) = data.series('/parameter_events').values
+    assert event.node == '/controller'
+    got = [(p.name, _parameter_value(p.value)) for p in event.changed_parameters]
+    assert got == list(changed)
+    assert [int(p.value.type) for p in event.changed_parameters] == [2, 3, 4, 1, 8, 7, 9, 5]
+    assert data.params_end['/controller'] == {**PARAMS['controller'], **dict(changed)}
+    assert data.params['/plant']['flow'] == 53.0  # the start value of what an event changes
+    # bag plot: a change no decision names (here: p0..p7, the decision changed n2) at the
+    # sample it was recorded in
+    assert (4, 'p0', 3) in tuning_changes(data) and (4, 'p4', [1.0, -0.8]) in tuning_changes(data)

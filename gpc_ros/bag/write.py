@@ -90,12 +90,14 @@ def _parameter_value(typestore: Any, value: object) -> Any:
     kind = _PARAMETER_TYPES.get(type(value))
     if kind is not None:
         fields[_VALUE_FIELDS[kind]] = value
+    elif isinstance(value, list | tuple) and not value:
+        kind = 5  # rclpy's type of an empty list: a byte array
     elif isinstance(value, list | tuple):
         element = {type(v) for v in value}
         kind = next(
             (k for k, cls in ((6, bool), (7, int), (8, float), (9, str)) if element <= {cls}), None
         )
-        if kind is None or not value:
+        if kind is None:
             msg = f'parameter value {value!r}: not a list of one type of bool, int, float, str'
             raise BagError(msg)
         dtype = {6: bool, 7: np.int64, 8: float}.get(kind)
