@@ -14,7 +14,7 @@ import ast
 import functools
 import math
 import re
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,7 +24,7 @@ from gpc_ros.core.poly import Poly
 from gpc_ros.core.settings import FieldSpec, field_specs, to_param
 from gpc_ros.estimation.config import EstimatorConfig
 from gpc_ros.scenario.params_files import coerce_event_values
-from gpc_ros.sim.simulator import Event, LoopSample
+from gpc_ros.sim.simulator import LoopSample
 from gpc_ros.supervision.supervisor import Supervisor
 from gpc_ros.supervision.tuner import Decision
 
@@ -270,24 +270,31 @@ def parameter_values(
     return values, unknown
 
 
-def event_start_values(
-    blocks: Mapping[str, Any], events: Iterable[Event]
+def config_parameters(config: Any) -> dict[str, object]:
+    """Every parameter of a block's config with its value, as its node declares it
+    (:func:`gpc_ros.core.settings.to_param`: polynomials as text, ...)."""
+    specs, _ = field_specs(config)
+    return {
+        name: to_param(spec, functools.reduce(getattr, spec.path, config))
+        for name, spec in specs.items()
+    }
+
+
+def changed_start_values(
+    start: Mapping[str, Mapping[str, object]], messages: Mapping[str, Any]
 ) -> dict[str, dict[str, object]]:
-    """``{node: {parameter: value}}`` before the run of every parameter the schedule's events
-    change (from the blocks' configs, as the node declares it; a name that is not a config
-    field, such as a plant's ``fault.*``, is left out): what the node stack's start snapshot
-    holds for them."""
+    """``{node: {parameter: value at the start}}`` of every parameter a recorded
+    ``/parameter_events`` change sets (``start``: :func:`config_parameters` of each block
+    before the run; a name it lacks, such as a plant's ``fault.*``, is left out): what the node
+    stack's start snapshot holds for them."""
     out: dict[str, dict[str, object]] = {}
-    for event in events:
-        config = getattr(blocks.get(event.target), 'config', None)
-        if config is None:
+    for _, change in messages.get('/parameter_events', ()):
+        if not isinstance(change, ParameterChange):
             continue
-        specs, _ = field_specs(config)
-        for name in event.changes:
-            spec = specs.get(name)
-            if spec is not None and name not in out.get(event.target, {}):
-                value = functools.reduce(getattr, spec.path, config)
-                out.setdefault(event.target, {})[name] = to_param(spec, value)
+        node = change.node.lstrip('/')
+        for name, _value in change.changed:
+            if name in start.get(node, {}):
+                out.setdefault(node, {}).setdefault(name, start[node][name])
     return out
 
 

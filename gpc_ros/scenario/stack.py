@@ -41,14 +41,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, is_dataclass
 from typing import Any
 
 from gpc_ros.core.poly import Poly, parse_poly
 from gpc_ros.core.settings import apply_values, field_specs, parse_event
 from gpc_ros.estimation.config import EstimatorConfig
 from gpc_ros.estimation.recursive import RecursiveEstimator
-from gpc_ros.scenario.layouts import MessageLog, event_start_values
+from gpc_ros.scenario.layouts import MessageLog, changed_start_values, config_parameters
 from gpc_ros.scenario.outside_plant import ExternalPlant
 from gpc_ros.scenario.params_files import (
     CONTROLLER_TYPES,
@@ -508,7 +508,8 @@ def run_in_process(stack: Stack) -> Record:
         true_model=plant.true_model if has_true_model else None,
         blocks=loop.blocks,
     )
-    start = event_start_values(loop.blocks, stack.schedule.events)
+    configs = {name: getattr(block, 'config', None) for name, block in loop.blocks.items()}
+    start = {name: config_parameters(c) for name, c in configs.items() if is_dataclass(c)}
     record = loop.run(stack.schedule)
-    record.start_parameters = start
+    record.start_parameters = changed_start_values(start, record.messages)
     return record

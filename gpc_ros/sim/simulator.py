@@ -187,8 +187,9 @@ class Record:
     """Topic -> ``(sample, content)`` of the messages a :data:`MessageSource` gave (empty
     without one): the node stack's diagnostics topics, for the in-process bag."""
     start_parameters: dict[str, dict[str, object]] = field(default_factory=dict)
-    """``{block: {parameter: value}}`` before the run, of the parameters the events change
-    (filled by :func:`gpc_ros.scenario.stack.run_in_process`, for the bag's start snapshot)."""
+    """``{block: {parameter: value}}`` before the run, of the parameters changed in it (by the
+    events or the supervisor; filled by :func:`gpc_ros.scenario.stack.run_in_process`, for the
+    bag's start snapshot)."""
 
     @property
     def time_s(self) -> npt.NDArray[np.float64]:
