@@ -22,11 +22,14 @@ from gpc_ros.scenario.params_files import load_params_file
 from gpc_ros.scenario.stack import build_stack, run_in_process
 
 PARAMS = Path(__file__).resolve().parents[1] / 'params'
+DATA = Path(__file__).resolve().parent / 'data'
 SCENARIOS = ['demo_stirred_tank', 'tanks_8_2', 'pid_comparison', 'ch5_exact_model_oh']
+SCENARIOS += ['ch5_exact_model_supervised']  # test/data: the supervisor on plant/true_model
 
 
 def _params(name: str, samples: int) -> dict[str, dict[str, object]]:
-    params = load_params_file(PARAMS / f'{name}.yaml')
+    path = PARAMS / f'{name}.yaml'
+    params = load_params_file(path if path.exists() else DATA / f'{name}.yaml')
     params['scenario']['duration_s'] = samples * build_stack(params).sample_time_s
     return params
 
