@@ -1,8 +1,8 @@
 # params/ch5_exact_model_oh.yaml (the exact model of the time-varying Process C, 5.2.4) with the
 # performance supervisor on: its model is plant/true_model (model_from_plant), which the node
 # stack's supervisor takes as the in-process loop hands it (issue 15 item 8). In 150 samples:
-# n2 10 -> 19 at sample 30, 'target out of reach' at 80 (judged on the model: without it the
-# supervisor would raise n2 again), an instability detune at 130; test_ros_nodes compares the
+# n2 10 -> 18 at sample 50, then 'target out of reach' at 100 (judged on the model, holding N2
+# at 29: without the model the supervisor would raise n2 further); test_ros_nodes compares the
 # node stack with the in-process run over those 150 samples.
 /**:
   ros__parameters:
@@ -23,11 +23,11 @@ supervisor:
     enabled: true
     servo_knob: n2
     servo_objective: rise_time
-    rise_time_target_s: 60.0
+    rise_time_target_s: 30.0
     regulatory_objective: none
     na: 1
     start_sample: 5
-    servo_window: 20
+    servo_window: 40
 scenario:
   ros__parameters:
     duration_s: 300.0
