@@ -1,9 +1,10 @@
 # params/ch5_exact_model_oh.yaml (the exact model of the time-varying Process C, 5.2.4) with the
 # performance supervisor on: its model is plant/true_model (model_from_plant), which the node
 # stack's supervisor takes as the in-process loop hands it (issue 15 item 8). In 150 samples:
-# n2 10 -> 18 at sample 50, then 'target out of reach' at 100 (judged on the model, holding N2
-# at 29: without the model the supervisor would raise n2 further); test_ros_nodes compares the
-# node stack with the in-process run over those 150 samples.
+# n2 10 -> 18 at sample 45, 18 -> 31 at 90, then 'target out of reach' at 135 (judged on the
+# model, holding N2 at 50: without the model the supervisor would go on raising n2 by its
+# adjustment law); test_ros_nodes compares the node stack with the in-process run over those
+# 150 samples.
 /**:
   ros__parameters:
     sample_time_s: 1.0
@@ -31,5 +32,5 @@ supervisor:
 scenario:
   ros__parameters:
     duration_s: 300.0
-    setpoint_times_s: [0.0, 10.0, 60.0, 110.0, 160.0, 210.0, 260.0]
+    setpoint_times_s: [0.0, 5.0, 50.0, 95.0, 140.0, 185.0, 230.0]
     setpoint_values: [0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0]
