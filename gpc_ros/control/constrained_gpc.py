@@ -293,7 +293,8 @@ class ConstrainedPlanner:
                 blocks += [cost.d0[:, None], cost.Dbar]
             M = np.hstack([*blocks, np.full((G.shape[0], 1), -1.0)])
         self._M: Array = M
-        self._plan_matrix: Array = self._solve_h(G.T @ M)  # K M
+        self._GtM: Array = G.T @ M  # G_rᵀM: the QP's gradient is G_rᵀ(f - w) = G_rᵀM z
+        self._plan_matrix: Array = self._solve_h(self._GtM)  # K M
         widths = (cost.F.shape[1], cost.Gbar.shape[1])
         self.layout: tuple[int, ...] = (
             widths if cost.Dbar is None else (*widths, cost.Dbar.shape[1])
@@ -304,7 +305,8 @@ class ConstrainedPlanner:
             columns = max(columns, output.Dbar.shape[1])
         self.columns = columns
         """History entries the free responses use (:meth:`SignalFilters.state`)."""
-        self._lower = _lower_ones(nu)  # u(t+k) - u(t-1) = Σ_{i<=k} Δu(t+i)
+        self._limits = _input_limits(constraints, nu)
+        """The u and Δu rows of the QP: they depend on the limits and NU, not on the model."""
         self._hard: daqp.Model | None = None
         self._soft: daqp.Model | None = None
         self._matrices: dict[str, tuple[Array, Array]] = {}
@@ -342,14 +344,6 @@ class ConstrainedPlanner:
         """The unconstrained plan ``x*`` and the cost predictor's free response f."""
         f = self.cost.free_response(s.yf, s.duf, s.dv, s.dvf)
         return self.K @ (s.w - f), f
-
-    def _u_bounds(self, u_prev: float) -> tuple[Array, Array]:
-        """Bounds on ``u(t+k) - u(t-1)``, widened to what the rate limit can reach."""
-        c = self.constraints
-        reach = _steps(self.nu) * c.du_max  # the largest |u(t+k) - u(t-1)| the rate allows
-        lo = np.minimum(c.u_min - u_prev, reach)
-        hi = np.maximum(c.u_max - u_prev, -reach)
-        return lo, hi
 
     def vector(self, s: SignalState) -> Array:
         """``z`` of :meth:`solve_vector` from a :class:`SignalState` (its w not in it: 0)."""
@@ -399,15 +393,14 @@ class ConstrainedPlanner:
         if self._inside(plan, u_prev, fy):
             return PlanResult(plan[0], tuple(plan), 'unconstrained', 0, predicted_first=first)
         x_check = np.array(plan)
-        u_lo, u_hi = self._u_bounds(u_prev)
-        residual = self._M @ z  # f - w
+        grad = self._GtM @ z  # J/2 = ½xᵀHx + gradᵀx + const, grad = G_rᵀ(f - w)
         if w_future is not None:
-            residual -= w_future
-        grad = self.cost.G.T @ residual  # J/2 = ½xᵀHx + gradᵀx + const
+            grad -= self.cost.G.T @ w_future
+        lo, hi = self._limits.bounds(u_prev)  # Δu rows, then u rows (with amplitude limits)
         try:
-            return self._solve_qp(grad, u_lo, u_hi, fy, x_check, first)
+            return self._solve_qp(grad, lo, hi, fy, x_check, first)
         except (ValueError, ArithmeticError, RuntimeError) as exc:  # the solver's own errors
-            return self._fallback(x_check, u_lo, u_hi, f'solver error: {exc}', first)
+            return self._fallback(x_check, f'solver error: {exc}', first, (lo, hi))
 
     def _inside(self, x: list[float], u_prev: float, fy: Array | None) -> bool:
         """Whether the plan meets every limit (plain floats: NU is small)."""
@@ -419,7 +412,7 @@ class ConstrainedPlanner:
             if dx > du_max or dx < -du_max:
                 return False
             total += dx  # u(t+k-1) - u(t-1)
-            reach = k * du_max  # the bounds of _u_bounds, term by term
+            reach = k * du_max  # the bounds of _InputLimits.bounds, term by term
             if total < min(lo0, reach) or total > max(hi0, -reach):
                 return False
         if fy is not None:
@@ -431,50 +424,41 @@ class ConstrainedPlanner:
     def _solve_qp(  # noqa: PLR0917  (private; the values of one sample)
         self,
         grad: Array,
-        u_lo: Array,
-        u_hi: Array,
+        lo: Array,
+        hi: Array,
         fy: Array | None,
         x_unc: Array,
         first: float,
     ) -> PlanResult:
+        """The QP of the hard limits; ``lo``, ``hi`` bound the Δu and u rows (simple bounds
+        first, :meth:`_InputLimits.bounds`), the output rows are added here."""
         c = self.constraints
-        nu = self.nu
-        A_parts: list[Array] = []
-        du_lo, du_hi = np.full(nu, -c.du_max), np.full(nu, c.du_max)
-        lo_parts: list[Array] = [du_lo]
-        hi_parts: list[Array] = [du_hi]
-        if c.has_amplitude:
-            A_parts.append(self._lower)
-            lo_parts.append(u_lo)
-            hi_parts.append(u_hi)
+        limits = self._limits
         if fy is not None:
-            A_parts.append(self.output.G)
-            lo_parts.append(c.y_min - fy)
-            hi_parts.append(c.y_max - fy)
-        lo, hi = np.concatenate(lo_parts), np.concatenate(hi_parts)
+            lo = np.concatenate((lo, c.y_min - fy))
+            hi = np.concatenate((hi, c.y_max - fy))
         if 'hard' not in self._matrices:
-            A = np.vstack(A_parts) if A_parts else np.zeros((0, nu))
+            A = limits.rows if fy is None else np.vstack((limits.rows, self.output.G))
             self._matrices['hard'] = (self.H, A)
         x, flag, info = self._daqp('hard', grad, hi, lo)
         if flag > 0:
-            x = np.asarray(x)
             return PlanResult(
-                self._clip_first(x, u_lo, u_hi),
+                limits.clip_first(float(x[0]), lo, hi),
                 tuple(x.tolist()),
                 'optimal',
-                _active(info),
-                iterations=int(info.get('iterations', 0)),
+                int(np.count_nonzero(info['lam'])),  # the limits in the active set
+                iterations=int(info['iterations']),
                 predicted_first=first,
             )
         if flag != -1 or fy is None:  # -1: infeasible (only the soft output limits can be)
-            return self._fallback(x_unc, u_lo, u_hi, f'DAQP exit flag {flag}', first)
-        return self._solve_softened(grad, u_lo, u_hi, fy, x_unc, first)
+            return self._fallback(x_unc, f'DAQP exit flag {flag}', first, (lo, hi))
+        return self._solve_softened(grad, lo, hi, fy, x_unc, first)
 
     def _solve_softened(  # noqa: PLR0917  (private; the values of one sample)
         self,
         grad: Array,
-        u_lo: Array,
-        u_hi: Array,
+        lo_hard: Array,
+        hi_hard: Array,
         fy: Array,
         x_unc: Array,
         first: float,
@@ -485,15 +469,19 @@ class ConstrainedPlanner:
         Gy = self.output.G
         ny = Gy.shape[0]
         inf = np.full(ny, math.inf)
-        du_max = np.full(nu, c.du_max)
-        lo = np.concatenate([-du_max, [0.0], u_lo, -inf, c.y_min - fy])
-        hi = np.concatenate([du_max, [math.inf], u_hi, c.y_max - fy, inf])
+        du_lo, du_hi = lo_hard[:nu], hi_hard[:nu]
+        if c.has_amplitude:
+            u_lo, u_hi = lo_hard[nu : 2 * nu], hi_hard[nu : 2 * nu]
+        else:  # rows kept with infinite bounds
+            u_lo, u_hi = np.full(nu, -math.inf), np.full(nu, math.inf)
+        lo = np.concatenate([du_lo, [0.0], u_lo, -inf, c.y_min - fy])
+        hi = np.concatenate([du_hi, [math.inf], u_hi, c.y_max - fy, inf])
         g_s = np.append(grad, 0.0)
         if 'soft' not in self._matrices:
             H_s = np.zeros((nu + 1, nu + 1))
             H_s[:nu, :nu] = self.H
             H_s[nu, nu] = c.slack_weight
-            A_u = np.hstack([self._lower, np.zeros((nu, 1))])
+            A_u = np.hstack([_lower_ones(nu), np.zeros((nu, 1))])
             if not c.has_amplitude:
                 A_u = np.zeros((nu, nu + 1))  # rows kept with infinite bounds
             minus, plus = -np.ones((ny, 1)), np.ones((ny, 1))
@@ -501,17 +489,19 @@ class ConstrainedPlanner:
             self._matrices['soft'] = (H_s, A)
         z, flag, info = self._daqp('soft', g_s, hi, lo)
         if flag <= 0:
-            return self._fallback(x_unc, u_lo, u_hi, f'DAQP exit flag {flag} (softened)', first)
+            why = f'DAQP exit flag {flag} (softened)'
+            return self._fallback(x_unc, why, first, (lo_hard, hi_hard))
         z = np.asarray(z)
         x = z[:nu]
         slack = max(float(z[nu]), 0.0)
+        lam = np.delete(np.asarray(info['lam'], dtype=float), nu)  # not the bound ε >= 0
         return PlanResult(
-            self._clip_first(x, u_lo, u_hi),
+            self._limits.clip_first(float(x[0]), lo_hard, hi_hard),
             tuple(x.tolist()),
             'softened',
-            _active(info, skip=nu),  # not the bound ε >= 0
+            int(np.count_nonzero(lam)),
             slack=slack,
-            iterations=int(info.get('iterations', 0)),
+            iterations=int(info['iterations']),
             predicted_first=first,
         )
 
@@ -539,26 +529,85 @@ class ConstrainedPlanner:
         x, _, flag, info = model.solve()
         return x, int(flag), info
 
-    def _clip_first(self, x: Array, u_lo: Array, u_hi: Array) -> float:
-        """Δu(t) inside the hard limits exactly (the solver meets them to its tolerance)."""
-        c = self.constraints
-        du = min(max(float(x[0]), -c.du_max), c.du_max)
-        if c.has_amplitude:
-            du = min(max(du, float(u_lo[0])), float(u_hi[0]))
-        return du
-
     def clip(self, du: float, u_prev: float) -> float:
         """A move clipped to the rate and amplitude limits (the fallback's move)."""
-        u_lo, u_hi = self._u_bounds(u_prev)
-        return self._clip_first(np.array([du]), u_lo, u_hi)
+        lo, hi = self._limits.bounds(u_prev)
+        return self._limits.clip_first(du, lo, hi)
 
     def _fallback(
-        self, x_unc: Array, u_lo: Array, u_hi: Array, why: str, first: float = math.nan
+        self, x_unc: Array, why: str, first: float, bounds: tuple[Array, Array]
     ) -> PlanResult:
-        du = self._clip_first(x_unc, u_lo, u_hi)
+        """The unconstrained plan's first move clipped to the hard limits (``bounds``)."""
+        du = self._limits.clip_first(float(x_unc[0]), *bounds)
         return PlanResult(
             du, tuple(x_unc.tolist()), 'fallback', 0, detail=why, predicted_first=first
         )
+
+
+@dataclass(frozen=True, slots=True)
+class _InputLimits:
+    """The Δu and u rows of the QP for one set of limits and NU (not the model's).
+
+    ``bounds(u_prev)`` gives DAQP's lower and upper bounds: NU simple bounds on Δu(t+k), then
+    (with amplitude limits) the NU rows ``rows`` x = u(t+k) - u(t-1) = Σ_{i<=k} Δu(t+i),
+    bounded by ``u_min - u(t-1) .. u_max - u(t-1)`` widened to what the rate limit can reach
+    (``±(k+1) du_max``), so the hard part is always feasible. Both bounds come from one
+    vectorised step, ``min(base - u(t-1) mask, cap)``, whose second row is ``-hi``
+    (``max(a, -r) = -min(-a, r)``).
+    """
+
+    nu: int
+    du_max: float
+    amplitude: bool
+    rows: Array
+    base: Array
+    mask: Array
+    cap: Array
+
+    def bounds(self, u_prev: float) -> tuple[Array, Array]:
+        out = np.minimum(self.base - u_prev * self.mask, self.cap)
+        return out[0], -out[1]
+
+    def clip_first(self, du: float, lo: Array, hi: Array) -> float:
+        """Δu(t) inside the hard limits exactly (the solver meets them to its tolerance)."""
+        du = min(max(du, -self.du_max), self.du_max)
+        if self.amplitude:
+            du = min(max(du, float(lo[self.nu])), float(hi[self.nu]))
+        return du
+
+
+@functools.lru_cache(maxsize=32)
+def _input_limits(constraints: GPCConstraints, nu: int) -> _InputLimits:
+    c = constraints
+    du = np.full(nu, c.du_max)
+    inf = np.full(nu, math.inf)
+    zero = np.zeros(nu)
+    base, mask, cap = [[-du], [-du]], [[zero], [zero]], [[inf], [inf]]
+    rows = np.zeros((0, nu))
+    if c.has_amplitude:
+        reach = _steps(nu) * c.du_max  # the largest |u(t+k) - u(t-1)| the rate allows
+        one = np.ones(nu)
+        base[0].append(c.u_min * one)  # lo = min(u_min - u(t-1), reach)
+        base[1].append(-c.u_max * one)  # -hi = min(u(t-1) - u_max, reach)
+        mask[0].append(one)
+        mask[1].append(-one)
+        cap[0].append(reach)
+        cap[1].append(reach)
+        rows = np.tril(np.ones((nu, nu)))  # u(t+k) - u(t-1) = Σ_{i<=k} Δu(t+i)
+    return _InputLimits(
+        nu=nu,
+        du_max=c.du_max,
+        amplitude=c.has_amplitude,
+        rows=rows,  # writable: DAQP's wrapper takes writable buffers (it does not write)
+        base=_frozen(np.array([np.concatenate(r) for r in base])),
+        mask=_frozen(np.array([np.concatenate(r) for r in mask])),
+        cap=_frozen(np.array([np.concatenate(r) for r in cap])),
+    )
+
+
+def _frozen(a: Array) -> Array:
+    a.setflags(write=False)
+    return a
 
 
 @functools.cache
@@ -583,14 +632,6 @@ def _model(H: Array, f: Array, A: Array, hi: Array, lo: Array) -> daqp.Model:
         raise RuntimeError(msg)
     model.settings = dict(_SETTINGS)
     return model
-
-
-def _active(info: dict[str, Any], *, skip: int | None = None) -> int:
-    """The limits in the solver's active set: those with a non-zero multiplier."""
-    lam = np.asarray(info.get('lam', ()), dtype=float)
-    if skip is not None and skip < lam.size:
-        lam = np.delete(lam, skip)
-    return int(np.count_nonzero(lam))
 
 
 __all__ = [
