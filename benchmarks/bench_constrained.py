@@ -40,14 +40,16 @@ class ScipyPlanner(ConstrainedPlanner):
     def _solve_qp(  # noqa: PLR0917  (the signature it replaces)
         self,
         grad: np.ndarray,
-        u_lo: np.ndarray,
-        u_hi: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
         fy: np.ndarray | None,
         x_unc: np.ndarray,
         first: float,
     ) -> PlanResult:
-        H, lower = self.H, np.tril(np.ones((self.nu, self.nu)))
+        nu = self.nu
+        H, lower = self.H, np.tril(np.ones((nu, nu)))
         c = self.constraints
+        u_lo, u_hi = lo[nu : 2 * nu], hi[nu : 2 * nu]  # the u rows (after the Δu bounds)
         cons = []
         if c.has_amplitude:
             cons = [
@@ -59,12 +61,12 @@ class ScipyPlanner(ConstrainedPlanner):
             np.clip(x_unc, -c.du_max, c.du_max),
             jac=lambda x: H @ x + grad,
             method='SLSQP',
-            bounds=[(-c.du_max, c.du_max)] * self.nu,
+            bounds=[(-c.du_max, c.du_max)] * nu,
             constraints=cons,
             options={'ftol': 1e-12, 'maxiter': 200},
         )
         x = np.asarray(res.x)
-        du = self._clip_first(x, u_lo, u_hi)
+        du = self._limits.clip_first(float(x[0]), lo, hi)
         return PlanResult(du, tuple(x.tolist()), 'optimal', 0, predicted_first=first)
 
 
