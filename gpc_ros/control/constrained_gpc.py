@@ -334,6 +334,13 @@ class ConstrainedPlanner:
         result: Array = out
         return result
 
+    @property
+    def law_row(self) -> list[float]:
+        """The first row of K M: ``Σ_j h_j [F_j | Ḡ_j (| d̃_{j-1} | D̄_j) | -1]``, the sums
+        the law's S, T (and V) are made of (2.3.14), h the first row of K."""
+        row: list[float] = self._plan_matrix[0].tolist()
+        return row
+
     @functools.cached_property
     def K(self) -> Array:
         """``K = H^-1 G_rᵀ``: x* = K (w - f); its first row is the law's h (2.3.3)."""

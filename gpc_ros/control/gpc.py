@@ -18,6 +18,7 @@ One Diophantine recursion gives everything. With ``N = C P_n`` and ``Ā' = A Δ 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -390,8 +391,20 @@ def _design(a: list[float], b: list[float], cfg: GPCConfig, plan: _Plan) -> GPCD
 
 
 def _design_parts(
-    a: list[float], b: list[float], cfg: GPCConfig, plan: _Plan
+    a: list[float],
+    b: list[float],
+    cfg: GPCConfig,
+    plan: _Plan,
+    *,
+    sums: Callable[[_Parts, float], list[float]] | None = None,
 ) -> tuple[GPCDesign, _Parts]:
+    """The law and the predictions it came from.
+
+    ``sums(parts, λ)``, when given, returns the row ``Σ_j h_j [F_j | Ḡ_j (| d̃_{j-1} | D̄_j)]``
+    (j = N1..N2) the law's S, T and V are made of (2.3.14); the constrained controller takes
+    it from the planner it builds from the same predictions (the first row of K M). Without
+    it the sums are formed here.
+    """
     if abs(a[0] - 1.0) > 1e-12:
         msg = f'A: the model denominator must be monic, got {format_poly(np.array(a))}'
         raise DesignError(msg)
@@ -404,30 +417,41 @@ def _design_parts(
     g, F_list, Gbar_list = _diophantine(a_bar, b, plan.c, plan.n_poly, n2=cfg.n2)
     h, cond, factor = _solve_h(g, cfg.n1, cfg.n2, cfg.nu, lam)
     n1 = cfg.n1
-    # S = Σ h_j F_j and Σ h_j Ḡ_j over j = N1..N2 (2.3.14)
-    S = [
-        sum(hj * F[i] for hj, F in zip(h, F_list[n1 - 1 :], strict=True))
-        for i in range(len(F_list[0]) - 1)
-    ]
-    Gsum = [
-        sum(hj * G[i] for hj, G in zip(h, Gbar_list[n1 - 1 :], strict=True))
-        for i in range(len(Gbar_list[0]) - 1)
-    ]
-    h_sum = sum(h)
-    T = _conv(plan.pd, _add_shifted_list(plan.c, Gsum))  # T = P_d (C + q^-1 Σ h_j Ḡ_j)
-    R = [h_sum * x for x in _conv(plan.c, plan.pd)]  # R = P_d C Σ h_j
-    V = [0.0]
     d_tilde: list[float] | None = None
     Dbar_list: list[list[float]] | None = None
     if plan.d is not None:
         # Feedforward (2.2.12-2.2.13): the same split with D in place of B; future Δv = 0,
         # so f(t+j) gains d̃_{j-1} Δv(t) + D̄_j Δv^f(t-1).
         d_tilde, _, Dbar_list = _diophantine(a_bar, plan.d, plan.c, plan.n_poly, n2=cfg.n2)
-        dsum = sum(hj * d_tilde[j - 1] for hj, j in zip(h, range(n1, cfg.n2 + 1), strict=True))
-        Dsum = [
-            sum(hj * D[i] for hj, D in zip(h, Dbar_list[n1 - 1 :], strict=True))
-            for i in range(len(Dbar_list[0]) - 1)
+    parts = _Parts(g, F_list, Gbar_list, d_tilde, Dbar_list, factor)
+    n_f, n_g = len(F_list[0]), len(Gbar_list[0])
+    if sums is not None:
+        row = sums(parts, lam)
+        S, Gsum = row[: n_f - 1], row[n_f : n_f + n_g - 1]
+    else:
+        # S = Σ h_j F_j and Σ h_j Ḡ_j over j = N1..N2 (2.3.14)
+        S = [
+            sum(hj * F[i] for hj, F in zip(h, F_list[n1 - 1 :], strict=True))
+            for i in range(n_f - 1)
         ]
+        Gsum = [
+            sum(hj * G[i] for hj, G in zip(h, Gbar_list[n1 - 1 :], strict=True))
+            for i in range(n_g - 1)
+        ]
+    h_sum = sum(h)
+    T = _conv(plan.pd, _add_shifted_list(plan.c, Gsum))  # T = P_d (C + q^-1 Σ h_j Ḡ_j)
+    R = [h_sum * x for x in _conv(plan.c, plan.pd)]  # R = P_d C Σ h_j
+    V = [0.0]
+    if plan.d is not None and d_tilde is not None and Dbar_list is not None:
+        if sums is not None:
+            n_d = len(Dbar_list[0])
+            dsum, Dsum = row[n_f + n_g], row[n_f + n_g + 1 : n_f + n_g + n_d]
+        else:
+            dsum = sum(hj * d_tilde[j - 1] for hj, j in zip(h, range(n1, cfg.n2 + 1), strict=True))
+            Dsum = [
+                sum(hj * D[i] for hj, D in zip(h, Dbar_list[n1 - 1 :], strict=True))
+                for i in range(len(Dbar_list[0]) - 1)
+            ]
         V = _conv(plan.pd, _add_shifted_list([dsum * x for x in plan.c], Dsum))
     design = GPCDesign(
         T=tuple(T),
@@ -440,7 +464,7 @@ def _design_parts(
         lam_start=_trace_gr(g, n1, cfg.n2, cfg.nu) / cfg.nu,
         condition=cond,
     )
-    return design, _Parts(g, F_list, Gbar_list, d_tilde, Dbar_list, factor)
+    return design, parts
 
 
 def _add_shifted_list(head: list[float], tail: list[float]) -> list[float]:

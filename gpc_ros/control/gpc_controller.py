@@ -167,18 +167,39 @@ class GPCController(LawController):
         """Redesign for the model; on a :class:`DesignError` keep the last law and report it."""
         try:
             a, b = _as_list(A, 'A'), _as_list(B, 'B')
-            design, parts = _design_parts(a, b, self._config, self._plan)
+            if self._filters is None:
+                design, parts = _design_parts(a, b, self._config, self._plan)
+                planner = None
+            else:
+                design, parts, planner = self._constrained_design(a, b)
         except DesignError as exc:
             self._design_error = str(exc)
             return False
         self._model = (a, b)
-        self._install(design, parts)
+        self._install(design, parts, planner)
         return True
 
-    def _install(self, design: GPCDesign, parts: _Parts) -> None:
+    def _constrained_design(
+        self, a: list[float], b: list[float]
+    ) -> tuple[GPCDesign, _Parts, ConstrainedPlanner]:
+        """The design and its planner, built from the same predictions: the law's sums
+        Σ h_j F_j, Σ h_j Ḡ_j (2.3.14) are the first row of the planner's K M."""
+        built: list[ConstrainedPlanner] = []
+
+        def sums(parts: _Parts, lam: float) -> list[float]:
+            planner = _planner((a, b), parts, lam, self._config)
+            built.append(planner)
+            return planner.law_row
+
+        design, parts = _design_parts(a, b, self._config, self._plan, sums=sums)
+        return design, parts, built[0]
+
+    def _install(
+        self, design: GPCDesign, parts: _Parts, planner: ConstrainedPlanner | None = None
+    ) -> None:
         self._design = design
         self._parts = parts
-        self._planner = None  # rebuilt at the next sample that plans
+        self._planner = planner  # None: rebuilt at the next sample that plans
         self._design_error = ''
         self._n_min = None
         self._runtime.set_coefficients(design.T, design.R, design.S, design.V)
