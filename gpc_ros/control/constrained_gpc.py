@@ -200,7 +200,8 @@ def predictions(
             flat.append(d_j)
             flat += D_j
             flat.append(-1.0)
-    M = np.array(flat).reshape(n2 - n1 + 1, sum(widths))
+    # fromiter: a list of floats without np.array's type and shape discovery (half the time)
+    M = np.fromiter(flat, np.float64, len(flat)).reshape(n2 - n1 + 1, sum(widths))
     n_f, n_fg = widths[0], widths[0] + widths[1]
     d0 = Dbar = None
     if len(widths) == 5:
