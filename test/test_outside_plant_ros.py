@@ -299,6 +299,9 @@ def test_100_hz_with_jitter_y_only(running: Any) -> None:
     sig = sampled(data)
     assert not np.any(sig['missed'] > 0.5)
     assert np.max(sig['y_age_s']) < MAX_AGE_S
+    # each sample's wall-clock instant (what bag plot draws it at), Ts apart
+    assert np.median(np.diff(sig['wall_s'])) == pytest.approx(TS, rel=0.05)
+    assert sig['wall_s'][0] == 0.0
     # without the plant's u_applied the sampler reports the u the stack sent: u_applied(t) =
     # u(t-1) (u held where the controller's u was late)
     u, ua = data.series('u').values, data.series('u_applied').values

@@ -52,8 +52,10 @@ FIGURES = ('output', 'parameters', 'performance', 'tuning')
 """The standard figures, in the order they are written (``topics`` only with ``--topics``)."""
 
 PARAMETER_EVENTS = '/parameter_events'
+SAMPLER_SIGNALS = '/plant/signals'
+"""An outside plant's bag: the sampler's per-sample columns ``missed`` and ``wall_s``."""
 FIGURE_TOPICS: dict[str, tuple[str, ...]] = {
-    'output': ('/y', '/setpoint', '/u'),
+    'output': ('/y', '/setpoint', '/u', SAMPLER_SIGNALS),
     'parameters': ('/model',),
     'performance': ('/supervisor/performance',),
     'tuning': (PARAMETER_EVENTS, '/supervisor/decision'),
@@ -113,22 +115,122 @@ def save_figure(figure: Figure, path: str | Path, *, option: str = '--out') -> P
     return out
 
 
+def outside_samples(data: BagData) -> tuple[FloatArray, npt.NDArray[np.bool_]] | None:
+    """An outside plant's bag: ``(wall_s, missed)`` per sample, the wall-clock instant of each
+    sample (plant seconds since sample 0) and whether it was missed; None for any other bag.
+
+    From the sampler's ``plant/signals`` (columns ``wall_s`` and ``missed``, one row per
+    sample); a sample without a row (the end of a run stopped by Ctrl-C) is taken one Ts after
+    the one before and not missed.
+    """
+    if SAMPLER_SIGNALS not in data:
+        return None
+    signals = data.series(SAMPLER_SIGNALS)
+    if 'wall_s' not in signals.labels or 'missed' not in signals.labels:
+        return None
+    n = max(data.n_samples, int(signals.samples.max(initial=-1)) + 1)
+    wall = np.full(n, np.nan)
+    missed = np.zeros(n, dtype=bool)
+    keep = signals.samples < n
+    wall[signals.samples[keep]] = signals.column('wall_s')[keep]
+    missed[signals.samples[keep]] = signals.column('missed')[keep] > 0.5
+    ts = data.sample_time_s if math.isfinite(data.sample_time_s) else 1.0
+    for k in range(n):  # rows not recorded: one Ts after the sample before
+        if not math.isfinite(wall[k]):
+            wall[k] = wall[k - 1] + ts if k > 0 else 0.0
+    return wall, missed
+
+
 @dataclass(frozen=True)
 class TimeAxis:
-    """Sample index -> x value: time in s (``scale = Ts``) or samples (``scale = 1``)."""
+    """Sample index -> x value: time in s (``scale = Ts``) or samples (``scale = 1``).
+
+    An outside plant's bag (:func:`outside_samples`) is drawn on its wall-clock sample instants
+    (``instants``, in s; in samples: the index), and its gaps as gaps: a missed sample (no
+    fresh ``y``: NaN) and a sample instant the stack skipped (its timer fired more than 1.5 Ts
+    after the sample before) break the output line (:meth:`broken`), and both are shaded
+    (:meth:`shade`).
+    """
 
     scale: float
     label: str
+    instants: FloatArray | None = None
+    """The x value of each sample (an outside plant's bag), or None: ``sample * scale``."""
+    missed: npt.NDArray[np.bool_] | None = None
+    """Per sample: missed (an outside plant's bag), or None."""
 
     @classmethod
     def of(cls, data: BagData, *, samples: bool = False) -> TimeAxis:
         ts = data.sample_time_s
         if samples or not (math.isfinite(ts) and ts > 0):
-            return cls(1.0, 'sample')
-        return cls(ts, 'time [s]')
+            scale, label = 1.0, 'sample'
+        else:
+            scale, label = ts, 'time [s]'
+        outside = outside_samples(data)
+        if outside is None:
+            return cls(scale, label)
+        wall, missed = outside
+        if samples:
+            return cls(scale, label, np.arange(wall.size, dtype=float), missed)
+        return cls(scale, 'time [s] (wall clock)', wall, missed)
+
+    def at(self, samples: npt.ArrayLike) -> FloatArray:
+        """The x values of these samples (past the last instant: one ``scale`` apart)."""
+        k = np.asarray(samples, dtype=float)
+        if self.instants is None or self.instants.size == 0:
+            return np.asarray(k * self.scale, dtype=float)
+        last = self.instants.size - 1
+        index = np.clip(k, 0, last).astype(np.int64)
+        beyond = np.maximum(k - last, 0.0)
+        return np.asarray(self.instants[index] + beyond * self.scale, dtype=float)
 
     def x(self, series: TopicSeries) -> FloatArray:
-        return np.asarray(np.asarray(series.samples, dtype=float) * self.scale, dtype=float)
+        return self.at(series.samples)
+
+    def gaps(self) -> list[tuple[float, float]]:
+        """``(from, to)`` x spans with no measurement: each run of missed samples (from its
+        first sample to the next fresh one) and each skipped sample instant."""
+        if self.instants is None or self.missed is None:
+            return []
+        x, missed = self.instants, self.missed
+        spans: list[tuple[float, float]] = []
+        k = 0
+        while k < x.size:
+            if missed[k]:
+                end = k
+                while end < x.size and missed[end]:
+                    end += 1
+                spans.append((float(x[k]), float(x[end] if end < x.size else x[-1] + self.scale)))
+                k = end
+                continue
+            if k + 1 < x.size and x[k + 1] - x[k] > 1.5 * self.scale:
+                spans.append((float(x[k]), float(x[k + 1])))
+            k += 1
+        return spans
+
+    def broken(self, series: TopicSeries) -> tuple[FloatArray, FloatArray]:
+        """``(x, values)`` of a per-sample Float64 series, drawn with its gaps: NaN at the
+        missed samples and a NaN point inside each skipped sample instant, so the line breaks
+        there instead of joining the samples either side."""
+        x = self.x(series)
+        values = np.asarray(series.values, dtype=float).copy()
+        if self.missed is None:
+            return x, values
+        samples = np.asarray(series.samples, dtype=np.int64)
+        inside = samples < self.missed.size
+        values[inside] = np.where(self.missed[samples[inside]], np.nan, values[inside])
+        skipped = np.flatnonzero(np.diff(x) > 1.5 * self.scale)
+        if skipped.size:
+            x = np.insert(x, skipped + 1, (x[skipped] + x[skipped + 1]) / 2.0)
+            values = np.insert(values, skipped + 1, np.nan)
+        return x, values
+
+    def shade(self, axes: Sequence[Axes]) -> None:
+        """Shade :meth:`gaps` on every axis (labelled once, on the first)."""
+        for ax in axes:
+            for i, (start, end) in enumerate(self.gaps()):
+                label = 'missed' if ax is axes[0] and i == 0 else None
+                ax.axvspan(start, end, color='0.85', linewidth=0, zorder=0, label=label)
 
 
 # -- (a) output, setpoint, control --------------------------------------------------------------
@@ -191,11 +293,16 @@ def output_figure_of_bag(data: BagData, axis: TimeAxis, title: str = '') -> Figu
     y = data.series('y')
     w = data.series('setpoint') if 'setpoint' in data else None
     u = data.series('u') if 'u' in data else None
-    return output_figure(
-        axis.x(y), None if w is None else w.values, y.values, None if u is None else u.values,
+    y_time, y_values = axis.broken(y)
+    figure = output_figure(
+        y_time, None if w is None else w.values, y_values, None if u is None else u.values,
         title=title, time_label=axis.label,
         setpoint_time=None if w is None else axis.x(w), u_time=None if u is None else axis.x(u),
     )  # fmt: skip
+    if axis.gaps():
+        axis.shade(figure.axes)
+        figure.axes[0].legend(loc='best', frameon=False, fontsize='small')
+    return figure
 
 
 # -- (b) parameter estimates --------------------------------------------------------------------
@@ -414,7 +521,7 @@ def tuning_figure(data: BagData, axis: TimeAxis, title: str = '') -> Figure:
     last = max(data.n_samples - 1, 0)
     for ax, knob in zip(axes, knobs, strict=True):
         # One more point at the end of the run, so the last value is drawn as held.
-        x = np.append(knob.samples, max(last, knob.samples[-1])) * axis.scale
+        x = axis.at(np.append(knob.samples, max(last, knob.samples[-1])))
         for i in range(knob.values.shape[1]):
             label = f'{knob.name} root {i + 1}' if knob.polynomial else knob.name
             ax.step(x, np.append(knob.values[:, i], knob.values[-1, i]), where='post',
@@ -474,6 +581,8 @@ def topics_figure(data: BagData, specs: Sequence[str], axis: TimeAxis, title: st
             for label in columns:
                 ax.plot(x, series.column(label), linewidth=1.0, label=label)
         ax.set_ylabel(series.topic if column is None else f'{series.topic}:{column}')
+    axis.shade(axes)
+    for ax in axes:
         ax.legend(loc='best', frameon=False, fontsize='small', ncol=2)
     return _finish(figure, axes, title, axis.label)
 

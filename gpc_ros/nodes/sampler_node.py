@@ -16,7 +16,9 @@ wall-clock timer of period Ts. At each sample instant t Ts it
    (``fault.*``, ``screen.*``, as on the simulated plant);
 2. publishes ``/clock`` = t Ts, ``sample/y`` (y(t)), ``sample/u_applied`` (u_applied(t-1): the
    plant's own ``u_applied`` when fresh, else the u(t-1) the stack sent) and ``plant/signals``
-   (``y``, ``y_age_s``, ``missed``, ``u_applied``): the lock-step topics ``y`` and ``u_applied``
+   (``y``, ``y_age_s``, ``missed``, ``u_applied``, ``wall_s``: the sample instant on the wall
+   clock, s since sample 0, times ``realtime_scale``; a tick the timer skipped, the stack
+   stalled, shows as a step of more than Ts): the lock-step topics ``y`` and ``u_applied``
    of the other nodes, which the launcher remaps to ``sample/y`` and ``sample/u_applied``;
 3. the controller answers ``u(t)`` at once; the outside plant reads it directly from ``u``.
 
@@ -148,6 +150,8 @@ class SamplerNode(Node):
         self.age_max_s = 0.0
         self.u_sent = 0.0
         """u(t-1): the last u the stack sent (held when the controller's u is late)."""
+        self.first_sample_s = math.nan
+        """When sample 0 was taken (monotonic s)."""
         self.driver = SamplerDriver(
             self,
             lockstep,
@@ -213,6 +217,9 @@ class SamplerNode(Node):
     # -- one sample -------------------------------------------------------------------------
     def _publish(self, t: int) -> None:
         now = time.monotonic()
+        if t == 0:
+            self.first_sample_s = now
+        wall_s = (now - self.first_sample_s) * self.scale
         raw, age = take_sample(self.readings.get('y'), now, self.age_limit_s)
         fresh = age <= self.age_limit_s
         y = raw
@@ -231,7 +238,13 @@ class SamplerNode(Node):
             u_applied = own.value
         self.y_pub.publish(Float64(data=y))
         self.u_pub.publish(Float64(data=u_applied))
-        signals = {'y': y, 'y_age_s': age, 'missed': float(not fresh), 'u_applied': u_applied}
+        signals = {
+            'y': y,
+            'y_age_s': age,
+            'missed': float(not fresh),
+            'u_applied': u_applied,
+            'wall_s': wall_s,
+        }
         self.signals_pub.publish(float_array([(k, [v]) for k, v in signals.items()]))
         self.driver.extra_stats.update(
             missed_samples=str(self.missed.total),
