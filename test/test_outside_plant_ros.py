@@ -520,3 +520,81 @@ def test_the_outside_sim_steps_once_per_u_that_comes_a_little_later_each_time(
         time.sleep(0.75 * period)  # the last u's step, half a period after it, not the next
         stepped = len(ys) - first
     assert n_u - 1 <= stepped < 1.5 * (n_u - 1), stepped
+
+
+TANK_DURATION_S = 560.0
+"""70 samples of Ts = 8 s: 56 s of wall time at 10 times real time."""
+TANK_SCALE = 10.0
+
+
+def short_tank_scenario(path: Path) -> dict[str, Any]:
+    """The demo scenario (params/demo_stirred_tank.yaml: stirred tank, self-tuning GPC,
+    supervisor on) cut to 70 samples: the start-up sequence (25 samples), a setpoint step
+    35 -> 40 at 240 s and an inlet flow step 53 -> 66 cm3/s at 400 s (the plant event)."""
+    doc: dict[str, Any] = yaml.safe_load(
+        (HERE.parent / 'params' / 'demo_stirred_tank.yaml').read_text()
+    )
+    doc['scenario']['ros__parameters'].update(
+        duration_s=TANK_DURATION_S,
+        setpoint_times_s=[0.0, 240.0],
+        setpoint_values=[35.0, 40.0],
+        events=['400.0 plant inlet_flow_cm3_s 66.0'],
+    )
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return doc
+
+
+def test_the_stirred_tank_as_an_outside_plant_takes_the_plant_events(
+    env: dict[str, str], tmp_path: Path
+) -> None:
+    """The stirred tank behind the outside-plant contract (the outside-sim node, 10 times real
+    time) under the demo's self-tuning GPC with the supervisor, against the same scenario in
+    lock step: the scenario's inlet flow event reaches the outside-sim node (a parameter set,
+    as on the plant node in lock step), every sample is taken, none missed, and the IAE is
+    within 20 % of the lock-step run's (the issue's criterion)."""
+    from gpc_ros.bag.report import run_metrics
+
+    doc = short_tank_scenario(tmp_path / 'tank.yaml')
+    command = [sys.executable, '-m', 'gpc_ros', 'run', str(tmp_path / 'tank.yaml'), '--quiet']
+    subprocess.run(
+        [*command, '--in-process', '--out', str(tmp_path / 'lockstep')],
+        env=env, check=True, timeout=60,
+    )  # fmt: skip
+    plant_params = doc['plant']['ros__parameters']
+    doc['plant'] = {'ros__parameters': {'plant': 'external'}}
+    (tmp_path / 'outside.yaml').write_text(yaml.safe_dump(doc))
+    sim_file = tmp_path / 'outside_plant.yaml'
+    sim_file.write_text(yaml.safe_dump({'outside_plant': {'ros__parameters': plant_params}}))
+    argv = [sys.executable, '-m', 'gpc_ros.nodes.outside_sim_node', '--ros-args']
+    argv += ['--params-file', str(sim_file), '-p', f'realtime_scale:={TANK_SCALE}']
+    log = (tmp_path / 'outside_plant.log').open('wb')
+    plant = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT)
+    try:
+        command = [sys.executable, '-m', 'gpc_ros', 'run', str(tmp_path / 'outside.yaml')]
+        command += ['--realtime-scale', str(TANK_SCALE), '--out', str(tmp_path / 'outside')]
+        command += ['--quiet', '--domain-id', env['ROS_DOMAIN_ID']]
+        done = subprocess.run(
+            command, env=env, capture_output=True, text=True, timeout=RUN_TIMEOUT_S, check=False
+        )
+        assert done.returncode == 0, done.stdout + done.stderr
+    finally:
+        plant.send_signal(signal.SIGINT)
+        plant.wait(timeout=10)
+    n = round(TANK_DURATION_S / 8.0)
+    data = read_bag(tmp_path / 'outside')
+    # the plant event went to the outside-sim node and was accepted there
+    flows = [
+        (e.node, p.value.double_value)
+        for e in data.series('/parameter_events').values
+        for p in e.changed_parameters
+        if p.name == 'inlet_flow_cm3_s'
+    ]
+    assert flows == [('/outside_plant', 66.0)], flows
+    assert data.series('y').values.size >= n
+    assert not np.any(sampled(data)['missed'] > 0.5)
+    iae = {}
+    for name in ('lockstep', 'outside'):
+        rows, _ = run_metrics(read_bag(tmp_path / name), n_samples=n)
+        iae[name] = sum(row.iae for row in rows)
+    print(f'stirred tank IAE: lock step {iae["lockstep"]:.4g}, outside plant {iae["outside"]:.4g}')
+    assert iae['outside'] == pytest.approx(iae['lockstep'], rel=0.2), iae

@@ -17,6 +17,12 @@ Parameters: ``plant`` (read-only, a model of
 :data:`gpc_ros.scenario.params_files.PLANT_NAMES`), the plant's config fields (as on the plant
 node), ``realtime_scale`` (read-only, > 0) and ``publish_u_applied`` (read-only). Node name
 ``outside_plant``.
+
+The scenario's plant events (``'TIME plant PARAM VALUE'``, an inlet flow step of the stirred
+tank) reach it as they reach the plant node in lock step: as parameter sets on those same
+parameters (:func:`gpc_ros.nodes.plant_params.declare_plant`), sent by the scenario node to
+its ``plant_node``, which ``gpc-ros run`` sets to this node's name in an outside-plant run.
+They apply from the plant's next step.
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ from std_msgs.msg import Float64
 
 from gpc_ros.nodes.common import run_node
 from gpc_ros.nodes.plant_params import declare_plant
+from gpc_ros.scenario.outside_plant import OUTSIDE_SIM_NODE
 from gpc_ros.scenario.plant import make_live_plant
 
 
@@ -41,7 +48,7 @@ class OutsideSimNode(Node):
     """A simulated plant that speaks only ``y``, ``u`` and ``u_applied``."""
 
     def __init__(self) -> None:
-        super().__init__('outside_plant')
+        super().__init__(OUTSIDE_SIM_NODE)
         name, self.params = declare_plant(self, self._retune)
         self.plant = make_live_plant(name, self.params.config)
         scale = float(
@@ -82,11 +89,6 @@ class OutsideSimNode(Node):
     def _on_u(self, msg: Float64) -> None:
         if math.isfinite(msg.data):
             self.u = float(msg.data)
-        # the free-running step is for a period without u, not a period since the last step:
-        # with the step half a period after each u, that one came due at the same instant as
-        # the step this u starts, and fired first whenever this u was later than the last one
-        # (by a millisecond): two steps in one sample
-        self.fallback.reset()
         # the free-running step is for a period without u, not a period since the last step:
         # with the step half a period after each u, that one came due at the same instant as
         # the step this u starts, and fired first whenever this u was later than the last one

@@ -18,6 +18,7 @@ import yaml
 from gpc_ros.nodes.launch_env import NODE_NAMES, RECORDER, RUN_SETTLE_S
 from gpc_ros.scenario.outside_plant import (
     OPERATOR_TOPIC,
+    OUTSIDE_SIM_NODE,
     REMAPPED_NODES,
     REMAPS,
     SAMPLED_PREFIX,
@@ -85,6 +86,10 @@ class RunPlan:
         if self.external:
             put('scenario', 'setpoint_topic', SAMPLED_PREFIX + 'setpoint')
             put('scenario', 'operator_topic', OPERATOR_TOPIC)
+            # the scenario's plant events go to the outside plant (the outside-sim node takes
+            # them as the plant node does in lock step); the plant node here is the sampler
+            if not existing.get('scenario', {}).get('plant_node'):
+                put('scenario', 'plant_node', OUTSIDE_SIM_NODE)
         topics = list(dict.fromkeys(['/clock', *self.topics, '/diagnostics']))
         put(RECORDER, 'bag_path', str(self.bag_path))
         put(RECORDER, 'topics', topics)

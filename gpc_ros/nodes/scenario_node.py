@@ -4,7 +4,9 @@
 
 Parameters (read-only, :class:`gpc_ros.scenario.stack.ScenarioConfig`): ``duration_s``,
 ``setpoint_times_s``, ``setpoint_values``, ``events`` (``'TIME_S NODE PARAM VALUE'``, VALUE
-read as YAML) and ``sample_time_s``.
+read as YAML), ``sample_time_s`` and ``plant_node``: the node that takes the events of target
+``plant`` (default the plant node; ``gpc-ros run`` with an outside plant sets it to
+``outside_plant``, the outside-sim node, unless the scenario section sets it).
 
 On ``/clock`` = t Ts from the plant it first applies the events due at sample t, one after the
 other, through the target node's SetParameters service, waiting for each response (a rejected
@@ -24,6 +26,7 @@ run stopped early has at most one setpoint more than ``/clock`` (the bag's align
 from __future__ import annotations
 
 import sys
+import time
 from collections.abc import Sequence
 
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
@@ -44,6 +47,9 @@ from gpc_ros.nodes.qos import lockstep_qos
 from gpc_ros.scenario.handshake import coerce_param_value
 from gpc_ros.scenario.stack import ScenarioConfig, build_schedule
 from gpc_ros.sim.simulator import Event
+
+WAIT_REPORT_S = 5.0
+"""How often the start-up says which event target's parameter services are not up yet."""
 
 
 class ScenarioNode(Node):
@@ -92,6 +98,8 @@ class ScenarioNode(Node):
         ).value
         if operator:
             self.create_subscription(Float64, operator, self._on_operator, 10)
+        self.plant_node = self.params.config.plant_node or 'plant'
+        """The node that takes the events of target ``plant``."""
         self.applied: list[tuple[int, str, str, bool, str]] = []
         for event in self.schedule.events:
             self._client(event.target)
@@ -103,10 +111,24 @@ class ScenarioNode(Node):
         self.clock_sub = self.create_subscription(
             ClockMsg, '/clock', self._on_clock, lockstep_qos()
         )
+        self._created_s = time.monotonic()
+        self._wait_reported_s = 0.0
         self._ready_timer = self.create_timer(0.05, self._when_ready)
 
     def _when_ready(self) -> None:
-        if not all(c.services_are_ready() for c in self.param_clients.values()):
+        waiting = [
+            self.plant_node if t == 'plant' else t
+            for t, c in self.param_clients.items()
+            if not c.services_are_ready()
+        ]
+        if waiting:
+            waited = time.monotonic() - self._created_s
+            if waited - self._wait_reported_s >= WAIT_REPORT_S:
+                self._wait_reported_s = waited
+                self.get_logger().warning(
+                    f'waiting {waited:.0f} s for the parameter services of '
+                    f'{", ".join("/" + n for n in waiting)} (the target of events)'
+                )
             return
         self._ready_timer.cancel()
         self.gate = ReadyGate(
@@ -121,9 +143,11 @@ class ScenarioNode(Node):
         self.done_pub = create_sample_publisher(self, UInt64, 'scenario/done')
 
     def _client(self, target: str) -> AsyncParameterClient:
+        """The parameter client of an event's target node (``plant``: ``plant_node``)."""
         if target not in self.param_clients:
             ns = self.get_namespace().rstrip('/')
-            self.param_clients[target] = AsyncParameterClient(self, f'{ns}/{target}')
+            node = self.plant_node if target == 'plant' else target
+            self.param_clients[target] = AsyncParameterClient(self, f'{ns}/{node}')
         return self.param_clients[target]
 
     def _on_clock(self, msg: ClockMsg) -> None:

@@ -30,6 +30,10 @@ REMAPS = tuple(f'{t}:={SAMPLED_PREFIX}{t}' for t in (*PLANT_TOPICS, OPERATOR_TOP
 """The remap rules of the estimator, controller and supervisor of an outside-plant run."""
 REMAPPED_NODES = ('estimator', 'controller', 'supervisor')
 """The nodes that read the sampled topics under their lock-step names."""
+OUTSIDE_SIM_NODE = 'outside_plant'
+"""The node name of a simulated plant run as an outside plant (the outside-sim node), which
+takes the scenario's plant events (``'TIME plant PARAM VALUE'``) in an outside-plant run (the
+scenario's ``plant_node``)."""
 
 
 DEFAULT_AGE_LIMIT = 1.5

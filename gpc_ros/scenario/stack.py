@@ -40,6 +40,7 @@ This module does not import rclpy.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -257,8 +258,19 @@ class ScenarioConfig:
             '(.nan: the schedule)'
         },
     )
+    plant_node: str = field(
+        default='',
+        metadata={
+            'doc': "the node that takes the events of target 'plant' ('': the plant node; "
+            "gpc-ros run with an outside plant: 'outside_plant', the outside-sim node)",
+            'read_only': True,
+        },
+    )
 
     def __post_init__(self) -> None:
+        if self.plant_node and not re.fullmatch(r'[A-Za-z][A-Za-z0-9_]*', self.plant_node):
+            msg = f'plant_node: must be a ROS node name (or empty), got {self.plant_node!r}'
+            raise ValueError(msg)
         if self.setpoint is not None and not math.isfinite(self.setpoint):
             msg = f'setpoint: must be finite (or .nan: the schedule), got {self.setpoint!r}'
             raise ValueError(msg)
