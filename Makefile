@@ -49,6 +49,14 @@ explore: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/run.py
 
+# `make bench-realtime`: only the two wall-clock rows of `make bench`, side by side: the
+# lock-step stack in real time and an outside plant, both at 10 Hz for BENCH_REALTIME_S
+# (default 600 s, the issue's 10 minutes; about 22 min in all). Run it on a quiet machine.
+BENCH_REALTIME_S ?= 600
+.PHONY: bench-realtime
+bench-realtime: $(STAMP)
+	$(PY) benchmarks/bench_stack.py --only realtime --only outside --realtime-s $(BENCH_REALTIME_S)
+
 # `make demo`: the default scenario on the node stack (one process per node), ending with the
 # results table, the bag path and a plot. DEMO names another scenario in params/.
 DEMO ?= demo_stirred_tank

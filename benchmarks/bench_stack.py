@@ -22,9 +22,13 @@ Rows (each beside a baseline measured in the same run):
   start of a bare ``python -c 'import rclpy'``;
 - an outside plant at 10 Hz (``plant: external``, docs/outside-plant.md; the plain-rclpy
   first-order plus dead time plant of test/outside_plant.py publishing ``y`` at 100 Hz): the
-  delay from the sample instant (``/clock``) to ``u(t)`` seen by an observer (p50, p99, max),
-  the age of the newest ``y`` at the sample instants (p50, p99) and the missed samples; goal
-  p99 < 5 ms, none missed; as long as the real-time part (``--realtime-s``).
+  delay from the sample instant (``/clock``) to ``u(t)`` seen by an observer (p50, p99, max;
+  the stack's own part, which the goal p99 < 5 ms is for), from the arrival of the ``y`` each
+  sample used to ``u(t)`` (p50, p99: that plus the age of the ``y``, which a plant publishing
+  at 100 Hz makes up to 10 ms whatever the stack does), the age of the newest ``y`` at the
+  sample instants (p50, p99) and the missed samples (goal none); as long as the real-time
+  part (``--realtime-s``, default 600 s: ``make bench`` runs both 10-minute rows; ``make
+  bench-realtime`` runs only them).
 
 Run alone: ``python benchmarks/bench_stack.py --realtime-s 20`` (``--only`` ``lockstep``,
 ``realtime``, ``first`` or ``outside``, repeatable; ``--verbose`` prints the details, such as
@@ -429,6 +433,18 @@ class _SampleLatency(_Latency):
         super().__init__()
         self.ages: list[float] = []
 
+    def arrival_delays_ms(self, age_limit_s: float) -> list[float]:
+        """Per sample with a fresh ``y``: from that ``y``'s arrival at the sampler to ``u(t)``
+        at the observer, ms (the age of ``y`` at the sample instant plus the sample -> u
+        delay; the streams are per sample, FIFO, so position i is sample i)."""
+        with self.lock:
+            n = min(len(self.y), len(self.u), len(self.ages))
+            return sorted(
+                1e3 * (self.ages[i] + self.u[i] - self.y[i])
+                for i in range(n)
+                if self.ages[i] <= age_limit_s
+            )
+
     def attach(self, node: Any) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from rosgraph_msgs.msg import Clock
@@ -485,6 +501,7 @@ def _outside_rows(seconds: float) -> list[Row]:
         raise RuntimeError(msg)
     finished = result.finished
     delays = latency.delays_ms()
+    arrivals = latency.arrival_delays_ms(1.5 / REALTIME_HZ)  # the sampler's default age limit
     with latency.lock:
         ages = sorted(1e3 * a for a in latency.ages)
         warnings = list(latency.warnings)
@@ -495,6 +512,13 @@ def _outside_rows(seconds: float) -> list[Row]:
             'value': _percentile(delays, q), 'unit': 'ms', 'baseline': 5.0,
             'baseline_name': 'goal p99', 'goal': 'p99 < 5 ms',
             'detail': {'samples': len(delays)},
+        })  # fmt: skip
+    for q, name in ((0.5, 'p50'), (0.99, 'p99')):
+        rows.append({
+            'name': f'outside plant 10 Hz, y arrival -> u {name} ({seconds:.0f} s)',
+            'value': _percentile(arrivals, q), 'unit': 'ms', 'baseline': 10.0,
+            'baseline_name': "the plant's period (100 Hz)", 'goal': '-',
+            'detail': {'samples': len(arrivals)},
         })  # fmt: skip
     for q, name in ((0.5, 'p50'), (0.99, 'p99')):
         rows.append({
