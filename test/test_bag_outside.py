@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from gpc_ros.bag.io import BagData, read_bag
-from gpc_ros.bag.plot import TimeAxis, bag_figures, outside_samples, topics_figure
+from gpc_ros.bag.io import BagData, outside_samples, read_bag
+from gpc_ros.bag.plot import TimeAxis, bag_figures, topics_figure
 from gpc_ros.bag.write import write_record
 from gpc_ros.cli.main import main as gpc_ros_main
 from gpc_ros.core.contracts import PlantSample
@@ -165,6 +165,17 @@ def test_the_commands(bag: Path, tmp_path: Path) -> None:
         rows = list(csv.DictReader(f))
     assert len(rows) == N
     # the wall-clock instant of each sample beside k Ts; a missed sample's y is empty
-    np.testing.assert_allclose([float(r['/plant/signals.wall_s']) for r in rows], wall_instants())
+    np.testing.assert_allclose([float(r['t_wall_s']) for r in rows], wall_instants())
+    np.testing.assert_allclose([float(r['t_s']) for r in rows], np.arange(N) * TS)
     assert [k for k, r in enumerate(rows) if r['/y'] == ''] == list(MISSED)
     assert [r['/plant/signals.missed'] for r in rows[9:16]] == ['0.0', *['1.0'] * 5, '0.0']
+
+
+def test_export_of_some_topics_keeps_the_wall_clock_instants(bag: Path, tmp_path: Path) -> None:
+    csv_path = tmp_path / 'y.csv'
+    args = ['bag', 'export', str(bag), '--topics', 'y', '--out', str(csv_path)]
+    assert gpc_ros_main(args) == 0
+    with csv_path.open() as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0]) == ['sample', 't_s', 't_wall_s', '/y']
+    np.testing.assert_allclose([float(r['t_wall_s']) for r in rows], wall_instants())

@@ -1,6 +1,8 @@
 """``gpc-ros bag export BAG``: a bag as CSV, one row per sample, one column per signal.
 
-Columns: ``sample`` (k), ``t_s`` (the ``/clock`` value, k Ts), then per topic, by name:
+Columns: ``sample`` (k), ``t_s`` (the ``/clock`` value, k Ts), for an outside plant's bag
+``t_wall_s`` (the sample's wall-clock instant, s since sample 0: ``plant/signals`` column
+``wall_s``; a stall of the stack shows as a step of more than Ts), then per topic, by name:
 
 - ``std_msgs/Float64`` and ``std_msgs/UInt64``: one column named by the topic (``/y``);
 - ``std_msgs/Float64MultiArray``: one column per layout label, ``/model.a[0]``,
@@ -50,10 +52,12 @@ from gpc_ros.bag.io import (
     FLOAT64,
     META_TOPICS,
     MULTI_ARRAY,
+    SAMPLER_SIGNALS,
     UINT64,
     BagData,
     BagError,
     TopicSeries,
+    outside_samples,
 )
 
 HELP = 'CSV: one row per sample, one column per signal'
@@ -145,6 +149,10 @@ def write_csv(
         [str(k) for k in range(k0, k1)],
         [repr(float(t)) for t in data.clock_s[k0:k1]],
     ]
+    outside = outside_samples(data)
+    if outside is not None:
+        header.append('t_wall_s')
+        cells.append([repr(float(t)) for t in outside[0][k0:k1]])
     for name, column in columns(data, names, k0, k1):
         header.append(name)
         cells.append(column)
@@ -173,7 +181,8 @@ def main(args: argparse.Namespace) -> int:
         msg = f'--out: {args.out} exists already; not overwriting (use --force)'
         raise BagError(msg)
     topics = None if args.topics is None else list(args.topics)
-    data = load(args.bag, topics)
+    # an outside plant's wall-clock instants (t_wall_s) come from plant/signals
+    data = load(args.bag, None if topics is None else [*topics, SAMPLER_SIGNALS])
     if topics is not None:
         check_topics(data, topics)
     sample_range(data.n_samples, data.sample_time_s, args.start, args.end)  # before any file

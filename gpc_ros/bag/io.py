@@ -361,6 +361,37 @@ SAMPLED_TOPICS = {
 the operator's ``/setpoint`` are renamed as given."""
 
 
+SAMPLER_SIGNALS = '/plant/signals'
+"""An outside plant's bag: the sampler's per-sample columns, among them ``missed`` and
+``wall_s`` (:func:`outside_samples`)."""
+
+
+def outside_samples(data: BagData) -> tuple[FloatArray, npt.NDArray[np.bool_]] | None:
+    """An outside plant's bag: ``(wall_s, missed)`` per sample, the wall-clock instant of each
+    sample (plant seconds since sample 0) and whether it was missed; None for any other bag.
+
+    From the sampler's ``plant/signals`` (columns ``wall_s`` and ``missed``, one row per
+    sample); a sample without a row (the end of a run stopped by Ctrl-C) is taken one Ts after
+    the one before and not missed.
+    """
+    if SAMPLER_SIGNALS not in data:
+        return None
+    signals = data.series(SAMPLER_SIGNALS)
+    if 'wall_s' not in signals.labels or 'missed' not in signals.labels:
+        return None
+    n = max(data.n_samples, int(signals.samples.max(initial=-1)) + 1)
+    wall = np.full(n, np.nan)
+    missed = np.zeros(n, dtype=bool)
+    keep = signals.samples < n
+    wall[signals.samples[keep]] = signals.column('wall_s')[keep]
+    missed[signals.samples[keep]] = signals.column('missed')[keep] > 0.5
+    ts = data.sample_time_s if math.isfinite(data.sample_time_s) else 1.0
+    for k in range(n):  # rows not recorded: one Ts after the sample before
+        if not math.isfinite(wall[k]):
+            wall[k] = wall[k - 1] + ts if k > 0 else 0.0
+    return wall, missed
+
+
 def read_bag(
     path: str | Path,
     *,

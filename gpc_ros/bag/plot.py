@@ -40,7 +40,15 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
-from gpc_ros.bag.io import MULTI_ARRAY, BagData, BagError, TopicSeries, read_bag
+from gpc_ros.bag.io import (
+    MULTI_ARRAY,
+    SAMPLER_SIGNALS,
+    BagData,
+    BagError,
+    TopicSeries,
+    outside_samples,
+    read_bag,
+)
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -52,8 +60,6 @@ FIGURES = ('output', 'parameters', 'performance', 'tuning')
 """The standard figures, in the order they are written (``topics`` only with ``--topics``)."""
 
 PARAMETER_EVENTS = '/parameter_events'
-SAMPLER_SIGNALS = '/plant/signals'
-"""An outside plant's bag: the sampler's per-sample columns ``missed`` and ``wall_s``."""
 FIGURE_TOPICS: dict[str, tuple[str, ...]] = {
     'output': ('/y', '/setpoint', '/u', SAMPLER_SIGNALS),
     'parameters': ('/model',),
@@ -113,32 +119,6 @@ def save_figure(figure: Figure, path: str | Path, *, option: str = '--out') -> P
         msg = f'{option}: cannot write {out} ({exc.strerror or exc})'
         raise BagError(msg) from None
     return out
-
-
-def outside_samples(data: BagData) -> tuple[FloatArray, npt.NDArray[np.bool_]] | None:
-    """An outside plant's bag: ``(wall_s, missed)`` per sample, the wall-clock instant of each
-    sample (plant seconds since sample 0) and whether it was missed; None for any other bag.
-
-    From the sampler's ``plant/signals`` (columns ``wall_s`` and ``missed``, one row per
-    sample); a sample without a row (the end of a run stopped by Ctrl-C) is taken one Ts after
-    the one before and not missed.
-    """
-    if SAMPLER_SIGNALS not in data:
-        return None
-    signals = data.series(SAMPLER_SIGNALS)
-    if 'wall_s' not in signals.labels or 'missed' not in signals.labels:
-        return None
-    n = max(data.n_samples, int(signals.samples.max(initial=-1)) + 1)
-    wall = np.full(n, np.nan)
-    missed = np.zeros(n, dtype=bool)
-    keep = signals.samples < n
-    wall[signals.samples[keep]] = signals.column('wall_s')[keep]
-    missed[signals.samples[keep]] = signals.column('missed')[keep] > 0.5
-    ts = data.sample_time_s if math.isfinite(data.sample_time_s) else 1.0
-    for k in range(n):  # rows not recorded: one Ts after the sample before
-        if not math.isfinite(wall[k]):
-            wall[k] = wall[k - 1] + ts if k > 0 else 0.0
-    return wall, missed
 
 
 @dataclass(frozen=True)
