@@ -522,15 +522,15 @@ def test_the_outside_sim_steps_once_per_u_that_comes_a_little_later_each_time(
     assert n_u - 1 <= stepped < 1.5 * (n_u - 1), stepped
 
 
-TANK_DURATION_S = 560.0
-"""70 samples of Ts = 8 s: 56 s of wall time at 10 times real time."""
+TANK_DURATION_S = 480.0
+"""60 samples of Ts = 8 s: 48 s of wall time at 10 times real time."""
 TANK_SCALE = 10.0
 
 
 def short_tank_scenario(path: Path) -> dict[str, Any]:
     """The demo scenario (params/demo_stirred_tank.yaml: stirred tank, self-tuning GPC,
-    supervisor on) cut to 70 samples: the start-up sequence (25 samples), a setpoint step
-    35 -> 40 at 240 s and an inlet flow step 53 -> 66 cm3/s at 400 s (the plant event)."""
+    supervisor on) cut to 60 samples: the start-up sequence (25 samples), a setpoint step
+    35 -> 40 at 240 s and an inlet flow step 53 -> 66 cm3/s at 360 s (the plant event)."""
     doc: dict[str, Any] = yaml.safe_load(
         (HERE.parent / 'params' / 'demo_stirred_tank.yaml').read_text()
     )
@@ -538,7 +538,7 @@ def short_tank_scenario(path: Path) -> dict[str, Any]:
         duration_s=TANK_DURATION_S,
         setpoint_times_s=[0.0, 240.0],
         setpoint_values=[35.0, 40.0],
-        events=['400.0 plant inlet_flow_cm3_s 66.0'],
+        events=['360.0 plant inlet_flow_cm3_s 66.0'],
     )
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
     return doc

@@ -199,6 +199,14 @@ class ScenarioNode(Node):
 
         def got(future: Future) -> None:
             current = [to_python(v) for v in future.result().values]
+            if len(current) != len(names):  # the service answers nothing for an unknown name
+                node = self.plant_node if event.target == 'plant' else event.target
+                reason = f'/{node} has no parameter {", ".join(names)}'
+                self.get_logger().error(f'sample {t}: {event.target} {dict(event.changes)} '
+                                        f'rejected: {reason}')  # fmt: skip
+                self.applied.append((t, event.target, names[0], False, reason))
+                self._apply(t, rest)
+                return
             parameters = [
                 Parameter(name, value=coerce_param_value(value, event.changes[name]))
                 for name, value in zip(names, current, strict=True)
