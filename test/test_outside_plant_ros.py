@@ -530,10 +530,15 @@ TANK_SCALE = 10.0
 def short_tank_scenario(path: Path) -> dict[str, Any]:
     """The demo scenario (params/demo_stirred_tank.yaml: stirred tank, self-tuning GPC,
     supervisor on) cut to 60 samples: the start-up sequence (25 samples), a setpoint step
-    35 -> 40 at 240 s and an inlet flow step 53 -> 66 cm3/s at 360 s (the plant event)."""
+    35 -> 40 at 240 s and an inlet flow step 53 -> 66 cm3/s at 360 s (the plant event).
+    With C_c = 1 - 0.7 q^-1: the demo's C_c = 1 swings u between its limits (0 and 100) from
+    the end of the start-up until its supervisor detunes it (from sample 63 on), and the IAE of
+    that limit cycle over 60 samples is the phase of the swing (969 against 1111 to 1437 in
+    five runs), not how well either loop controls."""
     doc: dict[str, Any] = yaml.safe_load(
         (HERE.parent / 'params' / 'demo_stirred_tank.yaml').read_text()
     )
+    doc['controller']['ros__parameters']['C_c'] = '1 - 0.7q^-1'
     doc['scenario']['ros__parameters'].update(
         duration_s=TANK_DURATION_S,
         setpoint_times_s=[0.0, 240.0],

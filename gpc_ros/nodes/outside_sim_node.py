@@ -8,10 +8,14 @@ each ``u`` received starts the step it is held over, which ends (the plant steps
 publishes ``y`` and, with ``publish_u_applied``, default true, ``u_applied``: what its actuator
 held, after its saturation) half a period T = Ts / ``realtime_scale`` of wall time later; the
 stack's next sample instant, half a period after that, finds that ``y``. Without a ``u`` for a
-period (the stack stopped or late) the plant steps on its own timer with the held u. Nothing
-else: no ``/clock``, no sample index, no acknowledgement. (A plant stepping on a free-running
-timer instead races the stack's sample instants: a ``u`` that comes just after the plant's step
-waits a whole step, a sample of dead time more, in some runs and not others.)
+period (the stack stopped or late) the plant steps on its own timer with the held u. Until
+the first ``u`` the plant rests at its initial state (``y`` republished each period): the
+simulated process starts with the stack, so its k-th step is the lock-step plant's k-th step,
+the same realisation of its noise (stepping before, the stirred tank's run was another
+realisation than the lock-step run it is compared with, whose IAE spreads 8 % between seeds).
+Nothing else: no ``/clock``, no sample index, no acknowledgement. (A plant stepping on a
+free-running timer instead races the stack's sample instants: a ``u`` that comes just after the
+plant's step waits a whole step, a sample of dead time more, in some runs and not others.)
 
 Parameters: ``plant`` (read-only, a model of
 :data:`gpc_ros.scenario.params_files.PLANT_NAMES`), the plant's config fields (as on the plant
@@ -74,6 +78,10 @@ class OutsideSimNode(Node):
         self.create_subscription(Float64, 'u', self._on_u, 10)
         first = self.plant.reset()
         self.u = first.u_applied
+        self.latest = first
+        """The plant's newest sample (republished each period until the first u)."""
+        self.started = False
+        """True from the first u on: before it the plant rests at its initial state."""
         self._publish(first)
         period = self.plant.sample_time_s / scale
         self.half_period_s = period / 2.0
@@ -87,6 +95,7 @@ class OutsideSimNode(Node):
         self.plant.retune(config)
 
     def _on_u(self, msg: Float64) -> None:
+        self.started = True
         if math.isfinite(msg.data):
             self.u = float(msg.data)
         # the free-running step is for a period without u, not a period since the last step:
@@ -108,7 +117,9 @@ class OutsideSimNode(Node):
 
     def _step(self) -> None:
         self.fallback.reset()  # the free-running step comes a period after this one
-        self._publish(self.plant.step(self.u))
+        if self.started:
+            self.latest = self.plant.step(self.u)
+        self._publish(self.latest)
 
     def _publish(self, sample: Any) -> None:
         self.y_pub.publish(Float64(data=float(sample.y)))
