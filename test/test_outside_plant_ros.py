@@ -532,9 +532,9 @@ def short_tank_scenario(path: Path) -> dict[str, Any]:
     supervisor on) cut to 60 samples: the start-up sequence (25 samples), a setpoint step
     35 -> 40 at 240 s and an inlet flow step 53 -> 66 cm3/s at 360 s (the plant event).
     With C_c = 1 - 0.7 q^-1: the demo's C_c = 1 swings u between its limits (0 and 100) from
-    the end of the start-up until its supervisor detunes it (from sample 63 on), and the IAE of
-    that limit cycle over 60 samples is the phase of the swing (969 against 1111 to 1437 in
-    five runs), not how well either loop controls."""
+    the end of the start-up until its supervisor detunes it (from sample 63 on); the IAE of
+    that swing over 60 samples is mostly its phase (sd 18 % of the mean over seeds 0-9 in lock
+    step, against 7.7 % here)."""
     doc: dict[str, Any] = yaml.safe_load(
         (HERE.parent / 'params' / 'demo_stirred_tank.yaml').read_text()
     )
@@ -556,7 +556,9 @@ def test_the_stirred_tank_as_an_outside_plant_takes_the_plant_events(
     time) under the demo's self-tuning GPC with the supervisor, against the same scenario in
     lock step: the scenario's inlet flow event reaches the outside-sim node (a parameter set,
     as on the plant node in lock step), every sample is taken, none missed, and the IAE is
-    within 20 % of the lock-step run's (the issue's criterion)."""
+    within 20 % of the lock-step run's (the issue's criterion; measured 518.2 against 518.2 in
+    3 runs at load 7-9: the outside-sim rests until the first u, so both runs are the same
+    realisation of the tank's noise)."""
     from gpc_ros.bag.report import run_metrics
 
     doc = short_tank_scenario(tmp_path / 'tank.yaml')
