@@ -12,9 +12,12 @@ from gpc_ros.sim.metrics import (
     REGULATORY,
     RISE_FRACTION,
     STEP,
+    SegmentMetrics,
+    Targets,
     format_table,
     segment_metrics,
     segments,
+    target_verdicts,
 )
 
 
@@ -174,3 +177,27 @@ def test_a_rejected_reading_is_measured_as_held() -> None:
     assert segment_metrics(rejected, w, u, ts) == segment_metrics(held, w, u, ts)
     with pytest.raises(ValueError, match='y: contains'):
         segment_metrics(np.full(n, math.nan), w, u, ts)
+
+
+def _segment(kind: str, rise_s: float) -> SegmentMetrics:
+    nan = math.nan
+    return SegmentMetrics(
+        kind, 0, 10, 0.0, 1.0, 1.0, nan, nan, nan, nan, nan, rise_s, nan, nan, nan
+    )
+
+
+def test_target_verdicts_judge_the_median_of_the_last_three() -> None:
+    """τ63 from the last three step segments (regulatory ones and NaN skipped), S_u² from the
+    last three segments, each met within ±20 % of its target or not."""
+    rows = [_segment(STEP, 90.0), _segment(STEP, 33.0), _segment(REGULATORY, math.nan)]
+    rows += [_segment(STEP, math.nan), _segment(STEP, 29.0), _segment(STEP, 35.5)]
+    targets = Targets(rise_time_s=30.0, variance=0.25, variance_measured=(9.0, 0.2, 0.4, 0.6))
+    rise, variance = target_verdicts(rows, targets)
+    assert rise == 'τ63 target 30 s: met (the median of the last 3 is 33 s, ±20% allowed)'
+    assert variance.startswith('S_u² target 0.25: not met (the median of the last 3 is 0.4,')
+    far = target_verdicts(rows[:2], Targets(rise_time_s=30.0))
+    assert far == ['τ63 target 30 s: not met (the median of the last 2 is 61.5 s, ±20% allowed)']
+    assert target_verdicts(rows[2:4], Targets(rise_time_s=30.0)) == [
+        'τ63 target 30 s: not measured'
+    ]
+    assert target_verdicts(rows, Targets()) == []

@@ -101,6 +101,10 @@ def test_in_process_supervised_run_prints_targets_and_decisions(tmp_path: Path) 
     s_u2 = perf.column('variance')[list(perf.samples).index(49)]  # the step at sample 50
     assert regulatory[-3:-1] == [f'{s_u2:.4g}', '4']
     text = done.stdout
+    # the verdicts, from the table's own τ63 (45.12 s over the segment; the supervisor's 41.76 s
+    # is over its window) and the supervisor's S_u² at the ends of the two segments
+    assert 'τ63 target 80 s: not met (the median of the last 1 is 45.12 s,' in text
+    assert 'S_u² target 4: not met (the median of the last 2 is ' in text
     assert 'supervisor decisions: 2' in text
     decision = next(line for line in lines if line.split()[:1] == ['560'])
     assert 'n2 = 15' in decision and 'servo: τ63 = 41.76 s vs target 80 s (fit)' in decision

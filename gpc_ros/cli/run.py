@@ -187,7 +187,7 @@ def results(
         run_metrics,
         supervisor_targets,
     )
-    from gpc_ros.sim.metrics import format_table  # noqa: PLC0415
+    from gpc_ros.sim.metrics import format_table, target_verdicts  # noqa: PLC0415
 
     topics = ['y', 'u', 'setpoint', 'controller/diagnostics']
     topics += ['supervisor/decision', 'supervisor/performance']  # decisions, S_u²
@@ -205,6 +205,7 @@ def results(
     targets = supervisor_targets(data, rows)
     table = format_table(rows, measure, constraints=constraint_counts(data, rows), targets=targets)
     if targets is not None:
+        table += '\n\n' + '\n'.join(target_verdicts(rows, targets))
         table += '\n\n' + '\n'.join(decision_lines(decision_rows(data, k0, k1), bag))
     return table, (np.arange(y.size) * ts, w, y, u)
 

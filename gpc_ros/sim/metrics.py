@@ -64,6 +64,7 @@ __all__ = [
     'segment_metrics',
     'segments',
     'step_columns',
+    'target_verdicts',
 ]
 
 SETTLING_BAND = 0.02
@@ -377,6 +378,39 @@ class Targets:
     overshoot: float | None = None
     variance: float | None = None
     variance_measured: tuple[float, ...] = ()
+
+
+TARGET_TOLERANCE = 0.2
+"""A target is met when the end value is within this fraction of it (±20 %, issue 15)."""
+
+END_SEGMENTS = 3
+"""The end value of a measure: its median over this many last segments that have it."""
+
+
+def target_verdicts(rows: Sequence[SegmentMetrics], targets: Targets) -> list[str]:
+    """One line per target: the end value (the median of the last :data:`END_SEGMENTS`
+    step segments' τ63, of the last segments' S_u²), the target and whether it is met within
+    ±:data:`TARGET_TOLERANCE`, as the supervisor study judges it."""
+    lines = []
+
+    def verdict(name: str, values: Sequence[float], target: float, unit: str) -> str:
+        tail = [v for v in values if math.isfinite(v)][-END_SEGMENTS:]
+        if not tail:
+            return f'{name} target {target:.4g}{unit}: not measured'
+        end = float(np.median(tail))
+        met = abs(end - target) <= TARGET_TOLERANCE * target
+        word = 'met' if met else 'not met'
+        return (
+            f'{name} target {target:.4g}{unit}: {word} (the median of the last {len(tail)} '
+            f'is {end:.4g}{unit}, ±{TARGET_TOLERANCE:.0%} allowed)'
+        )
+
+    if targets.rise_time_s is not None:
+        rises = [r.rise_time_s for r in rows if r.kind == STEP]
+        lines.append(verdict('τ63', rises, targets.rise_time_s, ' s'))
+    if targets.variance is not None and targets.variance_measured:
+        lines.append(verdict('S_u²', targets.variance_measured, targets.variance, ''))
+    return lines
 
 
 def format_table(
