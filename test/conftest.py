@@ -73,24 +73,20 @@ def module_ros_domain_id() -> Iterator[int]:
     yield from _exported_domain()
 
 
-# `make unit` runs the suite in lanes (test/lanes.sh), split by what a test needs from the
-# machine: `wallclock` and `wallclock2` (loops on the wall clock, timing asserted; two halves
-# that run beside each other, each about 0.4 of a core), `dds` (other tests with node
-# processes over DDS: lock-step, timing-free) and `cpu` (everything in this process). A test
-# with node processes asks for `ros_domain_id` (or a module fixture for
-# `module_ros_domain_id`).
-# `@pytest.mark.lane('wallclock2')` moves one test of a wall-clock file to the other half.
-WALLCLOCK_FILES = {
-    'test_outside_plant_ros.py': 'wallclock',
-    'test_node_stop.py': 'wallclock',
-    'test_ros_realtime.py': 'wallclock2',
-    'test_multihost.py': 'wallclock2',
-}
-LANES = ('wallclock', 'wallclock2', 'dds', 'cpu')
-
-
-def pytest_configure(config: pytest.Config) -> None:
-    config.addinivalue_line('markers', 'lane(name): run this wall-clock test in lane `name`')
+# `make unit` runs the suite in three lanes at once (test/lanes.sh), split by what a test needs
+# from the machine: `wallclock` (loops on the wall clock, timing asserted: run first in line for
+# the CPU), `dds` (other tests with node processes over DDS: lock-step, timing-free) and `cpu`
+# (everything in this process). A test with node processes asks for `ros_domain_id` (or a
+# module fixture for `module_ros_domain_id`).
+WALLCLOCK_FILES = frozenset(
+    {
+        'test_outside_plant_ros.py',
+        'test_ros_realtime.py',
+        'test_multihost.py',
+        'test_node_stop.py',
+    }
+)
+LANES = ('wallclock', 'dds', 'cpu')
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
@@ -101,12 +97,7 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 
 def lane_of(item: pytest.Item) -> str:
     if item.path.name in WALLCLOCK_FILES:
-        marker = item.get_closest_marker('lane')
-        lane = WALLCLOCK_FILES[item.path.name] if marker is None else marker.args[0]
-        if not lane.startswith('wallclock'):
-            msg = f'{item.nodeid}: lane {lane!r} is not a wall-clock lane'
-            raise pytest.UsageError(msg)
-        return str(lane)
+        return 'wallclock'
     if {'ros_domain_id', 'module_ros_domain_id'} & set(getattr(item, 'fixturenames', ())):
         return 'dds'
     return 'cpu'

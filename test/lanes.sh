@@ -10,13 +10,11 @@ shift
 here=$(cd "$(dirname "$0")" && pwd)
 logs=$(mktemp -d /tmp/gpc_ros_lanes.XXXXXX)
 # Two phases: the lock-step node tests beside the in-process tests (which take only what the
-# node tests leave), then the wall-clock loops without them: beside the other lanes, even at a
-# lower priority, their real-time processes were late often enough to fail one or two of them
-# in 3 of 4 fresh-clone runs (a sample missed, a u past the plant's deadline). The wall-clock
-# loops wait on the clock most of the time (2.8 CPU-minutes in 6.5 minutes, alone), so their
-# two halves run beside each other.
+# node tests leave), then the wall-clock loops alone: beside the other lanes, even at a lower
+# priority, their real-time processes were late often enough to fail one or two of them in 3 of
+# 4 fresh-clone runs (a sample missed, a u past the plant's deadline).
 # spec: lane nice domain-base
-phases=('dds 0 60|cpu 19 180' 'wallclock 0 10|wallclock2 0 35')
+phases=('dds 0 60|cpu 19 180' 'wallclock 0 10')
 pids=()
 stop() {
   kill -INT "${pids[@]}" 2>/dev/null

@@ -426,7 +426,6 @@ def test_a_recorder_started_by_hand_records_every_topic(
     assert list(data.series('u').values) == [1.0, 2.0, 3.0]
 
 
-@pytest.mark.lane('wallclock2')  # the simulated plants: beside the others
 def test_realtime_scale_paces_a_simulated_plant(env: dict[str, str], tmp_path: Path) -> None:
     """``gpc-ros run --realtime-scale X``: the plant steps every Ts / X of wall time."""
     scenario = HERE / 'data' / 'process_a_gpc.yaml'  # Ts = 1 s
@@ -445,7 +444,6 @@ def test_realtime_scale_paces_a_simulated_plant(env: dict[str, str], tmp_path: P
     assert (snapshot['lockstep.mode'], snapshot['lockstep.realtime_scale']) == ('realtime', 20.0)
 
 
-@pytest.mark.lane('wallclock2')  # the simulated plants: beside the others
 def test_a_simulated_plant_runs_as_an_outside_plant(env: dict[str, str], tmp_path: Path) -> None:
     """Process A (Ts = 1 s) behind the outside-plant contract (the outside-sim node, 10 times
     real time) under the self-tuning GPC scenario of the lock-step tests: every sample taken,
@@ -488,7 +486,6 @@ def test_a_simulated_plant_runs_as_an_outside_plant(env: dict[str, str], tmp_pat
     assert iae['outside'] == pytest.approx(iae['lockstep'], rel=0.2), iae
 
 
-@pytest.mark.lane('wallclock2')  # the simulated plants: beside the others
 def test_the_outside_sim_steps_once_per_u_that_comes_a_little_later_each_time(
     ros_domain_id: int, tmp_path: Path
 ) -> None:
@@ -552,7 +549,6 @@ def short_tank_scenario(path: Path) -> dict[str, Any]:
     return doc
 
 
-@pytest.mark.lane('wallclock2')  # the simulated plants: beside the others
 def test_the_stirred_tank_as_an_outside_plant_takes_the_plant_events(
     env: dict[str, str], tmp_path: Path
 ) -> None:
