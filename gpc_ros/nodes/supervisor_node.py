@@ -79,6 +79,13 @@ from gpc_ros.supervision.backup import apply_report
 from gpc_ros.supervision.config import SupervisorConfig
 from gpc_ros.supervision.supervisor import Supervisor
 
+FETCH_RETRY_S = 2.0
+"""A start-up read of the controller's parameters not answered within this is asked again. A
+service response sent before the server has matched the client's response reader is dropped
+(rmw: ``failed to send response (timeout): client will not receive response``, seen in the
+controller's log under load), and the whole stack, waiting for this node's readers, would wait
+for it forever."""
+
 SERVICE_WAIT_S = 5.0
 """How long a change waits for the controller's parameter services (a restarted controller's
 may be discovered after its first ``u``)."""
@@ -124,6 +131,8 @@ class SupervisorNode(Node):
             ns = self.get_namespace().rstrip('/')
             target = f'{ns}/{target}'
         self.client = AsyncParameterClient(self, target)
+        self._asked_s: float | None = None
+        self._request = 0  # the start-up read answered: only the newest request's
         self._wait = self.create_timer(0.05, self._fetch)
 
     def _ready(self) -> None:
@@ -141,14 +150,30 @@ class SupervisorNode(Node):
     def _fetch(self) -> None:
         if not self.client.services_are_ready():
             return
-        self._wait.cancel()
-        self.client.list_parameters(callback=self._listed)
+        now = time.monotonic()
+        if self._asked_s is not None:
+            if now - self._asked_s < FETCH_RETRY_S:
+                return
+            self.get_logger().warning(
+                f'no answer from the parameter service of {self.client.remote_node_name} '
+                f'within {FETCH_RETRY_S:g} s (a response lost at start-up): asking again'
+            )
+        self._asked_s = now
+        self._request += 1
+        request = self._request
+        self.client.list_parameters(callback=lambda f: self._listed(request, f))
 
-    def _listed(self, future: Future) -> None:
+    def _listed(self, request: int, future: Future) -> None:
+        if request != self._request:
+            return  # a late answer to a request asked again
+        self._asked_s = time.monotonic()  # the second read has its own time to answer
         names = list(future.result().result.names)
-        self.client.get_parameters(names, callback=lambda f: self._got(names, f))
+        self.client.get_parameters(names, callback=lambda f: self._got(request, names, f))
 
-    def _got(self, names: list[str], future: Future) -> None:
+    def _got(self, request: int, names: list[str], future: Future) -> None:
+        if request != self._request:
+            return
+        self._wait.cancel()
         values = {n: to_python(v) for n, v in zip(names, future.result().values, strict=True)}
         values = {k: v for k, v in values.items() if v is not None}
         config = controller_config(values, ignore_unknown=True)
