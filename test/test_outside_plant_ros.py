@@ -444,6 +444,23 @@ def test_realtime_scale_paces_a_simulated_plant(env: dict[str, str], tmp_path: P
     assert (snapshot['lockstep.mode'], snapshot['lockstep.realtime_scale']) == ('realtime', 20.0)
 
 
+def run_beside(
+    plant: subprocess.Popen[bytes], scenario: Path, scale: float, out: Path, env: dict[str, str]
+) -> None:
+    """``gpc-ros run SCENARIO --realtime-scale SCALE`` against an outside plant process
+    already started; it must end with code 0. The plant gets SIGINT afterwards."""
+    command = [sys.executable, '-m', 'gpc_ros', 'run', str(scenario), '--realtime-scale']
+    command += [str(scale), '--out', str(out), '--quiet', '--domain-id', env['ROS_DOMAIN_ID']]
+    try:
+        done = subprocess.run(
+            command, env=env, capture_output=True, text=True, timeout=RUN_TIMEOUT_S, check=False
+        )
+        assert done.returncode == 0, done.stdout + done.stderr
+    finally:
+        plant.send_signal(signal.SIGINT)
+        plant.wait(timeout=10)
+
+
 def test_a_simulated_plant_runs_as_an_outside_plant(env: dict[str, str], tmp_path: Path) -> None:
     """Process A (Ts = 1 s) behind the outside-plant contract (the outside-sim node, 10 times
     real time) under the self-tuning GPC scenario of the lock-step tests: every sample taken,
@@ -464,17 +481,7 @@ def test_a_simulated_plant_runs_as_an_outside_plant(env: dict[str, str], tmp_pat
     argv = [sys.executable, '-m', 'gpc_ros.nodes.outside_sim_node', '--ros-args']
     argv += ['-p', 'plant:=A', '-p', 'realtime_scale:=10.0']
     plant = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        command = [sys.executable, '-m', 'gpc_ros', 'run', str(outside), '--realtime-scale']
-        command += ['10', '--out', str(tmp_path / 'outside'), '--quiet']
-        command += ['--domain-id', env['ROS_DOMAIN_ID']]
-        done = subprocess.run(
-            command, env=env, capture_output=True, text=True, timeout=RUN_TIMEOUT_S, check=False
-        )
-        assert done.returncode == 0, done.stdout + done.stderr
-    finally:
-        plant.send_signal(signal.SIGINT)
-        plant.wait(timeout=10)
+    run_beside(plant, outside, 10.0, tmp_path / 'outside', env)
     iae = {}
     for name in ('lockstep', 'outside'):
         rows, _ = run_metrics(read_bag(tmp_path / name), n_samples=200)
@@ -576,17 +583,7 @@ def test_the_stirred_tank_as_an_outside_plant_takes_the_plant_events(
     argv += ['--params-file', str(sim_file), '-p', f'realtime_scale:={TANK_SCALE}']
     log = (tmp_path / 'outside_plant.log').open('wb')
     plant = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT)
-    try:
-        command = [sys.executable, '-m', 'gpc_ros', 'run', str(tmp_path / 'outside.yaml')]
-        command += ['--realtime-scale', str(TANK_SCALE), '--out', str(tmp_path / 'outside')]
-        command += ['--quiet', '--domain-id', env['ROS_DOMAIN_ID']]
-        done = subprocess.run(
-            command, env=env, capture_output=True, text=True, timeout=RUN_TIMEOUT_S, check=False
-        )
-        assert done.returncode == 0, done.stdout + done.stderr
-    finally:
-        plant.send_signal(signal.SIGINT)
-        plant.wait(timeout=10)
+    run_beside(plant, tmp_path / 'outside.yaml', TANK_SCALE, tmp_path / 'outside', env)
     n = round(TANK_DURATION_S / 8.0)
     data = read_bag(tmp_path / 'outside')
     # the plant event went to the outside-sim node and was accepted there
