@@ -34,7 +34,7 @@ Active = Literal['adaptive', 'backup']
 
 
 SERVO_WINDOW = 20
-"""The default servo window, samples (10.4: 20 samples in the simulations)."""
+"""The default servo window, samples (the thesis' simulations: 20 samples, L3943)."""
 
 MIN_SERVO_WINDOW = 3
 """The shortest servo window a second-order step-response fit can use."""
@@ -101,7 +101,7 @@ class SupervisorConfig:
         could reach the target.
     transient_samples
         Samples after a setpoint change excluded from the variance and from the regulatory
-        time (10.3, 10.4); None: ``servo_window``.
+        time (10.3, 10.4); None: the servo window (:attr:`window`).
     min_servo_step
         Setpoint steps smaller than this (absolute) are not measured.
     regulatory_period
