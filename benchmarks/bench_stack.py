@@ -288,6 +288,31 @@ def _percentile(sorted_values: list[float], q: float) -> float:
     return sorted_values[index]
 
 
+GOAL_5_MS: Row = {'baseline': 5.0, 'baseline_name': 'goal p99', 'goal': 'p99 < 5 ms'}
+"""The latency rows' baseline: issue 16's goal."""
+
+PLANT_PERIOD: Row = {'baseline': 10.0, 'baseline_name': "the plant's period (100 Hz)", 'goal': '-'}
+"""The outside plant's own period as the baseline of its y-arrival and y-age rows."""
+
+
+def _percentile_rows(
+    what: str, seconds: float, values: list[float], names: tuple[str, ...], baseline: Row
+) -> list[Row]:
+    """One row per percentile (``p50``, ``p99``, ``max``) of sorted ``values`` in ms, named
+    ``'<what> <percentile> (<seconds> s)'``."""
+    q = {'p50': 0.5, 'p99': 0.99, 'max': 1.0}
+    return [
+        {
+            'name': f'{what} {name} ({seconds:.0f} s)',
+            'value': _percentile(values, q[name]),
+            'unit': 'ms',
+            **baseline,
+            'detail': {'samples': len(values)},
+        }
+        for name in names
+    ]
+
+
 def _first_sample_s(repeats: int = 3) -> tuple[float, float]:
     """Median seconds to sample 0 of ``gpc-ros run`` and of a bare ``import rclpy``."""
     ours, bare = [], []
@@ -394,13 +419,8 @@ def _realtime_rows(seconds: float, ts: float) -> list[Row]:
     missed = int(finished.get('held_samples', '0'))
     late_acks = int(finished.get('late_acks', '0'))
     rows: list[Row] = []
-    for q, name in ((0.5, 'p50'), (0.99, 'p99'), (1.0, 'max')):
-        rows.append({
-            'name': f'real time 10 Hz, y -> u delay {name} ({seconds:.0f} s)',
-            'value': _percentile(delays, q), 'unit': 'ms', 'baseline': 5.0,
-            'baseline_name': 'goal p99', 'goal': 'p99 < 5 ms',
-            'detail': {'samples': len(delays)},
-        })  # fmt: skip
+    what = 'real time 10 Hz, y -> u delay'
+    rows += _percentile_rows(what, seconds, delays, ('p50', 'p99', 'max'), GOAL_5_MS)
     with latency.lock:
         warnings = list(latency.warnings)
     rows.append({
@@ -506,26 +526,12 @@ def _outside_rows(seconds: float) -> list[Row]:
         ages = sorted(1e3 * a for a in latency.ages)
         warnings = list(latency.warnings)
     rows: list[Row] = []
-    for q, name in ((0.5, 'p50'), (0.99, 'p99'), (1.0, 'max')):
-        rows.append({
-            'name': f'outside plant 10 Hz, sample -> u delay {name} ({seconds:.0f} s)',
-            'value': _percentile(delays, q), 'unit': 'ms', 'baseline': 5.0,
-            'baseline_name': 'goal p99', 'goal': 'p99 < 5 ms',
-            'detail': {'samples': len(delays)},
-        })  # fmt: skip
-    for q, name in ((0.5, 'p50'), (0.99, 'p99')):
-        rows.append({
-            'name': f'outside plant 10 Hz, y arrival -> u {name} ({seconds:.0f} s)',
-            'value': _percentile(arrivals, q), 'unit': 'ms', 'baseline': 10.0,
-            'baseline_name': "the plant's period (100 Hz)", 'goal': '-',
-            'detail': {'samples': len(arrivals)},
-        })  # fmt: skip
-    for q, name in ((0.5, 'p50'), (0.99, 'p99')):
-        rows.append({
-            'name': f'outside plant 10 Hz, age of y at the sample {name} ({seconds:.0f} s)',
-            'value': _percentile(ages, q), 'unit': 'ms', 'baseline': 10.0,
-            'baseline_name': "the plant's period (100 Hz)", 'goal': '-',
-        })  # fmt: skip
+    head, pairs = 'outside plant 10 Hz,', ('p50', 'p99')
+    rows += _percentile_rows(
+        f'{head} sample -> u delay', seconds, delays, (*pairs, 'max'), GOAL_5_MS
+    )
+    rows += _percentile_rows(f'{head} y arrival -> u', seconds, arrivals, pairs, PLANT_PERIOD)
+    rows += _percentile_rows(f'{head} age of y at the sample', seconds, ages, pairs, PLANT_PERIOD)
     rows.append({
         'name': f'outside plant 10 Hz, missed samples ({seconds:.0f} s)',
         'value': float(finished.get('missed_samples', 'nan')), 'unit': 'samples',
