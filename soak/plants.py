@@ -16,19 +16,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gpc_ros.scenario.params_files import load_params_file
+from gpc_ros.scenario.study_plants import LINEAR_ORDERS  # (na, nb), nb with the delay
 
 PARAMS = Path(__file__).resolve().parents[1] / 'params'
-
-LINEAR_ORDERS: dict[str, tuple[int, int]] = {
-    'A': (1, 1),
-    'B': (2, 1),
-    'C': (3, 2),
-    'D': (2, 1),
-    'E': (2, 2),
-    'F': (1, 0),
-    'C_time_varying': (3, 4),
-}
-"""(na, nb) of the estimated model of each linear process (nb includes the delay)."""
 
 U_LIMIT = 20.0
 """|u| limit of the linear processes' controller (a real actuator's range)."""
