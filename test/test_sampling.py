@@ -18,6 +18,7 @@ from gpc_ros.scenario.outside_plant import (
     MissedSamples,
     Reading,
     SamplerConfig,
+    not_ready_for_sample_0,
     take_sample,
 )
 from gpc_ros.scenario.params_files import load_params_file
@@ -36,6 +37,14 @@ def test_a_sample_takes_the_newest_y_unless_it_is_too_old() -> None:
     assert math.isnan(y) and age == pytest.approx(0.3)
     # exactly at the limit is still fresh
     assert take_sample(Reading(3.0, 9.75), 10.0, 0.25)[0] == 3.0
+
+
+def test_sample_0_waits_for_a_fresh_y() -> None:
+    assert not_ready_for_sample_0(None, 10.0, 0.15) == 'a y from the outside plant'
+    # a first y that has gone stale while the rest of the stack came up is not enough
+    stale = not_ready_for_sample_0(Reading(3.0, 9.73), 10.0, 0.15)
+    assert stale == 'a fresh y from the outside plant (the newest is 0.27 s old)'
+    assert not_ready_for_sample_0(Reading(3.0, 9.9), 10.0, 0.15) == ''
 
 
 def test_a_run_of_missed_samples_is_one_event_at_its_start_and_one_at_its_end() -> None:
@@ -93,6 +102,8 @@ def test_the_run_plan_starts_the_sampler_and_remaps_the_readers(tmp_path: Path) 
     run = plan.run_params(load_params_file(EXAMPLE))
     assert run['plant']['ros__parameters']['lockstep']['max_samples'] == 0
     assert run['plant']['ros__parameters']['lockstep']['mode'] == 'realtime'
+    # sample 0 after the stack's start-up load (launch_env.OUTSIDE_SETTLE_S)
+    assert run['plant']['ros__parameters']['lockstep']['settle_s'] == 2.0
     scenario = run['scenario']['ros__parameters']
     assert (scenario['setpoint_topic'], scenario['operator_topic']) == (
         'sample/setpoint',

@@ -29,6 +29,14 @@ DISCOVERY_RANGES = ('OFF', 'LOCALHOST', 'SUBNET', 'SYSTEM_DEFAULT')
 """Values of ``ROS_AUTOMATIC_DISCOVERY_RANGE`` that rcl accepts."""
 RUN_SETTLE_S = 0.1
 """``lockstep.settle_s`` of a launched run unless the scenario file sets it."""
+OUTSIDE_SETTLE_S = 2.0
+"""``lockstep.settle_s`` of a run with an outside plant unless the scenario file sets it. The
+stack's start-up holds both cores of a 2-core machine for about 3 s (vmstat: run queue 9-10,
+no idle time) and goes on after its nodes are ready; with sample 0 at once, the plant's
+``publish`` and the nodes' answers were 150-300 ms late within the next 1.5 s (a faulthandler
+dump of the plant: inside ``Publisher.publish``): two samples missed at Ts / 10 = 0.1 s, in 11
+of 41 runs of Process A as an outside plant on a quiet machine. With sample 0 2 s later, none in
+16 (the plant's stalls, up to 0.66 s, then came inside the wait)."""
 DOMAIN_RANGE = (100, 200)
 """``--domain-id free`` picks from this range (inclusive)."""
 

@@ -15,7 +15,7 @@ from typing import Any
 
 import yaml
 
-from gpc_ros.nodes.launch_env import NODE_NAMES, RECORDER, RUN_SETTLE_S
+from gpc_ros.nodes.launch_env import NODE_NAMES, OUTSIDE_SETTLE_S, RECORDER, RUN_SETTLE_S
 from gpc_ros.scenario.outside_plant import (
     OPERATOR_TOPIC,
     OUTSIDE_SIM_NODE,
@@ -78,9 +78,11 @@ class RunPlan:
                 wait.append(name)
         put('plant', 'lockstep.wait_for_nodes', wait)
         # The handshake already waits until every per-sample writer is matched to its readers;
-        # the settle time only delays sample 0 (1.0 s by default).
+        # the settle time only delays sample 0 (1.0 s by default), with an outside plant past
+        # the stack's start-up load (OUTSIDE_SETTLE_S).
         settle = existing.get('plant', {}).get('lockstep.settle_s')
-        put('plant', 'lockstep.settle_s', RUN_SETTLE_S if settle is None else settle)
+        default = OUTSIDE_SETTLE_S if self.external else RUN_SETTLE_S
+        put('plant', 'lockstep.settle_s', default if settle is None else settle)
         if self.realtime:
             put('plant', 'lockstep.mode', 'realtime')
         if self.external:

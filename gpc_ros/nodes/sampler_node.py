@@ -57,6 +57,7 @@ from gpc_ros.scenario.outside_plant import (
     MissedSamples,
     Reading,
     SamplerConfig,
+    not_ready_for_sample_0,
     take_sample,
 )
 from gpc_ros.supervision.screen import (
@@ -180,7 +181,8 @@ class SamplerNode(Node):
         return receive
 
     def _plant_missing(self) -> list[str]:
-        return [] if 'y' in self.readings else ['a y from the outside plant']
+        what = not_ready_for_sample_0(self.readings.get('y'), time.monotonic(), self.age_limit_s)
+        return [what] if what else []
 
     def _check_plant(self) -> None:
         """Start-up: say which of the plant's topics has no publisher, and for how long."""

@@ -89,6 +89,19 @@ def take_sample(reading: Reading | None, now_s: float, age_limit_s: float) -> tu
     return (reading.value if age <= age_limit_s else math.nan), age
 
 
+def not_ready_for_sample_0(reading: Reading | None, now_s: float, age_limit_s: float) -> str:
+    """What sample 0 still waits for from the outside plant ('' when nothing): a ``y``, and a
+    fresh one. The first ``y`` alone is not enough: it can be older than the age limit by the
+    time the rest of the stack is up (the plant stalled after it), and sample 0 was then missed
+    (once in 41 runs at 10 times real time)."""
+    if reading is None:
+        return 'a y from the outside plant'
+    age = reading.age_s(now_s)
+    if age > age_limit_s:
+        return f'a fresh y from the outside plant (the newest is {age:.3g} s old)'
+    return ''
+
+
 @dataclass(frozen=True, slots=True)
 class MissEvent:
     """The start (``ended=False``) or the end of a run of missed samples."""
