@@ -303,10 +303,14 @@ def test_100_hz_with_jitter_y_only(running: Any) -> None:
     assert np.median(np.diff(sig['wall_s'])) == pytest.approx(TS, rel=0.05)
     assert sig['wall_s'][0] == 0.0
     # without the plant's u_applied the sampler reports the u the stack sent: u_applied(t) =
-    # u(t-1) (u held where the controller's u was late)
+    # u(t-1), or u_applied(t-1) (u held) where the controller's u(t-1) came after sample t, one
+    # of the sampler's held samples (held_samples; seen once at load 10)
     u, ua = data.series('u').values, data.series('u_applied').values
     n = min(u.size, ua.size)
-    assert np.array_equal(ua[11:n], u[10 : n - 1])
+    applied, sent, before = ua[11:n], u[10 : n - 1], ua[10 : n - 1]
+    other = applied != sent
+    assert np.array_equal(applied[other], before[other])
+    assert np.count_nonzero(other) <= int(values['held_samples']), values
 
 
 DOCS = HERE.parent / 'docs'
