@@ -9,12 +9,18 @@ py=$1
 shift
 here=$(cd "$(dirname "$0")" && pwd)
 logs=$(mktemp -d /tmp/gpc_ros_lanes.XXXXXX)
-# Two phases: the lock-step node tests beside the in-process tests (which take only what the
-# node tests leave), then the wall-clock loops alone: beside the other lanes, even at a lower
-# priority, their real-time processes were late often enough to fail one or two of them in 3 of
-# 4 fresh-clone runs (a sample missed, a u past the plant's deadline).
-# spec: lane nice domain-base
-phases=('dds 0 60|cpu 19 180' 'wallclock 0 10')
+# The wall-clock loops run at a real-time priority (SCHED_RR 1, as a control loop would on the
+# plant's computer) beside the lock-step node tests and the in-process tests (nice 19: they take
+# what the node tests leave). Where a real-time priority cannot be had (not root), two phases:
+# the other two lanes, then the wall-clock loops alone; beside the other lanes at a lower nice
+# value only, their processes were late often enough to fail one or two of them in 3 of 4
+# fresh-clone runs (a sample missed, a u past the plant's deadline).
+# spec: lane priority domain-base (priority: a nice value, or rt)
+if chrt -r 1 true 2>/dev/null; then
+  phases=('wallclock rt 10|dds 0 60|cpu 19 180')
+else
+  phases=('dds 0 60|cpu 19 180' 'wallclock 0 10')
+fi
 pids=()
 stop() {
   kill -INT "${pids[@]}" 2>/dev/null
@@ -29,8 +35,9 @@ for phase in "${phases[@]}"; do
   declare -A pid_lane=()
   pids=()
   for spec in "${specs[@]}"; do
-    read -r lane nice base <<<"$spec"
-    GPC_TEST_DOMAIN_BASE=$base nice -n "$nice" bash "$here/run_isolated.sh" "$py" -m pytest -q \
+    read -r lane priority base <<<"$spec"
+    if [ "$priority" = rt ]; then prio=(chrt -r 1); else prio=(nice -n "$priority"); fi
+    GPC_TEST_DOMAIN_BASE=$base "${prio[@]}" bash "$here/run_isolated.sh" "$py" -m pytest -q \
       -n 1 --lane "$lane" --basetemp "$logs/tmp_$lane" "$@" "$here" >"$logs/$lane.log" 2>&1 &
     pid_lane[$!]=$lane
     pids+=("$!")
