@@ -9,15 +9,18 @@ py=$1
 shift
 here=$(cd "$(dirname "$0")" && pwd)
 logs=$(mktemp -d /tmp/gpc_ros_lanes.XXXXXX)
-# The wall-clock loops run at a real-time priority (SCHED_RR 1, as a control loop would on the
-# plant's computer) beside the lock-step node tests and the in-process tests (nice 19: they take
-# what the node tests leave). Where a real-time priority cannot be had (not root), two phases:
-# the other two lanes, then the wall-clock loops alone; beside the other lanes at a lower nice
-# value only, their processes were late often enough to fail one or two of them in 3 of 4
-# fresh-clone runs (a sample missed, a u past the plant's deadline).
-# spec: lane priority domain-base (priority: a nice value, or rt)
+# The wall-clock lane runs beside the lock-step node tests and the in-process tests (nice 19:
+# they take what the node tests leave), its node processes at a real-time priority
+# (GPC_ROS_RT_PRIORITY=1: SCHED_RR, as a control loop would run on the plant's computer; the
+# tests' own processes and their in-process reference runs at the normal one: with the whole
+# lane under SCHED_RR, a reference run on both cores starved a lock-step test past its 1 s
+# timeout). Where a real-time priority cannot be had (not root), two phases: the other two
+# lanes, then the wall-clock lane alone; beside the other lanes at the normal priority its
+# processes were late often enough to fail one or two of its tests in 3 of 4 fresh-clone runs
+# (a sample missed, a u past the plant's deadline).
+# spec: lane nice domain-base [rt]
 if chrt -r 1 true 2>/dev/null; then
-  phases=('wallclock rt 10|dds 0 60|cpu 19 180')
+  phases=('wallclock 0 10 rt|dds 0 60|cpu 19 180')
 else
   phases=('dds 0 60|cpu 19 180' 'wallclock 0 10')
 fi
@@ -35,9 +38,9 @@ for phase in "${phases[@]}"; do
   declare -A pid_lane=()
   pids=()
   for spec in "${specs[@]}"; do
-    read -r lane priority base <<<"$spec"
-    if [ "$priority" = rt ]; then prio=(chrt -r 1); else prio=(nice -n "$priority"); fi
-    GPC_TEST_DOMAIN_BASE=$base "${prio[@]}" bash "$here/run_isolated.sh" "$py" -m pytest -q \
+    read -r lane nice base rt <<<"$spec"
+    GPC_ROS_RT_PRIORITY=${rt:+1} GPC_TEST_DOMAIN_BASE=$base nice -n "$nice" \
+      bash "$here/run_isolated.sh" "$py" -m pytest -q \
       -n 1 --lane "$lane" --basetemp "$logs/tmp_$lane" "$@" "$here" >"$logs/$lane.log" 2>&1 &
     pid_lane[$!]=$lane
     pids+=("$!")

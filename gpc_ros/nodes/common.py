@@ -27,6 +27,40 @@ EXECUTOR_ENV = 'GPC_ROS_EXECUTOR'
 ``single`` (rclpy's ``SingleThreadedExecutor``)."""
 
 
+RT_PRIORITY_ENV = 'GPC_ROS_RT_PRIORITY'
+"""Environment variable: a node process runs at this real-time priority (``SCHED_RR``, 1-99)
+when set, as a control loop on a plant's computer would; it needs ``CAP_SYS_NICE`` (root)."""
+
+
+def real_time_priority() -> None:
+    """Put this process (and the threads it starts: Fast DDS's, the executor's) on
+    ``SCHED_RR`` at the priority ``GPC_ROS_RT_PRIORITY`` names; nothing when it is unset.
+
+    Raises
+    ------
+    ValueError
+        For a value that is not an integer from 1 to 99.
+    """
+    value = os.environ.get(RT_PRIORITY_ENV, '')
+    if not value:
+        return
+    try:
+        priority = int(value)
+    except ValueError:
+        priority = 0
+    if not 1 <= priority <= 99:
+        msg = f'{RT_PRIORITY_ENV}: expected an integer from 1 to 99, got {value!r}'
+        raise ValueError(msg)
+    try:
+        os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(priority))
+    except PermissionError:
+        print(
+            f'{RT_PRIORITY_ENV}={priority}: not permitted here (needs CAP_SYS_NICE); '
+            'running at the normal priority',
+            file=sys.stderr,
+        )
+
+
 def make_executor() -> Any:
     """The executor of a node process: rclpy's C++ ``EventsExecutor`` unless
     ``GPC_ROS_EXECUTOR=single``.
@@ -185,6 +219,11 @@ def run_node(
     stop = StopSignals().requested
     if stop.is_set():  # a stop signal during the imports (gpc_ros.nodes.entry)
         return 0
+    try:
+        real_time_priority()
+    except ValueError as exc:
+        print(f'{getattr(factory, "__name__", "node")}: error: {exc}', file=sys.stderr)
+        return 1
     rclpy.init(
         args=list(args) if args is not None else None,
         signal_handler_options=SignalHandlerOptions.NO,
