@@ -283,6 +283,28 @@ def test_clamps_hold_for_extreme_measurements() -> None:
             assert -coefficients(ch, 'C_c')[1] == pytest.approx(0.95)
 
 
+def test_a_variance_target_beyond_the_bound_of_c1_is_said_out_of_reach_once() -> None:
+    """S_u² far above its target with c1 at 0.95, the end of c1_bounds (10.2.2.2): one
+    ``target out of reach`` decision naming the bound, c1 held there (commanded once at the
+    bound, then no more changes: not one decision per regulatory period); with S_u² below the
+    target again the law moves c1 off the bound."""
+    cfg = SupervisorConfig(
+        servo_objective='none', variance_target=0.01, start_sample=0, monitor=False
+    )
+    sup = Supervisor(cfg, OH)
+    moves = [sup.observe(0.0, 0.0, 100.0 * (-1) ** t) for t in range(400)]
+    (held,) = [d for d in sup.decisions if 'out of reach' in d.reason]
+    assert held.kind == 'regulatory'
+    assert 'with c1 at its upper bound 0.95 (c1_bounds); holding c1' in held.reason
+    assert 'mean S_u² = ' in held.reason
+    assert moves[held.sample] == held.changes
+    assert -coefficients(held.changes, 'C_c')[1] == pytest.approx(0.95)
+    assert any(moves[: held.sample]) and not any(moves[held.sample + 1 :])
+    back = [sup.observe(0.0, 0.0, 0.0) for _ in range(60)]  # S_u² 0: below the target
+    (ch,) = [c for c in back if c]
+    assert -coefficients(ch, 'C_c')[1] < 0.95
+
+
 def test_no_adjustment_before_start_sample_and_decisions_logged() -> None:
     sup = Supervisor(servo_cfg(start_sample=1000), OH)
     assert drive_step(sup, first_order(3.0)) == []

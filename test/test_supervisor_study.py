@@ -54,7 +54,10 @@ def test_the_rows_count_what_the_decisions_say(rows: list[study.PlantRow]) -> No
             stable = s.nominal_max_pole < 1.0 and not s.fixed_diverged
             assert s.false_alarms == (alarms if stable else 0)
             assert s.out_of_reach == tuple(
-                d.reason for d in s.decisions if 'out of reach' in d.reason
+                d.reason for d in s.decisions if d.kind == 'servo' and 'out of reach' in d.reason
+            )
+            assert s.variance_reported == any(
+                d.kind == 'regulatory' and 'out of reach' in d.reason for d in s.decisions
             )
             assert s.tau_met == (abs(s.tau_end_s - s.tau_target_s) <= 0.2 * s.tau_target_s)
             assert s.variance_met == (
@@ -104,6 +107,12 @@ def test_the_table_has_its_columns_and_the_counts(rows: list[study.PlantRow]) ->
         beyond = sum(not s.tau_reachable for s in row.seeds)
         beyond_reported = sum(not s.tau_reachable and bool(s.out_of_reach) for s in row.seeds)
         assert cell['unreachable: reported'] == f'{beyond_reported}/{beyond}'
+        pinned = [s for s in row.seeds if s.variance_pinned]
+        assert cell['c1 pinned: reported'] == (
+            f'{sum(s.variance_reported for s in pinned)}/{len(pinned)}'
+        )
+        # a variance target out of c1's reach is said so (the regulatory out-of-reach)
+        assert all(s.variance_reported for s in pinned), [s.seed for s in pinned]
     total = sum(r.false_alarms for r in rows)
     assert f'false alarms: {total} (goal 0)' in text
 

@@ -114,6 +114,8 @@ class SeedResult:
     tau_met: bool
     variance_met: bool
     variance_pinned: bool
+    variance_reported: bool
+    """A regulatory ``target out of reach`` decision (c1 held at a bound) in the run."""
     tau_in_range: bool
     tau_reachable: bool
     true_range_s: tuple[float, float]
@@ -240,10 +242,15 @@ def run_seed(plant: str, seed: int, n_samples: int | None = None) -> SeedResult:
         tau_met=_met(tau_end, tau_target),
         variance_met=_met(var_end, var_target),
         variance_pinned=pinned and not _met(var_end, var_target),
+        variance_reported=any(
+            d.kind == 'regulatory' and 'out of reach' in d.reason for d in decisions
+        ),
         tau_in_range=in_range,
         tau_reachable=reachable,
         true_range_s=true_range,
-        out_of_reach=tuple(d.reason for d in decisions if 'out of reach' in d.reason),
+        out_of_reach=tuple(
+            d.reason for d in decisions if d.kind == 'servo' and 'out of reach' in d.reason
+        ),
         iae=iae,
         iae_fixed=iae_fixed,
         var_u=var_u,
@@ -325,6 +332,10 @@ class PlantRow:
         return sum(s.variance_pinned for s in self.seeds)
 
     @property
+    def variance_pinned_reported(self) -> int:
+        return sum(s.variance_pinned and s.variance_reported for s in self.seeds)
+
+    @property
     def reachable_met(self) -> tuple[int, int]:
         """(targets met, reachable targets): τ63 targets within ±20 % of the true model's OH
         range, and variance targets that did not end with c1 pinned at a bound."""
@@ -362,6 +373,7 @@ COLUMNS: tuple[str, ...] = (
     'S_u² end',
     'S_u² met',
     'c1 pinned',
+    'c1 pinned: reported',
     'IAE sup / fixed',
     'var(u) sup / fixed',
 )
@@ -371,8 +383,8 @@ the OH range on the true model (fast end to slowest), the end τ63 (median over 
 met, τ63 targets outside the range with an ``out of reach`` decision, those no N2 meets within
 ±20 % (beyond the range widened by the tolerance) with one, the N2 the decisions held,
 the variance target, its end, met, runs that ended with c1 at a bound and S_u² beyond the
-target (an unreachable variance target, not reported: the supervisor does not judge c1's
-reach), IAE and var(u) of the second half, medians."""
+target (a variance target out of c1's reach), those with a regulatory ``target out of reach``
+decision, IAE and var(u) of the second half, medians."""
 
 
 def table_rows(rows: Sequence[PlantRow]) -> list[list[str]]:
@@ -397,6 +409,7 @@ def table_rows(rows: Sequence[PlantRow]) -> list[list[str]]:
                 f'{row.median("variance_end"):.3g}',
                 f'{row.variance_met}/{row.n}',
                 f'{row.variance_pinned}/{row.n}',
+                f'{row.variance_pinned_reported}/{row.variance_pinned}',
                 f'{row.median("iae"):.3g} / {row.median("iae_fixed"):.3g}',
                 f'{row.median("var_u"):.3g} / {row.median("var_u_fixed"):.3g}',
             ]
@@ -416,14 +429,15 @@ def format_table(rows: Sequence[PlantRow]) -> str:
     unreachable = sum(r.tau_unreachable for r in rows)
     unreachable_reported = sum(r.tau_unreachable_reported for r in rows)
     pinned = sum(r.variance_pinned for r in rows)
+    pinned_reported = sum(r.variance_pinned_reported for r in rows)
     share = f'{met / reachable:.0%}' if reachable else 'n/a'
     lines += [
         '',
         f'false alarms: {false_alarms} (goal 0); reachable targets met within '
         f'±{MET_TOLERANCE:.0%}: {met}/{reachable} = {share} (goal >= 90 %); unreachable τ63 '
         f'targets reported: {unreachable_reported}/{unreachable} (goal all; outside the OH '
-        f'range: {reported}/{outside}); variance targets out of the reach of c1 (not judged, '
-        f'not reported): {pinned}',
+        f'range: {reported}/{outside}); variance targets out of the reach of c1 reported: '
+        f'{pinned_reported}/{pinned}',
     ]
     return '\n'.join(lines)
 

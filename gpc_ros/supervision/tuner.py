@@ -98,6 +98,7 @@ class PerformanceTuner:
         self._last_decay = math.nan
         self._decisions: list[Decision] = []
         self._out_of_reach: str | None = None  # the last 'target out of reach' decision
+        self._c1_held: str | None = None  # the bound of c1 a regulatory target is held at
 
     @property
     def servo_measurements(self) -> tuple[ServoMeasurement, ...]:
@@ -323,6 +324,26 @@ class PerformanceTuner:
         if not math.isfinite(rel):
             return
         before = _root_of_tau(self._tau_c, self._config.sample_time_s)
+        lo, hi = self._tau_c_limits()
+        # at a bound the law left it at (a knob that starts outside its bounds is moved in)
+        side = 'upper' if rel > 0 and self._tau_c == hi else None
+        side = 'lower' if rel < 0 and self._tau_c == lo else side
+        if side is not None:
+            # c1 at the end of c1_bounds (10.2.2.2: c1 <= 0.95) and the law pushing past it:
+            # the target is out of the regulatory knob's reach. Said (and c1 commanded at the
+            # bound, as a servo knob held at its end is) once per stay at the bound.
+            if side != self._c1_held:
+                new = self._regulatory_changes()
+                changes.update(new)
+                self._log(
+                    'regulatory',
+                    f'target out of reach: {why} with c1 at its {side} bound {before:.4g} '
+                    '(c1_bounds); holding c1',
+                    new,
+                )
+            self._c1_held = side
+            return
+        self._c1_held = None
         self._tau_c = self._adjust(self._tau_c, self._tau_c_limits(), rel)
         new = self._regulatory_changes()
         changes.update(new)
