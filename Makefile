@@ -27,8 +27,9 @@ lint: $(STAMP)
 types: $(STAMP)
 	$(VENV)/bin/mypy
 
-# The suite runs in three lanes (test/lanes.sh: the lock-step node tests beside the in-process
-# tests, then the wall-clock loops alone), each in a private network namespace where one can be made (root), so DDS
+# The suite runs in three lanes at once (test/lanes.sh: the wall-clock loops, their node processes
+# at a real-time priority, beside the lock-step node tests and the in-process tests; two phases
+# where no real-time priority can be had), each in a private network namespace where one can be made (root), so DDS
 # traffic cannot leave the machine whatever a test does; elsewhere DDS is held to loopback by
 # ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST. `make unit-serial`: one lane after the other.
 unit: $(STAMP)

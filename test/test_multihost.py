@@ -58,6 +58,8 @@ RUN_TIMEOUT_S = 150.0
 
 SAMPLE_WATCH = """
 import itertools
+from gpc_ros.nodes.common import real_time_priority
+real_time_priority()
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -90,7 +92,9 @@ It reads ``plant/signals``, which the plant's start-up handshake does not count:
 ``/clock`` or ``y`` would stand in for the recorder in ``lockstep.wait_for_subscribers``, and
 the plant could start before the recorder has subscribed. It prints ``matched`` once it has
 matched the plant's writer (:func:`start_watched_plant`): the plant does not wait for it, so a
-watcher still in discovery would see no sample of a short run."""
+watcher still in discovery would see no sample of a short run. It runs at the nodes' priority
+(``GPC_ROS_RT_PRIORITY``, the wall-clock lane's): at the normal one beside two busy lanes it
+had counted 26 samples when the real-time plant had run all 300, and the link was never cut."""
 
 
 @pytest.fixture

@@ -8,7 +8,8 @@ import sys
 
 import pytest
 
-from gpc_ros.nodes.common import RT_PRIORITY_ENV, real_time_priority
+from gpc_ros.nodes.common import real_time_priority
+from gpc_ros.nodes.launch_env import RT_PRIORITY_ENV, node_environment
 
 PROBE = (
     'import os; from gpc_ros.nodes.common import real_time_priority; real_time_priority(); '
@@ -42,3 +43,10 @@ def test_a_node_process_runs_round_robin_at_the_priority_asked() -> None:
     else:  # a plain user may not: said, and the normal priority kept
         assert done.stdout.split() == [str(os.SCHED_OTHER), '0']
         assert f'{RT_PRIORITY_ENV}=3: not permitted here' in done.stderr
+
+
+def test_a_lock_step_run_drops_the_priority_a_real_time_run_keeps() -> None:
+    env = {RT_PRIORITY_ENV: '5', 'ROS_DOMAIN_ID': '7'}
+    assert node_environment(env, realtime=True) == env
+    assert node_environment(env, realtime=False) == {'ROS_DOMAIN_ID': '7'}
+    assert env == {RT_PRIORITY_ENV: '5', 'ROS_DOMAIN_ID': '7'}  # the caller's, untouched

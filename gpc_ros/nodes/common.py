@@ -20,6 +20,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import ok, try_shutdown
 
+from gpc_ros.nodes.launch_env import RT_PRIORITY_ENV
 from gpc_ros.nodes.stop import STOP_SIGNALS, take_signals
 
 EXECUTOR_ENV = 'GPC_ROS_EXECUTOR'
@@ -27,14 +28,10 @@ EXECUTOR_ENV = 'GPC_ROS_EXECUTOR'
 ``single`` (rclpy's ``SingleThreadedExecutor``)."""
 
 
-RT_PRIORITY_ENV = 'GPC_ROS_RT_PRIORITY'
-"""Environment variable: a node process runs at this real-time priority (``SCHED_RR``, 1-99)
-when set, as a control loop on a plant's computer would; it needs ``CAP_SYS_NICE`` (root)."""
-
-
 def real_time_priority() -> None:
     """Put this process (and the threads it starts: Fast DDS's, the executor's) on
-    ``SCHED_RR`` at the priority ``GPC_ROS_RT_PRIORITY`` names; nothing when it is unset.
+    ``SCHED_RR`` at the priority ``GPC_ROS_RT_PRIORITY`` names, as a control loop on a plant's
+    computer would run; nothing when it is unset. It needs ``CAP_SYS_NICE`` (root).
 
     Raises
     ------

@@ -114,6 +114,24 @@ def lease_domain(requested: str | int | None, *, partial: bool = False) -> Domai
     raise LaunchError(msg)
 
 
+RT_PRIORITY_ENV = 'GPC_ROS_RT_PRIORITY'
+"""Environment variable: node processes run at this real-time priority (``SCHED_RR``, 1-99)
+when set (:func:`gpc_ros.nodes.common.real_time_priority`)."""
+
+
+def node_environment(env: Mapping[str, str], realtime: bool) -> dict[str, str]:
+    """``env`` for the node processes of a run: without ``GPC_ROS_RT_PRIORITY`` in lock step.
+
+    A lock-step run goes as fast as the machine allows; at a real-time priority it takes every
+    core for as long as it runs (a two-host lock-step run went at 431 samples/s and the test
+    beside it got no CPU for 0.8 s). A real-time run is paced by the wall clock and keeps it.
+    """
+    out = dict(env)
+    if not realtime:
+        out.pop(RT_PRIORITY_ENV, None)
+    return out
+
+
 def ros_environment(
     domain_id: int, log_dir: Path, base: Mapping[str, str] | None = None
 ) -> dict[str, str]:

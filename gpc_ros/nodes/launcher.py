@@ -41,6 +41,7 @@ from gpc_ros.nodes.launch_env import (
     PROFILE_VARIABLES,
     LaunchError,
     discovery_profile,
+    node_environment,
     process_uptime_s,
     ros_environment,
 )
@@ -140,6 +141,7 @@ def run_stack(
     log_dir.mkdir(parents=True, exist_ok=True)
     env = ros_environment(domain_id, log_dir)
     profile = discovery_profile(env, work_dir)
+    node_env = node_environment(env, plan.realtime)
     if plan.partial:
         linger_s = max(linger_s, REMOTE_LINGER_S)
     for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR'):
@@ -164,7 +166,7 @@ def run_stack(
         raise LaunchError(msg)
     if not single_process:
         for name, argv in node_commands(plan, run_file):
-            processes.append(NodeProcess(name, argv, env, work_dir))
+            processes.append(NodeProcess(name, argv, node_env, work_dir))
         ros_args = []
     try:
         # rclpy only now: its import (0.1 s) would delay every node's start.
