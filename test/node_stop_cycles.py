@@ -36,7 +36,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gpc_ros.nodes.processes import NodeProcess  # noqa: E402
+from gpc_ros.nodes.processes import NodeProcess, native_stacks  # noqa: E402
 
 NODES = ('plant', 'estimator', 'controller', 'supervisor', 'scenario', 'recorder', 'relay')
 BIN = Path(sys.executable).parent
@@ -71,17 +71,7 @@ def verdict(code: int, output: str) -> str | None:
 
 def dump_stacks(pid: int) -> str:
     """Every thread's Python and native stack (py-spy), or why there are none."""
-    spy = shutil.which('py-spy', path=str(BIN)) or shutil.which('py-spy')
-    if spy is None:
-        return '(py-spy not installed: no stacks)'
-    done = subprocess.run(
-        [spy, 'dump', '--native', '--pid', str(pid)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
-    return done.stdout + done.stderr
+    return native_stacks(pid)
 
 
 def run(  # noqa: PLR0917  (the command line's options)

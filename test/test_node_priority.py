@@ -1,15 +1,20 @@
-"""A node process on a real-time priority (``GPC_ROS_RT_PRIORITY``, gpc_ros/nodes/common.py)."""
+"""A node process on a real-time priority (``GPC_ROS_RT_PRIORITY``, gpc_ros/nodes/common.py),
+and the stacks of a node stuck after SIGINT (gpc_ros/nodes/processes.py)."""
 
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
+import time
+from pathlib import Path
 
 import pytest
 
 from gpc_ros.nodes.common import real_time_priority
 from gpc_ros.nodes.launch_env import RT_PRIORITY_ENV, node_environment
+from gpc_ros.nodes.processes import STACKS_AFTER_S, NodeProcess, stop_processes
 
 PROBE = (
     'import os; from gpc_ros.nodes.common import real_time_priority; real_time_priority(); '
@@ -50,3 +55,27 @@ def test_a_lock_step_run_drops_the_priority_a_real_time_run_keeps() -> None:
     assert node_environment(env, realtime=True) == env
     assert node_environment(env, realtime=False) == {'ROS_DOMAIN_ID': '7'}
     assert env == {RT_PRIORITY_ENV: '5', 'ROS_DOMAIN_ID': '7'}  # the caller's, untouched
+
+
+def test_a_node_stuck_after_sigint_gets_its_stacks_in_its_log(tmp_path: Path) -> None:
+    """``gpc-ros run``'s stop (:func:`gpc_ros.nodes.processes.stop_processes`): a process
+    still there STACKS_AFTER_S after SIGINT has its Python and native stacks (py-spy) added to
+    its log before the stop escalates, as a clean-up stuck below Python needs."""
+    stuck = (
+        'import signal, sys, time\n'
+        'signal.signal(signal.SIGINT, lambda *a: None)\n'
+        'print("up", flush=True)\n'
+        'def stuck_in_clean_up():\n'
+        '    time.sleep(30)\n'
+        'stuck_in_clean_up()\n'
+    )
+    process = NodeProcess('stuck', [sys.executable, '-c', stuck], dict(os.environ), tmp_path)
+    deadline = time.monotonic() + 30
+    while 'up' not in process.log_path.read_text() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    stop_processes([process], grace_s=STACKS_AFTER_S + 1.0)
+    log = process.log_path.read_text()
+    assert f'--- stuck: its stacks {STACKS_AFTER_S} s after SIGINT ---' in log
+    if shutil.which('py-spy', path=str(Path(sys.executable).parent)):
+        assert 'stuck_in_clean_up' in log, log
+    assert process.poll() is not None  # then SIGTERM ended it

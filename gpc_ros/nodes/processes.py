@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -246,6 +247,11 @@ class NodeProcess:
             if sig == signal.SIGKILL:
                 self.killed = True
 
+    def append_log(self, text: str) -> None:
+        """Add ``text`` to the end of the process's log."""
+        with self.log_path.open('a', errors='replace') as log:
+            log.write(text if text.endswith('\n') else text + '\n')
+
     def tail(self, lines: int = 15) -> str:
         try:
             text = self.log_path.read_text(errors='replace')
@@ -254,10 +260,38 @@ class NodeProcess:
         return '\n'.join(text.splitlines()[-lines:])
 
 
+STACKS_AFTER_S = 3.0
+"""A node still running this long after SIGINT has its stacks added to its log
+(:func:`native_stacks`), while it is still in its clean-up: ``run_node`` ends a clean-up stuck
+below Python at 6 s with a Python-only stack (``destroy_node``, seen twice, its cause not
+named)."""
+
+
+def native_stacks(pid: int) -> str:
+    """Every thread's Python and native stack of process ``pid`` (py-spy, when it is installed
+    beside this Python or on the PATH), or why there are none."""
+    here = str(Path(sys.executable).parent)
+    spy = shutil.which('py-spy', path=here) or shutil.which('py-spy')
+    if spy is None:
+        return '(py-spy not installed: no stacks)'
+    try:
+        done = subprocess.run(
+            [spy, 'dump', '--native', '--pid', str(pid)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            check=False,
+        )
+    except subprocess.TimeoutExpired:
+        return '(py-spy took more than 120 s: no stacks)'
+    return done.stdout + done.stderr
+
+
 def stop_processes(
     processes: Sequence[NodeProcess], *, grace_s: float = 5.0, last: str = RECORDER
 ) -> None:
-    """SIGINT every live process (``last`` after the others have exited), then escalate."""
+    """SIGINT every live process (``last`` after the others have exited), then escalate. A
+    process still there :data:`STACKS_AFTER_S` after SIGINT has its stacks appended to its log."""
     first = [p for p in processes if p.name != last]
     final = [p for p in processes if p.name == last]
     for group in (first, final):
@@ -267,8 +301,17 @@ def stop_processes(
                 break
             for p in live:
                 p.signal(sig)
-            deadline = time.monotonic() + grace_s
-            while time.monotonic() < deadline and any(p.poll() is None for p in live):
+            start = time.monotonic()
+            dumped = sig != signal.SIGINT
+            while time.monotonic() < start + grace_s and any(p.poll() is None for p in live):
+                if not dumped and time.monotonic() >= start + STACKS_AFTER_S:
+                    dumped = True
+                    for p in live:
+                        if p.poll() is None:
+                            p.append_log(
+                                f'--- {p.name}: its stacks {STACKS_AFTER_S} s after SIGINT ---\n'
+                                + native_stacks(p.pid)
+                            )
                 time.sleep(0.02)
     for p in processes:
         with contextlib.suppress(subprocess.TimeoutExpired):
