@@ -603,6 +603,8 @@ def test_plant_killed_and_restarted_resumes_from_its_journal(
             wait_until(lambda: len(rec.values['u']) >= samples, 10.0, 'the last u')
         except BaseException:
             os.kill(controller.pid, signal.SIGCONT)
+            counts = {topic: len(rec.values[topic]) for topic in ('y', 'u', 'u_applied')}
+            print(f'the observer has {counts} messages (a "last u" timeout, once: which?)')
             print(group.outputs())
             raise
         stop_all_cleanly(group)
