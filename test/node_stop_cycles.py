@@ -69,11 +69,6 @@ def verdict(code: int, output: str) -> str | None:
     return f'exit code {code}'
 
 
-def dump_stacks(pid: int) -> str:
-    """Every thread's Python and native stack (py-spy), or why there are none."""
-    return native_stacks(pid)
-
-
 def run(  # noqa: PLR0917  (the command line's options)
     nodes: tuple[str, ...],
     cycles: int,
@@ -104,7 +99,7 @@ def run(  # noqa: PLR0917  (the command line's options)
             try:
                 code = process.popen.wait(timeout=limit_s)
             except subprocess.TimeoutExpired:
-                stacks = dump_stacks(process.pid)
+                stacks = native_stacks(process.pid)
                 process.signal(signal.SIGKILL)
                 process.popen.wait()
                 failures.append(

@@ -180,7 +180,7 @@ def stop_all_cleanly(group: ProcessGroup, exclude: Sequence[str] = ()) -> None:
     timer (``stop_grace_s`` + 1 s) ends it with code 1 and a Python-only stack; a failure
     prints them.
     """
-    from node_stop_cycles import dump_stacks
+    from gpc_ros.nodes.processes import native_stacks
 
     live = [p for p in group.processes if p.popen.poll() is None]
     for process in live:
@@ -191,7 +191,7 @@ def stop_all_cleanly(group: ProcessGroup, exclude: Sequence[str] = ()) -> None:
         try:
             process.popen.wait(timeout=max(0.0, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
-            early[process.name] = dump_stacks(process.pid)
+            early[process.name] = native_stacks(process.pid)
     for process in live:
         seen = early.get(process.name, '')
         if seen:
@@ -199,7 +199,7 @@ def stop_all_cleanly(group: ProcessGroup, exclude: Sequence[str] = ()) -> None:
         try:
             code = process.popen.wait(timeout=15)
         except subprocess.TimeoutExpired:
-            stacks = dump_stacks(process.pid)
+            stacks = native_stacks(process.pid)
             msg = f'{process.name} still running 15 s after SIGINT:\n{stacks}\n{seen}'
             raise AssertionError(msg + process.output()) from None
         if process.name not in exclude:

@@ -31,10 +31,9 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
-from node_stop_cycles import dump_stacks  # noqa: E402
 from stack_ros import MODULES, write_params  # noqa: E402
 
-from gpc_ros.nodes.processes import node_child_setup  # noqa: E402
+from gpc_ros.nodes.processes import native_stacks, node_child_setup  # noqa: E402
 from gpc_ros.scenario.handshake import handshake_parameters  # noqa: E402
 from gpc_ros.scenario.params_files import load_params_file  # noqa: E402
 from gpc_ros.scenario.stack import build_stack  # noqa: E402
@@ -120,7 +119,7 @@ class Cycle:
         return size
 
     def dump(self, pid: int) -> str:
-        return gdb_stacks(pid) if self.args.gdb else dump_stacks(pid)
+        return gdb_stacks(pid) if self.args.gdb else native_stacks(pid)
 
     def run(self) -> dict[str, Any]:
         args = self.args
