@@ -10,7 +10,7 @@ from plant_sim.linear import make_linear_process
 from plant_sim.stirred_tank import StirredTankConfig, StirredTankHeater
 from plant_sim.tanks import InteractingTanks, InteractingTanksConfig
 
-__all__ = ['PLANT_NAMES', 'make_plant']
+__all__ = ['PLANT_NAMES', 'PLANT_UNITS', 'make_plant']
 
 PLANT_NAMES: Final[tuple[str, ...]] = (
     'A',
@@ -24,6 +24,13 @@ PLANT_NAMES: Final[tuple[str, ...]] = (
     'tanks',
 )
 """Valid names: Table 5.1 processes, Table 5.4, the STH (7.1) and the interacting tanks (7.4)."""
+
+PLANT_UNITS: Final[dict[str, tuple[str, str]]] = {
+    'stirred_tank': ('T/C temperature y [°C]', 'steam valve u [%]'),
+    'tanks': ('tank 1 level y [cm]', 'inlet valve u [%]'),
+}
+"""Axis labels ``(output, control)`` with units of the physical plants (7.1, 7.4); the linear
+processes of chapter 5 are in the thesis' dimensionless units."""
 
 
 def _check_settings(name: str, settings: dict[str, object], allowed: set[str]) -> None:

@@ -12,8 +12,11 @@ from test_bag_reestimate import cli_error, demo_bags, foreign_bag
 
 from gpc_ros.bag.io import BagData, read_bag
 from gpc_ros.bag.plot import (
+    DECISION_MARKERS,
+    DecisionMark,
     TimeAxis,
     bag_figures,
+    decision_kind,
     output_figure,
     parameter_figure,
     performance_figure,
@@ -93,6 +96,70 @@ def test_the_run_plot_function_draws_what_it_is_given() -> None:
     np.testing.assert_array_equal(lines(figure, 1)['control'][1], u)
     np.testing.assert_array_equal(lines(figure, 1)['control'][0], t)
     assert figure.axes[0].get_title() == 'demo'
+
+
+def test_decision_kinds() -> None:
+    """What the output figure marks, and as what (the supervisor's and its node's texts)."""
+    assert decision_kind("64 servo: τ63 41 s vs target 30 s {'n2': 7}") == 'servo decision'
+    assert decision_kind("90 regulatory: S_u² 0.6 vs 0.25 {'C_c': '1 - 0.5q^-1'}") == (
+        'regulatory decision'
+    )
+    assert decision_kind(
+        '120 regulatory: target out of reach: mean S_u² = 0.0015 vs target 0.0003 with c1 at '
+        "its upper bound 0.95 (c1_bounds); holding c1 {'C_c': '1 - 0.95q^-1'}"
+    ) == 'target out of reach'  # fmt: skip
+    assert decision_kind("300 detune: detuned one step of the knobs (n2, c1) {'n2': 9}") == (
+        'safety net'
+    )
+    assert decision_kind('301 instability: |e| block means grew') == 'safety net'
+    # not marked: no change made, a change the controller refused, a screened measurement
+    assert decision_kind('70 servo: servo window interrupted by another setpoint change') is None
+    assert decision_kind("71 rejected: n2 = 0: below N1 {'n2': 0}") is None
+    assert decision_kind('72 measurement: measurement rejected: y jump') is None
+    assert decision_kind('n2: 7') is None
+
+
+def test_the_output_figure_marks_decisions_and_names_units() -> None:
+    t = np.arange(6) * 8.0
+    kinds = ('servo decision', 'servo decision', 'target out of reach', 'safety net')
+    marks = [DecisionMark(x, kind) for x, kind in zip((8.0, 24.0, 32.0, 40.0), kinds, strict=True)]
+    labels = ('T/C temperature y [°C]', 'steam valve u [%]')
+    figure = output_figure(t, np.ones(6), np.ones(6), np.ones(6), labels=labels, decisions=marks)
+    top = lines(figure, 0)
+    assert top['servo decision'][0].tolist() == [8.0, 24.0]
+    assert top['target out of reach'][0].tolist() == [32.0]
+    assert top['safety net'][0].tolist() == [40.0]
+    assert 'regulatory decision' not in top  # no such decision, no legend entry
+    for kind in ('servo decision', 'target out of reach', 'safety net'):
+        line = next(x for x in figure.axes[0].get_lines() if x.get_label() == kind)
+        assert line.get_marker() == DECISION_MARKERS[kind]
+    for axis in (0, 1):  # a dotted line through both axes at each decision
+        verticals = [
+            float(np.asarray(x.get_xdata())[0])
+            for x in figure.axes[axis].get_lines()
+            if x.get_linestyle() == ':'
+        ]
+        assert verticals == [8.0, 24.0, 32.0, 40.0]
+    assert [ax.get_ylabel() for ax in figure.axes] == list(labels)
+
+
+def test_the_output_figure_of_a_bag_marks_its_decisions(stack: BagData) -> None:
+    from gpc_ros.scenario.layouts import parse_decision
+
+    figure = bag_figures(stack, figures=['output'])['output']
+    texts = [str(t) for t in stack.series('supervisor/decision').values]
+    expected: dict[str, list[float]] = {}
+    for text in texts:
+        kind, parts = decision_kind(text), parse_decision(text)
+        if kind is not None and parts is not None:
+            expected.setdefault(kind, []).append(parts.sample * stack.sample_time_s)
+    assert expected, texts  # the shortened demo's supervisor decides
+    top = lines(figure, 0)
+    assert {k: top[k][0].tolist() for k in expected} == expected
+    assert [ax.get_ylabel() for ax in figure.axes] == [
+        'T/C temperature y [°C]',
+        'steam valve u [%]',
+    ]
 
 
 def test_parameter_figure_shows_the_estimates(local: BagData) -> None:

@@ -64,8 +64,8 @@ def test_run_results_of_a_bag_without_samples_is_a_note(tmp_path: Path) -> None:
     for topic in ('/y', '/u', '/setpoint'):
         writer.add_connection(topic, 'std_msgs/msg/Float64', typestore=store)
     writer.close()
-    table, signals = results(bag, 20)
-    assert signals is None
+    table, complete = results(bag, 20)
+    assert not complete
     assert table == f'(bag {bag}: no complete sample (y, u and setpoint))'
 
 
@@ -106,3 +106,25 @@ def test_param_unknown_name_lists_the_close_names() -> None:
     )
     assert _unknown('/controller', ['xyz'], known) == "node /controller has no parameter 'xyz'"
     assert _unknown('/controller', ['n2', 'lam'], known) is None
+
+
+def test_an_unmet_target_gets_the_supervisors_out_of_reach_decision() -> None:
+    """Under an unmet verdict: the last decision on its loop when that said out of reach; not
+    when a later decision moved the knob again, nor under a met verdict."""
+    from gpc_ros.cli.run import reach_notes
+
+    reach = 'target out of reach: mean S_u² = 0.55 vs target 0.25 with c1 at its upper bound'
+    rows = [
+        {'t_s': 600.0, 'decision': "75 servo: τ63 = 6.6 s vs target 30 s (fit) {'n2': 9}"},
+        {'t_s': 808.0, 'decision': f"101 regulatory: {reach} {{'C_c': '1 - 0.95q^-1'}}"},
+        {'t_s': 900.0, 'decision': '112 measurement: measurement rejected: y jump'},
+    ]
+    verdicts = [
+        'τ63 target 30 s: met (the median of the last 3 is 31 s, ±20% allowed)',
+        'S_u² target 0.25: not met (the median of the last 3 is 0.55, ±20% allowed)',
+    ]
+    assert reach_notes(verdicts, rows) == [*verdicts, f'  the supervisor at 808 s: {reach}']
+    moved = {'t_s': 950.0, 'decision': "118 regulatory: c1 0.95 -> 0.9 {'C_c': '1 - 0.9q^-1'}"}
+    assert reach_notes(verdicts, [*rows, moved]) == verdicts
+    met = [verdicts[0], verdicts[1].replace('not met', 'met')]
+    assert reach_notes(met, rows) == met

@@ -606,3 +606,44 @@ def test_the_stirred_tank_as_an_outside_plant_takes_the_plant_events(
         iae[name] = sum(row.iae for row in rows)
     print(f'stirred tank IAE: lock step {iae["lockstep"]:.4g}, outside plant {iae["outside"]:.4g}')
     assert iae['outside'] == pytest.approx(iae['lockstep'], rel=0.2), iae
+
+
+def test_a_plant_event_naming_a_parameter_the_outside_plant_lacks_is_rejected(
+    env: dict[str, str], tmp_path: Path
+) -> None:
+    """An outside plant's parameters are its own: the stack cannot check a plant event's name
+    before the run (a simulated plant's events are checked at load). The scenario node asks the
+    plant node for the parameter when the event comes, and on no answer logs the event as
+    rejected, naming the node and the parameter; the run goes on (the next event is applied,
+    every sample taken) and ends with code 0."""
+    doc = yaml.safe_load((HERE / 'data' / 'process_a_gpc.yaml').read_text())
+    doc['plant'] = {'ros__parameters': {'plant': 'external'}}
+    doc['scenario']['ros__parameters'].update(
+        duration_s=40.0,
+        setpoint_times_s=[0.0, 25.0],
+        setpoint_values=[0.0, 1.0],
+        events=['30.0 plant no_such_setting 2.0', '32.0 plant input_disturbance 0.1'],
+    )
+    (tmp_path / 'outside.yaml').write_text(yaml.safe_dump(doc))
+    argv = [sys.executable, '-m', 'gpc_ros.nodes.outside_sim_node', '--ros-args']
+    argv += ['-p', 'plant:=A', '-p', 'realtime_scale:=10.0']
+    plant = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    work = tmp_path / 'work'  # gpc-ros run's node logs go under TMPDIR (gpc_ros_run_*)
+    work.mkdir()
+    run_beside(
+        plant, tmp_path / 'outside.yaml', 10.0, tmp_path / 'bag', {**env, 'TMPDIR': str(work)}
+    )
+    (log,) = work.glob('gpc_ros_run_*/scenario.log')
+    text = log.read_text()
+    assert 'sample 30: plant {' in text and 'no_such_setting' in text, text
+    assert 'rejected: /outside_plant has no parameter no_such_setting' in text, text
+    data = read_bag(tmp_path / 'bag')
+    changed = [
+        (e.node, p.name, p.value.double_value)
+        for e in data.series('/parameter_events').values
+        for p in e.changed_parameters
+        if e.node == '/outside_plant'
+    ]
+    assert changed == [('/outside_plant', 'input_disturbance', 0.1)], changed
+    assert data.series('y').values.size >= 40
+    assert not np.any(sampled(data)['missed'] > 0.5)

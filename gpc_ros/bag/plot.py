@@ -4,7 +4,8 @@ Figures (each only when the bag has its data; PNG through matplotlib's Agg canva
 
 ``output``
     Output ``y`` with the setpoint ``w`` (top) and the control signal ``u`` (bottom) on a
-    shared time axis: the thesis' standard run figure (:func:`output_figure`).
+    shared time axis: the thesis' standard run figure (:func:`output_figure`), with the
+    supervisor's decisions marked (:func:`decision_marks`) and the plant's units on the axes.
 ``parameters``
     The estimated model ``a_i``, ``b_i``, ``c_i`` per sample (``/model``), one axis per
     polynomial.
@@ -61,7 +62,7 @@ FIGURES = ('output', 'parameters', 'performance', 'tuning')
 
 PARAMETER_EVENTS = '/parameter_events'
 FIGURE_TOPICS: dict[str, tuple[str, ...]] = {
-    'output': ('/y', '/setpoint', '/u', SAMPLER_SIGNALS),
+    'output': ('/y', '/setpoint', '/u', SAMPLER_SIGNALS, '/supervisor/decision'),
     'parameters': ('/model',),
     'performance': ('/supervisor/performance',),
     'tuning': (PARAMETER_EVENTS, '/supervisor/decision'),
@@ -224,6 +225,8 @@ def output_figure(
     time_label: str = 'time [s]',
     setpoint_time: npt.ArrayLike | None = None,
     u_time: npt.ArrayLike | None = None,
+    labels: tuple[str, str] = ('output y', 'control u'),
+    decisions: Sequence[DecisionMark] = (),
 ) -> Figure:
     """Output with setpoint (top) and control (bottom) on a shared time axis (thesis style).
 
@@ -238,11 +241,17 @@ def output_figure(
         Title of the top axis and the x label.
     setpoint_time, u_time
         The x values of ``setpoint`` and ``u`` when they differ from ``time``.
+    labels
+        The y-axis labels of output and control (with units: :func:`axis_labels`).
+    decisions
+        The supervisor's decisions to mark (:func:`decision_marks`): a dotted line through
+        both axes at each, and a marker on the top edge of the output axis per kind.
 
     Returns
     -------
     Figure
-        Lines: top axis ``setpoint`` (if given) then ``output``; bottom axis ``control``.
+        Lines: top axis ``setpoint`` (if given) then ``output``, then one line per decision
+        kind (label: the kind, its markers at the decisions' x); bottom axis ``control``.
     """
     t = np.asarray(time, dtype=float)
     if u is None:
@@ -255,14 +264,86 @@ def output_figure(
         top.step(tw, np.asarray(setpoint, dtype=float), where='post', color='black',
                  linestyle='--', linewidth=0.9, label='setpoint')  # fmt: skip
     top.plot(t, np.asarray(y, dtype=float), color='black', linewidth=1.0, label='output')
-    top.set_ylabel('output y')
-    top.legend(loc='best', frameon=False, fontsize='small')
+    top.set_ylabel(labels[0])
     if u is not None:
         tu = t if u_time is None else np.asarray(u_time, dtype=float)
         axes[1].step(tu, np.asarray(u, dtype=float), where='post', color='black',
                      linewidth=0.9, label='control')  # fmt: skip
-        axes[1].set_ylabel('control u')
+        axes[1].set_ylabel(labels[1])
+    _mark_decisions(axes, decisions)
+    top.legend(loc='best', frameon=False, fontsize='small')
     return _finish(figure, axes, title, time_label)
+
+
+@dataclass(frozen=True, slots=True)
+class DecisionMark:
+    """One supervisor decision on the output figure: its x value and its kind
+    (:data:`DECISION_MARKERS`)."""
+
+    x: float
+    kind: str
+
+
+DECISION_MARKERS: dict[str, str] = {
+    'servo decision': 'v',
+    'regulatory decision': 's',
+    'target out of reach': 'o',
+    'safety net': 'X',
+}
+"""Marker of each kind of decision the output figure shows (:func:`decision_kind`)."""
+SAFETY_KINDS = frozenset({'instability', 'detune', 'backup', 'alarm', 'return', 'recovered'})
+"""The supervisor's decision kinds of its operations safety nets (thesis 10.5)."""
+
+
+def decision_kind(text: str) -> str | None:
+    """The marked kind of a ``supervisor/decision`` text, or None for one not marked: a
+    rejected or unanswered change, a measurement screened, a servo window interrupted."""
+    parts = parse_decision(text)
+    if parts is None or parts.kind in NOT_APPLIED:
+        return None
+    if parts.reason.startswith('target out of reach'):
+        return 'target out of reach'
+    if parts.kind in SAFETY_KINDS:
+        return 'safety net'
+    if parts.kind in {'servo', 'regulatory'} and parts.changes:
+        return f'{parts.kind} decision'
+    return None
+
+
+def decision_marks(data: BagData, axis: TimeAxis) -> list[DecisionMark]:
+    """The marked decisions of a bag (:func:`decision_kind`), each at the x of the sample it
+    was taken in (the sample its text starts with)."""
+    if 'supervisor/decision' not in data:
+        return []
+    marks = []
+    for text in data.series('supervisor/decision').values:
+        kind = decision_kind(str(text))
+        parts = parse_decision(str(text))
+        if kind is not None and parts is not None:
+            marks.append(DecisionMark(float(axis.at([parts.sample])[0]), kind))
+    return marks
+
+
+def _mark_decisions(axes: Sequence[Axes], decisions: Sequence[DecisionMark]) -> None:
+    for ax in axes:
+        for mark in decisions:
+            ax.axvline(mark.x, color='0.55', linestyle=':', linewidth=0.8, zorder=0)
+    top = axes[0]
+    for kind, marker in DECISION_MARKERS.items():
+        xs = [m.x for m in decisions if m.kind == kind]
+        if xs:  # on the top edge: x in data, y in axes coordinates
+            top.plot(xs, [1.0] * len(xs), linestyle='none', marker=marker, markersize=6,
+                     markerfacecolor='white' if kind == 'target out of reach' else '0.3',
+                     markeredgecolor='black', clip_on=False, transform=top.get_xaxis_transform(),
+                     label=kind)  # fmt: skip
+
+
+def axis_labels(plant: object) -> tuple[str, str]:
+    """``(output, control)`` axis labels of a plant by its name, with units where it has
+    physical ones (:data:`plant_sim.registry.PLANT_UNITS`)."""
+    from plant_sim.registry import PLANT_UNITS  # noqa: PLC0415
+
+    return PLANT_UNITS.get(str(plant), ('output y', 'control u'))
 
 
 def output_figure_of_bag(data: BagData, axis: TimeAxis, title: str = '') -> Figure:
@@ -278,6 +359,8 @@ def output_figure_of_bag(data: BagData, axis: TimeAxis, title: str = '') -> Figu
         y_time, None if w is None else w.values, y_values, None if u is None else u.values,
         title=title, time_label=axis.label,
         setpoint_time=None if w is None else axis.x(w), u_time=None if u is None else axis.x(u),
+        labels=axis_labels(data.params.get('/plant', {}).get('plant')),
+        decisions=decision_marks(data, axis),
     )  # fmt: skip
     if axis.gaps():
         axis.shade(figure.axes)

@@ -35,8 +35,6 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from gpc_ros.cli.main import UsageError
 
 _HELP = 'run a scenario on the node stack, record a bag and print the results'
@@ -167,8 +165,8 @@ def default_bag_path(scenario_file: Path) -> Path:
 # -- results --------------------------------------------------------------------------------
 def results(
     bag: Path, n_samples: int | None = None, breaks: Sequence[int] = ()
-) -> tuple[str, Any]:
-    """The results table of a bag and the aligned ``(t, w, y, u)`` arrays for the plot.
+) -> tuple[str, bool]:
+    """The results table of a bag, and whether the bag has complete samples to plot.
 
     The cut of ``gpc-ros bag report``: ``n_samples`` cuts the run to the scenario's length (both
     bags hold exactly that many samples; a bag of an older version holds one more); ``breaks``
@@ -198,16 +196,40 @@ def results(
         rows, (k0, k1) = run_metrics(
             data, n_samples=n_samples, breaks=breaks, step_measure=measure
         )
-        y, w, u = complete_signals(data, n_samples)
+        complete_signals(data, n_samples)  # a BagError without a complete sample
     except BagError as exc:
-        return f'({exc})', None
-    ts = data.sample_time_s if math.isfinite(data.sample_time_s) else 1.0
+        return f'({exc})', False
     targets = supervisor_targets(data, rows)
     table = format_table(rows, measure, constraints=constraint_counts(data, rows), targets=targets)
     if targets is not None:
-        table += '\n\n' + '\n'.join(target_verdicts(rows, targets))
-        table += '\n\n' + '\n'.join(decision_lines(decision_rows(data, k0, k1), bag))
-    return table, (np.arange(y.size) * ts, w, y, u)
+        decisions = decision_rows(data, k0, k1)
+        verdicts = reach_notes(target_verdicts(rows, targets), decisions)
+        table += '\n\n' + '\n'.join(verdicts)
+        table += '\n\n' + '\n'.join(decision_lines(decisions, bag))
+    return table, True
+
+
+def reach_notes(verdicts: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The target verdicts, each unmet one followed by the supervisor's own word on it when
+    its last decision on that loop (servo for τ63, regulatory for S_u²) was that the target is
+    out of reach (10.2.2; :mod:`gpc_ros.supervision.reach`)."""
+    from gpc_ros.scenario.layouts import parse_decision  # noqa: PLC0415
+
+    last: dict[str, tuple[float, str]] = {}
+    for row in rows:
+        parts = parse_decision(str(row['decision']))
+        if parts is None or parts.kind not in {'servo', 'regulatory'}:
+            continue
+        if parts.changes or parts.reason.startswith('target out of reach'):
+            last[parts.kind] = (float(row['t_s']), parts.reason)
+    out = []
+    for line in verdicts:
+        out.append(line)
+        loop = 'servo' if line.startswith('τ63') else 'regulatory'
+        t_s, reason = last.get(loop, (math.nan, ''))
+        if ': not met' in line and reason.startswith('target out of reach'):
+            out.append(f'  the supervisor at {t_s:.5g} s: {reason}')
+    return out
 
 
 DECISIONS_SHOWN = 12
@@ -257,12 +279,19 @@ def _short(value: Any) -> str:
     return str(value)
 
 
-def plot(path: str, signals: Any, title: str) -> None:
-    """Output with setpoint (top) and control (bottom) on a shared time axis (thesis style)."""
-    from gpc_ros.bag.plot import output_figure, save_figure  # noqa: PLC0415
+def plot(path: str, bag: Path, title: str) -> None:
+    """The output figure of ``gpc-ros bag plot`` (:func:`gpc_ros.bag.plot.output_figure_of_bag`:
+    setpoint and output, control, the supervisor's decisions marked, the plant's units)."""
+    from gpc_ros.bag.io import read_bag  # noqa: PLC0415
+    from gpc_ros.bag.plot import (  # noqa: PLC0415
+        FIGURE_TOPICS,
+        TimeAxis,
+        output_figure_of_bag,
+        save_figure,
+    )
 
-    t, w, y, u = signals
-    save_figure(output_figure(t, w, y, u, title=title), path, option='--plot')
+    data = read_bag(bag, topics=FIGURE_TOPICS['output'])
+    save_figure(output_figure_of_bag(data, TimeAxis.of(data), title), path, option='--plot')
 
 
 # -- progress -------------------------------------------------------------------------------
@@ -362,14 +391,14 @@ def run(args: argparse.Namespace) -> int:
         print('gpc-ros run: no bag was written', file=sys.stderr)
         return code or 1
     disturbances = [ev.sample for ev in stack.schedule.events if ev.target == 'plant']
-    table, signals = results(bag, n_samples, disturbances)
+    table, complete = results(bag, n_samples, disturbances)
     print(table)
     print(f'bag: {bag}')
     if first_sample is not None:
         print(f'first sample after {first_sample:.2f} s')
-    if args.plot and signals is not None:
+    if args.plot and complete:
         Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
-        plot(args.plot, signals, scenario_file.stem)
+        plot(args.plot, bag, scenario_file.stem)
         print(f'plot: {args.plot}')
     return code
 
