@@ -6,8 +6,9 @@ controller, supervisor, scenario) as node processes, waits until samples flow (t
 journal grows), optionally SIGKILLs one node mid-run (``--kill plant``) and starts it again
 (``--restart``: the plant resumes from its journal), then sends SIGINT to every live node and
 times each exit. ``--no-shm`` runs every node with ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``. A node
-not back within ``--limit`` seconds is dumped (``py-spy dump --native``, or gdb's ``thread
-apply all bt`` with ``--gdb``) and waited for up to ``--final-wait``; ``--dump-at S`` dumps every
+not back within ``--limit`` seconds is dumped (``py-spy dump --native`` and gdb's ``thread
+apply all bt``: :func:`gpc_ros.nodes.processes.native_stacks`) and waited for up to
+``--final-wait``; ``--dump-at S`` dumps every
 node still there S seconds after the SIGINT. Prints one JSON line per cycle (each node's exit
 time, code, CPU seconds, and the main thread's states from ``/proc`` sampled every 20 ms from
 the SIGINT to the exit: ``R`` runnable, ``S`` sleeping) and a summary line. Not in the suite:
@@ -40,18 +41,6 @@ from gpc_ros.scenario.stack import build_stack  # noqa: E402
 
 DATA = HERE / 'data' / 'stirred_tank_2400s.yaml'
 NODES = ('plant', 'estimator', 'controller', 'supervisor', 'scenario')
-
-
-def gdb_stacks(pid: int) -> str:
-    """Every thread's native stack (gdb)."""
-    done = subprocess.run(
-        ['gdb', '-p', str(pid), '-batch', '-ex', 'thread apply all bt 30'],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
-    return done.stdout + done.stderr
 
 
 def node_env(domain: int, log_dir: Path, *, shm: bool) -> dict[str, str]:
@@ -119,7 +108,7 @@ class Cycle:
         return size
 
     def dump(self, pid: int) -> str:
-        return gdb_stacks(pid) if self.args.gdb else native_stacks(pid)
+        return native_stacks(pid)
 
     def run(self) -> dict[str, Any]:
         args = self.args
@@ -202,7 +191,6 @@ def main() -> int:
     parser.add_argument('--limit', type=float, default=9.0, help='a node not back by then hung')
     parser.add_argument('--final-wait', type=float, default=90.0)
     parser.add_argument('--dump-at', type=float, default=0.0)
-    parser.add_argument('--gdb', action='store_true')
     parser.add_argument('--no-shm', dest='shm', action='store_false')
     parser.add_argument('--work', default=None)
     args = parser.parse_args()

@@ -59,7 +59,7 @@ def test_a_lock_step_run_drops_the_priority_a_real_time_run_keeps() -> None:
 
 def test_a_node_stuck_after_sigint_gets_its_stacks_in_its_log(tmp_path: Path) -> None:
     """``gpc-ros run``'s stop (:func:`gpc_ros.nodes.processes.stop_processes`): a process
-    still there STACKS_AFTER_S after SIGINT has its Python and native stacks (py-spy) added to
+    still there STACKS_AFTER_S after SIGINT has its Python and native stacks (py-spy, gdb) added to
     its log before the stop escalates, as a clean-up stuck below Python needs."""
     stuck = (
         'import signal, sys, time\n'
@@ -78,4 +78,6 @@ def test_a_node_stuck_after_sigint_gets_its_stacks_in_its_log(tmp_path: Path) ->
     assert f'--- stuck: its stacks {STACKS_AFTER_S} s after SIGINT ---' in log
     if shutil.which('py-spy', path=str(Path(sys.executable).parent)):
         assert 'stuck_in_clean_up' in log, log
+    if shutil.which('gdb'):  # every thread, the ones without Python too
+        assert '--- gdb ---' in log and 'Thread 1 (Thread ' in log, log
     assert process.poll() is not None  # then SIGTERM ended it

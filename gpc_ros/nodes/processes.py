@@ -264,27 +264,35 @@ STACKS_AFTER_S = 3.0
 """A node still running this long after SIGINT has its stacks added to its log
 (:func:`native_stacks`), while it is still in its clean-up: ``run_node`` ends a clean-up stuck
 below Python at 6 s with a Python-only stack (``destroy_node``, seen twice, its cause not
-named)."""
+named: the Fast DDS threads it waits for run no Python, so only gdb shows them)."""
 
 
 def native_stacks(pid: int) -> str:
-    """Every thread's Python and native stack of process ``pid`` (py-spy, when it is installed
-    beside this Python or on the PATH), or why there are none."""
+    """Every thread's stacks of process ``pid``: the Python threads with their native frames
+    (py-spy, when it is installed beside this Python or on the PATH), then every thread's
+    native stack, the middleware's own threads included (gdb, when it is on the PATH: py-spy
+    sees only the threads that run Python, not the Fast DDS threads a stuck ``destroy_node``
+    may be waiting for); or why there are none."""
     here = str(Path(sys.executable).parent)
     spy = shutil.which('py-spy', path=here) or shutil.which('py-spy')
-    if spy is None:
-        return '(py-spy not installed: no stacks)'
-    try:
-        done = subprocess.run(
-            [spy, 'dump', '--native', '--pid', str(pid)],
-            capture_output=True,
-            text=True,
-            timeout=120,
-            check=False,
-        )
-    except subprocess.TimeoutExpired:
-        return '(py-spy took more than 120 s: no stacks)'
-    return done.stdout + done.stderr
+    gdb = shutil.which('gdb')
+    commands = []
+    if spy is not None:
+        commands.append(('py-spy', [spy, 'dump', '--native', '--pid', str(pid)]))
+    if gdb is not None:
+        batch = ['-batch', '-nx', '-ex', 'set pagination off', '-ex', 'thread apply all bt 40']
+        commands.append(('gdb', [gdb, '-p', str(pid), *batch]))
+    if not commands:
+        return '(neither py-spy nor gdb installed: no stacks)'
+    parts = []
+    for name, argv in commands:
+        try:
+            done = subprocess.run(argv, capture_output=True, text=True, timeout=120, check=False)
+        except subprocess.TimeoutExpired:
+            parts.append(f'({name} took more than 120 s: no stacks)')
+            continue
+        parts.append(f'--- {name} ---\n{done.stdout}{done.stderr}')
+    return '\n'.join(parts)
 
 
 def stop_processes(
