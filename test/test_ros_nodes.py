@@ -25,6 +25,7 @@ PARAMS = Path(__file__).resolve().parents[1] / 'params'
 DATA = Path(__file__).resolve().parent / 'data'
 SCENARIOS = ['demo_stirred_tank', 'tanks_8_2', 'pid_comparison', 'ch5_exact_model_oh']
 SCENARIOS += ['ch5_exact_model_supervised']  # test/data: the supervisor on plant/true_model
+SCENARIOS += ['process_c_load_steps']  # test/data: the supervisor told of the plant events
 
 
 def _params(name: str, samples: int) -> dict[str, dict[str, object]]:

@@ -127,6 +127,37 @@ def test_quiet_on_a_stable_loop_with_five_times_the_nominal_noise(seed: int) -> 
     assert 1.5 * sigma_e < e_floor < 6.0 * sigma_e
 
 
+def _loaded_loop(seed: int, load: float, *, noted: bool) -> Supervisor:
+    """The loop of :func:`_process_c_loop` at the nominal σ with load steps of ``load``; with
+    ``noted`` False the supervisor is not told of them (its ``note_disturbance`` ignored)."""
+    cc = preset('oh', na=3, nb=2, n2=10, C_c=np.array([1.0, -0.8]))
+    sup = Supervisor(monitor_only(), cc)
+    if not noted:
+        sup.note_disturbance = lambda: None  # type: ignore[method-assign]
+    setpoints = [(0, 0.0), *((300 * k, float(k % 2)) for k in range(1, 12))]
+    events = [
+        Event(300 * k + 150, 'plant', {'input_disturbance': load * (k % 2)}) for k in range(1, 12)
+    ]
+    plant = LoadedPlant(A_C, B_C, SIGMA_C, seed)
+    ClosedLoop(plant, GPCController(cc), model=(A_C, B_C), supervisor=sup).run(
+        Schedule(n_samples=3600, setpoints=setpoints, events=events)
+    )
+    return sup
+
+
+@pytest.mark.parametrize(('seed', 'load'), [(0, 0.1), (1, 0.3), (2, 1.0)])
+def test_quiet_through_load_steps_the_supervisor_is_told_of(seed: int, load: float) -> None:
+    """A scenario disturbance event restarts the trend and holds the level test off until
+    the load response has come and settled (issue 15 item 2): no decision in the hour. Not
+    told of the events, the monitor reads each load response as a burst (16-20 instability
+    decisions in the hour, measured); told of them but settled at once (the event shows in e
+    only a sample or more later), 9-10 at a load of 0.1."""
+    quiet = _loaded_loop(seed, load, noted=True)
+    assert [d for d in quiet.decisions if d.kind == 'instability'] == []
+    alarmed = _loaded_loop(seed, load, noted=False)
+    assert sum(d.kind == 'instability' for d in alarmed.decisions) >= 5
+
+
 def test_the_old_constant_floors_alarm_on_that_loop() -> None:
     """The same loop with the floors of Process C's σ (0.1) and no measurement: alarms.
 
@@ -181,3 +212,22 @@ def test_rohrs_instability_is_still_caught_within_three_blocks(sigma: float) -> 
     assert [d.kind for d in sup.decisions][:3] == ['instability', 'detune', 'backup']
     if sigma:
         assert 0 < sup.monitor_floors[0] < math.inf
+
+
+def test_the_node_stacks_supervisor_is_told_the_samples_of_the_plant_events() -> None:
+    """The supervisor node learns the scenario's plant events as ``disturbance_samples``
+    (:func:`gpc_ros.scenario.handshake.handshake_parameters`, used by ``gpc-ros run`` and the
+    tests' stacks): where the in-process loop calls ``note_disturbance``. Not given when the
+    scenario has no plant event (an empty list has no type in a params file)."""
+    from pathlib import Path
+
+    from gpc_ros.scenario.handshake import handshake_parameters
+    from gpc_ros.scenario.params_files import load_params_file
+    from gpc_ros.scenario.stack import build_stack
+
+    data = Path(__file__).resolve().parent / 'data'
+    params = load_params_file(data / 'process_c_load_steps.yaml')
+    stack = build_stack(params)
+    assert handshake_parameters(stack)['supervisor']['disturbance_samples'] == [100, 130]
+    params['scenario']['events'] = []
+    assert 'disturbance_samples' not in handshake_parameters(build_stack(params))['supervisor']

@@ -3,7 +3,9 @@
 """Supervisor node: the performance supervisor/tuner of thesis chapter 10.
 
 Parameters: ``enabled`` (read-only; when false the node idles and publishes nothing),
-``controller_node`` (read-only, default ``controller``: the node it tunes) and the
+``controller_node`` (read-only, default ``controller``: the node it tunes),
+``disturbance_samples`` (read-only: the samples of the scenario's plant events, where the
+instability monitor restarts its trend; ``gpc-ros run`` sets them) and the
 :class:`gpc_ros.supervision.config.SupervisorConfig` fields (``servo_knob``, ``na``,
 ``sample_time_s``
 read-only).
@@ -93,11 +95,20 @@ may be discovered after its first ``u``)."""
 
 @dataclass(frozen=True, slots=True)
 class SupervisorLink:
-    """Which controller node the supervisor tunes."""
+    """Which controller node the supervisor tunes, and where the scenario disturbs the plant."""
 
     controller_node: str = field(
         default='controller',
         metadata={'doc': 'node whose parameters the supervisor sets', 'read_only': True},
+    )
+    disturbance_samples: tuple[int, ...] = field(
+        default=(),
+        metadata={
+            'doc': "samples at which the scenario changes the plant (its 'plant' events; "
+            'gpc-ros run sets them): the instability monitor restarts its trend there, as a '
+            'setpoint step restarts it (Supervisor.note_disturbance, as in the in-process loop)',
+            'read_only': True,
+        },
     )
 
 
@@ -108,6 +119,7 @@ class SupervisorNode(Node):
         super().__init__('supervisor')
         self.settings = ConfigParameters(self, SupervisorSettings()).config
         self.link = ConfigParameters(self, SupervisorLink()).config
+        self._disturbances = frozenset(self.link.disturbance_samples)
         self.handshake = ConfigParameters(self, HandshakeConfig(), prefix='handshake.').config
         self.params = ConfigParameters(
             self,
@@ -228,6 +240,8 @@ class SupervisorNode(Node):
             A, B, accepted = model_from_parts(array_parts(values[self.model_topic]))
             if accepted:
                 self.supervisor.observe_model(A, B)
+        if t in self._disturbances:  # the scenario's load change at this sample
+            self.supervisor.note_disturbance()
         changes = self.supervisor.observe(values['setpoint'], values['y'], values['u'])
         if self._controller_restarted:
             changes = self._reassert(t, changes or {})

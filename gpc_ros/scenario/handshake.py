@@ -73,7 +73,9 @@ def handshake_parameters(
     The plant gets :func:`lockstep_parameters`; every responder gets
     ``handshake.subscribers`` (its per-sample writers and how many readers each must be matched
     to before it acknowledges samples: see :class:`gpc_ros.nodes.gates.ReadyGate`).
-    ``observers`` counts extra readers of ``y``, ``u``, ``u_applied`` and ``model``.
+    ``observers`` counts extra readers of ``y``, ``u``, ``u_applied`` and ``model``. The
+    supervisor also gets ``disturbance_samples``, the samples of the scenario's plant events,
+    where the in-process loop calls its ``note_disturbance`` (the monitor's trend restarts).
     """
     rec = 1 if recorder else 0
     adaptive = stack.estimator is not None
@@ -95,6 +97,9 @@ def handshake_parameters(
         for node, counts in nodes.items()
     }
     out['plant'] = lockstep_parameters(stack, observers=observers, recorder=recorder)
+    events = sorted({ev.sample for ev in stack.schedule.events if ev.target == 'plant'})
+    if sup and events:  # (an empty list has no type in a params file: left at its default)
+        out['supervisor']['disturbance_samples'] = events
     if recorder:
         # The recorder's side of the flow control the plant waits on (lockstep.credit_topic).
         out['recorder'] = {'credit_topic': 'recorder/written'}

@@ -61,6 +61,7 @@ class OperationsSupervisor(PerformanceTuner):
         self._level_armed = True
         self._settled = True  # no setpoint response is decaying
         self._disturbed = False  # a disturbance event's response has not settled yet
+        self._disturbance_left = 0  # samples after a disturbance event before it may settle
         self._last_block_e = 0.0
         self._noise_e = NoiseLevel()
         self._noise_du = NoiseLevel()
@@ -94,12 +95,19 @@ class OperationsSupervisor(PerformanceTuner):
         """A scenario disturbance event (a load step): the trend analyser restarts.
 
         As after a setpoint step, the block history is cleared and the level test waits
-        until the response has settled; the noise floors learn nothing until then.
+        until the response has settled; the noise floors learn nothing until then. Unlike a
+        setpoint step, the event shows in ``e`` only once the plant responds (a sample or
+        more later, through its dead time and lag), so the response counts as settled no
+        sooner than ``transient`` samples (the servo window) after the event: settled at
+        once, the level test armed again before the response came and took the load
+        response for a burst (Process C, load steps of 0.1: 9-10 instability decisions in an
+        hour of a stable loop, 0 with the hold).
         """
         self._restart_trend()
         self._settled = False
         self._disturbed = True
         self._block_transient = True
+        self._disturbance_left = self._config.transient
 
     def _restart_trend(self) -> None:
         self._block_e.clear()
@@ -148,6 +156,9 @@ class OperationsSupervisor(PerformanceTuner):
         self._block_transient = self._block_transient or in_transient
         self._block_du.append(abs(du))
         alarm = ''
+        holding = self._disturbance_left > 0  # a disturbance event's response still to come
+        if holding:
+            self._disturbance_left -= 1
         # two time scales of the filtered |e| and |Δu| (Liu and Gertler 1987b)
         lf, ls = cfg.fast_forgetting, cfg.slow_forgetting
         self._e_fast_m = lf * self._e_fast_m + (1 - lf) * abs(e)
@@ -188,7 +199,7 @@ class OperationsSupervisor(PerformanceTuner):
                         f'|e| = {abs(e):.4g} beyond {cfg.transient_error_factor:g} x the '
                         f'setpoint step {step:.4g} before the response settled'
                     )
-            elif not level:
+            elif not level and not holding:
                 self._settled = True
                 self._disturbed = False
             if not level and self._settled:
