@@ -7,11 +7,27 @@ import os
 import signal
 import tempfile
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, settings
 
+from gpc_ros.nodes import launch_env
+
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+
+# Every DDS participant of the suite (the test process's observers, the node processes it starts,
+# `gpc-ros run` and its nodes) discovers with the announcement timing `gpc-ros run` gives its
+# nodes (gpc_ros.nodes.launch_env.DISCOVERY_PROFILE), unless the caller names a profile: the
+# tests try the discovery the nodes get. With Fast DDS's defaults (5 announcements 100 ms apart,
+# then one every 3 s) a pair that misses the first burst meets only at a periodic announcement;
+# measured on the real-time plant-restart test (quiet machine, 3 runs each): 14.2-20.1 s with
+# the defaults, 14.5-14.6 s with the profile. Under load, a restarted real-time plant once lost
+# the u of 20 samples after it resumed (held, reported; 2026-12-20, series run B): the plant
+# checks the matches from its own side only, and the controller's writer matched its new reader
+# later; with the defaults "later" can be a 3 s announcement period.
+if not any(os.environ.get(name, '').strip() for name in launch_env.PROFILE_VARIABLES):
+    launch_env.discovery_profile(os.environ, Path(tempfile.mkdtemp(prefix='gpc_ros_dds_')))  # type: ignore[arg-type]
 
 # A suite started in the background without job control (`make test &` in a script) inherits
 # an ignored SIGINT and hands it on to every process it starts: a node SIGINTed by a test

@@ -322,6 +322,7 @@ def test_run_profile_keeps_discovery_on_loopback(
     # link and a default route through it; packets sent on that link are counted. SUBNET is
     # the control: its multicast discovery goes out there, so the count can see a leak.
     env = ros_env(ros_domain_id, tmp_path / 'roslog')
+    env.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)  # the suite's own (test/conftest.py)
     env['PYTHON'] = sys.executable
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     profile = launch_env.discovery_profile(env, tmp_path)
