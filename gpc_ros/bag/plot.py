@@ -49,7 +49,7 @@ from gpc_ros.bag.io import (
     outside_samples,
     read_bag,
 )
-from gpc_ros.scenario.layouts import NOT_APPLIED, parse_decision
+from gpc_ros.scenario.layouts import NOT_APPLIED, DecisionParts, parse_decision
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -298,7 +298,10 @@ SAFETY_KINDS = frozenset({'instability', 'detune', 'backup', 'alarm', 'return', 
 def decision_kind(text: str) -> str | None:
     """The marked kind of a ``supervisor/decision`` text, or None for one not marked: a
     rejected or unanswered change, a measurement screened, a servo window interrupted."""
-    parts = parse_decision(text)
+    return _kind_of(parse_decision(text))
+
+
+def _kind_of(parts: DecisionParts | None) -> str | None:
     if parts is None or parts.kind in NOT_APPLIED:
         return None
     if parts.reason.startswith('target out of reach'):
@@ -317,8 +320,8 @@ def decision_marks(data: BagData, axis: TimeAxis) -> list[DecisionMark]:
         return []
     marks = []
     for text in data.series('supervisor/decision').values:
-        kind = decision_kind(str(text))
         parts = parse_decision(str(text))
+        kind = _kind_of(parts)
         if kind is not None and parts is not None:
             marks.append(DecisionMark(float(axis.at([parts.sample])[0]), kind))
     return marks

@@ -100,7 +100,7 @@ def scenario_cut(data: BagData) -> tuple[int | None, list[int]]:
         schedule = build_schedule(known)
     except (ValueError, TypeError):
         return None, []
-    return schedule.n_samples, [ev.sample for ev in schedule.events if ev.target == 'plant']
+    return schedule.n_samples, schedule.disturbance_samples()
 
 
 def bag_step_measure(data: BagData) -> str:

@@ -390,8 +390,7 @@ def run(args: argparse.Namespace) -> int:
     if not bag.exists():
         print('gpc-ros run: no bag was written', file=sys.stderr)
         return code or 1
-    disturbances = [ev.sample for ev in stack.schedule.events if ev.target == 'plant']
-    table, complete = results(bag, n_samples, disturbances)
+    table, complete = results(bag, n_samples, stack.schedule.disturbance_samples())
     print(table)
     print(f'bag: {bag}')
     if first_sample is not None:

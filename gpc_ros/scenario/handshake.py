@@ -97,7 +97,7 @@ def handshake_parameters(
         for node, counts in nodes.items()
     }
     out['plant'] = lockstep_parameters(stack, observers=observers, recorder=recorder)
-    events = sorted({ev.sample for ev in stack.schedule.events if ev.target == 'plant'})
+    events = stack.schedule.disturbance_samples()
     if sup and events:  # (an empty list has no type in a params file: left at its default)
         out['supervisor']['disturbance_samples'] = events
     if recorder:

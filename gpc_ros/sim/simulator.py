@@ -105,6 +105,11 @@ class Schedule:
                 msg = f'setpoints: need (sample >= 0, finite value), got {(sample, value)!r}'
                 raise ValueError(msg)
 
+    def disturbance_samples(self) -> list[int]:
+        """The samples of the events on the plant (load changes), in order, each once: where
+        the supervisor is told of a disturbance and the results table starts a period."""
+        return sorted({ev.sample for ev in self.events if ev.target == 'plant'})
+
     def setpoint_array(self) -> npt.NDArray[np.float64]:
         """The setpoint at every sample."""
         w = np.full(self.n_samples, self.setpoints[0][1] if self.setpoints else 0.0)
