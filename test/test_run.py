@@ -133,9 +133,11 @@ def test_bad_input_is_a_clear_error(tmp_path: Path, args: list[str], match: str)
     ('scenario', 'extra', 'samples'),
     [
         (str(SCENARIO), (), 200),
-        # The demo with the supervisor on: its first retunes come at samples 70 and 79, so the
-        # comparison covers real runtime parameter changes through the controller's services.
-        ('demo_stirred_tank', ('--duration', '960'), 120),
+        # The whole default demo, supervisor on (the README: the in-process run gives "the
+        # same run sample for sample"): 81 decisions, each a runtime parameter change through
+        # the controller's services or a reasoned hold, the flow events of the scenario told
+        # to the supervisor node (disturbance_samples).
+        ('demo_stirred_tank', (), 1500),
     ],
     ids=['process_a', 'demo_with_supervisor'],
 )
@@ -163,6 +165,10 @@ def test_multi_process_run_equals_in_process(
     for topic in ('y', 'u', 'u_applied'):
         a, b = ros.series(topic).values[:samples], local.series(topic).values[:samples]
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-9, err_msg=topic)
+    if '/supervisor/decision' in local.topics:  # the same decisions, reasons included
+        decisions = local.series('supervisor/decision').values
+        assert ros.series('supervisor/decision').values == decisions
+        assert len(decisions) > 50, len(decisions)
     # The recorder has every sample from 0 on /clock, and the start snapshot of every node.
     stack = build_stack(load_params_file(find_scenario(scenario)))
     ts = stack.sample_time_s
