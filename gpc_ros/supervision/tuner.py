@@ -344,7 +344,7 @@ class PerformanceTuner:
             self._c1_held = side
             return
         self._c1_held = None
-        self._tau_c = self._adjust(self._tau_c, self._tau_c_limits(), rel)
+        self._tau_c = self._adjust(self._tau_c, (lo, hi), rel)
         new = self._regulatory_changes()
         changes.update(new)
         after = _root_of_tau(self._tau_c, self._config.sample_time_s)
